@@ -1,0 +1,1 @@
+"""Sequences, the DatasetForce reader/writer, and the synthetic benchmark generator."""
