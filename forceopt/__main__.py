@@ -1,0 +1,5 @@
+import sys
+
+from forceopt.cli.main import main
+
+sys.exit(main())

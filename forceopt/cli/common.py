@@ -1,0 +1,69 @@
+"""Dataclass-driven command-line flags: each command is a dataclass of flags plus a ``run`` function.
+
+A field becomes ``--field-name``; its type gives the parser (bool → store_true, ``Literal``/choices
+from ``metadata["choices"]``), ``metadata["help"]`` the help text. The resolved dataclass is what the
+command runs with and what it saves next to its outputs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import typing
+from collections.abc import Callable
+from pathlib import Path
+
+
+def flag(default, help: str, choices=None, positional: bool = False):
+    """A dataclass field that carries its CLI help (and optional choices)."""
+    md = {"help": help}
+    if choices is not None:
+        md["choices"] = tuple(choices)
+    if positional:
+        md["positional"] = True
+    return dataclasses.field(default=default, metadata=md)
+
+
+def _base_type(tp):
+    origin = typing.get_origin(tp)
+    if origin is typing.Union or str(origin) == "types.UnionType":
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        return _base_type(args[0])
+    if origin is typing.Literal:
+        return type(typing.get_args(tp)[0])
+    return tp
+
+
+def add_dataclass_args(parser: argparse.ArgumentParser, cls) -> None:
+    """Add one flag per field of dataclass ``cls`` to ``parser``."""
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        tp = hints[f.name]
+        base = _base_type(tp)
+        help_ = f.metadata.get("help", "")
+        choices = f.metadata.get("choices")
+        if typing.get_origin(tp) is typing.Literal:
+            choices = typing.get_args(tp)
+        name = "--" + f.name.replace("_", "-")
+        default = f.default if f.default is not dataclasses.MISSING else None
+        if base is bool:
+            parser.add_argument(name, dest=f.name, action="store_true", default=default, help=help_)
+            continue
+        conv = {int: int, float: float, Path: Path}.get(base, str)
+        kw = dict(dest=f.name, type=conv, default=default, choices=choices)
+        if default is not None and default != "":
+            help_ = f"{help_} (default: {default})"
+        parser.add_argument(name, help=help_, **kw)
+
+
+def dataclass_from_args(cls, ns: argparse.Namespace):
+    """Instantiate ``cls`` from the parsed namespace (only its own fields)."""
+    return cls(**{f.name: getattr(ns, f.name) for f in dataclasses.fields(cls)})
+
+
+def add_command(subparsers, name: str, cls, run: Callable, help: str) -> argparse.ArgumentParser:
+    """Register ``forceopt ... name`` running ``run(cls(**flags)) -> int`` (exit code)."""
+    p = subparsers.add_parser(name, help=help, description=help)
+    add_dataclass_args(p, cls)
+    p.set_defaults(_handler=lambda ns: run(dataclass_from_args(cls, ns)))
+    return p
