@@ -9,6 +9,8 @@ Shapes (N = frames in the recording, 10 keypoints, 5 contacts):
     contacts:      (5, 3) object frame (origin at COM), m.
     gt_states:     (N, 13) true states (synthetic data only) or None.
     gt_forces:     (N-1, 5, 3) true world-frame forces, N, one per transition (synthetic only) or None.
+    fingertips_px: (N, 5, 2) fingertip pixel annotations at 1920×1080, NaN where not visible, or None
+                   (input of the contact-point annotation tool, supplementary eq. 1).
 """
 
 from __future__ import annotations
@@ -38,6 +40,7 @@ class Recording:
     contacts: np.ndarray
     gt_states: np.ndarray | None = None
     gt_forces: np.ndarray | None = None
+    fingertips_px: np.ndarray | None = None
     meta: dict = field(default_factory=dict)
 
     def __post_init__(self):
@@ -55,6 +58,8 @@ class Recording:
             check_shape(f"{tag}: gt_states", self.gt_states, (n, STATE_DIM))
         if self.gt_forces is not None:
             check_shape(f"{tag}: gt_forces", self.gt_forces, (n - 1, N_CONTACTS, 3))
+        if self.fingertips_px is not None:
+            check_shape(f"{tag}: fingertips_px", self.fingertips_px, (n, N_CONTACTS, 2))
         if np.isnan(self.keypoints_px[self.visible]).any():
             raise ForceoptError(f"{tag}: NaN coordinates in a visible keypoint")
 

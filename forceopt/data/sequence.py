@@ -9,6 +9,7 @@ Shapes (T = number of video frames in the clip, K = 5 contacts, 10 keypoints):
     gt_states:    (T, 13) or None — true states at every frame (synthetic data only).
     gt_forces:    (T-1, 5, 3) or None — true world-frame forces, N, one per frame transition.
     poses:        (T, 7) or None — per-frame [p, q(xyzw)] from the dataset's pose annotation (PnP).
+    fingertips_px:(T, 5, 2) or None — fingertip pixel annotations (NaN where not visible).
 """
 
 from __future__ import annotations
@@ -44,6 +45,7 @@ class Sequence:
     poses: np.ndarray | None = None
     gt_states: np.ndarray | None = None
     gt_forces: np.ndarray | None = None
+    fingertips_px: np.ndarray | None = None
     meta: dict = field(default_factory=dict)
 
     def __post_init__(self):
