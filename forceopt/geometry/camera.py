@@ -50,13 +50,13 @@ class Camera:
         return asdict(self)
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Camera":
+    def from_dict(cls, d: dict) -> Camera:
         unknown = set(d) - set(cls.__dataclass_fields__)
         if unknown:
             raise ForceoptError(f"camera: unknown keys {sorted(unknown)}")
         return cls(**d)
 
-    def scaled(self, width: int, height: int) -> "Camera":
+    def scaled(self, width: int, height: int) -> Camera:
         """The same camera at another resolution (e.g. 224×224 network input): intrinsics rescaled."""
         sx, sy = width / self.width, height / self.height
         return Camera(self.fx * sx, self.fy * sy, self.cx * sx, self.cy * sy, self.k1, self.k2,
