@@ -1,0 +1,63 @@
+"""Stub per-item tasks for the batch-runner tests (importable by loky workers), and a script entry
+that runs a slow batch so that a test can SIGKILL it mid-way:
+
+    python -m tests.fit.batch_stubs OUT_DIR CALLS_LOG N_ITEMS DELAY_S JOBS
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from forceopt.fit.batch import run_items
+from forceopt.fit.batch_store import ItemResult
+
+
+def item_ids(n: int) -> list[str]:
+    # a "/" in every id exercises the file-name encoding
+    return [f"obj/s{i:02d}" for i in range(n)]
+
+
+def expected_labels(item_id: str) -> dict[str, list]:
+    """The pseudo-labels the stub gives ``item_id``: 10 fake timestamps -> (9, 5, 3) seeded forces."""
+    seed = int.from_bytes(item_id.encode(), "little") % (2**32)
+    forces = np.random.default_rng(seed).normal(size=(9, 5, 3))
+    return {"__".join(f"{item_id}@t{k}" for k in range(10)): forces.tolist()}
+
+
+@dataclass(frozen=True)
+class StubTask:
+    """Sleeps ``delay`` s, logs "<item_id> <pid>" to ``calls_log``, then returns or fails on purpose."""
+
+    calls_log: str
+    delay: float = 0.0
+    fail_ids: frozenset[str] = frozenset()
+    crash_ids: frozenset[str] = frozenset()
+
+    def __call__(self, item_id: str) -> ItemResult:
+        # O_APPEND line writes are atomic enough for short lines from several processes
+        fd = os.open(self.calls_log, os.O_WRONLY | os.O_APPEND | os.O_CREAT)
+        os.write(fd, f"{item_id} {os.getpid()}\n".encode())
+        os.close(fd)
+        time.sleep(self.delay)
+        if item_id in self.crash_ids:
+            os._exit(3)  # a worker dying as on a segfault
+        if item_id in self.fail_ids:
+            raise RuntimeError(f"solver diverged on {item_id}\n(second line)")
+        return ItemResult(item_id, "converged", expected_labels(item_id), {"kp_error_px": len(item_id) * 0.1})
+
+
+def read_calls(path: str) -> list[str]:
+    if not os.path.exists(path):
+        return []
+    with open(path) as f:
+        return [line.split()[0] for line in f if line.strip()]
+
+
+if __name__ == "__main__":
+    out, log, n, delay, jobs = sys.argv[1], sys.argv[2], int(sys.argv[3]), float(sys.argv[4]), int(sys.argv[5])
+    run_items(item_ids(n), StubTask(log, delay), out, split="train", jobs=jobs, progress=False)
