@@ -1,0 +1,301 @@
+"""Read a DatasetForce dataset (the authors' layout, or one written by forceopt) into Recordings and
+fixed-length Sequences.
+
+File conventions are converted here, at the boundary (:mod:`forceopt.data.datasetforce_layout`):
+mesh-origin positions -> COM, w-first -> xyzw rotations, mesh-coordinate contacts -> object frame.
+Clips are cut by the rule documented in :mod:`forceopt.data.clips`. Unusable keypoints (label > 2, or
+no entry) become invisible: NaN coordinates and ``visible = False``, never made-up coordinates.
+
+Where things come from:
+    * objects: ``objects`` passed in, else ``objects_root`` (default ``<root>/objects_16k`` when it
+      exists) through ``forceopt.objects.catalogue.load_ycb_object``, else the catalogue's
+      ``get_object(name)``;
+    * camera and gravity: ``synthetic/config.json`` when present, else DatasetForce's;
+    * ground truth: ``synthetic/ground_truth.npz`` when present.
+"""
+
+from __future__ import annotations
+
+import difflib
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+
+from forceopt.data import datasetforce_layout as lay
+from forceopt.data.clips import ClipWindow, TimelineEntry, cut_clips, state0_from_poses
+from forceopt.data.dataset_config import DatasetConfig
+from forceopt.data.fileio import read_json, read_npz
+from forceopt.data.recording import Recording
+from forceopt.data.sequence import SPLITS, Sequence
+from forceopt.errors import ForceoptError
+from forceopt.objects.rigid import N_KEYPOINTS, RigidObject
+from forceopt.sim.base import N_CONTACTS
+
+
+class DatasetForce:
+    """A DatasetForce dataset on disk.
+
+    Args:
+        root: dataset directory (holds ``annotations/``).
+        clip_length: L, frames per sequence (the paper: 10).
+        objects_root: directory laid out as ``<OBJECT>/google_16k/`` (DatasetForce's ``objects_16k``);
+            default ``<root>/objects_16k`` when present.
+        fps: which ``*_fps_{FPS}.json`` files to read; None: the only one present.
+        objects: objects by name, overriding every other source (tests, custom objects).
+        skip_spanning: drop clips spanning two clip indices instead of raising (the authors' loader).
+    All annotation JSON is parsed (and checked) here; objects and arrays are built on first use.
+    """
+
+    def __init__(self, root: str | Path, clip_length: int = 10, objects_root: str | Path | None = None,
+                 *, fps: int | None = None, objects: Mapping[str, RigidObject] | None = None,
+                 skip_spanning: bool = False):
+        self.root = Path(root)
+        if not (self.root / lay.ANNOTATIONS).is_dir():
+            raise ForceoptError(f"dataset: {self.root} has no {lay.ANNOTATIONS}/ directory")
+        self.clip_length = int(clip_length)
+        self.skip_spanning = bool(skip_spanning)
+        default_objects = self.root / "objects_16k"
+        self.objects_root = Path(objects_root) if objects_root is not None else (
+            default_objects if default_objects.is_dir() else None)
+        self._given_objects = dict(objects or {})
+        self.splits: tuple[str, ...] = tuple(s for s in SPLITS if (self.root / lay.clip_index_file(s)).is_file())
+        if not self.splits:
+            raise ForceoptError(f"missing annotation file: {self.root / lay.clip_index_file('train')} "
+                                f"(no {{train,val,test}}_time_to_clip_ind.json)")
+        self.fps = self._find_fps(fps)
+        cfg_path = self.root / lay.SYNTHETIC_CONFIG
+        self.config = (DatasetConfig.from_dict(read_json(cfg_path, "dataset config"), where=str(cfg_path))
+                       if cfg_path.is_file() else DatasetConfig())
+
+        self._states = _object_map(self._json(lay.obj_state_file(self.fps)), self._file(lay.obj_state_file(self.fps)))
+        self._keypoints = _object_map(self._json(lay.keypoint_file(self.fps)), self._file(lay.keypoint_file(self.fps)))
+        ft = self.root / lay.fingertip_file(self.fps)
+        self._fingertips = _object_map(read_json(ft), str(ft)) if ft.is_file() else None
+        self._contacts = _object_map(self._json(lay.contact_point_file()), self._file(lay.contact_point_file()))
+        gt = self.root / lay.GROUND_TRUTH
+        self._gt = read_npz(gt, "ground-truth file") if gt.is_file() else {}
+
+        # (split, object, clip_ind) -> (timestamps, image paths), chronological.
+        self._rec_index: dict[tuple[str, str, int], tuple[tuple[str, ...], tuple[str, ...]]] = {}
+        self._clips: dict[str, ClipWindow] = {}
+        for split in self.splits:
+            self._index_split(split)
+        self._objects: dict[str, RigidObject] = {}
+        self._recordings: dict[tuple[str, str, int], Recording] = {}
+
+    # ------------------------------------------------------------------ public API
+    def sequence_ids(self, split: str | None = None) -> list[str]:
+        """Ids of the sequences (of one split, or all), in split, object, time order."""
+        if split is not None and split not in self.splits:
+            raise ForceoptError(f"split: {split!r} not in this dataset (has {', '.join(self.splits)})")
+        return [k for k, w in self._clips.items() if split is None or w.split == split]
+
+    def window(self, sequence_id: str) -> ClipWindow:
+        """Where a sequence comes from (recording and start frame)."""
+        if sequence_id not in self._clips:
+            close = difflib.get_close_matches(sequence_id, list(self._clips), n=3, cutoff=0.6)
+            hint = f"; did you mean {', '.join(close)}?" if close else "; `forceopt data list` shows the ids"
+            raise ForceoptError(f"unknown sequence {sequence_id!r} in {self.root}{hint}")
+        return self._clips[sequence_id]
+
+    def load(self, sequence_id: str) -> Sequence:
+        """The Sequence ``sequence_id`` (see :class:`~forceopt.data.sequence.Sequence` for shapes).
+
+        state0 is the first frame's annotated pose with finite-difference velocities of the first two
+        poses (:func:`~forceopt.data.clips.state0_from_poses`); ground truth, when the dataset has it,
+        is the recording's ground truth over the clip's frames.
+        """
+        w = self.window(sequence_id)
+        rec = self._recording(w.split, w.object_name, w.clip_ind)
+        s, e = w.start, w.start + w.length
+        return Sequence(
+            id=sequence_id, object=self.object(w.object_name), camera=self.config.camera,
+            gravity=np.asarray(self.config.gravity, float), fps=self.fps, frames=rec.image_paths[s:e],
+            keypoints_px=rec.keypoints_px[s:e].copy(), visible=rec.visible[s:e].copy(),
+            state0=state0_from_poses(rec.poses[s:s + 2], self.fps), contacts=rec.contacts.copy(),
+            split=w.split, timestamps=rec.timestamps[s:e], poses=rec.poses[s:e].copy(),
+            gt_states=None if rec.gt_states is None else rec.gt_states[s:e].copy(),
+            gt_forces=None if rec.gt_forces is None else rec.gt_forces[s:e - 1].copy(),
+            fingertips_px=None if rec.fingertips_px is None else rec.fingertips_px[s:e].copy(),
+            meta={"dataset_root": str(self.root), "clip_ind": w.clip_ind, "start_frame": w.start},
+        )
+
+    def recordings(self, split: str | None = None) -> list[Recording]:
+        """Every recording (of one split, or all) as a Recording, in split, object, clip order."""
+        if split is not None and split not in self.splits:
+            raise ForceoptError(f"split: {split!r} not in this dataset (has {', '.join(self.splits)})")
+        return [self._recording(*k) for k in sorted(self._rec_index, key=lambda k: (SPLITS.index(k[0]), k[1:]))
+                if split is None or k[0] == split]
+
+    def object(self, name: str) -> RigidObject:
+        """The object ``name`` (sources in the module docstring), cached per reader."""
+        if name not in self._objects:
+            self._objects[name] = self._load_object(name)
+        return self._objects[name]
+
+    def frame_path(self, image_adr: str) -> Path:
+        """Absolute path of a frame's image: ``<root>/<image_adr>``; if absent, the same file name under
+        ``<root>/images/<OBJECT>/`` (the authors' addresses carry a site prefix, e.g. ``LMJTFY/``)."""
+        direct = self.root / image_adr
+        if direct.is_file():
+            return direct
+        parts = Path(image_adr).parts
+        for i in range(1, len(parts)):
+            if (self.root / Path(*parts[i:])).is_file():
+                return self.root / Path(*parts[i:])
+        return direct
+
+    # ------------------------------------------------------------------ parsing
+    def _file(self, rel: Path) -> str:
+        return str(self.root / rel)
+
+    def _json(self, rel: Path):
+        return read_json(self.root / rel)
+
+    def _find_fps(self, fps: int | None) -> int:
+        found = sorted(int(p.stem.rsplit("_", 1)[1]) for p in (self.root / lay.ANNOTATIONS).glob(
+            "time_to_obj_state_fps_*.json") if p.stem.rsplit("_", 1)[1].isdigit())
+        if fps is not None:
+            return int(fps)  # a missing file is reported when it is read
+        if not found:
+            raise ForceoptError(f"missing annotation file: {self.root / lay.obj_state_file(30)} "
+                                "(no time_to_obj_state_fps_*.json)")
+        if len(found) > 1:
+            raise ForceoptError(f"dataset {self.root}: pose files for several fps {found}; choose one with fps=")
+        return found[0]
+
+    def _index_split(self, split: str) -> None:
+        cfile = self._file(lay.clip_index_file(split))
+        clip_map = _object_map(self._json(lay.clip_index_file(split)), cfile)
+        sfile = self._file(lay.start_states_file(split))
+        starts = self._json(lay.start_states_file(split))
+        if not isinstance(starts, dict) or not isinstance(starts.get("timestamps"), list):
+            raise ForceoptError(f"{sfile}: expected {{\"timestamps\": [time, ...]}}")
+        for obj in sorted(clip_map):
+            timeline, images = [], {}
+            for key, entry in clip_map[obj].items():
+                if not isinstance(entry, dict) or "clip_ind" not in entry:
+                    raise ForceoptError(f"{cfile}: {obj} at {key}: expected {{\"clip_ind\", \"image_adr\"}}")
+                try:
+                    clip = int(entry["clip_ind"])
+                except (TypeError, ValueError):
+                    raise ForceoptError(f"{cfile}: {obj} at {key}: clip_ind {entry['clip_ind']!r} is not an integer") from None
+                timeline.append(TimelineEntry(lay.parse_time(key, cfile), key, clip))
+                images[key] = str(entry.get("image_adr", ""))
+            timeline.sort(key=lambda e: e.time)
+            for clip in sorted({e.clip_ind for e in timeline}):
+                keys = tuple(e.key for e in timeline if e.clip_ind == clip)
+                self._rec_index[(split, obj, clip)] = (keys, tuple(images[k] for k in keys))
+            for w in cut_clips(obj, split, timeline, starts["timestamps"], self.clip_length,
+                               self.skip_spanning, where=cfile):
+                if w.id in self._clips:
+                    raise ForceoptError(f"{cfile}: sequence {w.id} also in split {self._clips[w.id].split}")
+                self._clips[w.id] = w
+
+    def _recording(self, split: str, obj_name: str, clip: int) -> Recording:
+        key = (split, obj_name, clip)
+        if key in self._recordings:
+            return self._recordings[key]
+        times, images = self._rec_index[key]
+        obj = self.object(obj_name)
+        sfile = self._file(lay.obj_state_file(self.fps))
+        pos, rot = np.empty((len(times), 3)), np.empty((len(times), 4))
+        for i, t in enumerate(times):
+            entry = self._states.get(obj_name, {}).get(t)
+            if entry is None:
+                raise ForceoptError(f"{sfile}: no pose for {obj_name} at {t}")
+            pos[i] = _floats(entry.get("position"), 3, f"{sfile}: {obj_name} at {t}: position")
+            rot[i] = _floats(entry.get("rotation"), 4, f"{sfile}: {obj_name} at {t}: rotation")
+        kfile = self._file(lay.keypoint_file(self.fps))
+        kp = [_points(self._keypoints.get(obj_name, {}).get(t), N_KEYPOINTS, f"{kfile}: {obj_name} at {t}")
+              for t in times]
+        fingertips = None
+        # Fingertips are optional per recording: present when any of its frames has an entry.
+        if self._fingertips is not None and any(t in self._fingertips.get(obj_name, {}) for t in times):
+            ffile = self._file(lay.fingertip_file(self.fps))
+            fingertips = np.stack([_points(self._fingertips[obj_name].get(t), N_CONTACTS,
+                                           f"{ffile}: {obj_name} at {t}")[0] for t in times])
+        cfile = self._file(lay.contact_point_file())
+        entry = self._contacts.get(obj_name, {}).get(str(clip))
+        if not isinstance(entry, dict) or "contact_point" not in entry:
+            raise ForceoptError(f"{cfile}: no contact points for {obj_name} clip {clip}")
+        contacts = _floats(entry["contact_point"], (N_CONTACTS, 3), f"{cfile}: {obj_name} clip {clip}")
+        rec = Recording(
+            object_name=obj_name, clip_ind=clip, split=split, fps=self.fps, timestamps=times,
+            image_paths=images, keypoints_px=np.stack([k[0] for k in kp]), visible=np.stack([k[1] for k in kp]),
+            poses=lay.mesh_poses_to_com_poses(pos, rot, obj.com_in_mesh), contacts=contacts - obj.com_in_mesh,
+            gt_states=self._gt.get(lay.gt_key(obj_name, clip, "states")),
+            gt_forces=self._gt.get(lay.gt_key(obj_name, clip, "forces")),
+            fingertips_px=fingertips,
+        )
+        self._recordings[key] = rec
+        return rec
+
+    def _load_object(self, name: str) -> RigidObject:
+        if name in self._given_objects:
+            return self._given_objects[name]
+        if self.objects_root is not None and (self.objects_root / name).is_dir():
+            from forceopt.objects.catalogue import load_ycb_object
+
+            return load_ycb_object(self.objects_root, name)
+        try:
+            from forceopt.objects.catalogue import get_object
+        except ImportError:
+            get_object = None
+        if get_object is not None:
+            try:
+                return get_object(name)
+            except ForceoptError:
+                pass
+        where = f"{self.objects_root}" if self.objects_root is not None else f"{self.root}/objects_16k"
+        raise ForceoptError(f"unknown object {name!r} (in {self._file(lay.obj_state_file(self.fps))}): "
+                            f"not in {where} nor in the catalogue")
+
+
+# ---------------------------------------------------------------------- JSON value checks
+def _object_map(data, where: str) -> dict:
+    """Check the top level {object: {...}} of an annotation file."""
+    if not isinstance(data, dict) or not all(isinstance(v, dict) for v in data.values()):
+        raise ForceoptError(f"{where}: expected {{object: {{...}}}} at the top level")
+    return data
+
+
+def _floats(value, shape, where: str) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ForceoptError(f"{where}: expected numbers, got {value!r}") from None
+    shape = (shape,) if isinstance(shape, int) else tuple(shape)
+    if arr.shape != shape:
+        raise ForceoptError(f"{where}: expected shape {shape}, got {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise ForceoptError(f"{where}: NaN or infinite coordinates")
+    return arr
+
+
+def _points(entry, count: int, where: str) -> tuple[np.ndarray, np.ndarray]:
+    """({"0".."count-1": {"x", "y", "label"}} or None) -> pixels (count, 2) NaN where unusable, visible
+    (count,) bool. Usable: label <= 2 and finite x, y (a usable label with NaN coordinates is an error)."""
+    px = np.full((count, 2), np.nan)
+    vis = np.zeros(count, dtype=bool)
+    if entry is None:
+        return px, vis
+    valid = {str(i) for i in range(count)}
+    if not isinstance(entry, dict) or not set(entry) <= valid:
+        n = len(entry) if isinstance(entry, dict) else type(entry).__name__
+        raise ForceoptError(f"{where}: expected at most {count} points keyed \"0\"..\"{count - 1}\", got {n} "
+                            f"(keys {sorted(entry) if isinstance(entry, dict) else '-'})")
+    for k, point in entry.items():
+        if not isinstance(point, dict) or "label" not in point:
+            raise ForceoptError(f"{where}: point {k}: expected {{\"x\", \"y\", \"label\"}}")
+        label = point["label"]
+        if not isinstance(label, (int, float)) or isinstance(label, bool):
+            raise ForceoptError(f"{where}: point {k}: label {label!r} is not a number")
+        if label > lay.USABLE_MAX_LABEL:
+            continue
+        xy = np.array([np.nan if point.get(c) is None else point[c] for c in ("x", "y")], dtype=float)
+        if not np.isfinite(xy).all():
+            raise ForceoptError(f"{where}: point {k} has label {label} but NaN coordinates {xy.tolist()}")
+        px[int(k)], vis[int(k)] = xy, True
+    return px, vis

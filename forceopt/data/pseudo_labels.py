@@ -1,0 +1,63 @@
+"""Pseudo-ground-truth force files in the authors' format (the L_force baseline's labels).
+
+A file maps the clip's frame times joined by ``"__"`` to the forces of its transitions::
+
+    {"t0__t1__...__t9": [[[fx, fy, fz] x 5] x 9]}
+
+i.e. for a clip of L timestamps, (L-1, 5, 3) world-frame forces in N (one per frame transition, the
+same convention as ``Sequence.gt_forces``). Times are the dataset's ``str(datetime)`` strings.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+
+from forceopt.data.fileio import atomic_write_json, read_json
+from forceopt.errors import ForceoptError
+from forceopt.sim.base import N_CONTACTS
+
+SEPARATOR = "__"
+
+
+def write_pseudo_labels(path: str | Path, labels: Mapping[tuple[str, ...], np.ndarray]) -> None:
+    """Write ``{timestamps: forces (L-1, 5, 3) N world}`` atomically in the authors' format.
+
+    Raises ForceoptError for a timestamp containing the separator, a wrong shape or non-finite forces.
+    """
+    out = {}
+    for times, forces in labels.items():
+        times = tuple(times)
+        f = np.asarray(forces, dtype=float)
+        tag = f"pseudo labels {path}: clip {times[0] if times else '()'}"
+        if len(times) < 2 or any(SEPARATOR in t for t in times):
+            raise ForceoptError(f"{tag}: needs >= 2 timestamps without {SEPARATOR!r}")
+        if f.shape != (len(times) - 1, N_CONTACTS, 3):
+            raise ForceoptError(f"{tag}: forces must have shape ({len(times) - 1}, {N_CONTACTS}, 3), got {f.shape}")
+        if not np.isfinite(f).all():
+            raise ForceoptError(f"{tag}: non-finite forces")
+        out[SEPARATOR.join(times)] = f.tolist()
+    atomic_write_json(path, out)
+
+
+def read_pseudo_labels(path: str | Path) -> dict[tuple[str, ...], np.ndarray]:
+    """Read a pseudo-label file: {timestamps (L,): forces (L-1, 5, 3) N world}; errors name the file."""
+    data = read_json(path, "pseudo-label file")
+    if not isinstance(data, dict):
+        raise ForceoptError(f"{path}: expected {{\"t0__...__tL\": forces}} at the top level")
+    out = {}
+    for key, value in data.items():
+        times = tuple(key.split(SEPARATOR))
+        try:
+            f = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            raise ForceoptError(f"{path}: clip {times[0]}: forces are not a numeric array") from None
+        if len(times) < 2 or f.shape != (len(times) - 1, N_CONTACTS, 3):
+            raise ForceoptError(f"{path}: clip {times[0]}: {len(times)} times need forces of shape "
+                                f"({len(times) - 1}, {N_CONTACTS}, 3), got {f.shape}")
+        if not np.isfinite(f).all():
+            raise ForceoptError(f"{path}: clip {times[0]}: non-finite forces")
+        out[times] = f
+    return out
