@@ -1,0 +1,69 @@
+"""The reader against a dataset written by hand in the authors' layout (tests/data/handmade.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from forceopt.data.datasetforce import DatasetForce
+from forceopt.geometry.camera import DATASETFORCE_CAMERA
+from forceopt.sim.base import default_gravity
+from tests.common import assert_close
+from tests.data import handmade as hm
+
+
+def _open(tmp_path, **kw):
+    hm.write(tmp_path)
+    return DatasetForce(tmp_path, objects={hm.OBJECT: hm.hammer()}, **kw)
+
+
+def test_splits_ids_and_dropped_starts(tmp_path):
+    ds = _open(tmp_path)
+    assert ds.splits == ("train", "test") and ds.fps == 30
+    # Start 3 has only 9 frames left and the day-old start belongs to no clip: both dropped.
+    assert ds.sequence_ids() == ["048_hammer-c007-t0000", "048_hammer-c007-t0002"]
+    assert ds.sequence_ids("test") == []
+    assert ds.sequence_ids("train") == ds.sequence_ids()
+
+
+def test_poses_are_converted_from_mesh_origin_and_w_first(tmp_path):
+    s = _open(tmp_path).load("048_hammer-c007-t0002")
+    ts = hm.times()
+    assert s.timestamps == tuple(ts[2:12]) and s.n_frames == 10
+    for j in range(10):
+        assert_close(s.poses[j, :3], np.array(hm.mesh_position(j + 2)) + hm.COM_OFFSET_WORLD, atol=1e-12)
+        # xyzw of a 90° turn about z, up to sign.
+        assert_close(np.abs(s.poses[j, 3:]), [0.0, 0.0, hm.S, hm.S], atol=1e-12)
+    # Contacts: mesh coordinates minus the COM.
+    assert_close(s.contacts, np.array(hm.CONTACTS_MESH) - hm.COM_IN_MESH, atol=1e-12)
+    # state0: the first pose, v = 1 cm per frame along x at 30 fps, no rotation.
+    assert_close(s.state0[:3], s.poses[0, :3], atol=1e-12)
+    assert_close(s.state0[7:10], [0.3, 0.0, 0.0], atol=1e-9)
+    assert_close(s.state0[10:13], np.zeros(3), atol=1e-9)
+    # No synthetic config: DatasetForce's camera and gravity; no ground truth.
+    assert s.camera == DATASETFORCE_CAMERA and tuple(s.gravity) == default_gravity()
+    assert s.gt_states is None and s.gt_forces is None and s.fingertips_px is None
+
+
+def test_unusable_and_missing_keypoints_are_invisible_not_faked(tmp_path):
+    s = _open(tmp_path).load("048_hammer-c007-t0000")
+    for i in range(10):
+        for k in range(10):
+            usable = not ((i == 2 and k == 3) or (i == 4 and k == 5) or i == 6)
+            assert s.visible[i, k] == usable, (i, k)
+            if usable:
+                assert_close(s.keypoints_px[i, k], [100.0 * k + i, 50.0 + k], atol=0.0)
+            else:
+                assert np.isnan(s.keypoints_px[i, k]).all(), (i, k)
+
+
+def test_image_addresses_with_a_site_prefix_resolve(tmp_path):
+    ds = _open(tmp_path)
+    s = ds.load("048_hammer-c007-t0000")
+    assert s.frames[0] == "LMJTFY/images/048_hammer/image_0.jpeg"
+    assert ds.frame_path(s.frames[0]) == tmp_path / "images" / "048_hammer" / "image_0.jpeg"
+
+
+def test_clip_length_changes_the_cut(tmp_path):
+    ds = _open(tmp_path, clip_length=4)
+    assert ds.sequence_ids() == ["048_hammer-c007-t0000", "048_hammer-c007-t0002", "048_hammer-c007-t0003"]
+    assert ds.load("048_hammer-c007-t0003").gt_forces is None
