@@ -8,7 +8,7 @@ source mesh's own coordinates, which is what the authors' files (URDF, keypoints
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -31,6 +31,8 @@ class RigidObject:
         keypoints: (10, 3) semantic keypoints in the object frame, metres.
         keypoint_names: one name per keypoint ("handle_end", "spout", ...).
         com_in_mesh: (3,) COM in the source mesh's coordinates; ``x_mesh = x_object + com_in_mesh``.
+        grasp_regions: where a hand may hold it (object frame), see :mod:`forceopt.objects.grasp`;
+            empty means anywhere on the surface.
     """
 
     name: str
@@ -40,6 +42,7 @@ class RigidObject:
     keypoints: np.ndarray
     keypoint_names: tuple[str, ...] = ()
     com_in_mesh: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    grasp_regions: tuple = ()
 
     def __post_init__(self):
         check_positive(f"{self.name}: mass", float(self.mass))
@@ -70,12 +73,11 @@ class RigidObject:
         """(3, 3) inverse body-frame inertia, 1/(kg·m²)."""
         return np.linalg.inv(self.inertia)
 
-    def with_mass(self, mass: float) -> "RigidObject":
+    def with_mass(self, mass: float) -> RigidObject:
         """Same shape and density distribution, another total mass (inertia scales linearly)."""
         check_positive(f"{self.name}: mass", float(mass))
         s = float(mass) / float(self.mass)
-        return RigidObject(self.name, self.mesh, float(mass), self.inertia * s, self.keypoints,
-                           self.keypoint_names, self.com_in_mesh)
+        return replace(self, mass=float(mass), inertia=self.inertia * s)
 
     # ------------------------------------------------------------------ constructors
     @classmethod
@@ -86,7 +88,7 @@ class RigidObject:
         mass: float,
         keypoints_mesh: np.ndarray | None = None,
         keypoint_names: tuple[str, ...] = (),
-    ) -> "RigidObject":
+    ) -> RigidObject:
         """Build from a surface mesh in its own coordinates, uniform density for the given mass.
 
         Args:
@@ -124,7 +126,7 @@ class RigidObject:
 
     @classmethod
     def from_file(cls, name: str, path: str | Path, mass: float, scale: float = 1.0,
-                  keypoints_mesh: np.ndarray | None = None) -> "RigidObject":
+                  keypoints_mesh: np.ndarray | None = None) -> RigidObject:
         """Load a mesh file (OBJ/STL/...; ``scale`` converts its units to metres)."""
         path = Path(path)
         if not path.exists():
@@ -136,12 +138,12 @@ class RigidObject:
         return cls.from_mesh(name, loaded, mass, keypoints_mesh)
 
     @classmethod
-    def box(cls, name: str, extents, mass: float) -> "RigidObject":
+    def box(cls, name: str, extents, mass: float) -> RigidObject:
         """Axis-aligned box centred at the origin; ``extents`` (3,) full side lengths, m."""
         return cls.from_mesh(name, trimesh.creation.box(extents=np.asarray(extents, float)), mass)
 
     @classmethod
-    def cylinder(cls, name: str, radius: float, height: float, mass: float) -> "RigidObject":
+    def cylinder(cls, name: str, radius: float, height: float, mass: float) -> RigidObject:
         """Cylinder along the object z axis, centred at the origin; m, kg."""
         return cls.from_mesh(name, trimesh.creation.cylinder(radius=radius, height=height, sections=48), mass)
 

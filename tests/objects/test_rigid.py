@@ -1,0 +1,35 @@
+"""RigidObject construction: mass properties from the mesh, the open-mesh fallback."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from forceopt.errors import ForceoptError
+from forceopt.objects import RigidObject
+from tests.common import assert_close
+
+
+def test_box_inertia_closed_form():
+    a, b, c, m = 0.1, 0.2, 0.3, 0.5
+    obj = RigidObject.box("box", (a, b, c), m)
+    expected = m / 12 * np.diag([b * b + c * c, a * a + c * c, a * a + b * b])
+    assert_close(obj.inertia, expected, atol=1e-15, rtol=1e-12)
+
+
+def test_open_mesh_falls_back_to_hull_with_warning():
+    box = trimesh.creation.box(extents=(0.1, 0.2, 0.3))
+    open_box = trimesh.Trimesh(box.vertices, box.faces[:-1], process=False)  # one triangle missing
+    assert not open_box.is_watertight
+    with pytest.warns(UserWarning, match="not watertight"):
+        obj = RigidObject.from_mesh("open", open_box, 0.5)
+    # the hull of an open box is the closed box
+    assert_close(obj.inertia, RigidObject.box("b", (0.1, 0.2, 0.3), 0.5).inertia, atol=1e-15, rtol=1e-9)
+
+
+def test_bad_inputs():
+    with pytest.raises(ForceoptError, match="mass"):
+        RigidObject.box("b", (0.1, 0.1, 0.1), -1.0)
+    with pytest.raises(ForceoptError, match="keypoints"):
+        RigidObject.from_mesh("b", trimesh.creation.box(extents=(0.1, 0.1, 0.1)), 1.0, np.zeros((9, 3)))
