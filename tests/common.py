@@ -29,3 +29,17 @@ def assert_close(actual, expected, atol: float = 0.0, rtol: float = 0.0, what: s
 
 def rng(seed: int = 0) -> np.random.Generator:
     return np.random.default_rng(seed)
+
+
+def quat_sign_aligned(actual, expected) -> np.ndarray:
+    """``actual`` states (..., 13) with each quaternion (entries 3:7) flipped to the hemisphere of the
+    matching one in ``expected`` (q and -q are the same rotation)."""
+    a, e = to_numpy(actual).copy(), to_numpy(expected)
+    dot = (a[..., 3:7] * e[..., 3:7]).sum(-1, keepdims=True)
+    a[..., 3:7] *= np.where(dot < 0, -1.0, 1.0)
+    return a
+
+
+def assert_states_close(actual, expected, atol: float = 0.0, rtol: float = 0.0, what: str = "") -> None:
+    """assert_close for (..., 13) states, comparing quaternions up to sign."""
+    assert_close(quat_sign_aligned(actual, expected), expected, atol, rtol, what)

@@ -1,0 +1,78 @@
+"""Input checks shared by every simulator backend: one-line ForceoptErrors naming the input.
+
+Backends call :func:`check_rollout_inputs` before integrating and :func:`check_states_finite` after,
+so a bad shape, a NaN, a non-unit quaternion or a blown-up rollout reads the same whatever the backend.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from forceopt.errors import ForceoptError, check_finite, check_shape
+from forceopt.sim.base import STATE_DIM
+
+# A quaternion further than this from unit length is a caller's bug, not rounding; closer ones are
+# renormalised (as the paper did after finite-difference perturbations).
+QUAT_NORM_TOL = 1e-3
+
+
+def _as_array(name: str, x) -> np.ndarray:
+    if hasattr(x, "detach"):
+        x = x.detach().cpu().numpy()
+    try:
+        return np.asarray(x, dtype=float)
+    except (TypeError, ValueError) as e:
+        raise ForceoptError(f"{name}: expected an array of numbers ({e})") from None
+
+
+def check_state(name: str, state, batch_dims: int = 0) -> np.ndarray:
+    """Validate states (*batch, 13) ``[p, q(xyzw), v, ω]``; returns them float64 with q renormalised."""
+    s = _as_array(name, state)
+    check_shape(name, s, (None,) * batch_dims + (STATE_DIM,))
+    check_finite(name, s)
+    qn = np.linalg.norm(s[..., 3:7], axis=-1)
+    bad = np.abs(qn - 1.0) > QUAT_NORM_TOL
+    if bad.any():
+        idx = tuple(int(i) for i in np.argwhere(bad)[0]) if batch_dims else ()
+        raise ForceoptError(f"{name}: quaternion (entries 3:7) must be unit, got norm {qn[idx]:.6g}"
+                            + (f" at index {idx}" if idx else ""))
+    s = s.copy()
+    s[..., 3:7] /= qn[..., None]
+    return s
+
+
+def check_forces(name: str, forces, batch_dims: int = 0) -> np.ndarray:
+    """Validate forces (*batch, T, K, 3), N world frame; returns float64."""
+    f = _as_array(name, forces)
+    check_shape(name, f, (None,) * batch_dims + (None, None, 3))
+    check_finite(name, f)
+    return f
+
+
+def check_contacts(name: str, contacts, n_contacts: int, batch_dims: int = 0) -> np.ndarray:
+    """Validate contact points (*batch, K, 3) or (K, 3), m object frame; returns float64."""
+    c = _as_array(name, contacts)
+    if c.ndim == 2:
+        check_shape(name, c, (n_contacts, 3))
+    else:
+        check_shape(name, c, (None,) * batch_dims + (n_contacts, 3))
+    check_finite(name, c)
+    return c
+
+
+def check_rollout_inputs(state0, forces, contacts) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Validate one rollout's state0 (13,), forces (T, K, 3), contacts (K, 3); float64 copies."""
+    s = check_state("state0", state0)
+    f = check_forces("forces", forces)
+    c = check_contacts("contacts", contacts, f.shape[1])
+    return s, f, c
+
+
+def check_states_finite(states, what: str = "rollout") -> None:
+    """Raise naming the first frame at which states (*batch, T+1, 13) stopped being finite."""
+    s = _as_array(what, states)
+    bad = ~np.isfinite(s).all(axis=-1)
+    if bad.any():
+        idx = np.argwhere(bad)[0]
+        where = f"frame {int(idx[-1])}" + (f" of sequence {tuple(int(i) for i in idx[:-1])}" if len(idx) > 1 else "")
+        raise ForceoptError(f"{what}: the state became non-finite at {where} (forces or velocities too large)")
