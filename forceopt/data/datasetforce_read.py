@@ -17,6 +17,7 @@ Where things come from:
 from __future__ import annotations
 
 import difflib
+import xml.etree.ElementTree as ET
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -235,22 +236,31 @@ class DatasetForce:
     def _load_object(self, name: str) -> RigidObject:
         if name in self._given_objects:
             return self._given_objects[name]
-        if self.objects_root is not None and (self.objects_root / name).is_dir():
-            from forceopt.objects.catalogue import load_ycb_object
+        from forceopt.objects.catalogue import get_object
+        from forceopt.objects.ycb import load_ycb_object
 
-            return load_ycb_object(self.objects_root, name)
+        if self.objects_root is not None and (self.objects_root / name).is_dir():
+            # A forceopt-written object carries its mass in the URDF; the authors' objects do not
+            # (load_ycb_object then takes the YCB mass of the name).
+            return load_ycb_object(self.objects_root, name, mass=_urdf_mass(self.objects_root / name))
         try:
-            from forceopt.objects.catalogue import get_object
-        except ImportError:
-            get_object = None
-        if get_object is not None:
-            try:
-                return get_object(name)
-            except ForceoptError:
-                pass
-        where = f"{self.objects_root}" if self.objects_root is not None else f"{self.root}/objects_16k"
-        raise ForceoptError(f"unknown object {name!r} (in {self._file(lay.obj_state_file(self.fps))}): "
-                            f"not in {where} nor in the catalogue")
+            return get_object(name)
+        except ForceoptError as e:
+            where = self.objects_root if self.objects_root is not None else self.root / "objects_16k"
+            raise ForceoptError(f"unknown object {name!r} (in {self._file(lay.obj_state_file(self.fps))}): "
+                                f"not in {where} nor in the catalogue ({e})") from None
+
+
+def _urdf_mass(folder: Path) -> float | None:
+    """kg from ``google_16k/textured.urdf``'s ``<inertial><mass value>``, or None when absent."""
+    urdf = folder / "google_16k" / "textured.urdf"
+    if not urdf.is_file():
+        return None
+    try:
+        node = ET.parse(urdf).getroot().find(".//inertial/mass")
+        return None if node is None or node.get("value") is None else float(node.get("value"))
+    except (ET.ParseError, ValueError) as e:
+        raise ForceoptError(f"malformed URDF {urdf}: {e}") from None
 
 
 # ---------------------------------------------------------------------- JSON value checks

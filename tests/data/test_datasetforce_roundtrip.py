@@ -124,3 +124,50 @@ def test_rewrite_into_same_root_is_stable(written):
     write_dataset(root, recs, objs, cfg, frames_for(rng(2), recs), clip_length=L)
     after = {p: p.read_bytes() for p in root.rglob("*") if p.is_file()}
     assert before == after
+
+
+def test_objects_are_read_back_from_the_dataset(written):
+    root, recs, objs, _ = written
+    ds = DatasetForce(root, clip_length=L)  # no objects given: objects_16k of the dataset
+    for name, obj in objs.items():
+        got = ds.object(name)
+        assert got.mass == obj.mass
+        assert_close(got.com_in_mesh, obj.com_in_mesh, atol=1e-12, what=f"{name} COM")
+        assert_close(got.inertia, obj.inertia, rtol=1e-12, atol=1e-18, what=f"{name} inertia")
+        assert_close(got.keypoints, obj.keypoints, atol=1e-12, what=f"{name} keypoints")
+    r = recs[0]
+    rec = next(g for g in ds.recordings("train") if g.clip_ind == r.clip_ind)
+    assert_close(rec.contacts, r.contacts, atol=1e-12, what="contacts through the reloaded object")
+
+
+def test_catalogue_objects_need_not_be_embedded(tmp_path):
+    from forceopt.objects.catalogue import get_object
+
+    name = "standin_005_tomato_soup_can"
+    gen = rng(3)
+    import datetime as dt
+
+    from tests.data.builders import make_recording
+
+    rec = make_recording(gen, name, 4, "train", 10, dt.datetime(2020, 1, 1))
+    write_dataset(tmp_path, [rec])  # objects=None: the catalogue's, not written
+    assert not (tmp_path / "objects_16k").exists()
+    ds = DatasetForce(tmp_path)
+    s = ds.load(f"{name}-c004-t0000")
+    assert s.object is get_object(name)
+    assert_close(s.poses[:, :3], rec.poses[:, :3], atol=1e-12, what="positions via catalogue COM")
+
+
+def test_object_keypoints_json_with_the_wrong_count(written):
+    import json
+
+    from forceopt.errors import ForceoptError
+
+    root, *_ = written
+    path = root / "objects_16k" / "box_a" / "google_16k" / "box_a_keypoints.json"
+    kp = json.loads(path.read_text())
+    kp["10"] = [0.0, 0.0, 0.0]
+    path.write_text(json.dumps(kp))
+    ds = DatasetForce(root, clip_length=L)
+    with pytest.raises(ForceoptError, match=r"box_a_keypoints.json: expected keys '0'..'9' \(10 keypoints\), got 11"):
+        ds.load("box_a-c000-t0000")
