@@ -8,6 +8,7 @@ objects (``standin_*``), novel pybullet_data objects (``novel_*``), or the real 
 from forceopt.objects.catalogue import NOVEL_NAMES, STANDIN_NAMES, get_object, list_objects
 from forceopt.objects.grasp import GraspRegion, graspable_face_mask, sample_grasp_points
 from forceopt.objects.rigid import N_KEYPOINTS, RigidObject
+from forceopt.objects.urdf import write_urdf
 from forceopt.objects.ycb import load_ycb_object, read_keypoints_json
 from forceopt.objects.ycb_table import YCB_EXTENTS_M, YCB_MASSES_KG, YCB_OBJECTS
 
@@ -26,4 +27,5 @@ __all__ = [
     "load_ycb_object",
     "read_keypoints_json",
     "sample_grasp_points",
+    "write_urdf",
 ]
