@@ -36,3 +36,32 @@ def project_object_points(poses: np.ndarray, points_obj: np.ndarray) -> np.ndarr
     R = Rotation.from_quat(poses[:, 3:]).as_matrix()
     xw = np.einsum("tij,nj->tni", R, points_obj) + poses[:, None, :3]
     return DATASETFORCE_CAMERA.project(xw)
+
+
+def write_box_dataset(root, seed: int = 0, n_frames: int = 16, noise_px: float = 0.0) -> dict:
+    """A DatasetForce dataset with the box: one train and one test recording of ``n_frames`` frames,
+    exact (or ``noise_px``-noisy) keypoint and fingertip pixels, the true poses as the annotated poses
+    and as ground truth. Returns {(split, clip_ind): (poses (N, 7), contacts (5, 3))}."""
+    import datetime as dt
+
+    from forceopt.data.datasetforce import DatasetConfig, image_path, timestamps_at_fps, write_dataset
+    from forceopt.data.recording import Recording
+
+    rng = np.random.default_rng(seed)
+    obj = box_object()
+    recs, truth = [], {}
+    for clip, split in enumerate(("train", "test")):
+        poses = clip_poses(n_frames, rng)
+        contacts = true_contacts(obj, rng)
+        kp = project_object_points(poses, obj.keypoints) + noise_px * rng.normal(size=(n_frames, 10, 2))
+        tips = project_object_points(poses, contacts) + noise_px * rng.normal(size=(n_frames, 5, 2))
+        visible = rng.random((n_frames, 10)) > 0.1
+        kp[~visible] = np.nan
+        tips[rng.random((n_frames, 5)) < 0.2] = np.nan
+        times = timestamps_at_fps(dt.datetime(2020, 1, 1, 10, clip), n_frames, 30)
+        states = np.concatenate([poses, np.zeros((n_frames, 6))], axis=1)
+        recs.append(Recording(obj.name, clip, split, 30, times, tuple(image_path(obj.name, clip, t) for t in times),
+                              kp, visible, poses, contacts, gt_states=states, fingertips_px=tips))
+        truth[(split, clip)] = (poses, contacts)
+    write_dataset(root, recs, objects={obj.name: obj}, config=DatasetConfig())
+    return truth
