@@ -42,7 +42,7 @@ def test_contacts_command_recovers_the_recording_contacts(dataset, tmp_path, cap
 
 
 def test_contacts_on_the_sequence_frames_only(dataset, tmp_path, capsys):
-    root, truth = dataset
+    root, _ = dataset
     assert main(["contacts", "--sequence", "test_box-c000-t0003", "--data", str(root), "--out", str(tmp_path),
                  "--frames", "sequence"]) == 0
     out = capsys.readouterr().out

@@ -64,7 +64,7 @@ def test_frames_with_too_few_keypoints_stay_unsolved():
 
 
 def test_bad_input():
-    obj, poses, kp, vis = _keypoints(0, n_frames=3)
+    obj, _, kp, vis = _keypoints(0, n_frames=3)
     cam = DATASETFORCE_CAMERA
     with pytest.raises(ForceoptError, match=r"keypoints_px: expected shape \(3, 10, 2\)"):
         keypoints_px_to_poses(kp[:, :9], vis, obj.keypoints, cam)
