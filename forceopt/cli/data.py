@@ -1,0 +1,84 @@
+"""``forceopt data list|show`` (and ``data synth`` when the generator's CLI module exists).
+
+``list`` prints one sequence per line: the id first, then tab-separated object, split and frame
+count, so ``forceopt data list | cut -f1`` gives the ids. Without ``--data`` both use the embedded
+demo dataset (:mod:`forceopt.data.default`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+from dataclasses import dataclass
+from pathlib import Path
+
+from forceopt.cli.common import add_command, flag
+from forceopt.data.fileio import atomic_write_json
+from forceopt.data.sequence import SPLITS
+from forceopt.errors import ForceoptError
+
+DATA_HELP = "dataset root in the DatasetForce layout (default: the embedded demo dataset)"
+
+
+@dataclass(frozen=True)
+class ListFlags:
+    data: Path | None = flag(None, DATA_HELP)
+    split: str | None = flag(None, "only the sequences of this split", choices=SPLITS)
+    clip_length: int = flag(10, "frames per sequence")
+
+
+@dataclass(frozen=True)
+class ShowFlags:
+    sequence: str = flag("", "sequence id (see `forceopt data list`)")
+    data: Path | None = flag(None, DATA_HELP)
+    out: Path | None = flag(None, "output directory (default: runs/show/<sequence>)")
+    clip_length: int = flag(10, "frames per sequence")
+    force_scale: float = flag(0.01, "force arrow length per newton, m/N")
+
+
+def run_list(f: ListFlags) -> int:
+    from forceopt.data.datasetforce import DatasetForce
+    from forceopt.data.default import resolve_data_root
+
+    ds = DatasetForce(resolve_data_root(f.data), clip_length=f.clip_length)
+    lines = []
+    for sid in ds.sequence_ids(f.split):
+        w = ds.window(sid)
+        lines.append(f"{sid}\t{w.object_name}\t{w.split}\t{w.length}")
+    if lines:
+        print("\n".join(lines))
+    return 0
+
+
+def run_show(f: ShowFlags) -> int:
+    from forceopt.data.datasetforce import DatasetForce
+    from forceopt.data.default import resolve_data_root
+    from forceopt.data.show import ShowConfig, show_sequence
+
+    if not f.sequence:
+        raise ForceoptError("--sequence: required (ids: `forceopt data list`)")
+    root = resolve_data_root(f.data)
+    ds = DatasetForce(root, clip_length=f.clip_length)
+    out = f.out if f.out is not None else Path("runs") / "show" / f.sequence
+    res = show_sequence(ds, f.sequence, out, ShowConfig(force_scale=f.force_scale))
+    resolved = {k: (str(v) if isinstance(v, Path) else v) for k, v in dataclasses.asdict(f).items()}
+    atomic_write_json(out / "show_config.json", {**resolved, "data": str(root), "out": str(out)})
+    print(res.sheet)
+    print(res.gif)
+    return 0
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("data", help="list, show (and synthesise) DatasetForce sequences",
+                              description="List, show (and synthesise) DatasetForce sequences.")
+    sub = p.add_subparsers(dest="data_command", metavar="SUBCOMMAND")
+    add_command(sub, "list", ListFlags, run_list, "one sequence id per line (then object, split, frames)")
+    add_command(sub, "show", ShowFlags, run_show,
+                "contact sheet PNG + GIF of a sequence: keypoints, contact points, ground-truth force arrows")
+    try:
+        synth = importlib.import_module("forceopt.cli.synth")
+    except ModuleNotFoundError as e:  # the generator's CLI not written yet
+        if e.name != "forceopt.cli.synth":
+            raise
+        return
+    synth.register_synth(sub)

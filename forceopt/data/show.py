@@ -1,0 +1,88 @@
+"""``forceopt data show``: a contact sheet (PNG) and a GIF of one sequence's frames with its annotated
+keypoints, the contact points under the annotated pose and, where ground truth exists, the force
+arrows at the contact points (drawing helpers in :mod:`forceopt.viz`).
+
+Frames are the dataset's images (224×224 for the synthetic data); a sequence whose images are
+missing is drawn on grey frames of ``ShowConfig.blank_size``, so annotations can still be inspected.
+3D points are projected with ``camera.scaled(W, H)`` (the distorted model; the synthetic renders are
+undistorted pinhole images, so near the image border drawn points can sit a pixel or two off).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from PIL import Image, UnidentifiedImageError
+
+from forceopt.data.datasetforce_read import DatasetForce
+from forceopt.data.fileio import atomic_write_bytes
+from forceopt.data.sequence import Sequence
+from forceopt.errors import ForceoptError
+from forceopt.viz import blank_frame, contact_sheet_png, draw_overlay, gif_bytes, overlays_for_sequence
+
+
+@dataclass(frozen=True)
+class ShowConfig:
+    """Attributes:
+    force_scale: arrow length per newton, m/N.
+    upscale: integer enlargement of the frames before drawing (crisper marks on 224 px frames).
+    blank_size: (W, H) of the grey frames used when images are missing.
+    cols: columns of the contact sheet.
+    """
+
+    force_scale: float = 0.01
+    upscale: int = 2
+    blank_size: tuple[int, int] = (224, 224)
+    cols: int = 5
+
+    def __post_init__(self):
+        if not (self.force_scale > 0 and np.isfinite(self.force_scale)):
+            raise ForceoptError(f"force_scale: must be a positive number, got {self.force_scale}")
+        if self.upscale < 1 or self.cols < 1:
+            raise ForceoptError(f"upscale and cols must be >= 1, got {self.upscale}, {self.cols}")
+
+
+@dataclass(frozen=True)
+class ShowResult:
+    sheet: Path
+    gif: Path
+    frames_found: int   # how many of the sequence's images existed
+
+
+def load_frames(ds: DatasetForce, seq: Sequence, blank_size: tuple[int, int]) -> tuple[list[np.ndarray], int]:
+    """(H, W, 3) uint8 RGB frames of ``seq`` (grey where an image is missing) and how many were found."""
+    frames, found = [], 0
+    for adr in seq.frames:
+        path = ds.frame_path(adr)
+        try:
+            with Image.open(path) as im:
+                frames.append(np.asarray(im.convert("RGB")))
+            found += 1
+        except (FileNotFoundError, UnidentifiedImageError, OSError):
+            frames.append(None)
+    size = next(((f.shape[1], f.shape[0]) for f in frames if f is not None), blank_size)
+    return [blank_frame(*size) if f is None or (f.shape[1], f.shape[0]) != size else f for f in frames], found
+
+
+def show_sequence(ds: DatasetForce, sequence_id: str, out_dir: str | Path, cfg: ShowConfig = ShowConfig()
+                  ) -> ShowResult:
+    """Write ``<out_dir>/<id>_sheet.png`` and ``<out_dir>/<id>.gif`` for one sequence."""
+    seq = ds.load(sequence_id)
+    frames, found = load_frames(ds, seq, cfg.blank_size)
+    if cfg.upscale > 1:
+        frames = [np.asarray(Image.fromarray(f).resize((f.shape[1] * cfg.upscale, f.shape[0] * cfg.upscale),
+                                                       Image.NEAREST)) for f in frames]
+    size = (frames[0].shape[1], frames[0].shape[0])
+    poses = seq.poses if seq.poses is not None else seq.state0[None, :7].repeat(seq.n_frames, 0)
+    overlays = overlays_for_sequence(seq.keypoints_px, poses, seq.contacts, seq.camera, size,
+                                     forces=seq.gt_forces, force_scale=cfg.force_scale)
+    drawn = [draw_overlay(f, o) for f, o in zip(frames, overlays)]
+    out = Path(out_dir)
+    sheet, gif = out / f"{sequence_id}_sheet.png", out / f"{sequence_id}.gif"
+    forces = "ground-truth forces" if seq.gt_forces is not None else "no ground-truth forces"
+    title = f"{sequence_id} ({seq.object.name}, {seq.split}, {forces}, {cfg.force_scale} m/N)"
+    atomic_write_bytes(sheet, contact_sheet_png(drawn, [f"t={i}" for i in range(len(drawn))], cfg.cols, title))
+    atomic_write_bytes(gif, gif_bytes(drawn, seq.fps / 3))  # a third of real time: 10 frames last 1 s
+    return ShowResult(sheet, gif, found)

@@ -1,0 +1,68 @@
+"""forceopt.viz: overlays land where the camera model says, and marks are drawn in their colours."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from forceopt.geometry.camera import DATASETFORCE_CAMERA as CAM
+from forceopt.geometry.projection import pose_to_keypoints_px
+from forceopt.geometry.rotations import random_unitquat
+from forceopt.viz import (
+    FINGER_COLOURS,
+    KEYPOINT_COLOUR,
+    FrameOverlay,
+    blank_frame,
+    draw_overlay,
+    gif_bytes,
+    overlays_for_sequence,
+    rescale_px,
+)
+from tests.common import assert_close, rng
+
+
+def _poses(gen, n):
+    return np.concatenate([gen.normal([0.0, 0.0, 0.7], 0.05, (n, 3)), random_unitquat(n, gen)], axis=1)
+
+
+def test_contacts_project_with_the_scaled_camera_and_zero_force_arrows_are_points():
+    gen = rng(0)
+    poses, contacts = _poses(gen, 4), gen.normal(0.0, 0.05, (5, 3))
+    kp = gen.uniform(0, 1900, (4, 10, 2))
+    ov = overlays_for_sequence(kp, poses, contacts, CAM, (224, 224), forces=np.zeros((3, 5, 3)))
+    full = np.asarray(pose_to_keypoints_px(poses[:, :3], poses[:, 3:], contacts, CAM))
+    # The scaled camera is the same distortion model with rescaled intrinsics: pixels scale exactly.
+    for t in range(4):
+        assert_close(ov[t].contacts_px, rescale_px(full[t], (1920, 1080), (224, 224)), atol=1e-9)
+        assert_close(ov[t].keypoints_px, kp[t] * [224 / 1920, 224 / 1080], atol=1e-12)
+    for t in range(3):
+        assert_close(ov[t].force_tips_px, ov[t].contacts_px, atol=1e-9)
+    assert ov[3].force_tips_px is None  # the last frame drives no transition
+
+
+def test_force_arrow_points_along_the_projected_force():
+    gen = rng(1)
+    poses, contacts = _poses(gen, 2), gen.normal(0.0, 0.05, (5, 3))
+    forces = np.zeros((1, 5, 3))
+    forces[0, :, 0] = 2.0  # +x in the world (camera) frame: to the right in the image
+    ov = overlays_for_sequence(np.full((2, 10, 2), np.nan), poses, contacts, CAM, (224, 224), forces=forces)
+    d = ov[0].force_tips_px - ov[0].contacts_px
+    assert (d[:, 0] > 0).all() and (np.abs(d[:, 1]) < np.abs(d[:, 0])).all()
+
+
+def test_draw_overlay_colours_the_marked_pixels_only():
+    frame = blank_frame(64, 48)
+    ov = FrameOverlay(keypoints_px=np.array([[10.0, 10.0]] + [[np.nan, np.nan]] * 9),
+                      contacts_px=np.array([[40.0, 30.0]] + [[np.nan, np.nan]] * 4))
+    out = draw_overlay(frame, ov, radius=3)
+    assert out.shape == frame.shape and out.dtype == np.uint8
+    assert tuple(out[30, 40]) == FINGER_COLOURS[0]            # filled thumb disc
+    assert tuple(out[10, 13]) == KEYPOINT_COLOUR              # keypoint ring
+    assert (out[0:3, 60:64] == frame[0:3, 60:64]).all()       # untouched elsewhere
+    assert (frame == blank_frame(64, 48)).all()               # input not modified
+
+
+def test_gif_has_one_image_per_frame():
+    import imageio.v3 as iio
+
+    frames = [blank_frame(8, 8) + i for i in range(3)]
+    assert iio.imread(gif_bytes(frames, 10.0)).shape == (3, 8, 8, 3)
