@@ -16,29 +16,33 @@ Policy:
   A worker process that dies (segfault, OOM kill) breaks joblib's pool: the items still pending are
   resubmitted to a fresh pool up to ``max_pool_restarts`` times, after which they are recorded as
   failed.
-- **Backends.** ``loky`` (default, local processes); ``ray`` (``ray.util.joblib.register_ray``; joins
-  the cluster at ``address`` or ``RAY_ADDRESS``, else starts a local one) and ``dask`` (a
-  ``distributed.Client`` at ``address``, else a local cluster of ``jobs`` single-thread workers), both
-  through ``joblib.parallel_config``. On a cluster, ``out_dir`` must be on a file system that every
-  worker sees. ``pip install 'forceopt[cluster]'`` brings both.
+- **Backends.** ``loky`` (default), ``ray`` or ``dask``, all through joblib
+  (:mod:`forceopt.fit.batch_backends`).
+- **Pseudo-labeller** (:func:`run_batch`): the finished record of a sequence holds its pseudo-label
+  (authors' format, key = the clip's timestamps joined by "__"); the split's merged file is rebuilt
+  from every finished record at the end of each run. A fit whose solver status is "failed" is a
+  failure (retried on rerun); "max_iter" is kept as a finished item with its status.
 """
 
 from __future__ import annotations
 
-import contextlib
+import functools
 import json
 import statistics
 import sys
 import time
 import traceback
+from collections import Counter
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
-from forceopt.errors import ForceoptError
-from forceopt.fit.batch_store import BatchStore, ItemFailure, ItemResult, atomic_write_json
+import numpy as np
 
-BACKENDS = ("loky", "ray", "dask")
+from forceopt.data.pseudo_labels import SEPARATOR as PSEUDO_LABEL_SEPARATOR
+from forceopt.errors import ForceoptError
+from forceopt.fit.batch_backends import BACKENDS, backend_context
+from forceopt.fit.batch_store import BatchStore, ItemFailure, ItemResult, atomic_write_json, safe_name
 
 TaskFn = Callable[[str], ItemResult]
 """A per-item function: item id -> ItemResult; raises to fail the item. Must be picklable for
@@ -59,6 +63,7 @@ class BatchSummary:
         merged_path: the split's merged pseudo-label file (every finished item), or None if none finished.
         seconds: wall time of this run.
         metric_medians: median over finished items of each metric they all report.
+        status_counts: finished items per task status (e.g. {"converged": 28, "max_iter": 2}).
     """
 
     split: str
@@ -70,6 +75,7 @@ class BatchSummary:
     merged_path: Path | None
     seconds: float
     metric_medians: dict[str, float]
+    status_counts: dict[str, int]
 
     @property
     def n_failed(self) -> int:
@@ -87,12 +93,15 @@ class BatchSummary:
                          for f in self.failures],
             "merged_path": None if self.merged_path is None else str(self.merged_path),
             "seconds": self.seconds, "metric_medians": self.metric_medians,
+            "status_counts": self.status_counts,
         }
 
     def format(self) -> str:
         """A few human-readable lines: counts, then one line per failure."""
         lines = [f"{self.split}: {self.n_items} items, {self.n_computed} computed, {self.n_skipped} resumed, "
                  f"{self.n_failed} failed in {self.seconds:.1f} s"
+                 + (f" (finished: {', '.join(f'{n} {k}' for k, n in self.status_counts.items())})"
+                    if self.status_counts else "")
                  + (f"; merged pseudo-labels: {self.merged_path}" if self.merged_path else "")]
         lines += [f"  failed {f.item_id}: {f.error_type}: {f.reason}" for f in self.failures]
         return "\n".join(lines)
@@ -118,54 +127,6 @@ def _run_one(task: TaskFn, store: BatchStore, item_id: str) -> _Outcome:
         reason = " ".join(str(e).split()) or "(no message)"
         store.write_failure(ItemFailure(item_id, type(e).__name__, reason, traceback.format_exc()))
         return _Outcome(item_id, False)
-
-
-@contextlib.contextmanager
-def _backend_context(backend: str, jobs: int, address: str | None):
-    """joblib settings for ``backend``; yields the ``return_as`` mode the backend supports."""
-    import joblib
-
-    if backend not in BACKENDS:
-        raise ForceoptError(f"backend: unknown {backend!r}; choose one of {', '.join(BACKENDS)}")
-    if backend == "loky":
-        with joblib.parallel_config(backend="loky", n_jobs=jobs):
-            yield "generator_unordered"
-    elif backend == "ray":
-        try:
-            import ray
-            from ray.util.joblib import register_ray
-        except ImportError:
-            raise ForceoptError("backend ray: ray is not installed (pip install 'forceopt[cluster]')") from None
-        register_ray()
-        started = not ray.is_initialized()
-        if started:
-            ray.init(address=address, num_cpus=None if address else jobs, include_dashboard=False,
-                     log_to_driver=False)
-        try:
-            with joblib.parallel_config(backend="ray", n_jobs=jobs):
-                yield "list"  # joblib's ray backend (a multiprocessing pool) returns lists only
-        finally:
-            if started:
-                ray.shutdown()
-    else:
-        try:
-            from distributed import Client, LocalCluster
-        except ImportError:
-            raise ForceoptError("backend dask: dask[distributed] is not installed "
-                                "(pip install 'forceopt[cluster]')") from None
-        if address:
-            client = Client(address)
-        else:
-            client = Client(LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True,
-                                         dashboard_address=None))
-        try:
-            with joblib.parallel_config(backend="dask", n_jobs=jobs):
-                yield "generator_unordered"
-        finally:
-            cluster = client.cluster
-            client.close()
-            if cluster is not None and not address:
-                cluster.close()
 
 
 def _chunks(items: list[str], size: int) -> Iterable[list[str]]:
@@ -227,7 +188,7 @@ def run_items(
                file=sys.stderr, dynamic_ncols=True)
     try:
         if todo:
-            with _backend_context(backend, jobs, address) as return_as:
+            with backend_context(backend, jobs, address) as return_as:
                 pending = list(todo)
                 for attempt in range(max_pool_restarts + 1):
                     try:
@@ -258,7 +219,8 @@ def run_items(
     store.write_failures(failures)
     merged = store.write_merged(split, results) if results else None
     summary = BatchSummary(split, store.out_dir, len(ids), computed, n_skipped, tuple(failures), merged,
-                           time.perf_counter() - t0, _metric_medians(results))
+                           time.perf_counter() - t0, _metric_medians(results),
+                           dict(sorted(Counter(r.status for r in results).items())))
     atomic_write_json(store.out_dir / "summary.json", summary.to_json())
     return summary
 
@@ -278,3 +240,103 @@ def config_fingerprint(cfg) -> str:
     value = dataclasses.asdict(cfg) if dataclasses.is_dataclass(cfg) else cfg
     text = json.dumps(value, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+# ---------------------------------------------------------------------------------------------- fit
+@functools.lru_cache(maxsize=2)
+def _open_dataset(root: str):
+    """One reader per worker process and dataset: parsing the annotations once, not once per item
+    (loky/ray/dask workers are reused across items). The reader is read-only after construction."""
+    from forceopt.data.datasetforce import DatasetForce
+
+    return DatasetForce(root)
+
+
+def _scalar_metrics(result) -> dict[str, float]:
+    """The finite real-valued scalar fields of a (dataclass) result or its ``metrics``, by name."""
+    import dataclasses
+    import numbers
+
+    src = getattr(result, "metrics", result)
+    items = (dataclasses.asdict(src).items() if dataclasses.is_dataclass(src)
+             else dict(src).items() if isinstance(src, dict) else ())
+    return {k: float(v) for k, v in items
+            if isinstance(v, numbers.Real) and not isinstance(v, bool) and np.isfinite(v)}
+
+
+class FitFailed(RuntimeError):
+    """The solver of one sequence reported failure (recorded; the batch goes on)."""
+
+
+@dataclass(frozen=True)
+class FitTask:
+    """The pseudo-labeller's per-sequence task (picklable): load, fit, write outputs, pseudo-label.
+
+    Attributes:
+        data_root: DatasetForce dataset folder.
+        cfg: the fit configuration (a FitConfig).
+        out_dir: batch folder; each sequence's files go to ``<out_dir>/sequences/<sequence>/``.
+        write_outputs: also write the per-sequence files (``write_fit_outputs``), not only the record.
+        fit_fn, write_fn: ``fit_sequence`` and ``write_fit_outputs`` (None: forceopt.fit's own);
+            module-level functions, so that the task stays picklable.
+    """
+
+    data_root: str
+    cfg: object
+    out_dir: str
+    write_outputs: bool = True
+    fit_fn: Callable | None = None
+    write_fn: Callable | None = None
+
+    def __call__(self, sequence_id: str) -> ItemResult:
+        fit_fn, write_fn = self.fit_fn, self.write_fn
+        if fit_fn is None or write_fn is None:
+            from forceopt.fit import fit_sequence, write_fit_outputs
+
+            fit_fn, write_fn = fit_fn or fit_sequence, write_fn or write_fit_outputs
+        seq = _open_dataset(self.data_root).load(sequence_id)
+        result = fit_fn(seq, self.cfg)
+        status = str(getattr(result, "status", "unknown"))
+        if status == "failed":
+            raise FitFailed(f"solver failed: {getattr(result, 'message', '') or 'no message'}")
+        if self.write_outputs:
+            write_fn(result, Path(self.out_dir) / "sequences" / safe_name(sequence_id))
+        forces = np.asarray(result.forces, dtype=float)           # (T-1, 5, 3) N, world frame
+        labels = {PSEUDO_LABEL_SEPARATOR.join(seq.timestamps): forces.tolist()}
+        return ItemResult(sequence_id, status, labels, _scalar_metrics(result))
+
+
+def run_batch(
+    data_root: str | Path,
+    split: str,
+    cfg,
+    out_dir: str | Path,
+    jobs: int = 1,
+    backend: str = "loky",
+    *,
+    address: str | None = None,
+    retry_failed: bool = True,
+    write_outputs: bool = True,
+    progress: bool = True,
+    fit_fn: Callable | None = None,
+    write_fn: Callable | None = None,
+) -> BatchSummary:
+    """Pseudo-label every sequence of ``split`` (``forceopt fit --split S --jobs N``), resumably.
+
+    Args:
+        data_root: DatasetForce dataset folder.
+        split: "train", "val" or "test".
+        cfg: FitConfig of every fit; its fingerprint decides which earlier records are reused.
+        out_dir: batch folder (layout: :mod:`forceopt.fit.batch_store`; per-sequence fit outputs under
+            ``sequences/``); the merged labels are ``<out_dir>/pseudo_labels_<split>.json``.
+        jobs, backend, address, retry_failed, progress: as in :func:`run_items`.
+        write_outputs: write each sequence's fit files, not only its record.
+        fit_fn, write_fn: replace ``fit_sequence`` / ``write_fit_outputs`` (tests, custom fitters).
+    """
+    root = Path(data_root).resolve()
+    ids = _open_dataset(str(root)).sequence_ids(split)
+    if not ids:
+        raise ForceoptError(f"split: no sequences in {split!r} of {root}")
+    task = FitTask(str(root), cfg, str(Path(out_dir).resolve()), write_outputs, fit_fn, write_fn)
+    return run_items(ids, task, out_dir, split=split, jobs=jobs, backend=backend, address=address,
+                     fingerprint=config_fingerprint(cfg), retry_failed=retry_failed, progress=progress)

@@ -7,11 +7,13 @@ Layout under the batch's ``out_dir``::
     items/<item>.error.json   why the item's last attempt failed (:class:`ItemFailure`)
     failures.json             every failure of the last run, for people and scripts
     pseudo_labels_<split>.json  the split's merged pseudo-labels, authors' format
-                              {"t0__t1__...__tT-1": [T-1][5][3]}, N, world frame
+                              {"t0__t1__...__tT-1": [T-1][5][3]}, N, world frame, written by
+                              forceopt.data.pseudo_labels.write_pseudo_labels (atomic too)
     summary.json              counts and timings of the last run
 
 Every file is written to a hidden temporary file in the same folder and moved into place with
-``os.replace``, so a reader sees the old file or the new one, never half of one — even after a
+``os.replace`` (the temp name carries host and pid, unlike forceopt.data.fileio's, so that a later
+run can delete the leftovers of killed writers and only those), so a reader sees the old file or the new one, never half of one — even after a
 SIGKILL. A record that does not parse, does not validate, or was made with another configuration
 fingerprint counts as absent and its item is redone.
 
@@ -30,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from forceopt.data.pseudo_labels import SEPARATOR, write_pseudo_labels
 from forceopt.errors import ForceoptError
 
 ITEM_FORMAT = "forceopt.batch.item/1"
@@ -100,7 +103,7 @@ def check_pseudo_labels(name: str, labels) -> None:
     if not isinstance(labels, dict):
         raise ForceoptError(f"{name}: pseudo-labels must be a mapping, got {type(labels).__name__}")
     for key, value in labels.items():
-        n = len(str(key).split("__")) - 1
+        n = len(str(key).split(SEPARATOR)) - 1
         try:
             arr = np.asarray(value, dtype=float)
         except (TypeError, ValueError):
@@ -199,7 +202,7 @@ class BatchStore:
                                         f"clip {key!r}")
                 merged[key], owner[key] = value, r.item_id
         path = self.merged_path(split)
-        atomic_write_json(path, merged)
+        write_pseudo_labels(path, {tuple(k.split(SEPARATOR)): np.asarray(v) for k, v in merged.items()})
         return path
 
     def write_failures(self, failures: list[ItemFailure]) -> Path:

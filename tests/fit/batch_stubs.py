@@ -61,3 +61,38 @@ def read_calls(path: str) -> list[str]:
 if __name__ == "__main__":
     out, log, n, delay, jobs = sys.argv[1], sys.argv[2], int(sys.argv[3]), float(sys.argv[4]), int(sys.argv[5])
     run_items(item_ids(n), StubTask(log, delay), out, split="train", jobs=jobs, progress=False)
+
+
+# --------------------------------------------------------------- a stand-in fitter for run_batch tests
+@dataclass(frozen=True)
+class StubFitConfig:
+    scale: float = 1.0
+    fail_ids: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class StubFitResult:
+    sequence_id: str
+    status: str
+    forces: np.ndarray      # (T-1, 5, 3)
+    kp_error_px: float
+    iterations: int
+
+
+def stub_forces(seq, scale: float) -> np.ndarray:
+    """(T-1, 5, 3) forces determined by the sequence's keypoints, so each sequence gets its own."""
+    base = np.nan_to_num(seq.keypoints_px[1:, :5, :]).mean(-1, keepdims=True) * 1e-3
+    return scale * np.repeat(base, 3, axis=-1)
+
+
+def stub_fit(seq, cfg: StubFitConfig) -> StubFitResult:
+    status = "failed" if seq.id in cfg.fail_ids else "converged"
+    return StubFitResult(seq.id, status, stub_forces(seq, cfg.scale), 0.25, 7)
+
+
+def stub_write(result: StubFitResult, out_dir) -> None:
+    from pathlib import Path
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "result.txt").write_text(f"{result.sequence_id} {result.status}\n")

@@ -1,0 +1,42 @@
+"""run_batch, the pseudo-labeller, on a small written dataset with a stand-in fitter."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from forceopt.data.datasetforce import DatasetForce, read_pseudo_labels
+from forceopt.fit.batch import run_batch
+from forceopt.fit.batch_store import BatchStore, safe_name
+from tests.annotate.synthetic import write_box_dataset
+from tests.fit.batch_stubs import StubFitConfig, stub_fit, stub_forces, stub_write
+
+
+def test_run_batch_labels_every_sequence_of_the_split_and_resumes(tmp_path):
+    root, out = tmp_path / "data", tmp_path / "out"
+    write_box_dataset(root, seed=4)
+    ds = DatasetForce(root)
+    ids = ds.sequence_ids("train")
+    bad = ids[1]
+    cfg = StubFitConfig(fail_ids=(bad,))
+    s = run_batch(root, "train", cfg, out, jobs=2, progress=False, fit_fn=stub_fit, write_fn=stub_write)
+    assert s.n_items == len(ids) and s.n_computed == len(ids) - 1
+    assert [(f.item_id, f.error_type) for f in s.failures] == [(bad, "FitFailed")]
+    assert s.status_counts == {"converged": len(ids) - 1}
+    assert s.metric_medians == {"kp_error_px": 0.25, "iterations": 7.0}
+
+    labels = read_pseudo_labels(s.merged_path)
+    assert s.merged_path == out / "pseudo_labels_train.json"
+    expected = {ds.load(i).timestamps: stub_forces(ds.load(i), 1.0) for i in ids if i != bad}
+    assert labels.keys() == expected.keys()
+    for key, forces in expected.items():
+        assert np.array_equal(labels[key], forces)
+    for i in ids:
+        assert (out / "sequences" / safe_name(i) / "result.txt").exists() == (i != bad)
+
+    # another configuration (a different fingerprint): every record is stale and redone
+    s2 = run_batch(root, "train", StubFitConfig(), out, progress=False, fit_fn=stub_fit, write_fn=stub_write)
+    assert s2.n_skipped == 0 and s2.n_computed == len(ids)
+    s3 = run_batch(root, "train", StubFitConfig(), out, progress=False, fit_fn=stub_fit, write_fn=stub_write)
+    assert s3.n_skipped == len(ids) and s3.n_computed == 0 and s3.ok
+    assert len(read_pseudo_labels(s3.merged_path)) == len(ids)
+    assert BatchStore(out).read_failure(bad) is None
