@@ -32,13 +32,13 @@ from dataclasses import dataclass, field
 import numpy as np
 import pybullet
 
-from forceopt.errors import ForceoptError
 from forceopt.geometry.rotations import rotmat_to_unitquat
 from forceopt.sim.base import STATE_DIM, SimConfig
 from forceopt.sim.params import Dynamics, resolve_dynamics
 from forceopt.sim.validate import (
     check_contacts,
     check_forces,
+    check_frame_batch,
     check_rollout_inputs,
     check_state,
     check_states_finite,
@@ -178,9 +178,10 @@ class PyBulletSimulator:
         uid = body.uid
         n = forces.shape[0]
         c_body = contacts @ body.axes  # object frame -> principal frame B (row vectors)
-        f = forces * dyn.force_scale
-        amats = torque_matrices(f, c_body if c_body.ndim == 3 else c_body[None]).tolist()
-        fnets = f.sum(axis=-2).tolist()
+        with np.errstate(over="ignore", invalid="ignore"):  # overflow is reported after the rollout
+            f = forces * dyn.force_scale
+            amats = torque_matrices(f, c_body if c_body.ndim == 3 else c_body[None]).tolist()
+            fnets = f.sum(axis=-2).tolist()
         q_axes = body.q_axes
         q_axes_inv = None if q_axes is None else (-q_axes[0], -q_axes[1], -q_axes[2], q_axes[3])
         n_force, n_free = dyn.force_substeps, dyn.substeps - dyn.force_substeps
@@ -249,13 +250,7 @@ class PyBulletSimulator:
     def step_frames(self, obj, states, forces, contacts, config: SimConfig) -> np.ndarray:
         """N independent one-frame steps (reset + substeps + read each): states (N, 13), forces
         (N, K, 3) N world, contacts (N, K, 3) or (K, 3) m object frame -> next states (N, 13)."""
-        s = check_state("states", states, batch_dims=1)
-        f = check_forces("forces", forces)
-        if f.shape[0] != s.shape[0]:
-            raise ForceoptError(f"forces: expected {s.shape[0]} frames (one per state), got {f.shape[0]}")
-        c = check_contacts("contacts", contacts, f.shape[1], batch_dims=1)
-        if c.ndim == 3 and c.shape[0] != s.shape[0]:
-            raise ForceoptError(f"contacts: expected {s.shape[0]} sets (one per state), got {c.shape[0]}")
+        s, f, c = check_frame_batch(states, forces, contacts)
         out = self._run(obj, s, f, c, config, chain=False)
-        check_states_finite(out, "step_frames")
+        check_states_finite(out, "step_frames", chained=False)
         return out

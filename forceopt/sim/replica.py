@@ -27,13 +27,12 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from forceopt.sim.base import SimConfig
+from forceopt.errors import check_shape
+from forceopt.sim.base import STATE_DIM, SimConfig
 from forceopt.sim.params import VELOCITY_CLAMP, Dynamics, resolve_dynamics
 from forceopt.sim.validate import (
-    check_contacts,
-    check_forces,
+    check_frame_batch,
     check_rollout_inputs,
-    check_state,
     check_states_finite,
 )
 
@@ -127,7 +126,8 @@ class ReplicaSimulator:
                 those of the renormalised state, as in the paper's finite differences).
         Returns:
             (B, T+1, 13) states at every video frame; row 0 is state0 (q0 normalised).
-        Shapes are not validated here (hot path); the numpy ``rollout`` validates.
+        Shapes are checked (cheap); values are not scanned for NaN here (hot path) — the numpy
+        ``rollout`` does that.
         """
         dyn = resolve_dynamics(obj, config)
         dt = dyn.dt
@@ -135,7 +135,10 @@ class ReplicaSimulator:
         state0 = torch.as_tensor(state0, dtype=dtype)
         forces = torch.as_tensor(forces, dtype=dtype)
         contacts = torch.as_tensor(contacts, dtype=dtype)
+        check_shape("forces", forces, (None, None, None, 3))
         b, n_frames, k = forces.shape[0], forces.shape[1], forces.shape[2]
+        check_shape("state0", state0, (b, STATE_DIM))
+        check_shape("contacts", contacts, (k, 3) if contacts.dim() == 2 else (b, k, 3))
         if contacts.dim() == 2:
             contacts = contacts.expand(b, k, 3)
         inertia = torch.as_tensor(dyn.inertia, dtype=dtype)
@@ -144,38 +147,42 @@ class ReplicaSimulator:
         qmul_map = torch.as_tensor(_QMUL_NP, dtype=dtype)
         gravity = torch.as_tensor(dyn.gravity, dtype=dtype)
 
-        p, q, v, w = state0[:, 0:3], state0[:, 3:7], state0[:, 7:10], state0[:, 10:13]
+        # Vectors are kept as (B, 1, n) rows so every product below is one bmm without reshapes.
+        x0 = state0.unsqueeze(1)
+        p, q, v, w = x0[..., 0:3], x0[..., 3:7], x0[..., 7:10], x0[..., 10:13]
         if normalize_q0:
             q = q / torch.linalg.vector_norm(q, dim=-1, keepdim=True)
         f = forces * dyn.force_scale if dyn.force_scale != 1.0 else forces
-        # Per frame (constant over its substeps): linear acceleration and torque matrices.
-        lin_acc = f.sum(dim=2) / dyn.mass + gravity  # (B, T, 3)
-        amats = body_torque_matrices(f, contacts.unsqueeze(1).expand(b, n_frames, k, 3))  # (B, T, 3, 9)
-        gravity_b = gravity.expand(b, 3)
+        # Per frame (constant over its substeps): linear acceleration and torque matrices, unbound
+        # once so that each frame's gradient is accumulated without a full-size zero buffer per use.
+        lin_acc = (f.sum(dim=2) / dyn.mass + gravity).unsqueeze(2).unbind(1)  # T × (B, 1, 3)
+        amats_t = body_torque_matrices(f, contacts.unsqueeze(1).expand(b, n_frames, k, 3)) \
+            .transpose(-1, -2).unbind(1)  # T × (B, 9, 3): τ_B row = vec(R) row @ Aᵀ
+        gravity_b = gravity.expand(b, 1, 3)
 
         out = [torch.cat([p, q, v, w], dim=-1)]
         for t in range(n_frames):
             for s in range(dyn.substeps):
                 forced = s < dyn.force_substeps
-                p, q, v, w = self._substep(p, q, v, w, lin_acc[:, t] if forced else gravity_b,
-                                           amats[:, t] if forced else None, dyn, dt,
+                p, q, v, w = self._substep(p, q, v, w, lin_acc[t] if forced else gravity_b,
+                                           amats_t[t] if forced else None, dyn, dt,
                                            inertia, inertia_inv, rot_map, qmul_map)
             out.append(torch.cat([p, q, v, w], dim=-1))
-        return torch.stack(out, dim=1)
+        return torch.cat(out, dim=1)
 
     @staticmethod
-    def _substep(p, q, v, w, lin_acc, amat, dyn: Dynamics, dt, inertia, inertia_inv, rot_map, qmul_map):
-        """One Bullet substep for (B, ·) tensors; ``amat`` (B, 3, 9) or None when no force acts."""
+    def _substep(p, q, v, w, lin_acc, amat_t, dyn: Dynamics, dt, inertia, inertia_inv, rot_map, qmul_map):
+        """One Bullet substep for (B, 1, n) row tensors; ``amat_t`` (B, 9, 3) or None (no force)."""
         bsz = q.shape[0]
-        rot = ((q.unsqueeze(2) * q.unsqueeze(1)).reshape(bsz, 16) @ rot_map).reshape(bsz, 3, 3)
-        w_b = (w.unsqueeze(1) @ rot).squeeze(1)  # Rᵀω as a row vector
-        gyro = torch.linalg.cross(w_b, w_b @ inertia)
-        if amat is not None:
-            tau_b = (amat @ rot.reshape(bsz, 9, 1)).squeeze(2)
-            alpha_b = (tau_b - gyro) @ inertia_inv
+        rot_flat = (q.transpose(1, 2) * q).reshape(bsz, 1, 16) @ rot_map  # (B, 1, 9) = vec(R)
+        rot = rot_flat.reshape(bsz, 3, 3)
+        w_b = torch.bmm(w, rot)  # (Rᵀω)ᵀ = ωᵀR
+        gyro = torch.linalg.cross(w_b, w_b @ inertia, dim=-1)
+        if amat_t is not None:
+            alpha_b = (torch.bmm(rot_flat, amat_t) - gyro) @ inertia_inv
         else:
             alpha_b = -(gyro @ inertia_inv)
-        alpha = (alpha_b.unsqueeze(1) @ rot.transpose(1, 2)).squeeze(1)  # R α_B
+        alpha = torch.bmm(alpha_b, rot.transpose(1, 2))  # (R α_B)ᵀ
         if dyn.damping:
             c = dyn.damping
             lin_acc = lin_acc - c * (1 + torch.linalg.vector_norm(v, dim=-1, keepdim=True)) * v
@@ -184,15 +191,16 @@ class ReplicaSimulator:
         w = torch.clamp(w + alpha * dt, -VELOCITY_CLAMP, VELOCITY_CLAMP)
         p = p + v * dt
         # q ← exp(ω dt) ⊗ q with Bullet's branch; the unused branch sees a safe |ω| so no NaN leaks
-        # into gradients through torch.where.
+        # into gradients through torch.where. In the small branch cos(½|ω|dt) = 1 − ⅛dt²|ω|² to
+        # within 1e-23 (|ω|dt < 1e-5), which avoids a second square root.
         ww = (w * w).sum(dim=-1, keepdim=True)
         small = ww < _SMALL_ANGLE ** 2
         angle = torch.sqrt(torch.where(small, torch.ones_like(ww), ww))
-        half = 0.5 * dt * angle
+        half = (0.5 * dt) * angle
         sinc = torch.where(small, 0.5 * dt - (dt * dt * dt) * _TAYLOR_C * ww, torch.sin(half) / angle)
-        cos_half = torch.where(small, torch.cos(0.5 * dt * torch.sqrt(ww + 1e-300)), torch.cos(half))
+        cos_half = torch.where(small, 1.0 - (0.125 * dt * dt) * ww, torch.cos(half))
         dq = torch.cat([w * sinc, cos_half], dim=-1)
-        q = ((dq.unsqueeze(2) * q.unsqueeze(1)).reshape(bsz, 16) @ qmul_map)
+        q = (dq.transpose(1, 2) * q).reshape(bsz, 1, 16) @ qmul_map
         q = q / torch.linalg.vector_norm(q, dim=-1, keepdim=True)
         return p, q, v, w
 
@@ -213,11 +221,9 @@ class ReplicaSimulator:
     def step_frames(self, obj, states, forces, contacts, config: SimConfig) -> np.ndarray:
         """N independent one-frame steps: states (N, 13), forces (N, K, 3), contacts (N, K, 3) or (K, 3)
         -> (N, 13), as one batch."""
-        s = check_state("states", states, batch_dims=1)
-        f = check_forces("forces", forces)
-        c = check_contacts("contacts", contacts, f.shape[1], batch_dims=1)
+        s, f, c = check_frame_batch(states, forces, contacts)
         with torch.no_grad():
             out = self.rollout_torch(obj, torch.from_numpy(s), torch.from_numpy(f)[:, None],
                                      torch.from_numpy(c), config)[:, 1].numpy()
-        check_states_finite(out, "step_frames")
+        check_states_finite(out, "step_frames", chained=False)
         return out

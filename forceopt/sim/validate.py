@@ -68,11 +68,33 @@ def check_rollout_inputs(state0, forces, contacts) -> tuple[np.ndarray, np.ndarr
     return s, f, c
 
 
-def check_states_finite(states, what: str = "rollout") -> None:
-    """Raise naming the first frame at which states (*batch, T+1, 13) stopped being finite."""
+def check_frame_batch(states, forces, contacts) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Validate N independent frames: states (N, 13), forces (N, K, 3), contacts (N, K, 3) or (K, 3)."""
+    s = check_state("states", states, batch_dims=1)
+    f = check_forces("forces", forces)
+    if f.shape[0] != s.shape[0]:
+        raise ForceoptError(f"forces: expected {s.shape[0]} frames (one per state), got {f.shape[0]}")
+    c = check_contacts("contacts", contacts, f.shape[1], batch_dims=1)
+    if c.ndim == 3 and c.shape[0] != s.shape[0]:
+        raise ForceoptError(f"contacts: expected {s.shape[0]} sets (one per state), got {c.shape[0]}")
+    return s, f, c
+
+
+def check_states_finite(states, what: str = "rollout", chained: bool = True) -> None:
+    """Raise naming the first frame at which states stopped being finite.
+
+    Args:
+        states: (*batch, T+1, 13) a rollout (row t is the state after frame t−1's forces) if
+            ``chained``, else (N, 13) independent one-frame results (row i from input i).
+    """
     s = _as_array(what, states)
     bad = ~np.isfinite(s).all(axis=-1)
     if bad.any():
-        idx = np.argwhere(bad)[0]
-        where = f"frame {int(idx[-1])}" + (f" of sequence {tuple(int(i) for i in idx[:-1])}" if len(idx) > 1 else "")
-        raise ForceoptError(f"{what}: the state became non-finite at {where} (forces or velocities too large)")
+        idx = [int(i) for i in np.argwhere(bad)[0]]
+        if chained:
+            where = f"frame {idx[-1]} (after the forces of frame {idx[-1] - 1})"
+            if len(idx) > 1:
+                where += f" of sequence {tuple(idx[:-1])}"
+        else:
+            where = f"input {idx[0]}"
+        raise ForceoptError(f"{what}: the state became non-finite at {where}; forces too large?")

@@ -1,0 +1,193 @@
+"""Physics benchmark: PyBullet rollouts and finite-difference Jacobians vs the torch replica.
+
+Prints (through ``forceopt bench physics --json``) one JSON object; times are medians of
+``repeats`` runs on ONE CPU core (``torch.set_num_threads(1)``; PyBullet is single-threaded). Other
+processes share the machine, so compare ratios taken within one run rather than absolute numbers.
+
+Keys:
+  pybullet_rollout_us           one frame (reset + 8 substeps with 5 forces + read back), amortised
+                                over the 87 rollouts of one ``step_frames`` call
+  pybullet_step_frame_call_us   one public ``step_frame`` call (validation included)
+  fd_jacobian_ms                one frame's central-difference Jacobian, all 43 inputs, PyBullet
+  raw_rollouts_ms               the same 87 rollouts as bare pybullet calls with constant arguments
+                                (the call sequence the backend issues: per substep pose read, net
+                                force, torque, step), nothing else — the limit for fd_jacobian_ms
+  raw_rollouts_5forces_ms       87 rollouts of the naive sequence (5 applyExternalForce per substep)
+  replica_fwd_bwd_ms_per_clip_b1 / _b64   10-frame clip, forward + backward, per clip
+  fd_pybullet_ms_per_clip       10 frames of PyBullet FD Jacobians
+  replica_speedup_vs_fd_per_clip
+  max_abs_state_diff_vs_pybullet   30-frame random rollouts (box, bunny), quaternions up to sign
+  grad_max_rel_err_vs_fd        replica autograd vs PyBullet central differences (h = 1e-5)
+  paper_h_rel_err               the paper's steps (0.01/0.01/0.05) vs the exact Jacobian, per block
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import statistics
+import time
+
+import numpy as np
+import pybullet
+import pybullet_data
+import torch
+
+from forceopt.objects.rigid import RigidObject
+from forceopt.sim import SimConfig, make_simulator
+from forceopt.sim.finite_diff import FDSteps, fd_frame_jacobian, replica_frame_jacobian
+from forceopt.sim.scenarios import random_scenario
+
+N_FD_ROLLOUTS = 1 + 2 * (13 + 15 + 15)
+CLIP_FRAMES = 10
+
+
+def _median_s(fn, repeats: int) -> float:
+    fn()  # warm-up (body creation, allocator)
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return statistics.median(times)
+
+
+def bench_objects() -> tuple[RigidObject, RigidObject]:
+    """A box (diagonal inertia) and the pybullet_data bunny (full inertia), hand-sized."""
+    box = RigidObject.box("bench_box", [0.12, 0.06, 0.2], 0.45)
+    bunny = RigidObject.from_file("bench_bunny", os.path.join(pybullet_data.getDataPath(), "bunny.obj"),
+                                  0.3, scale=0.05)
+    return box, bunny
+
+
+def _raw_rollouts_s(n: int, five_forces: bool, repeats: int) -> float:
+    """Median seconds of ``n`` one-frame rollouts as bare pybullet calls with constant arguments
+    (in a client of its own, disconnected afterwards)."""
+    cid = pybullet.connect(pybullet.DIRECT)
+    try:
+        uid = pybullet.createMultiBody(baseMass=0.3, baseCollisionShapeIndex=-1, physicsClientId=cid)
+        pybullet.changeDynamics(uid, -1, localInertiaDiagonal=[1e-3, 2e-3, 3e-3], linearDamping=0,
+                                angularDamping=0, physicsClientId=cid)
+        get_pose, get_vel = pybullet.getBasePositionAndOrientation, pybullet.getBaseVelocity
+        apply_f, apply_t, step = pybullet.applyExternalForce, pybullet.applyExternalTorque, pybullet.stepSimulation
+        reset_pose, reset_vel, wf = pybullet.resetBasePositionAndOrientation, pybullet.resetBaseVelocity, \
+            pybullet.WORLD_FRAME
+        pos, quat, lin, ang = [0.0, 0.0, 0.6], [0.0, 0.0, 0.0, 1.0], [0.1, 0.0, 0.0], [0.0, 1.0, 0.0]
+        force, torque = [0.1, 0.2, 0.3], [0.01, 0.0, 0.0]
+
+        def run():
+            for _ in range(n):
+                reset_pose(uid, pos, quat, cid)
+                reset_vel(uid, lin, ang, cid)
+                for _ in range(8):
+                    if five_forces:
+                        for _ in range(5):
+                            apply_f(uid, -1, force, pos, wf, cid)
+                    else:
+                        get_pose(uid, cid)
+                        apply_f(uid, -1, force, pos, wf, cid)
+                        apply_t(uid, -1, torque, wf, cid)
+                    step(cid)
+                get_pose(uid, cid)
+                get_vel(uid, cid)
+
+        return _median_s(run, repeats)
+    finally:
+        pybullet.disconnect(cid)
+
+
+def _replica_clip_ms(rep, obj, scenarios, cfg, repeats: int) -> float:
+    s = torch.tensor(np.stack([x.state0 for x in scenarios]), requires_grad=True)
+    f = torch.tensor(np.stack([x.forces for x in scenarios]), requires_grad=True)
+    c = torch.tensor(np.stack([x.contacts for x in scenarios]), requires_grad=True)
+
+    def run():
+        rep.rollout_torch(obj, s, f, c, cfg).square().sum().backward()
+
+    return _median_s(run, repeats) * 1e3 / len(scenarios)
+
+
+def _state_diff(a: np.ndarray, b: np.ndarray) -> float:
+    d = np.abs(a - b)
+    dq = np.minimum(np.abs(a[:, 3:7] - b[:, 3:7]), np.abs(a[:, 3:7] + b[:, 3:7]))
+    return float(max(np.delete(d, np.s_[3:7], axis=1).max(), dq.max()))
+
+
+def _rel(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.abs(a - b).max() / np.abs(b).max())
+
+
+def run(repeats: int = 7, seed: int = 0) -> dict:
+    """Measure everything listed in the module docstring; returns the JSON-ready dict."""
+    torch.set_num_threads(1)
+    gen = np.random.default_rng(seed)
+    cfg = SimConfig()
+    pb, rep = make_simulator("pybullet"), make_simulator("replica")
+    box, bunny = bench_objects()
+
+    # --- PyBullet: one frame, the FD Jacobian and its raw-call limit
+    sc = random_scenario(bunny, 1, gen)
+    states = np.tile(sc.state0, (N_FD_ROLLOUTS, 1))
+    forces = np.tile(sc.forces[0], (N_FD_ROLLOUTS, 1, 1))
+    rollout_s = _median_s(lambda: pb.step_frames(bunny, states, forces, sc.contacts, cfg), repeats)
+    call_s = _median_s(lambda: pb.step_frame(bunny, sc.state0, sc.forces[0], sc.contacts, cfg), repeats)
+    fd_s = _median_s(lambda: fd_frame_jacobian(pb, bunny, sc.state0, sc.forces[0], sc.contacts, cfg), repeats)
+    raw_s = _raw_rollouts_s(N_FD_ROLLOUTS, False, repeats)
+    raw5_s = _raw_rollouts_s(N_FD_ROLLOUTS, True, repeats)
+
+    # --- a 10-frame clip: FD on PyBullet vs replica forward + backward
+    clip = random_scenario(bunny, CLIP_FRAMES, gen)
+    clip_states = pb.rollout(bunny, clip.state0, clip.forces, clip.contacts, cfg)
+
+    def fd_clip():
+        for t in range(CLIP_FRAMES):
+            fd_frame_jacobian(pb, bunny, clip_states[t], clip.forces[t], clip.contacts, cfg)
+
+    fd_clip_ms = _median_s(fd_clip, max(3, repeats // 2)) * 1e3
+    b1 = _replica_clip_ms(rep, bunny, [clip], cfg, repeats)
+    b64 = _replica_clip_ms(rep, bunny, [random_scenario(bunny, CLIP_FRAMES, gen) for _ in range(64)], cfg,
+                           repeats)
+
+    # --- accuracy
+    diffs = []
+    for obj in (box, bunny):
+        s30 = random_scenario(obj, 30, gen)
+        diffs.append(_state_diff(pb.rollout(obj, s30.state0, s30.forces, s30.contacts, cfg),
+                                 rep.rollout(obj, s30.state0, s30.forces, s30.contacts, cfg)))
+    exact = replica_frame_jacobian(rep, bunny, sc.state0, sc.forces[0], sc.contacts, cfg)
+    small = fd_frame_jacobian(pb, bunny, sc.state0, sc.forces[0], sc.contacts, cfg, FDSteps(1e-5, 1e-5, 1e-5))
+    paper = fd_frame_jacobian(pb, bunny, sc.state0, sc.forces[0], sc.contacts, cfg, FDSteps())
+    blocks = ("d_state", "d_force", "d_contact")
+
+    return {
+        "pybullet_rollout_us": rollout_s / N_FD_ROLLOUTS * 1e6,
+        "pybullet_step_frame_call_us": call_s * 1e6,
+        "fd_jacobian_ms": fd_s * 1e3,
+        "raw_rollouts_ms": raw_s * 1e3,
+        "raw_rollouts_5forces_ms": raw5_s * 1e3,
+        "fd_over_raw": fd_s / raw_s,
+        "replica_fwd_bwd_ms_per_clip_b1": b1,
+        "replica_fwd_bwd_ms_per_clip_b64": b64,
+        "fd_pybullet_ms_per_clip": fd_clip_ms,
+        "replica_speedup_vs_fd_per_clip": fd_clip_ms / b64,
+        "max_abs_state_diff_vs_pybullet": max(diffs),
+        "grad_max_rel_err_vs_fd": max(_rel(getattr(small, b), getattr(exact, b)) for b in blocks),
+        "paper_h_rel_err": {b: _rel(getattr(paper, b), getattr(exact, b)) for b in blocks},
+        "targets": {
+            "fd_jacobian_ms<=3": fd_s * 1e3 <= 3.0,
+            "fd_jacobian<=1.5x_raw": fd_s <= 1.5 * raw_s,
+            "replica_b64_per_clip_ms<=1": b64 <= 1.0,
+            "replica_speedup>=30": fd_clip_ms / b64 >= 30.0,
+        },
+        "machine": {
+            "torch_threads": torch.get_num_threads(),
+            "note": "per-core numbers: torch.set_num_threads(1); PyBullet single-threaded; shared machine",
+            "cpu_count": os.cpu_count(),
+            "platform": platform.platform(),
+            "python": platform.python_version(),
+            "torch": torch.__version__,
+            "numpy": np.__version__,
+            "pybullet_api": pybullet.getAPIVersion(),
+            "repeats": repeats,
+        },
+    }
