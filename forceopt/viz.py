@@ -108,6 +108,47 @@ def overlays_for_sequence(keypoints_px: np.ndarray, poses: np.ndarray, contacts:
     return out
 
 
+def overlay_bounds(overlays: list[FrameOverlay]) -> tuple[float, float, float, float] | None:
+    """(x0, y0, x1, y1) frame-pixel box holding every finite point of the overlays, or None."""
+    pts = [np.asarray(a, float).reshape(-1, 2) for o in overlays
+           for a in (o.keypoints_px, o.contacts_px, o.force_tips_px, o.predicted_px) if a is not None]
+    pts = np.concatenate(pts) if pts else np.zeros((0, 2))
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    if not len(pts):
+        return None
+    return float(pts[:, 0].min()), float(pts[:, 1].min()), float(pts[:, 0].max()), float(pts[:, 1].max())
+
+
+def zoom_box(bounds: tuple[float, float, float, float] | None, frame_size: tuple[int, int],
+             margin: float = 0.4, min_side: float = 24.0) -> tuple[int, int, int, int]:
+    """A square integer crop box (x0, y0, x1, y1) around ``bounds`` with ``margin`` (fraction of the
+    side) on each side, at least ``min_side`` px, clipped to the frame; the whole frame for None."""
+    W, H = frame_size
+    if bounds is None:
+        return 0, 0, W, H
+    cx, cy = (bounds[0] + bounds[2]) / 2, (bounds[1] + bounds[3]) / 2
+    side = min(max(bounds[2] - bounds[0], bounds[3] - bounds[1], min_side) * (1 + 2 * margin), W, H)
+    x0 = int(np.clip(round(cx - side / 2), 0, W - side))
+    y0 = int(np.clip(round(cy - side / 2), 0, H - side))
+    return x0, y0, x0 + int(side), y0 + int(side)
+
+
+def crop_frame(frame: np.ndarray, overlay: FrameOverlay, box: tuple[int, int, int, int], out_side: int
+               ) -> tuple[np.ndarray, FrameOverlay]:
+    """Crop ``frame`` to ``box`` and resize it to out_side × out_side (bilinear), moving the overlay's
+    points along."""
+    x0, y0, x1, y1 = box
+    img = Image.fromarray(np.ascontiguousarray(frame[y0:y1, x0:x1])).resize((out_side, out_side), Image.BILINEAR)
+    sx, sy = out_side / (x1 - x0), out_side / (y1 - y0)
+
+    def move(a):
+        return None if a is None else (np.asarray(a, float) - [x0, y0]) * [sx, sy]
+
+    moved = FrameOverlay(move(overlay.keypoints_px), move(overlay.contacts_px), move(overlay.force_tips_px),
+                         move(overlay.predicted_px), overlay.label)
+    return np.asarray(img), moved
+
+
 def contact_sheet_png(frames: list[np.ndarray], titles: list[str] | None = None, cols: int = 5,
                       title: str = "") -> bytes:
     """A grid of frames as PNG bytes (matplotlib, Agg backend, no timestamp metadata)."""

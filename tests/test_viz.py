@@ -66,3 +66,29 @@ def test_gif_has_one_image_per_frame():
 
     frames = [blank_frame(8, 8) + i for i in range(3)]
     assert iio.imread(gif_bytes(frames, 10.0)).shape == (3, 8, 8, 3)
+
+
+def test_zoom_box_is_square_inside_the_frame_and_holds_the_points():
+    from forceopt.viz import overlay_bounds, zoom_box
+
+    ov = [FrameOverlay(keypoints_px=np.array([[30.0, 40.0], [50.0, 45.0]] + [[np.nan, np.nan]] * 8)),
+          FrameOverlay(keypoints_px=np.full((10, 2), np.nan), contacts_px=np.array([[200.0, 10.0]] * 5))]
+    b = overlay_bounds(ov)
+    assert b == (30.0, 10.0, 200.0, 45.0)
+    x0, y0, x1, y1 = zoom_box(b, (224, 224))
+    assert x1 - x0 == y1 - y0 and 0 <= x0 and 0 <= y0 and x1 <= 224 and y1 <= 224
+    assert x0 <= 30 and y0 <= 10 and x1 >= 200 and y1 >= 45
+    assert zoom_box(None, (64, 48)) == (0, 0, 64, 48)
+
+
+def test_crop_moves_points_with_the_pixels():
+    from forceopt.viz import crop_frame
+
+    frame = blank_frame(100, 100)
+    frame[60:64, 30:34] = (255, 0, 0)  # a red 4x4 block centred at (32, 62)
+    ov = FrameOverlay(keypoints_px=np.array([[32.0, 62.0]] + [[np.nan, np.nan]] * 9))
+    out, moved = crop_frame(frame, ov, (20, 40, 60, 80), 200)  # 40 px box -> 200 px: x5
+    assert out.shape == (200, 200, 3)
+    assert_close(moved.keypoints_px[0], [(32 - 20) * 5, (62 - 40) * 5], atol=1e-12)
+    x, y = moved.keypoints_px[0].astype(int)
+    assert tuple(out[y, x]) == (255, 0, 0)  # the point still sits on the red block

@@ -33,7 +33,7 @@ class ShowFlags:
     data: Path | None = flag(None, DATA_HELP)
     out: Path | None = flag(None, "output directory (default: runs/show/<sequence>)")
     clip_length: int = flag(10, "frames per sequence")
-    force_scale: float = flag(0.01, "force arrow length per newton, m/N")
+    force_scale: float = flag(0.02, "force arrow length per newton, m/N")
 
 
 def run_list(f: ListFlags) -> int:

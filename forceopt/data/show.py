@@ -20,28 +20,39 @@ from forceopt.data.datasetforce_read import DatasetForce
 from forceopt.data.fileio import atomic_write_bytes
 from forceopt.data.sequence import Sequence
 from forceopt.errors import ForceoptError
-from forceopt.viz import blank_frame, contact_sheet_png, draw_overlay, gif_bytes, overlays_for_sequence
+from forceopt.viz import (
+    blank_frame,
+    contact_sheet_png,
+    crop_frame,
+    draw_overlay,
+    gif_bytes,
+    overlay_bounds,
+    overlays_for_sequence,
+    zoom_box,
+)
 
 
 @dataclass(frozen=True)
 class ShowConfig:
     """Attributes:
     force_scale: arrow length per newton, m/N.
-    upscale: integer enlargement of the frames before drawing (crisper marks on 224 px frames).
+    zoom: crop every frame to the square around all drawn points of the clip (plus a margin).
+    size: side of the drawn frames, px (crisper marks than on the 224 px source frames).
     blank_size: (W, H) of the grey frames used when images are missing.
     cols: columns of the contact sheet.
     """
 
-    force_scale: float = 0.01
-    upscale: int = 2
+    force_scale: float = 0.02
+    zoom: bool = True
+    size: int = 448
     blank_size: tuple[int, int] = (224, 224)
     cols: int = 5
 
     def __post_init__(self):
         if not (self.force_scale > 0 and np.isfinite(self.force_scale)):
             raise ForceoptError(f"force_scale: must be a positive number, got {self.force_scale}")
-        if self.upscale < 1 or self.cols < 1:
-            raise ForceoptError(f"upscale and cols must be >= 1, got {self.upscale}, {self.cols}")
+        if self.size < 16 or self.cols < 1:
+            raise ForceoptError(f"size must be >= 16 and cols >= 1, got {self.size}, {self.cols}")
 
 
 @dataclass(frozen=True)
@@ -71,14 +82,12 @@ def show_sequence(ds: DatasetForce, sequence_id: str, out_dir: str | Path, cfg: 
     """Write ``<out_dir>/<id>_sheet.png`` and ``<out_dir>/<id>.gif`` for one sequence."""
     seq = ds.load(sequence_id)
     frames, found = load_frames(ds, seq, cfg.blank_size)
-    if cfg.upscale > 1:
-        frames = [np.asarray(Image.fromarray(f).resize((f.shape[1] * cfg.upscale, f.shape[0] * cfg.upscale),
-                                                       Image.NEAREST)) for f in frames]
     size = (frames[0].shape[1], frames[0].shape[0])
     poses = seq.poses if seq.poses is not None else seq.state0[None, :7].repeat(seq.n_frames, 0)
     overlays = overlays_for_sequence(seq.keypoints_px, poses, seq.contacts, seq.camera, size,
                                      forces=seq.gt_forces, force_scale=cfg.force_scale)
-    drawn = [draw_overlay(f, o) for f, o in zip(frames, overlays)]
+    box = zoom_box(overlay_bounds(overlays), size) if cfg.zoom else (0, 0, size[0], size[1])
+    drawn = [draw_overlay(*crop_frame(f, o, box, cfg.size)) for f, o in zip(frames, overlays)]
     out = Path(out_dir)
     sheet, gif = out / f"{sequence_id}_sheet.png", out / f"{sequence_id}.gif"
     forces = "ground-truth forces" if seq.gt_forces is not None else "no ground-truth forces"
