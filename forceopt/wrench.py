@@ -308,3 +308,22 @@ class WrenchDistributor:
             status = "soft"
         elapsed = time.perf_counter() - t0
         return _solution(x.value[None], frames, r, w, status, elapsed, self.atol)
+
+
+def project_to_cone(forces: np.ndarray, normals: np.ndarray, mu: float, min_normal: float = 0.0,
+                    shrink: float = 1e-9) -> np.ndarray:
+    """Snap forces onto the admissible set: normal component raised to ``min_normal`` if below it,
+    tangential part scaled to at most ``(1 − shrink)·μ·(n·f)``. Interior-point solutions sit on the
+    cone boundary only to ~1e-9; this makes "pushes and lies in its cone" hold exactly in floating
+    point, at the cost of a change of the same ~1e-9 N.
+
+    forces (..., K, 3) N and unit normals (..., K, 3), world frame -> (..., K, 3) N.
+    """
+    f = np.asarray(forces, float)
+    n = np.asarray(normals, float)
+    fn = np.maximum(np.einsum("...i,...i->...", f, n), min_normal)
+    ft = f - np.einsum("...i,...i->...", f, n)[..., None] * n
+    ft_norm = np.linalg.norm(ft, axis=-1)
+    limit = (1.0 - shrink) * mu * fn
+    scale = np.where(ft_norm > limit, limit / np.maximum(ft_norm, 1e-300), 1.0)
+    return fn[..., None] * n + scale[..., None] * ft

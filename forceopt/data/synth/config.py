@@ -1,0 +1,170 @@
+"""What the synthetic benchmark generates: :class:`SynthConfig` and its presets.
+
+Presets:
+    ``paper``  mirrors the paper's supplementary Table (dataset statistics): the 8 objects (as
+               procedural stand-ins), per object and split the same number of recordings (one distinct
+               grasp each) and the same total frame count, recordings of varying length — 111/31/32
+               recordings (train/test/val), 13 254 frames.
+    ``demo``   2 objects, 6 recordings of 20–30 frames, every split non-empty; generates in well under a
+               minute; the embedded default dataset.
+    ``micro``  1 object, 3 recordings of 12 frames (one per split): for tests.
+Every preset is deterministic in its seed: same seed and overrides -> byte-identical files.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+from forceopt.errors import ForceoptError
+
+MOTION_KINDS = ("lift_place", "tilt_pour", "rotate", "shake", "slide")
+
+
+@dataclass(frozen=True)
+class SplitPlan:
+    """``n_recordings`` recordings of one object in one split, ``n_frames`` frames in total (each
+    recording at least ``SynthConfig.min_frames`` long)."""
+
+    object_name: str
+    split: str
+    n_recordings: int
+    n_frames: int
+
+
+# The paper's supplementary Table: object -> (train, test, val) as (#frames, #distinct contact points).
+PAPER_TABLE: dict[str, tuple[tuple[int, int], tuple[int, int], tuple[int, int]]] = {
+    "019_pitcher_base": ((843, 12), (135, 4), (219, 3)),
+    "021_bleach_cleanser": ((994, 15), (298, 5), (217, 3)),
+    "027_skillet": ((904, 12), (336, 4), (397, 4)),
+    "035_power_drill": ((1202, 14), (351, 4), (344, 5)),
+    "048_hammer": ((970, 13), (297, 4), (302, 4)),
+    "072-a_toy_airplane": ((1762, 19), (444, 6), (339, 6)),
+    "005_tomato_soup_can": ((634, 12), (224, 3), (352, 3)),
+    "006_mustard_bottle": ((1007, 14), (299, 5), (384, 4)),
+}
+
+
+STANDIN = "standin_"  # catalogue prefix of the procedural stand-ins
+
+
+def paper_plan() -> tuple[SplitPlan, ...]:
+    plans = []
+    for name, rows in PAPER_TABLE.items():
+        for split, (frames, count) in zip(("train", "test", "val"), rows):
+            plans.append(SplitPlan(STANDIN + name, split, count, frames))
+    return tuple(plans)
+
+
+@dataclass(frozen=True)
+class SynthConfig:
+    """Everything the generator's output depends on (saved as the dataset's generator config).
+
+    Objects are YCB names resolved through the catalogue (procedural stand-ins). Units: px at 1920×1080,
+    N, m, rad.
+
+    Attributes:
+        preset: the preset this configuration started from.
+        seed: root seed; every random draw derives from it.
+        plan: the recordings to make, per object and split.
+        min_frames: shortest recording (≥ clip_length so every recording holds a clip).
+        clip_length: L of the start states written for the reader.
+        fps, sim_hz: video and simulation rates.
+        mu: friction coefficient of the fingertips.
+        min_normal: smallest normal force of every finger, N.
+        grip_range: (lo, hi) N, range of the per-recording mean squeeze (target normal force per finger).
+            Kept modest on purpose: world-fixed forces squeezing a body are an unstable equilibrium
+            (perturbations grow like exp(t·sqrt(d·f/I)), d the grip width), so a strong squeeze makes
+            rollouts from a clip's start state hypersensitive.
+        grip_variation: relative amplitude of the slow per-finger variation of the squeeze.
+        motion_kinds: the motion families drawn from (see motions.py).
+        depth_range: (near, far) m, depth of the object's initial COM in front of the camera.
+        noise_px: σ of the Gaussian keypoint and fingertip annotation noise, px.
+        drop_prob: probability that a visible point is left unannotated.
+        outlier_prob: probability that an annotated point is an outlier.
+        outlier_px: outlier offset magnitude (uniform in [outlier_px/2, outlier_px]), px.
+        pose_noise_m, pose_noise_rad: σ of the perturbation of the pose annotation (0: true pose).
+        render: render the 224×224 frames (False writes no images: faster, for tests of the physics).
+        image_size: render side, px.
+        fingertip_radius: radius of the rendered (and occluding) fingertip spheres, m.
+        max_grasp_tries: grasps drawn per recording before giving up.
+    """
+
+    preset: str = "demo"
+    seed: int = 0
+    plan: tuple[SplitPlan, ...] = ()
+    min_frames: int = 12
+    clip_length: int = 10
+    fps: int = 30
+    sim_hz: int = 240
+    mu: float = 0.8
+    min_normal: float = 0.2
+    grip_range: tuple[float, float] = (0.5, 2.0)
+    grip_variation: float = 0.3
+    motion_kinds: tuple[str, ...] = MOTION_KINDS
+    depth_range: tuple[float, float] = (0.55, 0.9)
+    noise_px: float = 2.0
+    drop_prob: float = 0.02
+    outlier_prob: float = 0.005
+    outlier_px: float = 80.0
+    pose_noise_m: float = 0.0
+    pose_noise_rad: float = 0.0
+    render: bool = True
+    image_size: int = 224
+    fingertip_radius: float = 0.009
+    max_grasp_tries: int = 50
+
+    def __post_init__(self):
+        if self.min_frames < max(2, self.clip_length):
+            raise ForceoptError(f"min_frames: must be >= clip_length ({self.clip_length}), got {self.min_frames}")
+        for p in self.plan:
+            if p.n_recordings < 1 or p.n_frames < p.n_recordings * self.min_frames:
+                raise ForceoptError(f"plan {p.object_name}/{p.split}: {p.n_frames} frames cannot make "
+                                    f"{p.n_recordings} recordings of >= {self.min_frames} frames")
+        unknown = set(self.motion_kinds) - set(MOTION_KINDS)
+        if unknown or not self.motion_kinds:
+            raise ForceoptError(f"motion_kinds: unknown {sorted(unknown)}; choose from {MOTION_KINDS}")
+        for name in ("noise_px", "outlier_px", "pose_noise_m", "pose_noise_rad", "min_normal"):
+            if not getattr(self, name) >= 0:
+                raise ForceoptError(f"{name}: must be >= 0, got {getattr(self, name)}")
+        for name in ("drop_prob", "outlier_prob"):
+            if not 0 <= getattr(self, name) <= 1:
+                raise ForceoptError(f"{name}: must be a probability in [0, 1], got {getattr(self, name)}")
+        if not self.mu > 0:
+            raise ForceoptError(f"mu: must be > 0, got {self.mu}")
+        if not 0 < self.depth_range[0] < self.depth_range[1]:
+            raise ForceoptError(f"depth_range: expected 0 < near < far, got {self.depth_range}")
+        if not 0 <= self.grip_range[0] <= self.grip_range[1]:
+            raise ForceoptError(f"grip_range: expected 0 <= lo <= hi, got {self.grip_range}")
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def _demo_plan() -> tuple[SplitPlan, ...]:
+    can, hammer = STANDIN + "005_tomato_soup_can", STANDIN + "048_hammer"
+    return (SplitPlan(can, "train", 2, 50), SplitPlan(can, "test", 1, 24),
+            SplitPlan(hammer, "train", 1, 28), SplitPlan(hammer, "val", 1, 26), SplitPlan(hammer, "test", 1, 22))
+
+
+PRESETS = {
+    "paper": lambda: SynthConfig(preset="paper", plan=paper_plan()),
+    "demo": lambda: SynthConfig(preset="demo", plan=_demo_plan(), min_frames=20),
+    "micro": lambda: SynthConfig(preset="micro", plan=tuple(
+        SplitPlan(STANDIN + "005_tomato_soup_can", s, 1, 12) for s in ("train", "val", "test"))),
+}
+
+
+def make_config(preset: str = "demo", seed: int = 0, **overrides) -> SynthConfig:
+    """The preset's configuration with ``seed`` and ``overrides`` (SynthConfig field names) applied."""
+    if preset not in PRESETS:
+        raise ForceoptError(f"preset: unknown {preset!r}; choose from {sorted(PRESETS)}")
+    fields = {f.name for f in dataclasses.fields(SynthConfig)}
+    unknown = set(overrides) - fields
+    if unknown:
+        raise ForceoptError(f"synth overrides: unknown settings {sorted(unknown)}; valid: {sorted(fields)}")
+    base = PRESETS[preset]()
+    cfg = dataclasses.replace(base, seed=int(seed), **overrides)
+    if isinstance(cfg.plan, list):
+        cfg = dataclasses.replace(cfg, plan=tuple(cfg.plan))
+    return cfg
