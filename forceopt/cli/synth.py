@@ -1,0 +1,57 @@
+"""``forceopt data synth``: generate the synthetic benchmark (DatasetForce layout + ground truth).
+
+Registered by ``forceopt data`` through :func:`register_synth`. The resolved generator configuration is
+saved in the output's ``synthetic/config.json``.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from forceopt.cli.common import add_command, flag
+from forceopt.data.synth.config import PRESETS
+from forceopt.errors import ForceoptError
+
+OPTIONAL = ("noise_px", "drop_prob", "outlier_prob", "mu")
+
+
+@dataclass(frozen=True)
+class SynthFlags:
+    preset: str = flag("demo", "what to generate: paper mirrors the paper's dataset table (~13k frames), "
+                       "demo is small, micro is for tests", choices=sorted(PRESETS))
+    out: Path | None = flag(None, "output dataset root (created)")  # noqa: RUF009 (flag() builds a field)
+    seed: int = flag(0, "root seed; the same seed gives byte-identical files")
+    noise_px: float | None = flag(None, "σ of the annotation noise, px at 1920x1080 (default: the preset's)")
+    drop_prob: float | None = flag(None, "probability a visible point is left unannotated (default: preset's)")
+    outlier_prob: float | None = flag(None, "probability an annotation is an outlier (default: preset's)")
+    mu: float | None = flag(None, "fingertip friction coefficient (default: the preset's)")
+    no_render: bool = flag(False, "write no images (annotations and ground truth only)")
+    quiet: bool = flag(False, "no progress bar")
+
+
+def run_synth(f: SynthFlags) -> int:
+    from forceopt.data.synth import generate, make_config
+
+    if f.out is None:
+        raise ForceoptError("--out: the output directory is required")
+    overrides = {k: getattr(f, k) for k in OPTIONAL if getattr(f, k) is not None}
+    if f.no_render:
+        overrides["render"] = False
+    cfg = make_config(f.preset, f.seed, **overrides)  # validate before any work
+    t0 = time.perf_counter()
+    generate(f.preset, f.seed, f.out, progress=not f.quiet, **overrides)
+    elapsed = time.perf_counter() - t0
+    frames = sum(p.n_frames for p in cfg.plan)
+    recordings = sum(p.n_recordings for p in cfg.plan)
+    print(f"{f.out}\t{recordings} recordings\t{frames} frames\t{elapsed:.1f} s\t{frames / elapsed:.1f} frames/s",
+          file=sys.stdout)
+    return 0
+
+
+def register_synth(data_subparsers) -> None:
+    """Add ``synth`` to the ``forceopt data`` subcommands."""
+    add_command(data_subparsers, "synth", SynthFlags, run_synth,
+                "generate a synthetic DatasetForce dataset whose true forces, states and contacts are known")
