@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -68,10 +69,16 @@ def run_show(f: ShowFlags) -> int:
     return 0
 
 
+def _usage(parser) -> int:
+    parser.print_help(sys.stderr)
+    return 2
+
+
 def register(subparsers) -> None:
     p = subparsers.add_parser("data", help="list, show (and synthesise) DatasetForce sequences",
                               description="List, show (and synthesise) DatasetForce sequences.")
     sub = p.add_subparsers(dest="data_command", metavar="SUBCOMMAND")
+    p.set_defaults(_handler=lambda ns: _usage(p))  # `forceopt data` alone; subcommands override it
     add_command(sub, "list", ListFlags, run_list, "one sequence id per line (then object, split, frames)")
     add_command(sub, "show", ShowFlags, run_show,
                 "contact sheet PNG + GIF of a sequence: keypoints, contact points, ground-truth force arrows")

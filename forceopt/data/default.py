@@ -11,12 +11,13 @@ process that waited on the lock finds the finished dataset and does not build it
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import os
 import shutil
 import sys
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from forceopt.errors import ForceoptError
@@ -86,4 +87,20 @@ def _generate_demo(out: Path) -> None:
         raise ForceoptError(f"no default dataset: the synthetic generator is not available ({e}); "
                             "pass --data DIR") from None
     print(f"forceopt: generating the demo dataset (first use) into {out.parent.parent}", file=sys.stderr)
-    generate(preset="demo", seed=0, out=out)
+    with _stdout_to_stderr():
+        generate(preset="demo", seed=0, out=out)
+
+
+@contextlib.contextmanager
+def _stdout_to_stderr() -> Iterator[None]:
+    """Send file descriptor 1 to stderr for a while: a command's stdout is its data (e.g. one id per
+    line), and PyBullet's C code prints banners straight to fd 1 when the generator connects."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        os.dup2(2, 1)
+        yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)

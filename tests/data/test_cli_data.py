@@ -85,3 +85,19 @@ def test_malformed_dataset_exits_2(tmp_path, capsys):
     assert main(["data", "list", "--data", str(root)]) == 2
     err = capsys.readouterr().err
     assert err.startswith("forceopt: error: malformed JSON in ") and len(err.splitlines()) == 1
+
+
+def test_first_use_generates_the_demo_and_keeps_stdout_clean(tmp_path, monkeypatch, capfd):
+    """A fresh checkout: no --data, no cache. The demo is generated (the real synthetic generator) and
+    stdout still holds nothing but sequence lines (PyBullet's banners go to stderr)."""
+    import re
+
+    monkeypatch.setenv("FORCEOPT_CACHE", str(tmp_path))
+    assert main(["data", "list"]) == 0
+    out, err = capfd.readouterr()
+    lines = out.splitlines()
+    assert lines and all(re.fullmatch(r"[\w.-]+-c\d{3}-t\d{4}\t[\w.-]+\t(train|val|test)\t10", ln) for ln in lines), out
+    assert "generating the demo dataset" in err
+    assert {ln.split("\t")[2] for ln in lines} == {"train", "val", "test"}
+    assert main(["data", "list"]) == 0  # cached: not generated again
+    assert "generating" not in capfd.readouterr().err
