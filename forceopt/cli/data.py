@@ -23,7 +23,7 @@ DATA_HELP = "dataset root in the DatasetForce layout (default: the embedded demo
 
 @dataclass(frozen=True)
 class ListFlags:
-    data: Path | None = flag(None, DATA_HELP)
+    data: str = flag("", DATA_HELP)
     split: str | None = flag(None, "only the sequences of this split", choices=SPLITS)
     clip_length: int = flag(10, "frames per sequence")
 
@@ -31,8 +31,8 @@ class ListFlags:
 @dataclass(frozen=True)
 class ShowFlags:
     sequence: str = flag("", "sequence id (see `forceopt data list`)")
-    data: Path | None = flag(None, DATA_HELP)
-    out: Path | None = flag(None, "output directory (default: runs/show/<sequence>)")
+    data: str = flag("", DATA_HELP)
+    out: str = flag("", "output directory (default: runs/show/<sequence>)")
     clip_length: int = flag(10, "frames per sequence")
     force_scale: float = flag(0.02, "force arrow length per newton, m/N")
 
@@ -41,7 +41,7 @@ def run_list(f: ListFlags) -> int:
     from forceopt.data.datasetforce import DatasetForce
     from forceopt.data.default import resolve_data_root
 
-    ds = DatasetForce(resolve_data_root(f.data), clip_length=f.clip_length)
+    ds = DatasetForce(resolve_data_root(f.data or None), clip_length=f.clip_length)
     lines = []
     for sid in ds.sequence_ids(f.split):
         w = ds.window(sid)
@@ -58,12 +58,11 @@ def run_show(f: ShowFlags) -> int:
 
     if not f.sequence:
         raise ForceoptError("--sequence: required (ids: `forceopt data list`)")
-    root = resolve_data_root(f.data)
+    root = resolve_data_root(f.data or None)
     ds = DatasetForce(root, clip_length=f.clip_length)
-    out = f.out if f.out is not None else Path("runs") / "show" / f.sequence
+    out = Path(f.out) if f.out else Path("runs") / "show" / f.sequence
     res = show_sequence(ds, f.sequence, out, ShowConfig(force_scale=f.force_scale))
-    resolved = {k: (str(v) if isinstance(v, Path) else v) for k, v in dataclasses.asdict(f).items()}
-    atomic_write_json(out / "show_config.json", {**resolved, "data": str(root), "out": str(out)})
+    atomic_write_json(out / "show_config.json", {**dataclasses.asdict(f), "data": str(root), "out": str(out)})
     print(res.sheet)
     print(res.gif)
     return 0

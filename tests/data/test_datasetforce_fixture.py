@@ -67,3 +67,18 @@ def test_clip_length_changes_the_cut(tmp_path):
     ds = _open(tmp_path, clip_length=4)
     assert ds.sequence_ids() == ["048_hammer-c007-t0000", "048_hammer-c007-t0002", "048_hammer-c007-t0003"]
     assert ds.load("048_hammer-c007-t0003").gt_forces is None
+
+
+def test_hand_written_fingertip_file(tmp_path):
+    import json
+
+    hm.write(tmp_path)
+    ts = hm.times()
+    tips = {hm.OBJECT: {t: {str(k): {"x": 10.0 * k + i, "y": 7.0, "label": 3 if (i, k) == (1, 4) else 0}
+                            for k in range(5)} for i, t in enumerate(ts) if i != 2}}
+    (tmp_path / "annotations" / "time_to_fingertip_fps_30.json").write_text(json.dumps(tips))
+    s = DatasetForce(tmp_path, objects={hm.OBJECT: hm.hammer()}).load("048_hammer-c007-t0000")
+    assert s.fingertips_px.shape == (10, 5, 2)
+    assert_close(s.fingertips_px[0], [[10.0 * k, 7.0] for k in range(5)], atol=0.0)
+    assert np.isnan(s.fingertips_px[1, 4]).all() and np.isfinite(s.fingertips_px[1, :4]).all()
+    assert np.isnan(s.fingertips_px[2]).all()  # no entry for that frame
