@@ -5,7 +5,9 @@ For each finger k independently::
     c_k = argmin_{c on the surface}  Σ_t visible[t, k] · ‖π(R_t c + p_t) − l_{t,k}‖²
 
 with poses (R_t, p_t) object -> world (= camera) frame, π the distorted camera projection and
-l_{t,k} the annotated fingertip pixel (1920×1080).
+l_{t,k} the annotated fingertip pixel (1920×1080). By default each pixel residual goes through a
+soft-L1 loss (``robust_scale_px``) because annotations have outlier clicks (one 64 px click on the demo
+data moved a contact by 19 mm under plain squares); ``robust_scale_px=None`` is the paper's plain sum.
 
 How "on the surface" is kept (documented choice):
 1. **Global initialisation over the surface.** The cost is not convex in c (a ray seen from few
@@ -55,6 +57,9 @@ class ContactFitConfig:
         seed: seeds the candidate sampling.
         surface_weight: px per metre of signed distance to the surface in the penalty (1e5: 1 mm off the
             surface costs as much as 100 px of reprojection error).
+        robust_scale_px: soft-L1 scale of the pixel residuals, px (quadratic below, ~linear above: an
+            outlier click does not drag the point); None: plain least squares, the paper's eq. 1.
+            The surface penalty stays quadratic either way.
         max_nfev: evaluation budget of the refinement.
     """
 
@@ -64,6 +69,7 @@ class ContactFitConfig:
     start_angle_deg: float = 30.0
     seed: int = 0
     surface_weight: float = 1e5
+    robust_scale_px: float | None = 5.0
     max_nfev: int = 200
 
     def __post_init__(self):
@@ -73,6 +79,8 @@ class ContactFitConfig:
             raise ForceoptError(f"n_starts: must be a positive integer, got {self.n_starts!r}")
         check_positive("start_separation", float(self.start_separation))
         check_positive("surface_weight", float(self.surface_weight))
+        if self.robust_scale_px is not None:
+            check_positive("robust_scale_px", float(self.robust_scale_px))
 
 
 @dataclass(frozen=True)
@@ -125,7 +133,7 @@ def _project_with_jacobian(camera: Camera, x: np.ndarray) -> tuple[np.ndarray, n
 
 
 def _starts(obj: RigidObject, camera: Camera, R, p, tips, vis, cfg: ContactFitConfig) -> np.ndarray:
-    """(n_starts, 5, 3) distinct surface candidates per finger, best first by summed squared pixel error.
+    """(n_starts, 5, 3) distinct surface candidates per finger, best first by the (robust) pixel cost.
 
     A candidate is skipped when it lies within ``start_separation`` of a better one *and* faces the same
     way (normals within ``start_angle_deg``), so that the starts cover different local minima — the two
@@ -136,8 +144,10 @@ def _starts(obj: RigidObject, camera: Camera, R, p, tips, vis, cfg: ContactFitCo
     normals = np.concatenate([samples.normals, -np.asarray(obj.mesh.vertex_normals, float)])
     xw = _world_points(R, p, cand)                            # (T, M, 3)
     uv = camera.project(xw)                                   # (T, M, 2)
-    d2 = ((uv[:, :, None, :] - np.nan_to_num(tips)[:, None, :, :]) ** 2).sum(-1)   # (T, M, 5)
-    cost = np.where(vis[:, None, :], d2, 0.0)
+    r = uv[:, :, None, :] - np.nan_to_num(tips)[:, None, :, :]                      # (T, M, 5, 2)
+    loss, scale = _loss(cfg, r.size)
+    rho = (loss((r.ravel() / scale) ** 2)[0] * scale ** 2).reshape(r.shape).sum(-1)  # (T, M, 5)
+    cost = np.where(vis[:, None, :], rho, 0.0)
     behind = (xw[..., 2] <= 1e-6)[:, :, None] & vis[:, None, :]   # a point behind the camera fits nothing
     cost = np.where(behind, np.inf, cost).sum(0)             # (M, 5)
     cos_max = np.cos(np.radians(cfg.start_angle_deg))
@@ -191,15 +201,17 @@ def _refine(obj: RigidObject, camera: Camera, R, p, tips, vis, c0: np.ndarray, c
             cache[key] = _fun_jac(x)
         return cache[key]
 
+    loss, scale = _loss(cfg, 2 * n_img)
     sol = least_squares(lambda x: _eval(x)[0], c0[fingers].ravel(), jac=lambda x: _eval(x)[1],
                         method="trf", x_scale="jac", xtol=1e-14, ftol=1e-14, gtol=1e-12,
-                        max_nfev=cfg.max_nfev)
+                        max_nfev=cfg.max_nfev, loss=loss, f_scale=scale)
     owner = np.concatenate([np.repeat(rows_k, 2), np.arange(n_f)])   # finger of every residual
     refined, cost, opt = (np.full((N_CONTACTS, 3), np.nan), np.full(N_CONTACTS, np.nan),
                           np.full(N_CONTACTS, np.nan))
     refined[fingers] = sol.x.reshape(n_f, 3)
-    cost[fingers] = 0.5 * np.bincount(owner, weights=sol.fun ** 2, minlength=n_f)
-    opt[fingers] = np.abs(sol.jac.T @ sol.fun).reshape(n_f, 3).max(1)
+    rho = loss((sol.fun / scale) ** 2)[0] * scale ** 2
+    cost[fingers] = 0.5 * np.bincount(owner, weights=rho, minlength=n_f)
+    opt[fingers] = np.abs(sol.grad).reshape(n_f, 3).max(1)
     return refined, cost, opt
 
 
@@ -245,6 +257,27 @@ def fingertips_px_to_contacts(
     contacts = np.where(solved[:, None], on_surface.points, np.nan)
     dist = np.where(solved, on_surface.distances, np.nan)
     return ContactFit(contacts, _rms_px(camera, R, p, contacts, tips, vis), vis.sum(0), dist, best[2])
+
+
+def _loss(cfg: ContactFitConfig, n_px: int):
+    """(loss, f_scale) for scipy ``least_squares``: soft-L1 at ``robust_scale_px`` on the first ``n_px``
+    residuals (pixels), plain squares on the rest (the surface penalty); all plain without a scale.
+    The loss maps z = (f / f_scale)² to rho, rho', rho'' (3, m); cost = f_scale² · rho."""
+    if cfg.robust_scale_px is None:
+        return _soft_l1_on_first(0), 1.0
+    return _soft_l1_on_first(n_px), float(cfg.robust_scale_px)
+
+
+def _soft_l1_on_first(n: int):
+
+    def loss(z: np.ndarray) -> np.ndarray:
+        out = np.empty((3, len(z)))
+        t = 1.0 + z[:n]
+        out[0, :n], out[1, :n], out[2, :n] = 2.0 * (np.sqrt(t) - 1.0), t ** -0.5, -0.5 * t ** -1.5
+        out[0, n:], out[1, n:], out[2, n:] = z[n:], 1.0, 0.0
+        return out
+
+    return loss
 
 
 def _signed_distance(obj: RigidObject, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

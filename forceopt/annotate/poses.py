@@ -1,10 +1,12 @@
 """Per-frame 6D object poses from 2D keypoint annotations (PnP), the paper's pose annotation.
 
 Each frame is solved on its own by :func:`forceopt.geometry.projection.keypoints_px_to_pose` (robust
-PnP with the camera's distortion), started from the previous solved frame's pose when there is one —
-consecutive frames are close, which keeps a frame with few keypoints on the right branch of its
-ambiguities. A frame with fewer than ``min_visible`` visible keypoints, or whose PnP fails, is left
-unsolved (NaN pose, ``solved = False``): with fewer than 4 points a pose is ambiguous.
+PnP with the camera's distortion, its own DLT / multi-start initialisation). Frames are deliberately
+*not* chained (previous pose as the start): measured on the demo data, a chained track that once lands
+on the mirror branch of a thin object (the hammer) stays there for many frames (median rotation error
+0.82 against 4e-4 independently), while starting from the previous pose never gave a better fit.
+A frame with fewer than ``min_visible`` visible keypoints, or whose PnP fails, is left unsolved (NaN
+pose, ``solved = False``): with fewer than 4 points a pose is ambiguous.
 
 Shapes: keypoints_px (T, 10, 2) px at the camera's resolution (NaN where invisible), visible (T, 10)
 bool; poses (T, 7) ``[p(3) COM, q(4) XYZW]`` world (= camera) frame, m.
@@ -70,14 +72,15 @@ def keypoints_px_to_poses(
     camera: Camera,
     min_visible: int = 4,
 ) -> PoseTrack:
-    """PnP per frame, each started from the previous solved frame (see the module docstring).
+    """PnP of every frame independently (see the module docstring).
 
     Args:
         keypoints_px: (T, 10, 2) px, NaN where invisible.
         visible: (T, 10) bool.
         points_obj: (10, 3) the object's keypoints, object frame, m.
         camera: intrinsics and distortion.
-        min_visible: frames with fewer visible keypoints are left unsolved (at least 3).
+        min_visible: frames with fewer visible keypoints are left unsolved (at least 4: PnP without
+            a start needs 4).
     """
     kp = np.asarray(keypoints_px, float)
     vis = np.asarray(visible)
@@ -86,23 +89,21 @@ def keypoints_px_to_poses(
     check_shape("visible", vis, (T, N_KEYPOINTS))
     if vis.dtype != bool:
         raise ForceoptError("visible: must be a bool array")
-    if min_visible < 3:
-        raise ForceoptError(f"min_visible: PnP needs at least 3 points, got {min_visible}")
+    if min_visible < 4:
+        raise ForceoptError(f"min_visible: PnP needs at least 4 points, got {min_visible}")
     if not vis.any():
         raise ForceoptError("keypoints: no keypoint is visible in any frame")
     poses = np.full((T, 7), np.nan)
     rms = np.full(T, np.nan)
     n_vis = vis.sum(1)
-    init = None
     for t in range(T):
         if n_vis[t] < min_visible:
             continue
         try:
-            p, q, err = keypoints_px_to_pose(kp[t], vis[t], points_obj, camera, init=init)
+            p, q, err = keypoints_px_to_pose(kp[t], vis[t], points_obj, camera)
         except ForceoptError:
             continue  # an unsolvable frame stays unsolved; the track goes on
         poses[t, :3], poses[t, 3:], rms[t] = p, q, err
-        init = (np.asarray(p, float), np.asarray(q, float))
     return PoseTrack(poses, rms, n_vis, np.isfinite(poses).all(1))
 
 

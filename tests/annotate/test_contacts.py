@@ -52,12 +52,26 @@ def test_two_px_noise_stays_within_millimetres_on_the_surface(name):
     obj = OBJECTS[name]()
     poses, contacts, tips, g = _clip(obj, seed=3, n_frames=20)
     noisy = tips + g.normal(scale=2.0, size=tips.shape)
-    fit = fingertips_px_to_contacts(obj, DATASETFORCE_CAMERA, poses, noisy)
+    plain = ContactFitConfig(robust_scale_px=None)  # the paper's sum of squares
+    fit = fingertips_px_to_contacts(obj, DATASETFORCE_CAMERA, poses, noisy, plain)
     assert fit.errors_m(contacts).max() <= 5e-3
     assert closest_surface_points(obj, fit.contacts).distances.max() <= 1e-9
     # the optimum on the surface fits the noisy pixels at least as well as the truth does
     assert (_cost(obj, poses, fit.contacts, noisy) <= _cost(obj, poses, contacts, noisy) * (1 + 1e-9)).all()
     assert (1.0 < fit.rms_px).all() and (fit.rms_px < 2.0 * 2 * np.sqrt(2)).all()
+
+
+def test_robust_loss_resists_an_outlier_click():
+    obj = box_object()
+    poses, contacts, tips, g = _clip(obj, seed=11, n_frames=20, drop=0.0)
+    noisy = tips + g.normal(scale=2.0, size=tips.shape)
+    noisy[5, :, 0] += 70.0  # one frame clicked 70 px off for every finger
+    robust = fingertips_px_to_contacts(obj, DATASETFORCE_CAMERA, poses, noisy)
+    plain = fingertips_px_to_contacts(obj, DATASETFORCE_CAMERA, poses, noisy,
+                                      ContactFitConfig(robust_scale_px=None))
+    assert robust.errors_m(contacts).max() <= 5e-3
+    assert np.median(robust.errors_m(contacts)) < 0.5 * np.median(plain.errors_m(contacts))
+    assert closest_surface_points(obj, robust.contacts).distances.max() <= 1e-9
 
 
 def test_single_view_gives_a_surface_point_on_the_ray_and_unseen_finger_is_nan():

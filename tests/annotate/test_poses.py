@@ -73,5 +73,5 @@ def test_bad_input():
     with pytest.raises(ForceoptError, match="visible: must be a bool array"):
         keypoints_px_to_poses(kp, vis.astype(int), obj.keypoints, cam)
     with pytest.raises(ForceoptError, match="min_visible"):
-        keypoints_px_to_poses(kp, vis, obj.keypoints, cam, min_visible=2)
+        keypoints_px_to_poses(kp, vis, obj.keypoints, cam, min_visible=3)
 
