@@ -6,7 +6,9 @@ The rule (documented, and the same for real and synthetic data):
    ``{split}_time_to_clip_ind.json``, sorted chronologically (all clip indices together).
 2. Each time in ``{split}_cleaned_start_states.json`` starts one candidate clip per object whose
    timeline holds it: the L consecutive times of that timeline beginning there.
-3. A candidate with fewer than L times left in the timeline is dropped (it runs off the end).
+3. A candidate with fewer than L times left in the timeline is dropped (it runs off the end), and so
+   is one with a frame that has no pose annotation (the authors' loader never formed such windows:
+   it walked the pose file's timeline).
 4. A candidate whose L times belong to more than one clip index is an error naming the start time and
    the two indices (``skip_spanning=True`` drops it instead — what the authors' loader did silently).
 5. A start time that no object's timeline of that split holds is dropped.
@@ -20,6 +22,7 @@ their loader we add no time-reversed copies (that was training augmentation, not
 from __future__ import annotations
 
 import datetime as _dt
+from collections.abc import Container
 from dataclasses import dataclass
 
 import numpy as np
@@ -56,7 +59,8 @@ class ClipWindow:
 
 
 def cut_clips(object_name: str, split: str, timeline: list[TimelineEntry], start_keys: list[str],
-              length: int, skip_spanning: bool = False, where: str = "") -> list[ClipWindow]:
+              length: int, skip_spanning: bool = False, where: str = "",
+              posed: Container[str] | None = None) -> list[ClipWindow]:
     """The clips of one object in one split, by the rule in the module docstring, in time order.
 
     Args:
@@ -64,6 +68,7 @@ def cut_clips(object_name: str, split: str, timeline: list[TimelineEntry], start
         start_keys: the split's allowed start times (strings as in the files).
         length: L, frames per clip (>= 2).
         where: the file named in the spanning error.
+        posed: the times that have a pose annotation (None: all).
     """
     if length < 2:
         raise ForceoptError(f"clip_length: must be at least 2, got {length}")
@@ -80,6 +85,8 @@ def cut_clips(object_name: str, split: str, timeline: list[TimelineEntry], start
         if j + length > len(line):
             continue
         window = line[j:j + length]
+        if posed is not None and not all(e.key in posed for e in window):
+            continue
         other = next((e.clip_ind for e in window if e.clip_ind != window[0].clip_ind), None)
         if other is not None:
             if skip_spanning:

@@ -4,7 +4,8 @@ fixed-length Sequences.
 File conventions are converted here, at the boundary (:mod:`forceopt.data.datasetforce_layout`):
 mesh-origin positions -> COM, w-first -> xyzw rotations, mesh-coordinate contacts -> object frame.
 Clips are cut by the rule documented in :mod:`forceopt.data.clips`. Unusable keypoints (label > 2, or
-no entry) become invisible: NaN coordinates and ``visible = False``, never made-up coordinates.
+no entry) become invisible: NaN coordinates and ``visible = False``, never made-up coordinates. A
+frame without a pose annotation gets a NaN pose row in its Recording, and no clip contains it.
 
 Where things come from:
     * objects: ``objects`` passed in, else ``objects_root`` (default ``<root>/objects_16k`` when it
@@ -189,7 +190,7 @@ class DatasetForce:
                 keys = tuple(e.key for e in timeline if e.clip_ind == clip)
                 self._rec_index[(split, obj, clip)] = (keys, tuple(images[k] for k in keys))
             for w in cut_clips(obj, split, timeline, starts["timestamps"], self.clip_length,
-                               self.skip_spanning, where=cfile):
+                               self.skip_spanning, where=cfile, posed=self._states.get(obj, {})):
                 if w.id in self._clips:
                     raise ForceoptError(f"{cfile}: sequence {w.id} also in split {self._clips[w.id].split}")
                 self._clips[w.id] = w
@@ -202,10 +203,12 @@ class DatasetForce:
         obj = self.object(obj_name)
         sfile = self._file(lay.obj_state_file(self.fps))
         pos, rot = np.empty((len(times), 3)), np.empty((len(times), 4))
+        unposed = np.zeros(len(times), dtype=bool)
         for i, t in enumerate(times):
             entry = self._states.get(obj_name, {}).get(t)
-            if entry is None:
-                raise ForceoptError(f"{sfile}: no pose for {obj_name} at {t}")
+            if entry is None:  # no clip contains this frame (rule 3 of forceopt.data.clips)
+                pos[i], rot[i], unposed[i] = 0.0, [1.0, 0.0, 0.0, 0.0], True
+                continue
             pos[i] = _floats(entry.get("position"), 3, f"{sfile}: {obj_name} at {t}: position")
             rot[i] = _floats(entry.get("rotation"), 4, f"{sfile}: {obj_name} at {t}: rotation")
         kfile = self._file(lay.keypoint_file(self.fps))
@@ -222,10 +225,12 @@ class DatasetForce:
         if not isinstance(entry, dict) or "contact_point" not in entry:
             raise ForceoptError(f"{cfile}: no contact points for {obj_name} clip {clip}")
         contacts = _floats(entry["contact_point"], (N_CONTACTS, 3), f"{cfile}: {obj_name} clip {clip}")
+        poses = lay.mesh_poses_to_com_poses(pos, rot, obj.com_in_mesh)
+        poses[unposed] = np.nan
         rec = Recording(
             object_name=obj_name, clip_ind=clip, split=split, fps=self.fps, timestamps=times,
             image_paths=images, keypoints_px=np.stack([k[0] for k in kp]), visible=np.stack([k[1] for k in kp]),
-            poses=lay.mesh_poses_to_com_poses(pos, rot, obj.com_in_mesh), contacts=contacts - obj.com_in_mesh,
+            poses=poses, contacts=contacts - obj.com_in_mesh,
             gt_states=self._gt.get(lay.gt_key(obj_name, clip, "states")),
             gt_forces=self._gt.get(lay.gt_key(obj_name, clip, "forces")),
             fingertips_px=fingertips,

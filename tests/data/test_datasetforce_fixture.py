@@ -82,3 +82,19 @@ def test_hand_written_fingertip_file(tmp_path):
     assert_close(s.fingertips_px[0], [[10.0 * k, 7.0] for k in range(5)], atol=0.0)
     assert np.isnan(s.fingertips_px[1, 4]).all() and np.isfinite(s.fingertips_px[1, :4]).all()
     assert np.isnan(s.fingertips_px[2]).all()  # no entry for that frame
+
+
+def test_frames_without_a_pose_are_in_no_clip(tmp_path):
+    import json
+
+    hm.write(tmp_path)
+    path = tmp_path / "annotations" / "time_to_obj_state_fps_30.json"
+    states = json.loads(path.read_text())
+    del states[hm.OBJECT][hm.times()[11]]  # the last frame: the clip starting at frame 2 needs it
+    path.write_text(json.dumps(states))
+    ds = DatasetForce(tmp_path, objects={hm.OBJECT: hm.hammer()}, clip_length=4)
+    assert ds.sequence_ids() == ["048_hammer-c007-t0000", "048_hammer-c007-t0002", "048_hammer-c007-t0003"]
+    ds = DatasetForce(tmp_path, objects={hm.OBJECT: hm.hammer()})
+    assert ds.sequence_ids() == ["048_hammer-c007-t0000"]
+    (rec,) = ds.recordings("train")
+    assert np.isnan(rec.poses[11]).all() and np.isfinite(rec.poses[:11]).all()
