@@ -3,8 +3,9 @@
 Presets:
     ``paper``  mirrors the paper's supplementary Table (dataset statistics): the 8 objects (as
                procedural stand-ins), per object and split the same number of recordings (one distinct
-               grasp each) and the same total frame count, recordings of varying length — 111/31/32
-               recordings (train/test/val), 13 254 frames.
+               grasp each) and the same total frame count, recordings of varying length — 13 254
+               frames; 111/35/32 recordings (train/test/val): the Table's per-object test counts sum to
+               35 although its total row (and the paper's text) say 31; the per-object rows are used.
     ``demo``   2 objects, 6 recordings of 20–30 frames, every split non-empty; generates in well under a
                minute; the embedded default dataset.
     ``micro``  1 object, 3 recordings of 12 frames (one per split): for tests.

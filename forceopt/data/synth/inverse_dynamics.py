@@ -56,13 +56,15 @@ def state_from_target(traj: Trajectory, i: int = 0) -> np.ndarray:
 
 def track(obj: RigidObject, grasp: Grasp, traj: Trajectory, grip: np.ndarray, simulator,
           config: SimConfig, distributor: WrenchDistributor, iterations: int = 4,
-          velocity_weight: float = 1.0) -> Tracking:
+          velocity_weight: float = 1.0, tol: float = 1e-6) -> Tracking:
     """Forces that make ``simulator`` follow ``traj`` holding ``obj`` with ``grasp``.
 
     Args:
         grip: (N-1, 5) target normal force per finger and frame, N.
         simulator: a backend with ``rollout(obj, state0 (13,), forces (T, K, 3), contacts (K, 3), config)``.
         distributor: the compiled SOCP (its μ and minimum normal force apply).
+        iterations: at most this many SOCP + rollout evaluations per frame.
+        tol: stop a frame's iteration when the next correction would change the pose by less (m, rad).
     """
     n_frames = len(traj.positions)
     n_sub, dt = config.substeps, config.dt
@@ -100,8 +102,12 @@ def track(obj: RigidObject, grasp: Grasp, traj: Trajectory, grip: np.ndarray, si
             e_p, e_v = nxt[0:3] - p_star, nxt[7:10] - v_star
             e_r = (Rotation.from_quat(nxt[3:7]) * R_star.inv()).as_rotvec()
             e_w = nxt[10:13] - w_star
-            F = F - m * gain * (c_p * e_p + lam2 * T * e_v)
-            tau = tau - I_w @ (gain * (c_p * e_r + lam2 * T * e_w))
+            dF = -m * gain * (c_p * e_p + lam2 * T * e_v)
+            d_alpha = -gain * (c_p * e_r + lam2 * T * e_w)  # angular-acceleration correction
+            # stop once the next correction would move the pose by less than ``tol`` (m, rad)
+            if c_p * max(np.linalg.norm(dF) / m, np.linalg.norm(d_alpha)) < tol:
+                break
+            F, tau = F + dF, tau + I_w @ d_alpha
         states[t + 1], exact[t] = nxt, sol.feasible
     pos_err = np.linalg.norm(states[:, 0:3] - traj.positions, axis=1)
     rot_err = (Rotation.from_quat(states[:, 3:7]) * Rotation.from_quat(traj.quats).inv()).magnitude()
