@@ -28,6 +28,7 @@ class SynthFlags:
     drop_prob: float | None = flag(None, "probability a visible point is left unannotated (default: preset's)")
     outlier_prob: float | None = flag(None, "probability an annotation is an outlier (default: preset's)")
     mu: float | None = flag(None, "fingertip friction coefficient (default: the preset's)")
+    jobs: int = flag(1, "worker processes (the output does not depend on it)")
     no_render: bool = flag(False, "write no images (annotations and ground truth only)")
     quiet: bool = flag(False, "no progress bar")
 
@@ -42,7 +43,7 @@ def run_synth(f: SynthFlags) -> int:
         overrides["render"] = False
     cfg = make_config(f.preset, f.seed, **overrides)  # validate before any work
     t0 = time.perf_counter()
-    generate(f.preset, f.seed, f.out, progress=not f.quiet, **overrides)
+    generate(f.preset, f.seed, f.out, progress=not f.quiet, jobs=f.jobs, **overrides)
     elapsed = time.perf_counter() - t0
     frames = sum(p.n_frames for p in cfg.plan)
     recordings = sum(p.n_recordings for p in cfg.plan)

@@ -99,6 +99,7 @@ def test_same_seed_gives_byte_identical_files(tmp_path):
     c = _file_hashes(generate("micro", seed=8, out=tmp_path / "c", progress=False, **tiny))
     assert len(a) > 20 and any(k.endswith(".jpeg") for k in a)
     assert a == b
+    assert _file_hashes(generate("micro", seed=7, out=tmp_path / "p", progress=False, jobs=2, **tiny)) == a
     assert a["synthetic/ground_truth.npz"] != c["synthetic/ground_truth.npz"]
 
 

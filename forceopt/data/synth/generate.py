@@ -110,42 +110,84 @@ def make_recording(obj: RigidObject, split: str, clip_ind: int, n_frames: int, c
     return SynthRecording(rec, grasp, kind, tracking, frames)
 
 
-def synthesize(cfg: SynthConfig, camera: Camera = DATASETFORCE_CAMERA, progress: bool = True,
-               simulator_name: str = "pybullet") -> tuple[list[SynthRecording], dict[str, RigidObject]]:
-    """All recordings of ``cfg.plan`` in memory, and the objects by name."""
-    if not cfg.plan:
-        raise ForceoptError("synth config: plan is empty (no recordings to make)")
-    sim_config = SimConfig(fps=cfg.fps, sim_hz=cfg.sim_hz)
-    simulator = make_simulator(simulator_name)
-    distributor = WrenchDistributor(5, mu=cfg.mu, min_normal=cfg.min_normal)
-    objects: dict[str, RigidObject] = {}
-    renderers: dict[str, Renderer] = {}
+@dataclass(frozen=True)
+class _Job:
+    """One recording to make: plan row ``row``, its ``index``-th recording, object clip ``clip``."""
+
+    object_name: str
+    split: str
+    row: int
+    index: int
+    clip: int
+    n_frames: int
+    start: _dt.datetime
+
+
+def _jobs(cfg: SynthConfig) -> list[_Job]:
+    objects: list[str] = []
     next_clip: dict[str, int] = {}
     jobs = []
     for row, plan in enumerate(cfg.plan):
         if plan.object_name not in objects:
-            objects[plan.object_name] = get_object(plan.object_name)
+            objects.append(plan.object_name)
         lengths = recording_lengths(plan, cfg.min_frames, np.random.default_rng([cfg.seed, row, 2**31 - 1]))
         for i, n in enumerate(lengths):
             clip = next_clip.get(plan.object_name, 0)
             next_clip[plan.object_name] = clip + 1
-            jobs.append((plan, row, i, clip, n))
+            start = EPOCH + objects.index(plan.object_name) * OBJECT_GAP + clip * RECORDING_GAP
+            jobs.append(_Job(plan.object_name, plan.split, row, i, clip, n, start))
+    return jobs
+
+
+def _run_jobs(jobs: list[_Job], cfg: SynthConfig, camera: Camera, simulator_name: str,
+              progress: bool = False) -> list[SynthRecording]:
+    """Make ``jobs`` in order with one simulator, SOCP and renderer per object (reused across them)."""
+    sim_config = SimConfig(fps=cfg.fps, sim_hz=cfg.sim_hz)
+    simulator = make_simulator(simulator_name)
+    distributor = WrenchDistributor(5, mu=cfg.mu, min_normal=cfg.min_normal)
+    renderers: dict[str, Renderer] = {}
     out = []
     try:
-        for plan, row, i, clip, n in tqdm(jobs, desc="synth", unit="rec", disable=not progress):
-            obj = objects[plan.object_name]
+        for job in tqdm(jobs, desc="synth", unit="rec", disable=not progress):
+            obj = get_object(job.object_name)
             renderer = None
             if cfg.render:
-                if plan.object_name not in renderers:
-                    renderers[plan.object_name] = Renderer(obj, camera, cfg.image_size, cfg.fingertip_radius)
-                renderer = renderers[plan.object_name]
-            rng = np.random.default_rng([cfg.seed, row, i])
-            start = EPOCH + list(objects).index(plan.object_name) * OBJECT_GAP + clip * RECORDING_GAP
-            out.append(make_recording(obj, plan.split, clip, n, cfg, rng, simulator, sim_config, camera,
-                                      distributor, renderer, start))
+                if job.object_name not in renderers:
+                    renderers[job.object_name] = Renderer(obj, camera, cfg.image_size, cfg.fingertip_radius)
+                renderer = renderers[job.object_name]
+            rng = np.random.default_rng([cfg.seed, job.row, job.index])
+            out.append(make_recording(obj, job.split, job.clip, job.n_frames, cfg, rng, simulator, sim_config,
+                                      camera, distributor, renderer, job.start))
     finally:
         for r in renderers.values():
             r.close()
+    return out
+
+
+def synthesize(cfg: SynthConfig, camera: Camera = DATASETFORCE_CAMERA, progress: bool = True,
+               simulator_name: str = "pybullet", jobs: int = 1) -> tuple[list[SynthRecording], dict[str, RigidObject]]:
+    """All recordings of ``cfg.plan`` in memory, and the objects by name.
+
+    ``jobs`` > 1 makes recordings in that many worker processes (joblib); the result does not depend on
+    it, since every recording draws from its own seeded generator.
+    """
+    if not cfg.plan:
+        raise ForceoptError("synth config: plan is empty (no recordings to make)")
+    if jobs < 1:
+        raise ForceoptError(f"jobs: must be a positive number of processes, got {jobs}")
+    todo = _jobs(cfg)
+    objects = {j.object_name: get_object(j.object_name) for j in todo}
+    if jobs == 1:
+        return _run_jobs(todo, cfg, camera, simulator_name, progress), objects
+    from joblib import Parallel, delayed
+
+    chunk = 4  # recordings per task: amortises the per-task setup, keeps the progress bar moving
+    tasks = [todo[i:i + chunk] for i in range(0, len(todo), chunk)]
+    results = Parallel(n_jobs=jobs, return_as="generator")(
+        delayed(_run_jobs)(t, cfg, camera, simulator_name) for t in tasks)
+    out = []
+    for part in tqdm(results, total=len(tasks), desc=f"synth ({jobs} jobs)", unit="task", disable=not progress):
+        out.extend(part)
     return out, objects
 
 
@@ -157,20 +199,21 @@ def _summary(recs: list[SynthRecording]) -> list[dict]:
 
 
 def generate(preset: str = "demo", seed: int = 0, out: Path | str = Path("synth_demo"), progress: bool = True,
-             **overrides) -> Path:
+             jobs: int = 1, **overrides) -> Path:
     """Generate a synthetic DatasetForce dataset under ``out`` and return ``out``.
 
     Args:
         preset: "demo", "paper" or "micro" (see :mod:`forceopt.data.synth.config`).
         seed: root seed (same seed and overrides -> byte-identical files).
         out: dataset root (created; files this generator owns are replaced).
+        jobs: worker processes (the files do not depend on it).
         overrides: :class:`SynthConfig` fields, e.g. ``noise_px=0.0``.
     Writes the DatasetForce layout, ``synthetic/ground_truth.npz`` (true states and forces per
     recording) and ``synthetic/config.json`` (camera, gravity, simulation settings and this generator's
     resolved configuration plus a per-recording summary).
     """
     cfg = make_config(preset, seed, **overrides)
-    recs, objects = synthesize(cfg, progress=progress)
+    recs, objects = synthesize(cfg, progress=progress, jobs=jobs)
     out = Path(out)
     sim_config = SimConfig(fps=cfg.fps, sim_hz=cfg.sim_hz)
     generator = cfg.to_dict() | {"recordings": _summary(recs)}
