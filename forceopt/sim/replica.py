@@ -27,14 +27,17 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from forceopt.errors import check_shape
+from forceopt.errors import ForceoptError, check_shape
 from forceopt.sim.base import STATE_DIM, SimConfig
 from forceopt.sim.params import VELOCITY_CLAMP, Dynamics, resolve_dynamics
+from forceopt.sim.replica_adjoint import AdjointConsts, ReplicaRollout
 from forceopt.sim.validate import (
     check_frame_batch,
     check_rollout_inputs,
     check_states_finite,
 )
+
+BACKWARDS = ("adjoint", "autograd")
 
 # Bullet's small-angle switch and its Taylor coefficient (≈ 1/48), copied so rounding matches.
 _SMALL_ANGLE = 0.001
@@ -108,8 +111,13 @@ class ReplicaSimulator:
 
     name = "replica"
 
-    def __init__(self, dtype: torch.dtype = torch.float64):
+    def __init__(self, dtype: torch.dtype = torch.float64, backward: str = "adjoint"):
+        """``backward``: "adjoint" (hand-written VJP, :mod:`forceopt.sim.replica_adjoint`; fast, no
+        double backward) or "autograd" (plain autograd through every op; supports higher order)."""
+        if backward not in BACKWARDS:
+            raise ForceoptError(f"backward: unknown mode {backward!r}; valid: {', '.join(BACKWARDS)}")
         self.dtype = dtype
+        self.backward = backward
 
     # ------------------------------------------------------------------ torch API
     def rollout_torch(self, obj, state0: torch.Tensor, forces: torch.Tensor, contacts: torch.Tensor,
@@ -147,12 +155,20 @@ class ReplicaSimulator:
         qmul_map = torch.as_tensor(_QMUL_NP, dtype=dtype)
         gravity = torch.as_tensor(dyn.gravity, dtype=dtype)
 
+        if normalize_q0:
+            q0 = state0[:, 3:7]
+            state0 = torch.cat([state0[:, 0:3], q0 / torch.linalg.vector_norm(q0, dim=-1, keepdim=True),
+                                state0[:, 7:13]], dim=-1)
+        f = forces * dyn.force_scale if dyn.force_scale != 1.0 else forces
+        if self.backward == "adjoint":
+            lin = f.sum(dim=2) / dyn.mass + gravity  # (B, T, 3)
+            amats = body_torque_matrices(f, contacts.unsqueeze(1).expand(b, n_frames, k, 3))
+            consts = AdjointConsts(inertia, inertia_inv, rot_map, qmul_map, gravity.expand(b, 3), dt,
+                                   dyn.substeps, dyn.force_substeps, dyn.damping)
+            return ReplicaRollout.apply(state0, lin, amats, consts)
         # Vectors are kept as (B, 1, n) rows so every product below is one bmm without reshapes.
         x0 = state0.unsqueeze(1)
         p, q, v, w = x0[..., 0:3], x0[..., 3:7], x0[..., 7:10], x0[..., 10:13]
-        if normalize_q0:
-            q = q / torch.linalg.vector_norm(q, dim=-1, keepdim=True)
-        f = forces * dyn.force_scale if dyn.force_scale != 1.0 else forces
         # Per frame (constant over its substeps): linear acceleration and torque matrices, unbound
         # once so that each frame's gradient is accumulated without a full-size zero buffer per use.
         lin_acc = (f.sum(dim=2) / dyn.mass + gravity).unsqueeze(2).unbind(1)  # T × (B, 1, 3)

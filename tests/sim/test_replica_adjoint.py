@@ -1,0 +1,59 @@
+"""The hand-written backward of the replica rollout: gradcheck, and equality with plain autograd
+through every op (SI, compat with damping + impulse, the ±100 clamp and Bullet's small-angle branch)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from forceopt.sim import CompatConfig, SimConfig
+from forceopt.sim.replica import ReplicaSimulator
+from forceopt.sim.scenarios import random_scenario
+from tests.common import assert_close, rng
+
+
+def _batch(obj, n_frames, seed, b=3, force_scale=1.0):
+    gen = rng(seed)
+    scs = [random_scenario(obj, n_frames, gen, force_scale=force_scale) for _ in range(b)]
+    s = torch.tensor(np.stack([x.state0 for x in scs]), requires_grad=True)
+    f = torch.tensor(np.stack([x.forces for x in scs]), requires_grad=True)
+    c = torch.tensor(np.stack([x.contacts for x in scs]), requires_grad=True)
+    return s, f, c
+
+
+def test_gradcheck(bunny):
+    s, f, c = _batch(bunny, 2, 0, b=2)
+    rep = ReplicaSimulator(backward="adjoint")
+    cfg = SimConfig(compat=CompatConfig(impulse=True, mass_override=None, gravity_magnitude=None,
+                                        force_multiplier=1.0, damping=0.04))
+    assert torch.autograd.gradcheck(lambda s_, f_, c_: rep.rollout_torch(bunny, s_, f_, c_, cfg),
+                                    (s, f, c), eps=1e-6, atol=1e-7, rtol=1e-5)
+
+
+CASES = {
+    "si": (SimConfig(), 1.0, None),
+    "compat": (SimConfig(compat=CompatConfig()), 0.01, None),
+    "clamp": (SimConfig(), 1.0, "clamp"),
+    "small_angle": (SimConfig(), 1e-6, "still"),
+}
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_adjoint_equals_autograd(any_object, case):
+    cfg, force_scale, special = CASES[case]
+    s, f, c = _batch(any_object, 4, 1, force_scale=force_scale)
+    with torch.no_grad():
+        if special == "clamp":
+            s[0, 7] = 120.0  # v_x beyond btMultiBody's ±100: clamped, zero gradient
+            s[1, 12] = -99.9  # ω_z just inside
+        if special == "still":
+            s[:, 10:13] *= 1e-5  # |ω| < 0.001: Bullet's Taylor branch of the quaternion update
+    weights = torch.tensor(rng(2).standard_normal((3, 5, 13)))
+    grads = {}
+    for mode in ("adjoint", "autograd"):
+        out = ReplicaSimulator(backward=mode).rollout_torch(any_object, s, f, c, cfg)
+        grads[mode] = (out.detach(), *torch.autograd.grad((out * weights).sum(), (s, f, c)))
+    for name, a, b in zip(("states", "d_state0", "d_forces", "d_contacts"), grads["adjoint"], grads["autograd"]):
+        scale = float(b.abs().max())
+        assert_close(a, b, atol=1e-10 * max(scale, 1.0), what=f"{case} {name}")
