@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from forceopt.cli.main import main
@@ -15,7 +16,9 @@ from tests.data.builders import frames_for, small_dataset
 
 def _write(root, with_images=True):
     recs, objs = small_dataset(rng(0))
-    write_dataset(root, recs, objs, None, frames_for(rng(1), recs, size=16) if with_images else None)
+    # Flat-coloured frames: GIF palette quantisation of random noise would dominate the test's time.
+    frames = {k: np.full_like(v, 40 * i) for i, (k, v) in enumerate(frames_for(rng(1), recs, size=16).items())}
+    write_dataset(root, recs, objs, None, frames if with_images else None)
     return root
 
 
