@@ -11,7 +11,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from forceopt.data.datasetforce import DatasetForce
-from forceopt.data.synth import generate, make_config, synthesize
+from forceopt.data.synth import SynthConfig, generate, make_config, synthesize
 from forceopt.errors import ForceoptError
 from forceopt.geometry.camera import DATASETFORCE_CAMERA
 from forceopt.geometry.projection import state_to_keypoints_px
@@ -114,6 +114,14 @@ def test_splits_have_disjoint_grasps(micro_recordings):
             for ca in by_split[s]:
                 for cb in by_split[t]:
                     assert np.abs(ca - cb).max() > 1e-6
+
+
+def test_saved_generator_config_reloads(micro_root):
+    import json
+
+    saved = json.loads((micro_root / "synthetic" / "config.json").read_text())["generator"]
+    assert len(saved["recordings"]) == 3
+    assert SynthConfig.from_dict(saved) == make_config("micro", seed=3, **QUIET)
 
 
 def test_bad_configuration_is_rejected():

@@ -139,7 +139,24 @@ class SynthConfig:
             raise ForceoptError(f"grip_range: expected 0 <= lo <= hi, got {self.grip_range}")
 
     def to_dict(self) -> dict:
+        """JSON-ready form (what ``synthetic/config.json`` stores under ``generator``)."""
         return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> SynthConfig:
+        """Inverse of :meth:`to_dict`; a dataset's ``generator`` entry (with its per-recording
+        ``recordings`` summary, ignored) reloads the configuration that made it. Unknown keys raise."""
+        d = {k: v for k, v in d.items() if k != "recordings"}
+        fields = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(d) - fields
+        if unknown:
+            raise ForceoptError(f"synth config: unknown keys {sorted(unknown)}")
+        if "plan" in d:
+            d["plan"] = tuple(p if isinstance(p, SplitPlan) else SplitPlan(**p) for p in d["plan"])
+        for key in ("grip_range", "depth_range", "motion_kinds"):
+            if key in d:
+                d[key] = tuple(d[key])
+        return cls(**d)
 
 
 def _demo_plan() -> tuple[SplitPlan, ...]:
