@@ -6,8 +6,8 @@ z forward); SI units; pixels at the camera's full resolution.
 """
 
 from forceopt.geometry.camera import DATASETFORCE_CAMERA, Camera
+from forceopt.geometry.pnp import PnPConfig, PnPResult, keypoints_px_to_pose
 from forceopt.geometry.projection import (
-    keypoints_px_to_pose,
     object_to_world,
     points_in_front,
     pose_to_keypoints_px,
@@ -33,6 +33,8 @@ __all__ = [
     "DATASETFORCE_CAMERA",
     "IDENTITY_QUAT",
     "Camera",
+    "PnPConfig",
+    "PnPResult",
     "keypoints_px_to_pose",
     "object_to_world",
     "points_in_front",

@@ -85,6 +85,24 @@ class Camera:
 
         return torch.stack([u, v], dim=-1)
 
+    def pixels_to_normalized(self, pixels: np.ndarray, iterations: int = 30) -> np.ndarray:
+        """Undistort pixels (..., 2) to normalised image coordinates (..., 2) = (X/Z, Y/Z), numpy.
+
+        Inverts :meth:`project` by the fixed-point iteration OpenCV's ``undistortPoints`` uses (no
+        closed form exists); for the DatasetForce distortion it converges to < 1e-12 over the image.
+        """
+        pixels = np.asarray(pixels, dtype=float)
+        xd = (pixels[..., 0] - self.cx) / self.fx
+        yd = (pixels[..., 1] - self.cy) / self.fy
+        x, y = xd.copy(), yd.copy()
+        for _ in range(iterations):
+            r2 = x * x + y * y
+            radial = 1.0 + r2 * (self.k1 + r2 * (self.k2 + r2 * self.k3))
+            dx = 2.0 * self.p1 * x * y + self.p2 * (r2 + 2.0 * x * x)
+            dy = self.p1 * (r2 + 2.0 * y * y) + 2.0 * self.p2 * x * y
+            x, y = (xd - dx) / radial, (yd - dy) / radial
+        return np.stack([x, y], axis=-1)
+
     def in_image(self, pixels: np.ndarray) -> np.ndarray:
         """(...,) bool: pixel (..., 2) lies inside the image."""
         u, v = pixels[..., 0], pixels[..., 1]

@@ -87,9 +87,10 @@ def points_in_front(points_world, min_depth: float = 1e-6):
     return points_world[..., 2] > min_depth
 
 
-def keypoints_px_to_pose(keypoints_px, visible, points_obj, camera: Camera, init=None):
-    """Robust PnP with distortion; see :func:`forceopt.geometry.pnp.keypoints_px_to_pose`."""
-    # Lives in its own module (one concept each); imported lazily because pnp builds on this one.
+def keypoints_px_to_pose(keypoints_px, visible, points_obj, camera: Camera, init=None, config=None):
+    """Robust PnP with distortion: ``(keypoints_px (N, 2), visible (N,), points_obj (N, 3)) ->
+    PnPResult(p (3,), q (4,), rms_px)``; see :func:`forceopt.geometry.pnp.keypoints_px_to_pose`."""
+    # Lives in its own module (one concept each); imported lazily to keep this one light.
     from forceopt.geometry import pnp
 
-    return pnp.keypoints_px_to_pose(keypoints_px, visible, points_obj, camera, init=init)
+    return pnp.keypoints_px_to_pose(keypoints_px, visible, points_obj, camera, init=init, config=config)
