@@ -163,7 +163,8 @@ class ReplicaSimulator:
         if self.backward == "adjoint":
             lin = f.sum(dim=2) / dyn.mass + gravity  # (B, T, 3)
             amats = body_torque_matrices(f, contacts.unsqueeze(1).expand(b, n_frames, k, 3))
-            consts = AdjointConsts(inertia, inertia_inv, rot_map, qmul_map, gravity.expand(b, 3), dt,
+            consts = AdjointConsts(np.asarray(dyn.inertia, float), np.linalg.inv(dyn.inertia), _ROT_NP,
+                                   _QMUL_NP, np.broadcast_to(np.asarray(dyn.gravity, float), (b, 3)), dt,
                                    dyn.substeps, dyn.force_substeps, dyn.damping)
             return ReplicaRollout.apply(state0, lin, amats, consts)
         # Vectors are kept as (B, 1, n) rows so every product below is one bmm without reshapes.

@@ -2,8 +2,11 @@
 
 Why hand-written: a 10-frame clip is 80 substeps of ~30 tiny batched ops each; plain autograd
 records ~2,500 graph nodes and its per-node overhead, not arithmetic, dominates at B = 64. Here the
-forward runs without a graph, saves each substep's intermediates, and the backward walks the
-substeps in reverse with the closed-form vector-Jacobian products below (~2× fewer, graph-free ops).
+forward runs without a graph in float64 numpy (whose per-call cost at this size is several times
+below torch's dispatcher), saves each substep's intermediates, and the backward walks the substeps
+in reverse with the closed-form vector-Jacobian products below. Measured at B = 64 on one core:
+~2-3× faster forward + backward than plain autograd. Inputs on another device are copied to the
+CPU and the results back.
 ``ReplicaSimulator(backward="autograd")`` keeps the plain-autograd path; tests compare the two and
 run ``torch.autograd.gradcheck`` on this one. Double backward is not supported.
 
@@ -19,6 +22,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 
 from forceopt.sim.params import VELOCITY_CLAMP
@@ -27,60 +31,85 @@ _SMALL_ANGLE = 0.001
 _TAYLOR_C = 0.020833333333  # Bullet's ≈ 1/48
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class AdjointConsts:
-    """Constants of one rollout (tensors of the rollout's dtype).
+    """Constants of one rollout (float64 numpy arrays).
 
     Attributes:
-        inertia, inertia_inv: (3, 3) body-frame inertia about the COM and its inverse (symmetric).
+        inertia, inertia_inv: (3, 3) body-frame inertia about the COM and its inverse.
         rot_map: (16, 9) vec(q qᵀ) -> vec R.  qmul_map: (16, 4) vec(a bᵀ) -> a ⊗ b.
         gravity: (B, 3) m/s² (the acceleration of substeps that carry no force).
         dt: substep, s.  substeps / force_substeps: per frame.  damping: Bullet's c (0 = off).
     """
 
-    inertia: torch.Tensor
-    inertia_inv: torch.Tensor
-    rot_map: torch.Tensor
-    qmul_map: torch.Tensor
-    gravity: torch.Tensor
+    inertia: np.ndarray
+    inertia_inv: np.ndarray
+    rot_map: np.ndarray
+    qmul_map: np.ndarray
+    gravity: np.ndarray
     dt: float
     substeps: int
     force_substeps: int
     damping: float
 
 
+# numpy, not torch, for the tape: at B = 64 an op is overhead-bound, and a numpy elementwise op or
+# small matmul costs ~5-10x less than torch's dispatcher (np.cross/np.sum are avoided: slow at this size).
+_I1, _I2 = [1, 2, 0], [2, 0, 1]
+
+
+def _cross(a, b):
+    """Row-wise a × b of (B, 3) arrays."""
+    return a[:, _I1] * b[:, _I2] - a[:, _I2] * b[:, _I1]
+
+
+def _dot(a, b):
+    """Row-wise ⟨a, b⟩ (B, 1) of (B, n) arrays."""
+    return np.einsum("ij,ij->i", a, b)[:, None]
+
+
+def _row_mat(a, m):
+    """(B, n) rows times (B, n, k) matrices -> (B, k)."""
+    return np.matmul(a[:, None, :], m)[:, 0]
+
+
+def _mat_col(m, a):
+    """(B, k, n) matrices times (B, n) columns -> (B, k)."""
+    return np.matmul(m, a[:, :, None])[:, :, 0]
+
+
 def _forward_substep(p, q, v, w, acc, amat, k: AdjointConsts):
-    """One substep (no graph); returns the new (p, q, v, w) and what the backward needs."""
+    """One substep; returns the new (p, q, v, w) and what the backward needs."""
     dt, c, bsz = k.dt, k.damping, q.shape[0]
-    vec_r = (q.unsqueeze(2) * q.unsqueeze(1)).reshape(bsz, 16) @ k.rot_map
-    rot = vec_r.view(bsz, 3, 3)
-    w_b = torch.bmm(w.unsqueeze(1), rot).squeeze(1)
-    iw_b = w_b @ k.inertia.T  # (I ω_B)ᵀ
-    rhs = -torch.linalg.cross(w_b, iw_b)
+    vec_r = (q[:, :, None] * q[:, None, :]).reshape(bsz, 16) @ k.rot_map
+    rot = vec_r.reshape(bsz, 3, 3)
+    w_b = _row_mat(w, rot)  # Rᵀω
+    iw_b = w_b @ k.inertia.T  # I ω_B
+    rhs = -_cross(w_b, iw_b)
     if amat is not None:
-        rhs = rhs + torch.bmm(amat, vec_r.unsqueeze(2)).squeeze(2)
-    alpha_b = rhs @ k.inertia_inv.T  # (I⁻¹ rhs)ᵀ
-    alpha = torch.bmm(rot, alpha_b.unsqueeze(2)).squeeze(2)
+        rhs = rhs + _mat_col(amat, vec_r)
+    alpha_b = rhs @ k.inertia_inv.T
+    alpha = _mat_col(rot, alpha_b)
     nv = nw = None
     if c:
-        nv = torch.linalg.vector_norm(v, dim=-1, keepdim=True)
-        nw = torch.linalg.vector_norm(w, dim=-1, keepdim=True)
+        nv = np.sqrt(_dot(v, v))
+        nw = np.sqrt(_dot(w, w))
         acc = acc - c * (1 + nv) * v
         alpha = alpha - c * (1 + nw) * w
     v_pre, w_pre = v + acc * dt, w + alpha * dt
-    v1 = v_pre.clamp(-VELOCITY_CLAMP, VELOCITY_CLAMP)
-    w1 = w_pre.clamp(-VELOCITY_CLAMP, VELOCITY_CLAMP)
+    v1 = np.minimum(np.maximum(v_pre, -VELOCITY_CLAMP), VELOCITY_CLAMP)
+    w1 = np.minimum(np.maximum(w_pre, -VELOCITY_CLAMP), VELOCITY_CLAMP)
     p1 = p + v1 * dt
-    ww = (w1 * w1).sum(-1, keepdim=True)
+    ww = _dot(w1, w1)
     small = ww < _SMALL_ANGLE ** 2
-    angle = torch.sqrt(torch.where(small, torch.ones_like(ww), ww))
+    angle = np.sqrt(np.where(small, 1.0, ww))
     half = (0.5 * dt) * angle
-    sn, cs = torch.sin(half), torch.cos(half)
-    sinc = torch.where(small, 0.5 * dt - (dt * dt * dt) * _TAYLOR_C * ww, sn / angle)
-    ch = torch.where(small, 1.0 - (0.125 * dt * dt) * ww, cs)
-    dq = torch.cat([w1 * sinc, ch], dim=-1)
-    u = (dq.unsqueeze(2) * q.unsqueeze(1)).reshape(bsz, 16) @ k.qmul_map
-    nu = torch.linalg.vector_norm(u, dim=-1, keepdim=True)
+    sn, cs = np.sin(half), np.cos(half)
+    sinc = np.where(small, 0.5 * dt - (dt * dt * dt) * _TAYLOR_C * ww, sn / angle)
+    ch = np.where(small, 1.0 - (0.125 * dt * dt) * ww, cs)
+    dq = np.concatenate([w1 * sinc, ch], axis=1)
+    u = (dq[:, :, None] * q[:, None, :]).reshape(bsz, 16) @ k.qmul_map
+    nu = np.sqrt(_dot(u, u))
     q1 = u / nu
     saved = (q, vec_r, w, w_b, iw_b, alpha_b, v, nv, nw, v_pre, w_pre, w1, small, angle, sn, cs, sinc,
              dq, nu, q1, amat)
@@ -93,63 +122,67 @@ def _backward_substep(gp, gq1, gv1, gw1, saved, k: AdjointConsts):
     (q, vec_r, w, w_b, iw_b, alpha_b, v, nv, nw, v_pre, w_pre, w1, small, angle, sn, cs, sinc,
      dq, nu, q1, amat) = saved
     dt, c, bsz = k.dt, k.damping, q.shape[0]
-    rot = vec_r.view(bsz, 3, 3)
+    rot = vec_r.reshape(bsz, 3, 3)
     gv1 = gv1 + gp * dt
     # q' = u/|u|
-    gu = (gq1 - q1 * (q1 * gq1).sum(-1, keepdim=True)) / nu
+    gu = (gq1 - q1 * _dot(q1, gq1)) / nu
     # u = vec(dq qᵀ) T  ->  G_ij = Σ_k T[ij, k] gu_k
-    gmat = (gu @ k.qmul_map.T).view(bsz, 4, 4)
-    gdq = torch.bmm(gmat, q.unsqueeze(2)).squeeze(2)
-    gq = torch.bmm(dq.unsqueeze(1), gmat).squeeze(1)
+    gmat = (gu @ k.qmul_map.T).reshape(bsz, 4, 4)
+    gdq = _mat_col(gmat, q)
+    gq = _row_mat(dq, gmat)
     # dq = [ω' s, h] with s, h functions of |ω'|²
     gw1 = gw1 + gdq[:, :3] * sinc
-    gs = (gdq[:, :3] * w1).sum(-1, keepdim=True)
+    gs = _dot(gdq[:, :3], w1)
     gh = gdq[:, 3:]
     inv2a = 0.5 / angle
-    ds = torch.where(small, torch.full_like(angle, -(dt * dt * dt) * _TAYLOR_C),
-                     (0.5 * dt * cs * angle - sn) / (angle * angle) * inv2a)
-    dh = torch.where(small, torch.full_like(angle, -0.125 * dt * dt), -sn * (0.5 * dt) * inv2a)
+    ds = np.where(small, -(dt * dt * dt) * _TAYLOR_C, (0.5 * dt * cs * angle - sn) / (angle * angle) * inv2a)
+    dh = np.where(small, -0.125 * dt * dt, -sn * (0.5 * dt) * inv2a)
     gw1 = gw1 + (2.0 * (gs * ds + gh * dh)) * w1
     # clamp (gradient passes where the bound is not exceeded, as torch.clamp's)
-    gv_pre = gv1 * (v_pre.abs() <= VELOCITY_CLAMP)
-    gw_pre = gw1 * (w_pre.abs() <= VELOCITY_CLAMP)
+    gv_pre = gv1 * (np.abs(v_pre) <= VELOCITY_CLAMP)
+    gw_pre = gw1 * (np.abs(w_pre) <= VELOCITY_CLAMP)
     gacc, galpha = gv_pre * dt, gw_pre * dt
     gv, gw = gv_pre, gw_pre
     if c:
         # d[(1+|x|)x]/dx = (1+|x|) I + x xᵀ/|x|  (0 at x = 0)
-        gv = gv - c * ((1 + nv) * gacc + v * ((v * gacc).sum(-1, keepdim=True) / nv.clamp_min(1e-300)))
-        gw = gw - c * ((1 + nw) * galpha + w * ((w * galpha).sum(-1, keepdim=True) / nw.clamp_min(1e-300)))
+        gv = gv - c * ((1 + nv) * gacc + v * (_dot(v, gacc) / np.maximum(nv, 1e-300)))
+        gw = gw - c * ((1 + nw) * galpha + w * (_dot(w, galpha) / np.maximum(nw, 1e-300)))
     # α = R α_B
-    galpha_b = torch.bmm(galpha.unsqueeze(1), rot).squeeze(1)
-    grot = galpha.unsqueeze(2) * alpha_b.unsqueeze(1)
+    galpha_b = _row_mat(galpha, rot)
+    grot = galpha[:, :, None] * alpha_b[:, None, :]
     grhs = galpha_b @ k.inertia_inv
     gamat = None
-    gvec_r = None
-    if amat is not None:
-        gamat = grhs.unsqueeze(2) * vec_r.unsqueeze(1)
-        gvec_r = torch.bmm(grhs.unsqueeze(1), amat).squeeze(1)
     # rhs ∋ −(ω_B × Iω_B):  (a×b)·g = a·(b×g) = b·(g×a)
-    gw_b = torch.linalg.cross(grhs, iw_b) + torch.linalg.cross(w_b, grhs) @ k.inertia
+    gw_b = _cross(grhs, iw_b) + _cross(w_b, grhs) @ k.inertia
     # ω_B = Rᵀω
-    gw = gw + torch.bmm(rot, gw_b.unsqueeze(2)).squeeze(2)
-    grot = grot + w.unsqueeze(2) * gw_b.unsqueeze(1)
-    gvec = grot.reshape(bsz, 9) if gvec_r is None else grot.reshape(bsz, 9) + gvec_r
-    gqq = (gvec @ k.rot_map.T).view(bsz, 4, 4)
-    gq = gq + torch.bmm(gqq + gqq.transpose(1, 2), q.unsqueeze(2)).squeeze(2)
+    gw = gw + _mat_col(rot, gw_b)
+    grot = grot + w[:, :, None] * gw_b[:, None, :]
+    gvec = grot.reshape(bsz, 9)
+    if amat is not None:
+        gamat = grhs[:, :, None] * vec_r[:, None, :]
+        gvec = gvec + _row_mat(grhs, amat)
+    gqq = (gvec @ k.rot_map.T).reshape(bsz, 4, 4)
+    gq = gq + _mat_col(gqq + gqq.transpose(0, 2, 1), q)
     return gp, gq, gv, gw, gacc, gamat
 
 
 class ReplicaRollout(torch.autograd.Function):
-    """states (B, T+1, 13) = rollout(state0 (B, 13) with unit q, lin_acc (B, T, 3), amat (B, T, 3, 9))."""
+    """states (B, T+1, 13) = rollout(state0 (B, 13) with unit q, lin_acc (B, T, 3), amat (B, T, 3, 9)).
+
+    Computed in float64 numpy on the CPU; results come back in the inputs' dtype and device."""
 
     @staticmethod
     def forward(ctx, state0, lin_acc, amat, consts: AdjointConsts):
-        p, q, v, w = state0[:, 0:3], state0[:, 3:7], state0[:, 7:10], state0[:, 10:13]
-        n_frames = lin_acc.shape[1]
-        out = [state0]
+        x0 = state0.detach().cpu().double().numpy()
+        acc_np = lin_acc.detach().cpu().double().numpy()
+        amat_np = amat.detach().cpu().double().numpy()
+        p, q, v, w = x0[:, 0:3], x0[:, 3:7], x0[:, 7:10], x0[:, 10:13]
+        n_frames = acc_np.shape[1]
+        out = np.empty((x0.shape[0], n_frames + 1, 13))
+        out[:, 0] = x0
         tape = []
         for t in range(n_frames):
-            acc_t, amat_t = lin_acc[:, t], amat[:, t]
+            acc_t, amat_t = acc_np[:, t], amat_np[:, t]
             frame = []
             for s in range(consts.substeps):
                 forced = s < consts.force_substeps
@@ -157,18 +190,20 @@ class ReplicaRollout(torch.autograd.Function):
                                                        amat_t if forced else None, consts)
                 frame.append(saved)
             tape.append(frame)
-            out.append(torch.cat([p, q, v, w], dim=-1))
+            out[:, t + 1, 0:3], out[:, t + 1, 3:7], out[:, t + 1, 7:10], out[:, t + 1, 10:13] = p, q, v, w
         ctx.tape, ctx.consts = tape, consts
-        ctx.shapes = (lin_acc.shape, amat.shape)
-        return torch.stack(out, dim=1)
+        ctx.meta = (acc_np.shape, amat_np.shape, state0.dtype, state0.device)
+        return torch.from_numpy(out).to(dtype=state0.dtype, device=state0.device)
 
     @staticmethod
     def backward(ctx, grad_states):
         k = ctx.consts
-        g_acc = grad_states.new_zeros(ctx.shapes[0])
-        g_amat = grad_states.new_zeros(ctx.shapes[1])
-        n_frames = g_acc.shape[1]
-        g = grad_states[:, n_frames]
+        acc_shape, amat_shape, dtype, device = ctx.meta
+        gs_np = grad_states.detach().cpu().double().numpy()
+        g_acc = np.zeros(acc_shape)
+        g_amat = np.zeros(amat_shape)
+        n_frames = acc_shape[1]
+        g = gs_np[:, n_frames]
         gp, gq, gv, gw = g[:, 0:3], g[:, 3:7], g[:, 7:10], g[:, 10:13]
         for t in range(n_frames - 1, -1, -1):
             for s in range(k.substeps - 1, -1, -1):
@@ -176,6 +211,11 @@ class ReplicaRollout(torch.autograd.Function):
                 if s < k.force_substeps:
                     g_acc[:, t] += gacc
                     g_amat[:, t] += gamat
-            g = grad_states[:, t]
+            g = gs_np[:, t]
             gp, gq, gv, gw = gp + g[:, 0:3], gq + g[:, 3:7], gv + g[:, 7:10], gw + g[:, 10:13]
-        return torch.cat([gp, gq, gv, gw], dim=-1), g_acc, g_amat, None
+        g_state0 = np.concatenate([gp, gq, gv, gw], axis=1)
+
+        def back(x):
+            return torch.from_numpy(x).to(dtype=dtype, device=device)
+
+        return back(g_state0), back(g_acc), back(g_amat), None
