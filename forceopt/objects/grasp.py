@@ -89,7 +89,9 @@ def sample_grasp_points(mesh: trimesh.Trimesh, regions: tuple[GraspRegion, ...],
         n: number of points.
         rng: the only source of randomness.
     Returns:
-        points (n, 3) object frame, m, on the surface; normals (n, 3) unit outward face normals.
+        points (n, 3) object frame, m, on the surface; normals (n, 3) unit *inward* face normals
+        (the project's convention, as :mod:`forceopt.objects.surface`: a pushing fingertip's force
+        has a positive component along them).
     """
     if not isinstance(rng, np.random.Generator):
         raise ForceoptError(f"rng: expected a numpy.random.Generator, got {type(rng).__name__}")
@@ -107,7 +109,7 @@ def sample_grasp_points(mesh: trimesh.Trimesh, regions: tuple[GraspRegion, ...],
         for region in regions:
             keep |= region.contains(pts)
         pts_out.append(pts[keep])
-        nrm_out.append(mesh.face_normals[faces[keep]])
+        nrm_out.append(-mesh.face_normals[faces[keep]])  # trimesh's face normals point outward
         have += int(keep.sum())
         if have >= n:
             return np.concatenate(pts_out)[:n], np.concatenate(nrm_out)[:n]

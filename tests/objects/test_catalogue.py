@@ -89,6 +89,7 @@ def test_standin_size_colours_and_grasp_regions(name):
     assert inside.all()
     _, dist, _ = trimesh.proximity.closest_point(obj.mesh, pts)
     assert dist.max() < 1e-9
+    assert obj.mesh.contains(pts + 1e-4 * normals).all(), "normals must point into the object"
 
 
 def test_standins_are_labelled_as_standins():
