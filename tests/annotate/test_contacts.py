@@ -97,6 +97,18 @@ def test_seeded_and_deterministic():
     assert np.array_equal(a.contacts, b.contacts)
 
 
+def test_projection_jacobian_matches_central_differences():
+    from forceopt.annotate.contacts import _project_with_jacobian
+
+    cam = DATASETFORCE_CAMERA
+    x = rng(9).normal(scale=[0.3, 0.2, 0.05], size=(50, 3)) + [0.0, 0.0, 0.7]  # wide field: distortion matters
+    uv, jac = _project_with_jacobian(cam, x)
+    assert_close(uv, cam.project(x), atol=1e-12)
+    h = 1e-6
+    fd = np.stack([(cam.project(x + h * e) - cam.project(x - h * e)) / (2 * h) for e in np.eye(3)], axis=-1)
+    assert_close(jac, fd, atol=1e-4, rtol=1e-7, what="d(u, v)/dx")
+
+
 def test_bad_input_is_a_one_line_error():
     obj = box_object()
     poses, _, tips, _ = _clip(obj, seed=0, n_frames=4)
