@@ -27,6 +27,7 @@ import os
 import platform
 import statistics
 import time
+from contextlib import contextmanager
 
 import numpy as np
 import pybullet
@@ -43,13 +44,21 @@ CLIP_FRAMES = 10
 
 
 def _median_s(fn, repeats: int) -> float:
-    fn()  # warm-up (body creation, allocator)
-    times = []
+    return _interleaved_medians_s([fn], repeats)[0]
+
+
+def _interleaved_medians_s(fns, repeats: int) -> list[float]:
+    """Median seconds of each function, run in turn within every repeat, so that a load change on a
+    shared machine hits all of them alike and their ratios stay meaningful."""
+    for fn in fns:
+        fn()  # warm-up (body creation, allocator)
+    times = [[] for _ in fns]
     for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times)
+        for fn, ts in zip(fns, times):
+            t = time.perf_counter()
+            fn()
+            ts.append(time.perf_counter() - t)
+    return [statistics.median(ts) for ts in times]
 
 
 def bench_objects() -> tuple[RigidObject, RigidObject]:
@@ -60,9 +69,10 @@ def bench_objects() -> tuple[RigidObject, RigidObject]:
     return box, bunny
 
 
-def _raw_rollouts_s(n: int, five_forces: bool, repeats: int) -> float:
-    """Median seconds of ``n`` one-frame rollouts as bare pybullet calls with constant arguments
-    (in a client of its own, disconnected afterwards)."""
+@contextmanager
+def _raw_rollouts(n: int, five_forces: bool):
+    """A function running ``n`` one-frame rollouts as bare pybullet calls with constant arguments
+    (in a client of its own, disconnected on exit)."""
     cid = pybullet.connect(pybullet.DIRECT)
     try:
         uid = pybullet.createMultiBody(baseMass=0.3, baseCollisionShapeIndex=-1, physicsClientId=cid)
@@ -91,12 +101,13 @@ def _raw_rollouts_s(n: int, five_forces: bool, repeats: int) -> float:
                 get_pose(uid, cid)
                 get_vel(uid, cid)
 
-        return _median_s(run, repeats)
+        yield run
     finally:
         pybullet.disconnect(cid)
 
 
-def _replica_clip_ms(rep, obj, scenarios, cfg, repeats: int) -> float:
+def _replica_clip(rep, obj, scenarios, cfg):
+    """A function running forward + backward of the replica on the batch of ``scenarios``."""
     s = torch.tensor(np.stack([x.state0 for x in scenarios]), requires_grad=True)
     f = torch.tensor(np.stack([x.forces for x in scenarios]), requires_grad=True)
     c = torch.tensor(np.stack([x.contacts for x in scenarios]), requires_grad=True)
@@ -104,7 +115,7 @@ def _replica_clip_ms(rep, obj, scenarios, cfg, repeats: int) -> float:
     def run():
         rep.rollout_torch(obj, s, f, c, cfg).square().sum().backward()
 
-    return _median_s(run, repeats) * 1e3 / len(scenarios)
+    return run
 
 
 def _state_diff(a: np.ndarray, b: np.ndarray) -> float:
@@ -129,11 +140,12 @@ def run(repeats: int = 7, seed: int = 0) -> dict:
     sc = random_scenario(bunny, 1, gen)
     states = np.tile(sc.state0, (N_FD_ROLLOUTS, 1))
     forces = np.tile(sc.forces[0], (N_FD_ROLLOUTS, 1, 1))
-    rollout_s = _median_s(lambda: pb.step_frames(bunny, states, forces, sc.contacts, cfg), repeats)
-    call_s = _median_s(lambda: pb.step_frame(bunny, sc.state0, sc.forces[0], sc.contacts, cfg), repeats)
-    fd_s = _median_s(lambda: fd_frame_jacobian(pb, bunny, sc.state0, sc.forces[0], sc.contacts, cfg), repeats)
-    raw_s = _raw_rollouts_s(N_FD_ROLLOUTS, False, repeats)
-    raw5_s = _raw_rollouts_s(N_FD_ROLLOUTS, True, repeats)
+    with _raw_rollouts(N_FD_ROLLOUTS, False) as raw, _raw_rollouts(N_FD_ROLLOUTS, True) as raw5:
+        rollout_s, call_s, fd_s, raw_s, raw5_s = _interleaved_medians_s([
+            lambda: pb.step_frames(bunny, states, forces, sc.contacts, cfg),
+            lambda: pb.step_frame(bunny, sc.state0, sc.forces[0], sc.contacts, cfg),
+            lambda: fd_frame_jacobian(pb, bunny, sc.state0, sc.forces[0], sc.contacts, cfg),
+            raw, raw5], repeats)
 
     # --- a 10-frame clip: FD on PyBullet vs replica forward + backward
     clip = random_scenario(bunny, CLIP_FRAMES, gen)
@@ -143,10 +155,10 @@ def run(repeats: int = 7, seed: int = 0) -> dict:
         for t in range(CLIP_FRAMES):
             fd_frame_jacobian(pb, bunny, clip_states[t], clip.forces[t], clip.contacts, cfg)
 
-    fd_clip_ms = _median_s(fd_clip, max(3, repeats // 2)) * 1e3
-    b1 = _replica_clip_ms(rep, bunny, [clip], cfg, repeats)
-    b64 = _replica_clip_ms(rep, bunny, [random_scenario(bunny, CLIP_FRAMES, gen) for _ in range(64)], cfg,
-                           repeats)
+    clip1 = _replica_clip(rep, bunny, [clip], cfg)
+    clip64 = _replica_clip(rep, bunny, [random_scenario(bunny, CLIP_FRAMES, gen) for _ in range(64)], cfg)
+    fd_clip_s, b1_s, b64_s = _interleaved_medians_s([fd_clip, clip1, clip64], repeats)
+    fd_clip_ms, b1, b64 = fd_clip_s * 1e3, b1_s * 1e3, b64_s * 1e3 / 64
 
     # --- accuracy
     diffs = []

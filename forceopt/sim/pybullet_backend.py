@@ -51,15 +51,17 @@ _EPS[0, 2, 1] = _EPS[2, 1, 0] = _EPS[1, 0, 2] = -1.0
 
 
 def torque_matrices(forces: np.ndarray, contacts: np.ndarray) -> np.ndarray:
-    """(..., 3, 9) matrices A with ``Σ_i (R c_i) × F_i = A @ R.reshape(9)`` (R row-major).
+    """(N, 3, 9) matrices A with ``Σ_i (R c_i) × F_i = A @ R.reshape(9)`` (R row-major).
 
     Args:
-        forces: (..., K, 3) world frame, N.
-        contacts: (..., K, 3) body frame, m.
-    From (R c) × F = ε_abd (R_bc c_c) F_d: A[a, b, c] = Σ_i ε_abd F_id c_ic.
+        forces: (N, K, 3) world frame, N.
+        contacts: (N, K, 3) or (1, K, 3) body frame, m.
+    From (R c) × F = ε_abd (R_bc c_c) F_d: A[a, b, c] = Σ_i ε_abd F_id c_ic — two matmuls
+    (E_iab = Σ_d ε_abd F_id, then Σ_i E_iab c_ic), much faster than a 3-operand einsum.
     """
-    a = np.einsum("abd,...id,...ic->...abc", _EPS, forces, contacts)
-    return a.reshape(a.shape[:-3] + (3, 9))
+    e = forces @ _EPS.reshape(9, 3).T  # (N, K, 9): Σ_d ε_abd F_id
+    a = np.swapaxes(e, -1, -2) @ contacts  # (N, 9, 3)
+    return a.reshape(a.shape[:-2] + (3, 9))
 
 
 def _quat_mul(a, b) -> tuple[float, float, float, float]:
@@ -210,13 +212,11 @@ class PyBulletSimulator:
             for _ in range(n_force):
                 pos, quat = get_pose(uid, cid)
                 r = get_mat(quat)
-                # τ = A·vec(R) in scalar Python: ~3x cheaper than a numpy call at this size.
-                tau = (a0[0] * r[0] + a0[1] * r[1] + a0[2] * r[2] + a0[3] * r[3] + a0[4] * r[4]
-                       + a0[5] * r[5] + a0[6] * r[6] + a0[7] * r[7] + a0[8] * r[8],
-                       a1[0] * r[0] + a1[1] * r[1] + a1[2] * r[2] + a1[3] * r[3] + a1[4] * r[4]
-                       + a1[5] * r[5] + a1[6] * r[6] + a1[7] * r[7] + a1[8] * r[8],
-                       a2[0] * r[0] + a2[1] * r[1] + a2[2] * r[2] + a2[3] * r[3] + a2[4] * r[4]
-                       + a2[5] * r[5] + a2[6] * r[6] + a2[7] * r[7] + a2[8] * r[8])
+                # τ = A·vec(R) in scalar Python (~3x cheaper than a numpy call at this size);
+                # A[a, a, :] = 0 (ε_aad = 0), so row a only needs the two other rows of R.
+                tau = (a0[3] * r[3] + a0[4] * r[4] + a0[5] * r[5] + a0[6] * r[6] + a0[7] * r[7] + a0[8] * r[8],
+                       a1[0] * r[0] + a1[1] * r[1] + a1[2] * r[2] + a1[6] * r[6] + a1[7] * r[7] + a1[8] * r[8],
+                       a2[0] * r[0] + a2[1] * r[1] + a2[2] * r[2] + a2[3] * r[3] + a2[4] * r[4] + a2[5] * r[5])
                 apply_f(uid, -1, fnet, pos, world_frame, cid)
                 apply_t(uid, -1, tau, world_frame, cid)
                 step(cid)
