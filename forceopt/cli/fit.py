@@ -1,0 +1,96 @@
+"""``forceopt fit``: fit one sequence's fingertip forces through the simulator (or a whole split).
+
+    forceopt fit --sequence ID [--data DIR] [--solver casadi|scipy] [--sim pybullet|replica]
+                 [--fit-contacts] [--fit-velocity] [--prior minnorm|smooth|minnorm+smooth] [--mu 0.8]
+                 [--out DIR] [--json]
+    forceopt fit --split S [--jobs N] [--backend loky|ray|dask] ...   (batch pseudo-labelling)
+
+Exit codes: 0 fitted (converged or stopped at the iteration cap: see ``status``), 1 the solver failed
+(recorded in the outputs), 2 a user error (one line on stderr).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+from forceopt.cli.common import add_command, flag
+from forceopt.errors import ForceoptError
+from forceopt.fit.config import ConeMode, FitConfig, Prior, RobustLoss, SimModel, Solver
+
+DATA_HELP = "dataset root in the DatasetForce layout (default: the embedded demo dataset)"
+
+
+@dataclass(frozen=True)
+class FitFlags:
+    sequence: str = flag("", "sequence id (see `forceopt data list`)")
+    data: str = flag("", DATA_HELP)
+    solver: str = flag("scipy", "optimiser", choices=[s.value for s in Solver])
+    sim: str = flag("replica", "dynamics model: exact replica or FD-PyBullet (the paper's)",
+                    choices=[s.value for s in SimModel])
+    fit_contacts: bool = flag(False, "also fit the contact points (kept on the mesh surface)")
+    fit_velocity: bool = flag(False, "also fit the initial velocity (v0, ω0)")
+    prior: str = flag("minnorm", "prior that splits the net wrench between fingers",
+                      choices=[p.value for p in Prior])
+    mu: float = flag(0.8, "friction coefficient")
+    cone: str = flag("penalty", "least_squares' friction-cone handling", choices=[c.value for c in ConeMode])
+    robust_loss: str = flag("soft_l1", "robust loss of the keypoint errors", choices=[r.value for r in RobustLoss])
+    robust_scale_px: float = flag(5.0, "robust loss scale, px")
+    max_iter: int = flag(100, "solver iteration cap")
+    out: str = flag("", "output directory (default: runs/fit/<sequence>, or runs/fit/<split> for a batch)")
+    json: bool = flag(False, "print one JSON object with the fit's summary on stdout")
+    split: str = flag("", "batch: fit every sequence of this split (train|val|test)")
+    jobs: int = flag(1, "batch: parallel workers")
+    backend: str = flag("loky", "batch: joblib backend", choices=("loky", "ray", "dask"))
+
+    def fit_config(self) -> FitConfig:
+        return FitConfig(solver=self.solver, sim=self.sim, prior=self.prior, mu=self.mu,
+                         fit_contacts=self.fit_contacts, fit_velocity=self.fit_velocity, cone=self.cone,
+                         robust_loss=self.robust_loss, robust_scale_px=self.robust_scale_px,
+                         max_iter=self.max_iter)
+
+
+def _run_split(f: FitFlags, cfg: FitConfig, root: Path) -> int:
+    # The batch hook: the batch engineer's runner over this command's fit_sequence/write_fit_outputs.
+    from forceopt.fit.batch import run_batch
+
+    out = Path(f.out) if f.out else Path("runs") / "fit" / f.split
+    summary = run_batch(root, f.split, cfg, out, jobs=f.jobs, backend=f.backend, progress=not f.json)
+    if f.json:
+        print(json.dumps(summary.to_json(), sort_keys=True, default=str))
+    return 0 if not summary.failures else 1
+
+
+def run_fit(f: FitFlags) -> int:
+    from forceopt.data.datasetforce import DatasetForce
+    from forceopt.data.default import resolve_data_root
+    from forceopt.fit import fit_sequence, write_fit_outputs
+
+    cfg = f.fit_config()
+    if f.split and f.sequence:
+        raise ForceoptError("--sequence and --split: give one of them")
+    root = resolve_data_root(f.data or None)
+    if f.split:
+        return _run_split(f, cfg, root)
+    if not f.sequence:
+        raise ForceoptError("--sequence: required (ids: `forceopt data list`), or --split for a batch")
+    seq = DatasetForce(root).load(f.sequence)  # unknown ids: one line with close matches
+    result = fit_sequence(seq, cfg)
+    out = Path(f.out) if f.out else Path("runs") / "fit" / f.sequence
+    write_fit_outputs(result, out)
+    if f.json:
+        record = result.summary_dict()
+        record["out_dir"] = str(out)
+        print(json.dumps(record, sort_keys=True))
+    else:
+        print(f"{result.sequence}: {result.status}, kp error {result.kp_error_px:.3f} px "
+              f"(initialisation {result.kp_error_init_px:.3f} px), {result.timings.total:.2f} s -> {out}",
+              file=sys.stderr)
+    return 1 if result.status == "failed" else 0
+
+
+def register(subparsers) -> None:
+    add_command(subparsers, "fit", FitFlags, run_fit,
+                "fit a sequence's fingertip forces through the simulator (pseudo-labels)")

@@ -1,0 +1,184 @@
+"""What one fit runs with: the solver, the dynamics model, the prior that splits the net wrench, and
+the weights of every cost term.
+
+Units of the cost (``0.5·Σ r²``): the reprojection residuals are pixels at 1920×1080, so every prior
+weight is in px² per (unit of the prior's residual)². Defaults and why:
+
+- ``robust_scale_px = 5``: soft-L1 on each keypoint's 2D error; quadratic below ~5 px (3 px Gaussian
+  annotation noise per coordinate has an error norm of ~4.2 px), linear above (outliers, bad frames).
+- ``w_magnitude = 1e-3`` px²/N² (minimum-norm prior on every finger force). One newton of net force on
+  a 0.5 kg object moves its keypoints by ~2 px after one frame and more later, so the data term has a
+  stiffness of ≳ 40 px²/N² per frame: the prior biases the observable net wrench by ≲ 0.1 % while still
+  choosing the split inside the grasp map's null space (DESIGN.md §7).
+- ``w_smooth = 1e-2`` px²/N² on frame-to-frame force differences (temporal-smoothness prior).
+
+A :class:`Prior` names which prior decided the split between fingers; it sets which weights are on.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+from dataclasses import dataclass
+
+from forceopt.errors import ForceoptError, check_positive
+
+
+class _Choice(str, enum.Enum):
+    """A string enum whose ``resolve`` names the valid choices on error (theseus-style)."""
+
+    @classmethod
+    def resolve(cls, value) -> _Choice:
+        if isinstance(value, cls):
+            return value
+        try:
+            return cls(str(value).lower())
+        except ValueError:
+            raise ForceoptError(
+                f"{cls.__name__.lower()}: unknown value {value!r}; choose one of "
+                f"{', '.join(m.value for m in cls)}"
+            ) from None
+
+
+class Prior(_Choice):
+    """Which prior decides the split of the net wrench between fingers.
+
+    MINNORM: minimum total squared force (magnitude prior only).
+    SMOOTH: temporal smoothness, plus the magnitude prior at 1/100 of its weight (smoothness alone
+        leaves a constant internal squeeze undetermined).
+    MINNORM_SMOOTH: both at their default weights.
+    """
+
+    MINNORM = "minnorm"
+    SMOOTH = "smooth"
+    MINNORM_SMOOTH = "minnorm+smooth"
+
+
+class Solver(_Choice):
+    SCIPY = "scipy"
+    CASADI = "casadi"
+
+
+class SimModel(_Choice):
+    """REPLICA: the exact replica integrator written in CasADi symbols (exact Jacobians).
+    PYBULLET: PyBullet rollouts with the paper's central-difference Jacobians (FD-PyBullet)."""
+
+    REPLICA = "replica"
+    PYBULLET = "pybullet"
+
+
+class ConeMode(_Choice):
+    """How least_squares keeps the fingers in their friction cones (IPOPT always uses constraints):
+    PENALTY (exterior penalty, default), SMOOTH (smooth map onto the open cone), PYRAMID (inscribed
+    pyramid, weights ≥ 0 as bounds). See :mod:`forceopt.fit.cone`."""
+
+    PENALTY = "penalty"
+    SMOOTH = "smooth"
+    PYRAMID = "pyramid"
+
+
+class RobustLoss(_Choice):
+    SOFT_L1 = "soft_l1"
+    HUBER = "huber"
+    L2 = "l2"
+
+
+@dataclass(frozen=True)
+class FitConfig:
+    """Resolved configuration of one per-sequence fit (saved next to every output).
+
+    Attributes:
+        solver: "scipy" (least_squares, friction pyramid as bounds) or "casadi" (IPOPT, cone as
+            constraints).
+        sim: "replica" (exact derivatives) or "pybullet" (FD-PyBullet, the paper's way).
+        prior: which prior splits the net wrench (see :class:`Prior`).
+        mu: friction coefficient of every finger (≥ 0).
+        fit_contacts: also fit the contact points (tangent offsets, re-projected onto the surface).
+        fit_velocity: also fit the initial velocity (v0, ω0).
+        robust_loss: per-keypoint robust loss of the reprojection error.
+        robust_scale_px: px, scale of the robust loss.
+        w_magnitude: px²/N², weight of the minimum-norm prior; None → the prior's default.
+        w_smooth: px²/N², weight of the smoothness prior; None → the prior's default.
+        w_contact: px²/m², weight keeping fitted contacts near their initial value.
+        w_cone: px²/N², weight of the exterior cone penalty (scipy, cone="penalty").
+        cone: least_squares' cone handling (see :class:`ConeMode`).
+        pyramid_sides: sides of the inscribed friction pyramid (scipy, cone="pyramid").
+        warm_start: before the full solve, fit each frame's forces alone, frame after frame, through
+            the simulator (a one-frame problem each); the full single-shooting problem is strongly
+            nonlinear in the torque (rotations accumulate), and this puts it in its basin.
+        max_iter: solver iteration cap.
+        tol: relative tolerance on the cost (scipy ftol/xtol, IPOPT tol).
+        fd_force_step, fd_state_step, fd_contact_step: the paper's central-difference steps (N, state
+            units, m) for the FD-PyBullet model.
+    """
+
+    solver: str = "scipy"
+    sim: str = "replica"
+    prior: str = "minnorm"
+    mu: float = 0.8
+    fit_contacts: bool = False
+    fit_velocity: bool = False
+    robust_loss: str = "soft_l1"
+    robust_scale_px: float = 5.0
+    w_magnitude: float | None = None
+    w_smooth: float | None = None
+    w_contact: float = 1e3
+    w_cone: float = 1e6
+    cone: str = "penalty"
+    pyramid_sides: int = 8
+    warm_start: bool = True
+    max_iter: int = 100
+    tol: float = 1e-10
+    fd_force_step: float = 0.01
+    fd_state_step: float = 0.01
+    fd_contact_step: float = 0.05
+
+    def __post_init__(self):
+        # Normalise the string choices (raises on unknown names, listing the valid ones).
+        object.__setattr__(self, "solver", Solver.resolve(self.solver).value)
+        object.__setattr__(self, "sim", SimModel.resolve(self.sim).value)
+        object.__setattr__(self, "prior", Prior.resolve(self.prior).value)
+        object.__setattr__(self, "robust_loss", RobustLoss.resolve(self.robust_loss).value)
+        object.__setattr__(self, "cone", ConeMode.resolve(self.cone).value)
+        if not (self.mu >= 0):
+            raise ForceoptError(f"mu: must be >= 0, got {self.mu}")
+        check_positive("robust_scale_px", self.robust_scale_px)
+        for name in ("w_magnitude", "w_smooth"):
+            w = getattr(self, name)
+            if w is not None and not (w >= 0):
+                raise ForceoptError(f"{name}: must be >= 0, got {w}")
+        for name in ("w_contact", "w_cone"):
+            if not (getattr(self, name) >= 0):
+                raise ForceoptError(f"{name}: must be >= 0, got {getattr(self, name)}")
+        if int(self.pyramid_sides) < 3:
+            raise ForceoptError(f"pyramid_sides: must be >= 3, got {self.pyramid_sides}")
+        if int(self.max_iter) < 1:
+            raise ForceoptError(f"max_iter: must be >= 1, got {self.max_iter}")
+        check_positive("tol", self.tol)
+        for name in ("fd_force_step", "fd_state_step", "fd_contact_step"):
+            check_positive(name, getattr(self, name))
+
+    def weights(self) -> tuple[float, float]:
+        """(w_magnitude, w_smooth) in px²/N² after applying the prior's defaults."""
+        prior = Prior(self.prior)
+        default = {
+            Prior.MINNORM: (1e-3, 0.0),
+            Prior.SMOOTH: (1e-5, 1e-2),
+            Prior.MINNORM_SMOOTH: (1e-3, 1e-2),
+        }[prior]
+        wm = default[0] if self.w_magnitude is None else float(self.w_magnitude)
+        ws = default[1] if self.w_smooth is None else float(self.w_smooth)
+        if wm == 0.0:
+            raise ForceoptError("w_magnitude: must be > 0 (without it the internal squeeze is undetermined)")
+        return wm, ws
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> FitConfig:
+        """Inverse of :meth:`to_dict`; unknown keys are an error (they are usually typos)."""
+        unknown = set(d) - {f.name for f in dataclasses.fields(cls)}
+        if unknown:
+            raise ForceoptError(f"fit config: unknown keys {sorted(unknown)}")
+        return cls(**d)

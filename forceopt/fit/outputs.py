@@ -1,0 +1,120 @@
+"""``write_fit_outputs``: the files of one fit, each written atomically.
+
+Layout of ``out_dir``:
+    pseudo_label.json  the authors' format {"t0__t1__…__t9": [T−1][5][3]} (N, world frame);
+                       not written for a failed fit.
+    result.json        summary (the ``--json`` object), resolved config, prior weights, per-term
+                       costs, timings, per-frame keypoint errors, solver history, forces and contacts.
+    result.npz         arrays: forces, contacts, velocity0, states, keypoints_px, observed_px,
+                       kp_errors_px, init_forces, init_states.
+    fit.png            per-frame keypoint error (fit and initialisation) and per-finger force profiles.
+    fit.gif            annotated (yellow) and simulated (cyan) keypoints with force arrows per frame,
+                       drawn on blank frames (the fit does not read images).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+from pathlib import Path
+
+import numpy as np
+
+from forceopt.data.fileio import atomic_write_bytes, atomic_write_json, npz_bytes
+from forceopt.data.pseudo_labels import write_pseudo_labels
+from forceopt.fit.result import FitResult
+from forceopt.geometry.camera import DATASETFORCE_CAMERA
+from forceopt.metrics import per_frame_kp_error_px
+
+GIF_SIZE = (480, 270)  # frame pixels, 1920×1080 scaled by 1/4
+FORCE_SCALE = 0.02  # arrow length per newton, m/N
+FINGERS = ("thumb", "index", "middle", "ring", "pinky")
+
+
+def _finite_or_none(x):
+    if isinstance(x, float):
+        return x if np.isfinite(x) else None
+    if isinstance(x, np.ndarray):
+        return [_finite_or_none(v) for v in x.tolist()] if x.ndim else _finite_or_none(float(x))
+    if isinstance(x, list):
+        return [_finite_or_none(v) for v in x]
+    return x
+
+
+def result_record(result: FitResult) -> dict:
+    """The JSON-ready record of ``result.json``."""
+    return {
+        "summary": result.summary_dict(),
+        "config": result.config.to_dict(),
+        "prior": {"name": result.config.prior, "w_magnitude": result.weights[0], "w_smooth": result.weights[1]},
+        "term_costs_px2": dict(result.term_costs),
+        "timings_s": dataclasses.asdict(result.timings),
+        "timestamps": list(result.timestamps),
+        "per_frame_kp_error_px": _finite_or_none(
+            per_frame_kp_error_px(result.keypoints_px, result.observed_px, np.isfinite(result.observed_px[..., 0]))),
+        "history_px2": _finite_or_none(list(result.history)),
+        "forces_N": _finite_or_none(result.forces),
+        "contacts_m": _finite_or_none(result.contacts),
+        "velocity0": _finite_or_none(result.velocity0),
+    }
+
+
+def plot_png(result: FitResult) -> bytes:
+    """PNG of per-frame keypoint errors and per-finger force magnitudes."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    vis = np.isfinite(result.observed_px[..., 0])
+
+    err = per_frame_kp_error_px(result.keypoints_px, result.observed_px, vis)
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.6), dpi=100)
+    a.plot(np.arange(len(err)), err, "o-", label="fit")
+    a.set_xlabel("frame")
+    a.set_ylabel("keypoint error (px, 1920×1080)")
+    a.set_title(f"{result.sequence}: {result.status}", fontsize=8)
+    a.legend()
+    t = np.arange(result.forces.shape[0])
+    for k, name in enumerate(FINGERS):
+        b.plot(t, np.linalg.norm(result.forces[:, k], axis=-1), "o-", label=name)
+    b.plot(t, np.linalg.norm(result.forces.sum(1), axis=-1), "k--", label="net")
+    b.set_xlabel("frame")
+    b.set_ylabel("|force| (N)")
+    b.set_title(f"prior: {result.config.prior}", fontsize=8)
+    b.legend(fontsize=7)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def gif_frames(result: FitResult) -> list[np.ndarray]:
+    """(H, W, 3) frames with annotated/simulated keypoints and force arrows (forceopt.viz helpers)."""
+    from forceopt.viz import blank_frame, draw_overlay, overlays_for_sequence
+
+    overlays = overlays_for_sequence(result.observed_px, result.states[:, :7], result.contacts,
+                                     DATASETFORCE_CAMERA, GIF_SIZE, forces=result.forces,
+                                     force_scale=FORCE_SCALE, predicted_px=result.keypoints_px)
+    return [draw_overlay(blank_frame(*GIF_SIZE), o) for o in overlays]
+
+
+def write_fit_outputs(result: FitResult, out_dir: str | Path) -> Path:
+    """Write the files of the module docstring into ``out_dir`` (created); returns it."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    if result.status != "failed" and np.isfinite(result.forces).all():
+        write_pseudo_labels(out / "pseudo_label.json", {tuple(result.timestamps): result.forces})
+    atomic_write_json(out / "result.json", result_record(result))
+    atomic_write_bytes(out / "result.npz", npz_bytes({
+        "forces": result.forces, "contacts": result.contacts, "velocity0": result.velocity0,
+        "states": result.states, "keypoints_px": result.keypoints_px, "observed_px": result.observed_px,
+        "kp_errors_px": result.kp_errors_px, "init_forces": result.init_forces,
+        "init_states": result.init_states}))
+    atomic_write_bytes(out / "fit.png", plot_png(result))
+    if np.isfinite(result.states).all():
+        from forceopt.viz import gif_bytes
+
+        atomic_write_bytes(out / "fit.gif", gif_bytes(gif_frames(result), fps=5))
+    return out

@@ -1,0 +1,226 @@
+"""``fit_sequence``: one sequence's forces (and optionally contacts, initial velocity) by trajectory
+optimisation through the simulator.
+
+Stages:
+1. **Initialisation** (:mod:`forceopt.fit.init`): PnP poses → implied net wrench → minimum-norm
+   friction-cone split; ``kp_error_init_px`` measures how far these forces alone get when simulated.
+2. **Warm start** (``FitConfig.warm_start``): frame after frame, the forces of frame t alone are fitted
+   to the keypoints of frame t+1 from the simulated state at t (robust reprojection + the priors +
+   the cone penalty; one small least-squares problem per frame). Single shooting over the whole clip
+   is strongly nonlinear in the torque — a wrong early torque spins the object and every later frame
+   with it — and this puts the full problem in its basin.
+3. **Full solve**: all frames at once with the chosen solver (SciPy least_squares or CasADi/IPOPT)
+   through the chosen frame model (exact replica or FD-PyBullet). The friction cone moves with the
+   object: least_squares' penalty uses the simulated rotations directly; IPOPT's (and the
+   pyramid's / smooth map's) normals are taken at a reference trajectory, re-linearised at the
+   solution until the rotations change by < 1e-10 (≤ 3 rounds).
+4. With ``fit_contacts``: the contacts move in their tangent planes during a solve, are then projected
+   onto the mesh, and the solve is repeated from there (≤ 3 rounds), so they end on the surface.
+
+Which prior split the net wrench between the fingers is recorded in the result (``config.prior``);
+only the net wrench is observable (DESIGN.md §7).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from forceopt.data.sequence import Sequence
+from forceopt.errors import ForceoptError
+from forceopt.fit.cone import ComponentForces, PyramidForces, SmoothConeForces, tangent_basis, world_normals
+from forceopt.fit.config import ConeMode, FitConfig, SimModel, Solver
+from forceopt.fit.costs import ConePenalty, ContactAnchor, MagnitudePrior, ReprojectionTerm, SmoothnessPrior
+from forceopt.fit.init import initialise
+from forceopt.fit.objective import Objective
+from forceopt.fit.result import FitResult, Timings
+from forceopt.fit.solvers import solve_casadi, solve_scipy
+from forceopt.fit.solvers.result import CONVERGED, FAILED, SolverResult
+from forceopt.fit.trajectory import simulate
+from forceopt.fit.variables import PhysicalParams, VariableLayout
+from forceopt.metrics import cone_violation, ground_truth_metrics, kp_error_px
+from forceopt.objects.surface import closest_surface_points
+from forceopt.sim.base import SimConfig
+
+MAX_ROUNDS = 3
+ROTATION_TOL = 1e-10  # quaternion distance below which a re-linearisation changes nothing
+
+
+def make_frame_model(cfg: FitConfig, obj, config: SimConfig):
+    """The frame model ``cfg.sim`` names (the one place it is chosen)."""
+    if SimModel(cfg.sim) is SimModel.REPLICA:
+        from forceopt.fit.replica_casadi import CasadiReplicaModel
+
+        return CasadiReplicaModel(obj, config)
+    from forceopt.fit.fd_pybullet import FDPyBulletModel
+    from forceopt.sim.finite_diff import FDSteps
+
+    return FDPyBulletModel(obj, config, FDSteps(cfg.fd_state_step, cfg.fd_force_step, cfg.fd_contact_step))
+
+
+def _check_sequence(seq: Sequence) -> None:
+    if not seq.visible.any():
+        raise ForceoptError(f"sequence {seq.id}: no keypoint is visible in any frame; nothing to fit")
+    if not seq.visible[1:].any():
+        raise ForceoptError(f"sequence {seq.id}: no keypoint is visible after the first frame; nothing to fit")
+
+
+class _Problem:
+    """The pieces of one sequence's objective, rebuilt for each window, layout or contact set."""
+
+    def __init__(self, seq: Sequence, cfg: FitConfig, model):
+        self.seq, self.cfg, self.model = seq, cfg, model
+        self.w_mag, self.w_smooth = cfg.weights()
+
+    def terms(self, t0: int, t1: int, contacts: np.ndarray, normals_obj: np.ndarray, penalty: bool) -> list:
+        """Cost terms over frames t0..t1 (keypoints of t0+1..t1 are fitted)."""
+        seq, cfg = self.seq, self.cfg
+        terms = [ReprojectionTerm(seq.camera, seq.object.keypoints, seq.keypoints_px[t0:t1 + 1],
+                                  seq.visible[t0:t1 + 1], cfg.robust_loss, cfg.robust_scale_px),
+                 MagnitudePrior(self.w_mag)]
+        if self.w_smooth > 0 and t1 - t0 >= 2:
+            terms.append(SmoothnessPrior(self.w_smooth))
+        if cfg.fit_contacts and t1 - t0 == seq.n_frames - 1:
+            terms.append(ContactAnchor(cfg.w_contact, seq.contacts))
+        if penalty:
+            terms.append(ConePenalty(cfg.w_cone, normals_obj, cfg.mu))
+        return terms
+
+    def force_param(self, normals_world: np.ndarray, constrained_by_solver: bool):
+        cfg = self.cfg
+        mode = ConeMode(cfg.cone)
+        if constrained_by_solver or mode is ConeMode.PENALTY:
+            return ComponentForces(normals_world, cfg.mu)
+        if mode is ConeMode.SMOOTH:
+            return SmoothConeForces(normals_world, cfg.mu)
+        return PyramidForces(normals_world, cfg.mu, cfg.pyramid_sides)
+
+
+def _warm_start(problem: _Problem, forces0: np.ndarray, contacts: np.ndarray, normals_obj: np.ndarray,
+                velocity0: np.ndarray) -> tuple[np.ndarray, int]:
+    """Frame-by-frame fit (pipeline stage 2); returns forces (T−1, K, 3) and the evaluations used."""
+    seq, model = problem.seq, problem.model
+    forces = forces0.copy()
+    state = seq.state0.copy()
+    state[7:13] = velocity0
+    evals = 0
+    for t in range(seq.n_frames - 1):
+        if not seq.visible[t + 1].any():  # nothing to fit against: keep the initial guess
+            state = model.step(state, forces[t], contacts)
+            continue
+        nw = world_normals(state[None, 3:7], normals_obj)
+        layout = VariableLayout(ComponentForces(nw, problem.cfg.mu), contacts, None, state[7:13].copy(), False)
+        objective = Objective(model, state, layout, problem.terms(t, t + 1, contacts, normals_obj, True),
+                              eager_jacobian=model.name == "replica")
+        res = solve_scipy(objective, layout.x_from(forces[t:t + 1]), max_iter=problem.cfg.max_iter, tol=1e-8)
+        evals += res.n_evaluations
+        if np.isfinite(res.cost):
+            forces[t] = layout.params(res.x).forces[0]
+        state = model.step(state, forces[t], contacts)
+    return forces, evals
+
+
+def _solve(problem: _Problem, forces: np.ndarray, contacts: np.ndarray, normals_obj: np.ndarray,
+           velocity0: np.ndarray) -> tuple[SolverResult, Objective, int]:
+    """The full solve with re-linearised cone normals (pipeline stage 3)."""
+    seq, cfg, model = problem.seq, problem.cfg, problem.model
+    use_casadi = Solver(cfg.solver) is Solver.CASADI
+    penalty = not use_casadi and ConeMode(cfg.cone) is ConeMode.PENALTY
+    tangents = tangent_basis(normals_obj) if cfg.fit_contacts else None
+    ref = simulate(model, seq.state0, PhysicalParams(forces, contacts, velocity0)).states
+    iterations = 0
+    for _ in range(MAX_ROUNDS):
+        nw = world_normals(ref[:-1, 3:7], normals_obj)
+        layout = VariableLayout(problem.force_param(nw, use_casadi), contacts, tangents, velocity0, cfg.fit_velocity)
+        objective = Objective(model, seq.state0, layout,
+                              problem.terms(0, seq.n_frames - 1, contacts, normals_obj, penalty),
+                              eager_jacobian=model.name == "replica")
+        x0 = layout.x_from(forces, velocity0)
+        if use_casadi:
+            res = solve_casadi(objective, x0, nw.reshape(-1, 3), cfg.mu, max_iter=cfg.max_iter, tol=cfg.tol)
+        else:
+            res = solve_scipy(objective, x0, max_iter=cfg.max_iter, tol=cfg.tol)
+        iterations += res.iterations
+        if res.status == FAILED:
+            return res, objective, iterations
+        value = objective.evaluate(res.x, jacobian=False)
+        forces, velocity0 = value.params.forces, value.params.velocity0
+        contacts = value.params.contacts
+        states = value.trajectory.states
+        moved = float(np.max(1.0 - np.einsum("ti,ti->t", states[:-1, 3:7], ref[:-1, 3:7]) ** 2))
+        ref = states
+        if penalty and not cfg.fit_contacts:
+            break  # the penalty's normals already follow the simulated rotations
+        if cfg.fit_contacts:
+            sp = closest_surface_points(seq.object, contacts)
+            contacts, normals_obj = sp.points, sp.normals
+            tangents = tangent_basis(normals_obj)
+            if float(sp.distances.max()) < 1e-9 and moved < ROTATION_TOL:
+                break
+        elif moved < ROTATION_TOL:
+            break
+    return res, objective, iterations
+
+
+def fit_sequence(seq: Sequence, cfg: FitConfig | None = None) -> FitResult:
+    """Fit the forces of one sequence (module docstring). Pure: same input, same output.
+
+    Raises:
+        ForceoptError: nothing to fit (no keypoint visible after the first frame), bad config.
+    A solver failure is *not* raised: it is the result's ``status == "failed"``.
+    """
+    cfg = cfg or FitConfig()
+    t_start = time.perf_counter()
+    _check_sequence(seq)
+    config = SimConfig(fps=int(seq.fps), gravity=tuple(float(g) for g in seq.gravity))
+    model = make_frame_model(cfg, seq.object, config)
+    problem = _Problem(seq, cfg, model)
+    normals_obj = closest_surface_points(seq.object, seq.contacts).normals
+    velocity0 = seq.state0[7:13].copy()
+
+    init = initialise(seq, normals_obj, cfg.mu, config)
+    init_states = simulate(model, seq.state0, PhysicalParams(init.forces, seq.contacts, velocity0)).states
+    reproj = problem.terms(0, seq.n_frames - 1, seq.contacts, normals_obj, False)[0]
+    kp_init = kp_error_px(reproj.project(init_states), seq.keypoints_px, seq.visible) \
+        if np.isfinite(init_states).all() else float("nan")
+    t_init = time.perf_counter()
+
+    forces, warm_evals = init.forces, 0
+    if cfg.warm_start:
+        forces, warm_evals = _warm_start(problem, init.forces, seq.contacts, normals_obj, velocity0)
+    t_warm = time.perf_counter()
+
+    res, objective, iterations = _solve(problem, forces, seq.contacts, normals_obj, velocity0)
+    t_solve = time.perf_counter()
+
+    value = objective.evaluate(res.x, jacobian=False)
+    params, states = value.params, value.trajectory.states
+    finite = bool(np.isfinite(states).all() and np.isfinite(params.forces).all())
+    status = res.status if finite else FAILED
+    message = res.message if finite else f"{res.message}; non-finite trajectory"
+    sim_px = reproj.project(states) if finite else np.full(seq.keypoints_px.shape, np.nan)
+    errors = np.where(seq.visible, np.linalg.norm(sim_px - seq.keypoints_px, axis=-1), np.nan)
+    contacts_final = params.contacts
+    normals_final = closest_surface_points(seq.object, contacts_final).normals
+    gt = None
+    if seq.has_ground_truth and finite:
+        gt = ground_truth_metrics(params.forces, contacts_final, states, seq.gt_forces, seq.contacts, seq.gt_states)
+    t_end = time.perf_counter()
+    return FitResult(
+        sequence=seq.id, timestamps=tuple(seq.timestamps) or tuple(seq.frames), status=status, message=message,
+        config=cfg, weights=(problem.w_mag, problem.w_smooth), forces=params.forces, contacts=contacts_final,
+        velocity0=params.velocity0, states=states, keypoints_px=sim_px, observed_px=seq.keypoints_px, kp_errors_px=errors,
+        init_forces=init.forces, init_states=init_states,
+        kp_error_px=kp_error_px(sim_px, seq.keypoints_px, seq.visible) if finite else float("nan"),
+        kp_error_init_px=kp_init, iterations=int(iterations),
+        n_evaluations=int(warm_evals + objective.n_evaluations), history=res.history,
+        term_costs=tuple(value.term_costs().items()) if finite else (),
+        cone_violation_N=cone_violation(params.forces, normals_final, states[:-1, 3:7], cfg.mu) if finite
+        else float("nan"),
+        timings=Timings(t_init - t_start, t_warm - t_init, t_solve - t_warm, t_end - t_start),
+        ground_truth=gt,
+    )
+
+
+__all__ = ["CONVERGED", "fit_sequence", "make_frame_model"]

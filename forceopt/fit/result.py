@@ -1,0 +1,121 @@
+"""What one fit returns: the pseudo-label forces, the simulated trajectory, errors and solver record."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from forceopt.fit.config import FitConfig
+from forceopt.metrics import GroundTruthMetrics
+
+
+@dataclass(frozen=True)
+class Timings:
+    """Wall times of the stages of a fit, s."""
+
+    init: float
+    warm_start: float
+    solve: float
+    total: float
+
+
+@dataclass(frozen=True)
+class FitSummary:
+    """The scalar record of a fit (the ``--json`` line; NaN where there is no ground truth).
+
+    Attributes:
+        sequence, status ("converged" | "max_iter" | "failed"), solver, sim, prior.
+        kp_error_px: mean px error over visible keypoints of the simulated frames (1..T−1).
+        kp_error_init_px: the same for the initialisation's forces simulated alone.
+        seconds: total wall time of the fit, s. iterations: solver iterations (all solves summed).
+        cone_violation_N: max distance of a force outside its friction cone, N.
+        net_force_rel_error ... translation_error_m: see :mod:`forceopt.metrics`.
+    """
+
+    sequence: str
+    status: str
+    solver: str
+    sim: str
+    prior: str
+    kp_error_px: float
+    kp_error_init_px: float
+    seconds: float
+    iterations: int
+    cone_violation_N: float
+    net_force_rel_error: float = float("nan")
+    net_torque_rel_error: float = float("nan")
+    contact_force_rel_error: float = float("nan")
+    rotation_error: float = float("nan")
+    translation_error_m: float = float("nan")
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """Everything a fit produced (T frames, K = 5 contacts).
+
+    Attributes:
+        sequence: the sequence id; timestamps: its T frame times (the pseudo-label key).
+        status: "converged", "max_iter" or "failed"; message: the solver's words.
+        config: the resolved :class:`FitConfig`; weights: (w_magnitude, w_smooth) px²/N² used.
+        forces: (T−1, K, 3) fitted forces, world frame, N (the pseudo-label).
+        contacts: (K, 3) contact points used, object frame, m.
+        velocity0: (6,) initial [v (m/s), ω (rad/s)] used.
+        states: (T, 13) simulated trajectory under ``forces``.
+        keypoints_px: (T, 10, 2) simulated keypoints, px.
+        observed_px: (T, 10, 2) the annotations fitted (NaN where invisible), px.
+        kp_errors_px: (T, 10) per-keypoint px error, NaN where not annotated.
+        init_forces: (T−1, K, 3) the initialisation's forces; init_states: (T, 13) their rollout.
+        kp_error_px, kp_error_init_px: see :class:`FitSummary`.
+        iterations, n_evaluations: solver iterations and objective evaluations, all solves summed.
+        history: cost (px²) after each objective evaluation of the final solve.
+        term_costs: ((name, cost px²), ...) of the final objective.
+        cone_violation_N: see :mod:`forceopt.metrics`.
+        timings: per stage.
+        ground_truth: errors against the truth, or None.
+    """
+
+    sequence: str
+    timestamps: tuple[str, ...]
+    status: str
+    message: str
+    config: FitConfig
+    weights: tuple[float, float]
+    forces: np.ndarray
+    contacts: np.ndarray
+    velocity0: np.ndarray
+    states: np.ndarray
+    keypoints_px: np.ndarray
+    observed_px: np.ndarray
+    kp_errors_px: np.ndarray
+    init_forces: np.ndarray
+    init_states: np.ndarray
+    kp_error_px: float
+    kp_error_init_px: float
+    iterations: int
+    n_evaluations: int
+    history: tuple[float, ...]
+    term_costs: tuple[tuple[str, float], ...]
+    cone_violation_N: float
+    timings: Timings
+    ground_truth: GroundTruthMetrics | None = None
+
+    @property
+    def metrics(self) -> FitSummary:
+        gt = dataclasses.asdict(self.ground_truth) if self.ground_truth is not None else {}
+        return FitSummary(self.sequence, self.status, self.config.solver, self.config.sim, self.config.prior,
+                          self.kp_error_px, self.kp_error_init_px, self.timings.total, self.iterations,
+                          self.cone_violation_N, **gt)
+
+    def summary_dict(self) -> dict:
+        """The ``--json`` object: the summary's fields (NaN → None, so the JSON is strict)."""
+        out = {}
+        for k, v in dataclasses.asdict(self.metrics).items():
+            out[k] = None if isinstance(v, float) and not np.isfinite(v) else v
+        if self.ground_truth is None:
+            for k in ("net_force_rel_error", "net_torque_rel_error", "contact_force_rel_error",
+                      "rotation_error", "translation_error_m"):
+                out.pop(k)
+        out["message"] = self.message
+        return out
