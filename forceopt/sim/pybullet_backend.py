@@ -245,7 +245,9 @@ class PyBulletSimulator:
         s = check_state("state", state)
         f = check_forces("forces", np.asarray(forces, float)[None])
         c = check_contacts("contacts", contacts, f.shape[1])
-        return self.rollout(obj, s, f, c, config)[1]
+        states = self._run(obj, s[None], f, c, config, chain=True)
+        check_states_finite(states)
+        return states[1]
 
     def step_frames(self, obj, states, forces, contacts, config: SimConfig) -> np.ndarray:
         """N independent one-frame steps (reset + substeps + read each): states (N, 13), forces

@@ -1,9 +1,11 @@
 """Seeded random rollout inputs of hand-held magnitude, shared by the simulator tests and benchmarks.
 
 Magnitudes are those of a hand moving a ~0.1–1 kg object: a pose within a metre of the camera,
-|v| ~ 0.3 m/s, |ω| ~ 2 rad/s, fingertip forces ~ 1 N, contacts on a ~5 cm lever. (Far larger
-values make the free rigid body chaotic — ω hitting btMultiBody's ±100 clamp — and then any two
-correct integrators drift apart from 1e-16 differences, which says nothing about either.)
+|v| ~ 0.3 m/s, |ω| ~ 2 rad/s, per-finger random forces ~ 0.3 N redrawn every frame, contacts on
+the surface (~5 cm levers). Even so a small object tumbles up to |ω| ~ 50–80 rad/s within the
+30 frames. Much larger forces (1 N per finger on the 0.3 kg bunny) drive ω into btMultiBody's
+±100 clamp and make the free body chaotic; then two correct integrators differing by 1e-16 per
+step drift apart to ~1e-9 over 30 frames, which says nothing about either.
 """
 
 from __future__ import annotations
@@ -38,7 +40,7 @@ def random_state(rng: np.random.Generator, v_scale: float = 0.3, w_scale: float 
     return np.concatenate([p, q, v_scale * rng.standard_normal(3), w_scale * rng.standard_normal(3)])
 
 
-def random_scenario(obj, n_frames: int, rng: np.random.Generator, force_scale: float = 1.0,
+def random_scenario(obj, n_frames: int, rng: np.random.Generator, force_scale: float = 0.3,
                     n_contacts: int = N_CONTACTS) -> Scenario:
     """Random state, per-frame forces ~ N(0, force_scale²) N, contacts sampled on ``obj.mesh``."""
     contacts = np.asarray(obj.mesh.vertices)[rng.choice(len(obj.mesh.vertices), n_contacts)]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pybullet
 import pytest
 import torch
 
@@ -13,7 +14,7 @@ from tests.common import assert_close, assert_states_close, rng
 N_FRAMES = 30
 
 
-@pytest.mark.parametrize("seed", [0, 1])
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
 def test_replica_matches_pybullet_30_frames(any_object, seed):
     sc = random_scenario(any_object, N_FRAMES, rng(seed))
     cfg = SimConfig()
@@ -87,3 +88,30 @@ def test_pybullet_quaternion_sign_is_continuous(box):
     dots = (out[1:, 3:7] * out[:-1, 3:7]).sum(-1)
     assert (dots > 0).all()
     assert out[:, 6].min() < 0 < out[:, 6].max()  # the continuous path crosses w = 0
+
+
+def test_one_client_per_process_and_one_body_per_object(box, cylinder, monkeypatch):
+    """The client cache is keyed by pid (a forked worker must not reuse its parent's client) and
+    bodies by object identity."""
+    from forceopt.sim import pybullet_backend as pbb
+
+    sim = make_simulator("pybullet")
+    sc = random_scenario(box, 2, rng(0))
+    sim.rollout(box, sc.state0, sc.forces, sc.contacts, SimConfig())
+    world = pbb._world()
+    uid = world.bodies[box].uid
+    sim.rollout(box, sc.state0, sc.forces, sc.contacts, SimConfig())
+    sim.rollout(cylinder, sc.state0, sc.forces, sc.contacts, SimConfig())
+    assert pbb._world() is world and world.bodies[box].uid == uid
+    assert world.bodies[cylinder].uid != uid
+    monkeypatch.setattr(pbb.os, "getpid", lambda: -12345)  # as if in a forked child
+    try:
+        child = pbb._world()
+        assert child is not world and child.cid != world.cid
+        ref = sim.rollout(box, sc.state0, sc.forces, sc.contacts, SimConfig())
+    finally:
+        monkeypatch.undo()
+        stale = pbb._WORLDS.pop(-12345, None)
+        if stale is not None:
+            pybullet.disconnect(stale.cid)
+    assert_states_close(ref, sim.rollout(box, sc.state0, sc.forces, sc.contacts, SimConfig()), atol=0.0)
