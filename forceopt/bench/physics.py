@@ -79,9 +79,9 @@ def _raw_rollouts(n: int, five_forces: bool):
         pybullet.changeDynamics(uid, -1, localInertiaDiagonal=[1e-3, 2e-3, 3e-3], linearDamping=0,
                                 angularDamping=0, physicsClientId=cid)
         get_pose, get_vel = pybullet.getBasePositionAndOrientation, pybullet.getBaseVelocity
-        apply_f, apply_t, step = pybullet.applyExternalForce, pybullet.applyExternalTorque, pybullet.stepSimulation
-        reset_pose, reset_vel, wf = pybullet.resetBasePositionAndOrientation, pybullet.resetBaseVelocity, \
-            pybullet.WORLD_FRAME
+        apply_f, apply_t = pybullet.applyExternalForce, pybullet.applyExternalTorque
+        step, wf = pybullet.stepSimulation, pybullet.WORLD_FRAME
+        reset_pose, reset_vel = pybullet.resetBasePositionAndOrientation, pybullet.resetBaseVelocity
         pos, quat, lin, ang = [0.0, 0.0, 0.6], [0.0, 0.0, 0.0, 1.0], [0.1, 0.0, 0.0], [0.0, 1.0, 0.0]
         force, torque = [0.1, 0.2, 0.3], [0.01, 0.0, 0.0]
 

@@ -150,7 +150,8 @@ class PyBulletSimulator:
             moments, axes = _principal_frame(np.asarray(obj.inertia, float))
             uid = pybullet.createMultiBody(baseMass=float(obj.mass), baseCollisionShapeIndex=-1,
                                            physicsClientId=cid)
-            q_axes = None if np.array_equal(axes, np.eye(3)) else tuple(float(x) for x in rotmat_to_unitquat(axes))
+            q_axes = (None if np.array_equal(axes, np.eye(3))
+                      else tuple(float(x) for x in rotmat_to_unitquat(axes)))
             body = _Body(uid, axes, q_axes, moments)
             world.bodies[obj] = body
             weakref.finalize(obj, _remove_body, world, uid)
@@ -214,9 +215,12 @@ class PyBulletSimulator:
                 r = get_mat(quat)
                 # τ = A·vec(R) in scalar Python (~3x cheaper than a numpy call at this size);
                 # A[a, a, :] = 0 (ε_aad = 0), so row a only needs the two other rows of R.
-                tau = (a0[3] * r[3] + a0[4] * r[4] + a0[5] * r[5] + a0[6] * r[6] + a0[7] * r[7] + a0[8] * r[8],
-                       a1[0] * r[0] + a1[1] * r[1] + a1[2] * r[2] + a1[6] * r[6] + a1[7] * r[7] + a1[8] * r[8],
-                       a2[0] * r[0] + a2[1] * r[1] + a2[2] * r[2] + a2[3] * r[3] + a2[4] * r[4] + a2[5] * r[5])
+                tau = (a0[3] * r[3] + a0[4] * r[4] + a0[5] * r[5]
+                       + a0[6] * r[6] + a0[7] * r[7] + a0[8] * r[8],
+                       a1[0] * r[0] + a1[1] * r[1] + a1[2] * r[2]
+                       + a1[6] * r[6] + a1[7] * r[7] + a1[8] * r[8],
+                       a2[0] * r[0] + a2[1] * r[1] + a2[2] * r[2]
+                       + a2[3] * r[3] + a2[4] * r[4] + a2[5] * r[5])
                 apply_f(uid, -1, fnet, pos, world_frame, cid)
                 apply_t(uid, -1, tau, world_frame, cid)
                 step(cid)

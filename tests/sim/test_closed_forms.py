@@ -92,4 +92,5 @@ def test_torque_free_spin_conserves_momentum_to_integrator_accuracy(sim, asymmet
     assert edrifts[0] < 0.25 * scale, f"energy drift {edrifts[0]:.2e} (scale {scale:.2e})"
     assert 1.6 < edrifts[0] / edrifts[1] < 2.4, f"energy drift not first order: {edrifts}"
     assert 1.6 < drifts[0] / drifts[1] < 2.4, f"momentum drift not first order: {drifts}"
-    print(f"{sim.name}: |ΔL|/|L| = {drifts[0]:.3e}, {drifts[1]:.3e}; ΔE/E = {edrifts[0]:.3e}, {edrifts[1]:.3e} at 240, 480 Hz")
+    print(f"{sim.name} at 240, 480 Hz: |ΔL|/|L| = {drifts[0]:.3e}, {drifts[1]:.3e}; "
+          f"ΔE/E = {edrifts[0]:.3e}, {edrifts[1]:.3e}")

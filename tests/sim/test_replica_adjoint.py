@@ -54,6 +54,7 @@ def test_adjoint_equals_autograd(any_object, case):
     for mode in ("adjoint", "autograd"):
         out = ReplicaSimulator(backward=mode).rollout_torch(any_object, s, f, c, cfg)
         grads[mode] = (out.detach(), *torch.autograd.grad((out * weights).sum(), (s, f, c)))
-    for name, a, b in zip(("states", "d_state0", "d_forces", "d_contacts"), grads["adjoint"], grads["autograd"]):
+    names = ("states", "d_state0", "d_forces", "d_contacts")
+    for name, a, b in zip(names, grads["adjoint"], grads["autograd"]):
         scale = float(b.abs().max())
         assert_close(a, b, atol=1e-10 * max(scale, 1.0), what=f"{case} {name}")

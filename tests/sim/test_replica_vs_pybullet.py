@@ -26,8 +26,10 @@ def test_replica_matches_pybullet_30_frames(any_object, seed):
     assert_states_close(rep, ref, atol=1e-9, what=f"{any_object.name} replica vs pybullet")
 
 
-@pytest.mark.parametrize("compat", [CompatConfig(), CompatConfig(impulse=False, mass_override=None,
-                                                                 gravity_magnitude=None, force_multiplier=1.0)])
+DAMPING_ONLY = CompatConfig(impulse=False, mass_override=None, gravity_magnitude=None, force_multiplier=1.0)
+
+
+@pytest.mark.parametrize("compat", [CompatConfig(), DAMPING_ONLY], ids=["authors", "damping_only"])
 def test_replica_matches_pybullet_compat(any_object, compat):
     """Compat mode (impulse, mass override, |g| = 1, ×4 forces, Bullet's damping law) in both backends.
     Forces are scaled down by the multiplier and the mass ratio so the motion stays hand-like."""
