@@ -13,7 +13,9 @@ Keys:
                                 (the call sequence the backend issues: per substep pose read, net
                                 force, torque, step), nothing else — the limit for fd_jacobian_ms
   raw_rollouts_5forces_ms       87 rollouts of the naive sequence (5 applyExternalForce per substep)
-  replica_fwd_bwd_ms_per_clip_b1 / _b64   10-frame clip, forward + backward, per clip
+  replica_fwd_bwd_ms_per_clip_b1 / _b64   10-frame clip, forward + backward, per clip (the default
+                                hand-written adjoint backward)
+  replica_autograd_fwd_bwd_ms_per_clip_b64   the same through plain autograd, for comparison
   fd_pybullet_ms_per_clip       10 frames of PyBullet FD Jacobians
   replica_speedup_vs_fd_per_clip
   max_abs_state_diff_vs_pybullet   30-frame random rollouts (box, bunny), quaternions up to sign
@@ -37,6 +39,7 @@ import torch
 from forceopt.objects.rigid import RigidObject
 from forceopt.sim import SimConfig, make_simulator
 from forceopt.sim.finite_diff import FDSteps, fd_frame_jacobian, replica_frame_jacobian
+from forceopt.sim.replica import ReplicaSimulator
 from forceopt.sim.scenarios import random_scenario
 
 N_FD_ROLLOUTS = 1 + 2 * (13 + 15 + 15)
@@ -156,8 +159,11 @@ def run(repeats: int = 7, seed: int = 0) -> dict:
             fd_frame_jacobian(pb, bunny, clip_states[t], clip.forces[t], clip.contacts, cfg)
 
     clip1 = _replica_clip(rep, bunny, [clip], cfg)
-    clip64 = _replica_clip(rep, bunny, [random_scenario(bunny, CLIP_FRAMES, gen) for _ in range(64)], cfg)
-    fd_clip_s, b1_s, b64_s = _interleaved_medians_s([fd_clip, clip1, clip64], repeats)
+    batch64 = [random_scenario(bunny, CLIP_FRAMES, gen) for _ in range(64)]
+    clip64 = _replica_clip(rep, bunny, batch64, cfg)
+    clip64_autograd = _replica_clip(ReplicaSimulator(backward="autograd"), bunny, batch64, cfg)
+    fd_clip_s, b1_s, b64_s, b64a_s = _interleaved_medians_s(
+        [fd_clip, clip1, clip64, clip64_autograd], repeats)
     fd_clip_ms, b1, b64 = fd_clip_s * 1e3, b1_s * 1e3, b64_s * 1e3 / 64
 
     # --- accuracy
@@ -180,6 +186,7 @@ def run(repeats: int = 7, seed: int = 0) -> dict:
         "fd_over_raw": fd_s / raw_s,
         "replica_fwd_bwd_ms_per_clip_b1": b1,
         "replica_fwd_bwd_ms_per_clip_b64": b64,
+        "replica_autograd_fwd_bwd_ms_per_clip_b64": b64a_s * 1e3 / 64,
         "fd_pybullet_ms_per_clip": fd_clip_ms,
         "replica_speedup_vs_fd_per_clip": fd_clip_ms / b64,
         "max_abs_state_diff_vs_pybullet": max(diffs),

@@ -41,6 +41,18 @@ def test_replica_gradients_equal_pybullet_central_differences(any_object, compat
         assert err <= 1e-6, f"{any_object.name} {block}: rel. err {err:.2e} vs PyBullet FD"
 
 
+def test_fd_jacobian_is_backend_independent(sim, cylinder):
+    """The central-difference Jacobian on every backend (PyBullet's tight loop, the replica's batch)
+    approaches the exact one: the shared-suite form of the gradient test."""
+    cfg = SimConfig()
+    sc = random_scenario(cylinder, 1, rng(4))
+    exact = replica_frame_jacobian(make_simulator("replica"), cylinder, sc.state0, sc.forces[0], sc.contacts,
+                                   cfg)
+    fd = fd_frame_jacobian(sim, cylinder, sc.state0, sc.forces[0], sc.contacts, cfg, SMALL)
+    for block in ("d_state", "d_force", "d_contact"):
+        assert rel_err(getattr(fd, block), getattr(exact, block)) <= 1e-6, block
+
+
 def test_jacobian_structure(box):
     """Sanity of the exact Jacobian: ∂v'/∂F_i = (substeps·dt/m) I for every contact (zero-order hold,
     the force acts on all substeps), ∂p'/∂p = I, and a unit quaternion's radial perturbation does
