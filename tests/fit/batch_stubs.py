@@ -1,7 +1,8 @@
-"""Stub per-item tasks for the batch-runner tests (importable by loky workers), and a script entry
-that runs a slow batch so that a test can SIGKILL it mid-way:
+"""Stub per-item tasks and a stand-in fitter for the batch tests (importable by loky workers), and a
+script entry that runs a slow batch so that a test can SIGKILL it mid-way:
 
-    python -m tests.fit.batch_stubs OUT_DIR CALLS_LOG N_ITEMS DELAY_S JOBS
+    python -m tests.fit.batch_stubs items N_ITEMS OUT_DIR CALLS_LOG DELAY_S JOBS   # run_items
+    python -m tests.fit.batch_stubs fit DATA_ROOT OUT_DIR CALLS_LOG DELAY_S JOBS   # run_batch, train split
 """
 
 from __future__ import annotations
@@ -29,6 +30,13 @@ def expected_labels(item_id: str) -> dict[str, list]:
     return {"__".join(f"{item_id}@t{k}" for k in range(10)): forces.tolist()}
 
 
+def _log_call(path: str, item_id: str) -> None:
+    # O_APPEND writes of short lines from several processes do not interleave
+    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT)
+    os.write(fd, f"{item_id} {os.getpid()}\n".encode())
+    os.close(fd)
+
+
 @dataclass(frozen=True)
 class StubTask:
     """Sleeps ``delay`` s, logs "<item_id> <pid>" to ``calls_log``, then returns or fails on purpose."""
@@ -39,10 +47,7 @@ class StubTask:
     crash_ids: frozenset[str] = frozenset()
 
     def __call__(self, item_id: str) -> ItemResult:
-        # O_APPEND line writes are atomic enough for short lines from several processes
-        fd = os.open(self.calls_log, os.O_WRONLY | os.O_APPEND | os.O_CREAT)
-        os.write(fd, f"{item_id} {os.getpid()}\n".encode())
-        os.close(fd)
+        _log_call(self.calls_log, item_id)
         time.sleep(self.delay)
         if item_id in self.crash_ids:
             os._exit(3)  # a worker dying as on a segfault
@@ -58,16 +63,13 @@ def read_calls(path: str) -> list[str]:
         return [line.split()[0] for line in f if line.strip()]
 
 
-if __name__ == "__main__":
-    out, log, n, delay, jobs = sys.argv[1], sys.argv[2], int(sys.argv[3]), float(sys.argv[4]), int(sys.argv[5])
-    run_items(item_ids(n), StubTask(log, delay), out, split="train", jobs=jobs, progress=False)
-
-
 # --------------------------------------------------------------- a stand-in fitter for run_batch tests
 @dataclass(frozen=True)
 class StubFitConfig:
     scale: float = 1.0
     fail_ids: tuple[str, ...] = ()
+    delay: float = 0.0
+    calls_log: str = ""
 
 
 @dataclass(frozen=True)
@@ -86,6 +88,9 @@ def stub_forces(seq, scale: float) -> np.ndarray:
 
 
 def stub_fit(seq, cfg: StubFitConfig) -> StubFitResult:
+    if cfg.calls_log:
+        _log_call(cfg.calls_log, seq.id)
+    time.sleep(cfg.delay)
     status = "failed" if seq.id in cfg.fail_ids else "converged"
     return StubFitResult(seq.id, status, stub_forces(seq, cfg.scale), 0.25, 7)
 
@@ -96,3 +101,18 @@ def stub_write(result: StubFitResult, out_dir) -> None:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     (out / "result.txt").write_text(f"{result.sequence_id} {result.status}\n")
+
+
+def _main(argv: list[str]) -> None:
+    mode, source, out, log, delay, jobs = argv[0], argv[1], argv[2], argv[3], float(argv[4]), int(argv[5])
+    if mode == "items":  # source: number of stub items
+        run_items(item_ids(int(source)), StubTask(log, delay), out, split="train", jobs=jobs, progress=False)
+    else:  # "fit": source is a dataset root, the split is train
+        from forceopt.fit.batch import run_batch
+
+        run_batch(source, "train", StubFitConfig(delay=delay, calls_log=log), out, jobs=jobs, progress=False,
+                  fit_fn=stub_fit, write_fn=stub_write)
+
+
+if __name__ == "__main__":
+    _main(sys.argv[1:])

@@ -32,33 +32,40 @@ def _visible_files(d: Path) -> list[Path]:
     return sorted(p for p in d.iterdir() if not p.name.startswith("."))
 
 
+def _kill_mid_run(argv: list[str], items_dir: Path, at_least: int) -> None:
+    """Start ``python -m tests.fit.batch_stubs *argv`` and SIGKILL it (and its workers) once
+    ``at_least`` item records exist."""
+    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    # its own session, so that SIGKILL reaches the loky workers too (as when a job is killed)
+    proc = subprocess.Popen([sys.executable, "-m", "tests.fit.batch_stubs", *argv], cwd=REPO, env=env,
+                            start_new_session=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if items_dir.exists() and len(list(items_dir.glob("*.json"))) >= at_least:
+            break
+        time.sleep(0.05)
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert proc.returncode == -signal.SIGKILL, "the batch finished before it could be killed"
+
+
+def _check_no_corrupt_file(items_dir: Path) -> None:
+    for p in _visible_files(items_dir):
+        json.loads(p.read_text())  # every visible record parses (temp files are hidden)
+
+
 def test_sigkill_mid_batch_then_rerun_redoes_nothing_finished(tmp_path):
     out, log1, log2 = tmp_path / "out", str(tmp_path / "calls1.log"), str(tmp_path / "calls2.log")
     n = 12
     ids = item_ids(n)
-    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    # its own session, so that SIGKILL reaches the loky workers too (as when a job is killed)
-    proc = subprocess.Popen([sys.executable, "-m", "tests.fit.batch_stubs", str(out), log1, str(n), "0.4", "2"],
-                            cwd=REPO, env=env, start_new_session=True)
-    items = out / "items"
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline:
-        finished = [p for p in items.glob("*.json")] if items.exists() else []
-        if len(finished) >= 3 or proc.poll() is not None:
-            break
-        time.sleep(0.05)
-    os.killpg(proc.pid, signal.SIGKILL)
-    proc.wait()
-    assert proc.returncode == -signal.SIGKILL, "the batch finished before it could be killed"
+    _kill_mid_run(["items", str(n), str(out), log1, "0.4", "2"], out / "items", at_least=3)
 
-    # no corrupt file: every visible record parses and validates
+    items = out / "items"
     store = BatchStore(out)
-    records = _visible_files(items)
-    assert 3 <= len(records) < n
-    for p in records:
-        json.loads(p.read_text())
+    _check_no_corrupt_file(items)
     finished_ids = [i for i in ids if store.read_result(i) is not None]
-    assert len(finished_ids) == len(records)
+    assert 3 <= len(finished_ids) < n and len(finished_ids) == len(_visible_files(items))
     mtimes = {i: store.result_path(i).stat().st_mtime_ns for i in finished_ids}
 
     summary = run_items(ids, StubTask(log2), out, split="train", jobs=2, progress=False)
@@ -72,6 +79,35 @@ def test_sigkill_mid_batch_then_rerun_redoes_nothing_finished(tmp_path):
     # a third run is a no-op
     again = run_items(ids, StubTask(log2), out, split="train", jobs=1, progress=False)
     assert again.n_skipped == n and again.n_computed == 0 and len(read_calls(log2)) == len(rerun_calls)
+
+
+def test_sigkill_mid_run_batch_then_rerun(tmp_path):
+    """The same through run_batch (dataset reader, FitTask, per-sequence outputs, merged labels)."""
+    from forceopt.data.datasetforce import DatasetForce, read_pseudo_labels
+    from forceopt.fit.batch import run_batch
+    from tests.annotate.synthetic import write_box_dataset
+    from tests.fit.batch_stubs import StubFitConfig, stub_fit, stub_write
+
+    root, out = tmp_path / "data", tmp_path / "out"
+    write_box_dataset(root, seed=1, n_frames=18)  # 9 train sequences
+    ids = DatasetForce(root).sequence_ids("train")
+    log1 = str(tmp_path / "calls.log")
+    _kill_mid_run(["fit", str(root), str(out), log1, "0.4", "2"], out / "items", at_least=2)
+    store = BatchStore(out, config_fingerprint(StubFitConfig(delay=0.4, calls_log=log1)))
+    _check_no_corrupt_file(out / "items")
+    finished = [i for i in ids if store.read_result(i) is not None]
+    assert 2 <= len(finished) < len(ids)
+    mtimes = {i: store.result_path(i).stat().st_mtime_ns for i in finished}
+
+    # the same configuration (same fingerprint): only the unfinished sequences are fitted again
+    s = run_batch(root, "train", StubFitConfig(delay=0.4, calls_log=log1), out, jobs=2, progress=False,
+                  fit_fn=stub_fit, write_fn=stub_write)
+    calls_after_kill = read_calls(log1)
+    assert s.ok and s.n_skipped == len(finished) and s.n_computed == len(ids) - len(finished)
+    assert {i: store.result_path(i).stat().st_mtime_ns for i in finished} == mtimes
+    redone = calls_after_kill[len(calls_after_kill) - s.n_computed:]
+    assert sorted(redone) == sorted(set(ids) - set(finished))
+    assert len(read_pseudo_labels(s.merged_path)) == len(ids)
 
 
 def test_failure_is_recorded_batch_continues_and_rerun_retries(tmp_path):
@@ -162,6 +198,7 @@ def test_safe_name_is_reversible_and_fingerprint_stable():
     assert config_fingerprint(Cfg()) == config_fingerprint(Cfg()) != config_fingerprint(Cfg(mu=0.6))
 
 
+@pytest.mark.slow  # starting a local Ray / Dask cluster takes ~5-12 s on 2 cores
 @pytest.mark.parametrize("backend", ["dask", "ray"])
 def test_cluster_backend_tiny_run(tmp_path, backend):
     pytest.importorskip({"dask": "distributed", "ray": "ray"}[backend])
