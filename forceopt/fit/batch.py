@@ -297,12 +297,13 @@ class FitTask:
         seq = _open_dataset(self.data_root).load(sequence_id)
         result = fit_fn(seq, self.cfg)
         status = str(getattr(result, "status", "unknown"))
+        if self.write_outputs:  # a failed fit's files too: they say how it failed
+            write_fn(result, Path(self.out_dir) / "sequences" / safe_name(sequence_id))
         if status == "failed":
             raise FitFailed(f"solver failed: {getattr(result, 'message', '') or 'no message'}")
-        if self.write_outputs:
-            write_fn(result, Path(self.out_dir) / "sequences" / safe_name(sequence_id))
         forces = np.asarray(result.forces, dtype=float)           # (T-1, 5, 3) N, world frame
-        labels = {PSEUDO_LABEL_SEPARATOR.join(seq.timestamps): forces.tolist()}
+        times = tuple(getattr(result, "timestamps", ()) or seq.timestamps)
+        labels = {PSEUDO_LABEL_SEPARATOR.join(times): forces.tolist()}
         return ItemResult(sequence_id, status, labels, _scalar_metrics(result))
 
 

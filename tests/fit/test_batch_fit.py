@@ -30,8 +30,9 @@ def test_run_batch_labels_every_sequence_of_the_split_and_resumes(tmp_path):
     assert labels.keys() == expected.keys()
     for key, forces in expected.items():
         assert np.array_equal(labels[key], forces)
-    for i in ids:
-        assert (out / "sequences" / safe_name(i) / "result.txt").exists() == (i != bad)
+    for i in ids:  # a failed fit's files are written too (they say how it failed)
+        text = (out / "sequences" / safe_name(i) / "result.txt").read_text()
+        assert text == f"{i} {'failed' if i == bad else 'converged'}\n"
 
     # another configuration (a different fingerprint): every record is stale and redone
     s2 = run_batch(root, "train", StubFitConfig(), out, progress=False, fit_fn=stub_fit, write_fn=stub_write)
@@ -40,3 +41,30 @@ def test_run_batch_labels_every_sequence_of_the_split_and_resumes(tmp_path):
     assert s3.n_skipped == len(ids) and s3.n_computed == 0 and s3.ok
     assert len(read_pseudo_labels(s3.merged_path)) == len(ids)
     assert BatchStore(out).read_failure(bad) is None
+
+
+def test_forceopt_fit_split_end_to_end_with_the_real_fitter(tmp_path, capsys):
+    """`forceopt fit --split` through the CLI: real fit_sequence / write_fit_outputs, 2 loky workers, a
+    short iteration cap; the merged file equals the union of the per-sequence pseudo-label files."""
+    import json
+
+    from forceopt.cli.main import main
+
+    root, out = tmp_path / "data", tmp_path / "out"
+    write_box_dataset(root, seed=6, n_frames=12)  # 3 train sequences
+    ids = DatasetForce(root).sequence_ids("train")
+    argv = ["fit", "--split", "train", "--data", str(root), "--out", str(out), "--jobs", "2", "--max-iter", "2",
+            "--json"]
+    assert main(argv) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["n_items"] == len(ids) and summary["n_computed"] == len(ids) and summary["n_failed"] == 0
+    merged = read_pseudo_labels(out / "pseudo_labels_train.json")
+    union = {}
+    for i in ids:
+        union.update(read_pseudo_labels(out / "sequences" / safe_name(i) / "pseudo_label.json"))
+    assert merged.keys() == union.keys() and len(merged) == len(ids)
+    for key, forces in union.items():
+        assert np.array_equal(merged[key], forces)
+    assert main(argv) == 0  # resumed: nothing to do
+    again = json.loads(capsys.readouterr().out)
+    assert again["n_skipped"] == len(ids) and again["n_computed"] == 0
