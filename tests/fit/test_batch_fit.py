@@ -1,8 +1,11 @@
-"""run_batch, the pseudo-labeller, on a small written dataset with a stand-in fitter."""
+"""run_batch, the pseudo-labeller: with a stand-in fitter, and end to end through `forceopt fit --split`."""
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
+import pytest
 
 from forceopt.data.datasetforce import DatasetForce, read_pseudo_labels
 from forceopt.fit.batch import run_batch
@@ -46,8 +49,6 @@ def test_run_batch_labels_every_sequence_of_the_split_and_resumes(tmp_path):
 def test_forceopt_fit_split_end_to_end_with_the_real_fitter(tmp_path, capsys):
     """`forceopt fit --split` through the CLI: real fit_sequence / write_fit_outputs, 2 loky workers, a
     short iteration cap; the merged file equals the union of the per-sequence pseudo-label files."""
-    import json
-
     from forceopt.cli.main import main
 
     root, out = tmp_path / "data", tmp_path / "out"
@@ -68,3 +69,41 @@ def test_forceopt_fit_split_end_to_end_with_the_real_fitter(tmp_path, capsys):
     assert main(argv) == 0  # resumed: nothing to do
     again = json.loads(capsys.readouterr().out)
     assert again["n_skipped"] == len(ids) and again["n_computed"] == 0
+
+
+@pytest.mark.slow  # ~15-30 s: real fits in a killed and a resumed CLI run
+def test_sigkill_of_forceopt_fit_split_then_rerun(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    root, out = tmp_path / "data", tmp_path / "out"
+    write_box_dataset(root, seed=7, n_frames=16)  # 7 train sequences
+    ids = DatasetForce(root).sequence_ids("train")
+    argv = [sys.executable, "-m", "forceopt", "fit", "--split", "train", "--data", str(root), "--out", str(out),
+            "--jobs", "2", "--max-iter", "10", "--json"]
+    proc = subprocess.Popen(argv, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    items = out / "items"
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and proc.poll() is None:
+        if items.exists() and len(list(items.glob("*.json"))) >= 2:
+            break
+        time.sleep(0.05)
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert proc.returncode == -signal.SIGKILL, "the batch finished before it could be killed"
+    records = sorted(p for p in items.iterdir() if not p.name.startswith("."))
+    for p in records:
+        json.loads(p.read_text())
+    mtimes = {p.name: p.stat().st_mtime_ns for p in records}
+    assert 2 <= len(records) < len(ids)
+
+    done = subprocess.run(argv, check=False, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    summary = json.loads(done.stdout)
+    assert summary["n_skipped"] == len(records) and summary["n_computed"] == len(ids) - len(records)
+    assert {p.name: p.stat().st_mtime_ns for p in records} == mtimes  # finished ones untouched
+    assert len(read_pseudo_labels(out / "pseudo_labels_train.json")) == len(ids)
