@@ -1,8 +1,9 @@
 """Physics benchmark: PyBullet rollouts and finite-difference Jacobians vs the torch replica.
 
 Prints (through ``forceopt bench physics --json``) one JSON object; times are medians of
-``repeats`` runs on ONE CPU core (``torch.set_num_threads(1)``; PyBullet is single-threaded). Other
-processes share the machine, so compare ratios taken within one run rather than absolute numbers.
+``repeats`` runs of this process's CPU time on ONE core (``torch.set_num_threads(1)``; PyBullet is
+single-threaded); the wall-clock medians are reported beside them. Other processes share the
+machine, so compare ratios taken within one run rather than absolute numbers.
 
 Keys:
   pybullet_rollout_us           one frame (reset + 8 substeps with 5 forces + read back), amortised
@@ -50,18 +51,26 @@ def _median_s(fn, repeats: int) -> float:
     return _interleaved_medians_s([fn], repeats)[0]
 
 
-def _interleaved_medians_s(fns, repeats: int) -> list[float]:
-    """Median seconds of each function, run in turn within every repeat, so that a load change on a
-    shared machine hits all of them alike and their ratios stay meaningful."""
+def _interleaved_medians_s(fns, repeats: int, wall: dict | None = None, names=()) -> list[float]:
+    """Median CPU seconds of this process for each function, run in turn within every repeat.
+
+    CPU time, not wall time: everything timed is single-threaded (torch threads = 1, PyBullet), so
+    it is the one-core cost, and other processes on a shared machine inflate it far less than the
+    wall clock. Interleaving makes load changes hit all functions alike. If ``wall`` is given, the
+    wall-clock medians are stored there under ``names``."""
     for fn in fns:
         fn()  # warm-up (body creation, allocator)
-    times = [[] for _ in fns]
+    cpu = [[] for _ in fns]
+    clock = [[] for _ in fns]
     for _ in range(repeats):
-        for fn, ts in zip(fns, times):
-            t = time.perf_counter()
+        for fn, c, w in zip(fns, cpu, clock):
+            t0, w0 = time.process_time(), time.perf_counter()
             fn()
-            ts.append(time.perf_counter() - t)
-    return [statistics.median(ts) for ts in times]
+            c.append(time.process_time() - t0)
+            w.append(time.perf_counter() - w0)
+    if wall is not None:
+        wall.update({name: statistics.median(w) for name, w in zip(names, clock)})
+    return [statistics.median(c) for c in cpu]
 
 
 def bench_objects() -> tuple[RigidObject, RigidObject]:
@@ -144,11 +153,13 @@ def run(repeats: int = 7, seed: int = 0) -> dict:
     states = np.tile(sc.state0, (N_FD_ROLLOUTS, 1))
     forces = np.tile(sc.forces[0], (N_FD_ROLLOUTS, 1, 1))
     with _raw_rollouts(N_FD_ROLLOUTS, False) as raw, _raw_rollouts(N_FD_ROLLOUTS, True) as raw5:
+        wall: dict = {}
         rollout_s, call_s, fd_s, raw_s, raw5_s = _interleaved_medians_s([
             lambda: pb.step_frames(bunny, states, forces, sc.contacts, cfg),
             lambda: pb.step_frame(bunny, sc.state0, sc.forces[0], sc.contacts, cfg),
             lambda: fd_frame_jacobian(pb, bunny, sc.state0, sc.forces[0], sc.contacts, cfg),
-            raw, raw5], repeats)
+            raw, raw5], repeats, wall, ("pybullet_87_rollouts_s", "pybullet_step_frame_call_s",
+                                        "fd_jacobian_s", "raw_rollouts_s", "raw_rollouts_5forces_s"))
 
     # --- a 10-frame clip: FD on PyBullet vs replica forward + backward
     clip = random_scenario(bunny, CLIP_FRAMES, gen)
@@ -163,7 +174,9 @@ def run(repeats: int = 7, seed: int = 0) -> dict:
     clip64 = _replica_clip(rep, bunny, batch64, cfg)
     clip64_autograd = _replica_clip(ReplicaSimulator(backward="autograd"), bunny, batch64, cfg)
     fd_clip_s, b1_s, b64_s, b64a_s = _interleaved_medians_s(
-        [fd_clip, clip1, clip64, clip64_autograd], repeats)
+        [fd_clip, clip1, clip64, clip64_autograd], repeats, wall,
+        ("fd_pybullet_clip_s", "replica_clip_b1_s", "replica_clip_b64_batch_s",
+         "replica_autograd_b64_batch_s"))
     fd_clip_ms, b1, b64 = fd_clip_s * 1e3, b1_s * 1e3, b64_s * 1e3 / 64
 
     # --- accuracy
@@ -198,8 +211,10 @@ def run(repeats: int = 7, seed: int = 0) -> dict:
             "replica_b64_per_clip_ms<=1": b64 <= 1.0,
             "replica_speedup>=30": fd_clip_ms / b64 >= 30.0,
         },
+        "wall_clock_medians": wall,
         "machine": {
             "torch_threads": torch.get_num_threads(),
+            "timer": "time.process_time medians (one-core CPU time; wall clock in wall_clock_medians)",
             "note": "per-core numbers: torch.set_num_threads(1); PyBullet single-threaded; shared machine",
             "cpu_count": os.cpu_count(),
             "platform": platform.platform(),

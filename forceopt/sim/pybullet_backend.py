@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pybullet
 
-from forceopt.geometry.rotations import rotmat_to_unitquat
+from forceopt.geometry.rotations import quat_conjugate, quat_multiply, rotmat_to_unitquat
 from forceopt.sim.base import STATE_DIM, SimConfig
 from forceopt.sim.params import Dynamics, resolve_dynamics
 from forceopt.sim.validate import (
@@ -62,17 +62,6 @@ def torque_matrices(forces: np.ndarray, contacts: np.ndarray) -> np.ndarray:
     e = forces @ _EPS.reshape(9, 3).T  # (N, K, 9): Σ_d ε_abd F_id
     a = np.swapaxes(e, -1, -2) @ contacts  # (N, 9, 3)
     return a.reshape(a.shape[:-2] + (3, 9))
-
-
-def _quat_mul(a, b) -> tuple[float, float, float, float]:
-    """Hamilton product of two XYZW quaternions given as sequences of 4 floats (scalar Python: the
-    boundary conversion runs once per rollout, where numpy's call overhead would dominate)."""
-    x1, y1, z1, w1 = a
-    x2, y2, z2, w2 = b
-    return (w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
-            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2)
 
 
 @dataclass(eq=False)
@@ -185,9 +174,12 @@ class PyBulletSimulator:
             f = forces * dyn.force_scale
             amats = torque_matrices(f, c_body if c_body.ndim == 3 else c_body[None]).tolist()
             fnets = f.sum(axis=-2).tolist()
-        q_axes = body.q_axes
-        q_axes_inv = None if q_axes is None else (-q_axes[0], -q_axes[1], -q_axes[2], q_axes[3])
         n_force, n_free = dyn.force_substeps, dyn.substeps - dyn.force_substeps
+        # Object frame O -> PyBullet's principal body frame B = O·A, vectorised before the loop.
+        inputs = states
+        if body.q_axes is not None:
+            inputs = states.copy()
+            inputs[:, 3:7] = quat_multiply(states[:, 3:7], np.asarray(body.q_axes))
 
         get_pose, get_mat = pybullet.getBasePositionAndOrientation, pybullet.getMatrixFromQuaternion
         apply_f, apply_t = pybullet.applyExternalForce, pybullet.applyExternalTorque
@@ -197,30 +189,25 @@ class PyBulletSimulator:
 
         # Positional client ids and plain Python lists below: keyword parsing and numpy scalar
         # conversions each cost ~0.2-0.5 µs per call in this hot loop (~30 µs per frame in all).
-        rows: list = [list(states[0])] if chain else []
-        s_list = states.tolist()
-        s_in = s_list[0]
-        q_ref = s_in[3:7]
+        rows: list = []
+        s_list = inputs.tolist()
         for t in range(n):
-            if not chain:
-                s_in = s_list[t]
             if t == 0 or not chain:  # a chained rollout resets only once: Bullet's state carries on
-                q_ref = s_in[3:7]
-                q_b = q_ref if q_axes is None else _quat_mul(q_ref, q_axes)
-                reset_pose(uid, s_in[0:3], q_b, cid)
+                s_in = s_list[t]
+                reset_pose(uid, s_in[0:3], s_in[3:7], cid)
                 reset_vel(uid, s_in[7:10], s_in[10:13], cid)
+            # A[a, a, :] = 0 (ε_aad = 0), so row a of τ = A·vec(R) needs only the other two rows of
+            # R: 18 products, on local names (scalar Python beats a numpy call ~3x at this size).
             (a0, a1, a2), fnet = amats[t], fnets[t]
+            _, _, _, x3, x4, x5, x6, x7, x8 = a0
+            y0, y1, y2, _, _, _, y6, y7, y8 = a1
+            z0, z1, z2, z3, z4, z5, _, _, _ = a2
             for _ in range(n_force):
                 pos, quat = get_pose(uid, cid)
-                r = get_mat(quat)
-                # τ = A·vec(R) in scalar Python (~3x cheaper than a numpy call at this size);
-                # A[a, a, :] = 0 (ε_aad = 0), so row a only needs the two other rows of R.
-                tau = (a0[3] * r[3] + a0[4] * r[4] + a0[5] * r[5]
-                       + a0[6] * r[6] + a0[7] * r[7] + a0[8] * r[8],
-                       a1[0] * r[0] + a1[1] * r[1] + a1[2] * r[2]
-                       + a1[6] * r[6] + a1[7] * r[7] + a1[8] * r[8],
-                       a2[0] * r[0] + a2[1] * r[1] + a2[2] * r[2]
-                       + a2[3] * r[3] + a2[4] * r[4] + a2[5] * r[5])
+                r0, r1, r2, r3, r4, r5, r6, r7, r8 = get_mat(quat)
+                tau = (x3 * r3 + x4 * r4 + x5 * r5 + x6 * r6 + x7 * r7 + x8 * r8,
+                       y0 * r0 + y1 * r1 + y2 * r2 + y6 * r6 + y7 * r7 + y8 * r8,
+                       z0 * r0 + z1 * r1 + z2 * r2 + z3 * r3 + z4 * r4 + z5 * r5)
                 apply_f(uid, -1, fnet, pos, world_frame, cid)
                 apply_t(uid, -1, tau, world_frame, cid)
                 step(cid)
@@ -228,13 +215,19 @@ class PyBulletSimulator:
                 step(cid)
             pos, quat = get_pose(uid, cid)
             lin, ang = get_vel(uid, cid)
-            q = quat if q_axes_inv is None else _quat_mul(quat, q_axes_inv)
-            if q[0] * q_ref[0] + q[1] * q_ref[1] + q[2] * q_ref[2] + q[3] * q_ref[3] < 0:
-                q = (-q[0], -q[1], -q[2], -q[3])
-            rows.append(pos + tuple(q) + lin + ang)
-            if chain:
-                q_ref = q
-        return np.array(rows, dtype=float).reshape(-1, STATE_DIM)
+            rows.append(pos + quat + lin + ang)
+        out = np.array(rows, dtype=float).reshape(-1, STATE_DIM)
+        if body.q_axes is not None:  # B -> O
+            out[:, 3:7] = quat_multiply(out[:, 3:7], quat_conjugate(np.asarray(body.q_axes)))
+        # Sign continuity: with the input's q (independent frames) or the previous frame's (a chain:
+        # cumulative product of the step-to-step signs).
+        if chain:
+            prev = np.concatenate([states[:1, 3:7], out[:-1, 3:7]])
+            flips = np.cumprod(np.where((out[:, 3:7] * prev).sum(1) < 0, -1.0, 1.0))
+            out[:, 3:7] *= flips[:, None]
+            return np.concatenate([states[:1], out])
+        out[:, 3:7] *= np.where((out[:, 3:7] * states[:, 3:7]).sum(1) < 0, -1.0, 1.0)[:, None]
+        return out
 
     # ------------------------------------------------------------------ public API
     def rollout(self, obj, state0, forces, contacts, config: SimConfig) -> np.ndarray:
