@@ -13,6 +13,8 @@ Policy:
 - **Failures.** An exception in a task is caught in the worker and written to ``items/<id>.error.json``
   with its type and one-line reason; the batch goes on. A rerun tries failed items again by default
   (failures can be transient: memory, a killed worker); ``retry_failed=False`` keeps them failed.
+  A retried item's old failure record is removed when the run starts, so an item without any record
+  is simply pending.
   A worker process that dies (segfault, OOM kill) breaks joblib's pool: the items still pending are
   resubmitted to a fresh pool up to ``max_pool_restarts`` times, after which they are recorded as
   failed.
@@ -182,10 +184,13 @@ def run_items(
     done = {i for i in ids if store.read_result(i) is not None}
     old_failed = {i for i in ids if i not in done and store.read_failure(i) is not None}
     todo = [i for i in ids if i not in done and (retry_failed or i not in old_failed)]
+    for i in todo:  # a retried item's old failure is void; no record while it runs means "pending"
+        store.error_path(i).unlink(missing_ok=True)
     n_skipped = len(done)
 
     bar = tqdm(total=len(ids), initial=n_skipped, desc=f"fit {split}", unit="seq", disable=not progress,
                file=sys.stderr, dynamic_ncols=True)
+    n_failed_now = 0
     try:
         if todo:
             with backend_context(backend, jobs, address) as return_as:
@@ -197,8 +202,10 @@ def run_items(
                         for chunk in _chunks(pending, size):
                             outs = Parallel(n_jobs=jobs, batch_size=1, return_as=return_as)(
                                 delayed(_run_one)(task, store, i) for i in chunk)
-                            for _ in outs:
+                            for out in outs:
+                                n_failed_now += not out.ok
                                 bar.update(1)
+                                bar.set_postfix(failed=n_failed_now, refresh=False)
                         break
                     except TerminatedWorkerError as e:
                         # a worker died: whatever has no record yet is still pending
