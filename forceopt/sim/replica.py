@@ -18,6 +18,11 @@ the forces and contacts; the gyroscopic term is evaluated in the body frame (I c
 inverse per step); the quaternion product is one matmul of an outer product by a constant (16, 4)
 map. These are mathematically identical to Bullet's formulas and agree to ~1e-15 per step.
 
+Two backward modes: ``"adjoint"`` (default) runs the substeps as one autograd Function with a
+hand-written backward (:mod:`forceopt.sim.replica_adjoint`, ~2.5x faster at B = 64; no double
+backward, no vmap); ``"autograd"`` records every op of :meth:`ReplicaSimulator._substep` (higher-order
+derivatives, any device). Tests hold the two equal and gradcheck the adjoint.
+
 Quaternions are XYZW; the integrated path is continuous (q never flips sign), which is the sign
 convention the PyBullet backend restores on its output.
 """
@@ -30,7 +35,7 @@ import torch
 from forceopt.errors import ForceoptError, check_shape
 from forceopt.sim.base import STATE_DIM, SimConfig
 from forceopt.sim.params import VELOCITY_CLAMP, Dynamics, resolve_dynamics
-from forceopt.sim.replica_adjoint import AdjointConsts, ReplicaRollout
+from forceopt.sim.replica_adjoint import _SMALL_ANGLE, _TAYLOR_C, AdjointConsts, ReplicaRollout
 from forceopt.sim.validate import (
     check_frame_batch,
     check_rollout_inputs,
@@ -39,9 +44,6 @@ from forceopt.sim.validate import (
 
 BACKWARDS = ("adjoint", "autograd")
 
-# Bullet's small-angle switch and its Taylor coefficient (≈ 1/48), copied so rounding matches.
-_SMALL_ANGLE = 0.001
-_TAYLOR_C = 0.020833333333
 
 
 def _levi_civita() -> np.ndarray:

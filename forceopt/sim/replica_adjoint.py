@@ -27,8 +27,10 @@ import torch
 
 from forceopt.sim.params import VELOCITY_CLAMP
 
+# Bullet's small-angle switch of the quaternion update and its Taylor coefficient (≈ 1/48), copied
+# so rounding matches; shared with the autograd path in forceopt.sim.replica.
 _SMALL_ANGLE = 0.001
-_TAYLOR_C = 0.020833333333  # Bullet's ≈ 1/48
+_TAYLOR_C = 0.020833333333
 
 
 @dataclass(frozen=True, eq=False)
