@@ -72,6 +72,8 @@ class _Body:
         uid: PyBullet body id.
         axes: (3, 3) principal axes A (columns, object frame); identity when the inertia is diagonal.
         q_axes: XYZW quaternion of A, or None when A = I.
+        to_body, to_object: (4, 4) right-multiplication matrices, ``q_O @ to_body = q_O ⊗ q_A`` and
+            ``q_B @ to_object = q_B ⊗ q_A⁻¹`` (one matmul per batch; None when A = I).
         moments: (3,) principal moments of the object's own inertia, kg·m².
         dyn_key: the (mass, moments, damping) currently set on the body, to skip redundant calls.
     """
@@ -80,6 +82,8 @@ class _Body:
     axes: np.ndarray
     q_axes: tuple[float, float, float, float] | None
     moments: np.ndarray
+    to_body: np.ndarray | None = None
+    to_object: np.ndarray | None = None
     dyn_key: tuple = ()
 
 
@@ -142,6 +146,10 @@ class PyBulletSimulator:
             q_axes = (None if np.array_equal(axes, np.eye(3))
                       else tuple(float(x) for x in rotmat_to_unitquat(axes)))
             body = _Body(uid, axes, q_axes, moments)
+            if q_axes is not None:  # q ↦ q ⊗ b is linear in q: rows are e_i ⊗ b
+                eye = np.eye(4)
+                body.to_body = quat_multiply(eye, np.asarray(q_axes))
+                body.to_object = quat_multiply(eye, quat_conjugate(np.asarray(q_axes)))
             world.bodies[obj] = body
             weakref.finalize(obj, _remove_body, world, uid)
         # Mass override scales the inertia, so the principal axes stay those of the object.
@@ -179,7 +187,7 @@ class PyBulletSimulator:
         inputs = states
         if body.q_axes is not None:
             inputs = states.copy()
-            inputs[:, 3:7] = quat_multiply(states[:, 3:7], np.asarray(body.q_axes))
+            inputs[:, 3:7] = states[:, 3:7] @ body.to_body
 
         get_pose, get_mat = pybullet.getBasePositionAndOrientation, pybullet.getMatrixFromQuaternion
         apply_f, apply_t = pybullet.applyExternalForce, pybullet.applyExternalTorque
@@ -218,7 +226,7 @@ class PyBulletSimulator:
             rows.append(pos + quat + lin + ang)
         out = np.array(rows, dtype=float).reshape(-1, STATE_DIM)
         if body.q_axes is not None:  # B -> O
-            out[:, 3:7] = quat_multiply(out[:, 3:7], quat_conjugate(np.asarray(body.q_axes)))
+            out[:, 3:7] = out[:, 3:7] @ body.to_object
         # Sign continuity: with the input's q (independent frames) or the previous frame's (a chain:
         # cumulative product of the step-to-step signs).
         if chain:
