@@ -88,7 +88,10 @@ class SynthConfig:
         render: render the 224×224 frames (False writes no images: faster, for tests of the physics).
         image_size: render side, px.
         fingertip_radius: radius of the rendered (and occluding) fingertip spheres, m.
-        max_grasp_tries: grasps drawn per recording before giving up.
+        max_grasp_tries: grasps (each with a new motion) drawn per recording before giving up.
+        max_force: N, a grasp+motion needing a larger fingertip force is redrawn.
+        max_position_error, max_rotation_error: m, rad; a motion the simulated object strays from
+            farther is redrawn (see inverse_dynamics.TrackingLimits).
     """
 
     preset: str = "demo"
@@ -114,6 +117,9 @@ class SynthConfig:
     image_size: int = 224
     fingertip_radius: float = 0.009
     max_grasp_tries: int = 50
+    max_force: float = 150.0
+    max_position_error: float = 0.01
+    max_rotation_error: float = 0.1
 
     def __post_init__(self):
         if self.min_frames < max(2, self.clip_length):

@@ -13,18 +13,22 @@ recording does not depend on the ones before it and the same seed gives byte-ide
 from __future__ import annotations
 
 import datetime as _dt
+import io
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from PIL import Image
 from tqdm import tqdm
 
 from forceopt.data.datasetforce import DatasetConfig, image_path, timestamps_at_fps, write_dataset
+from forceopt.data.datasetforce_write import JPEG_QUALITY
+from forceopt.data.fileio import atomic_write_bytes
 from forceopt.data.recording import Recording
 from forceopt.data.synth.annotate import AnnotationNoise, add_noise, perturb_poses, project_visible
 from forceopt.data.synth.config import SplitPlan, SynthConfig, make_config
 from forceopt.data.synth.grasps import Grasp, sample_grasp
-from forceopt.data.synth.inverse_dynamics import Tracking, sample_grip, track
+from forceopt.data.synth.inverse_dynamics import Tracking, TrackingLimits, sample_grip, track
 from forceopt.data.synth.motions import place_motion
 from forceopt.data.synth.render import Renderer, fingertip_centres
 from forceopt.errors import ForceoptError
@@ -49,14 +53,28 @@ class SynthRecording:
         grasp: the grasp (contacts and inward normals, object frame).
         motion_kind: the target motion's family.
         tracking: the inverse-dynamics result (its states equal the ground truth bit for bit).
-        frames: (N, S, S, 3) uint8 renders, or None when rendering is off.
+        frames: N JPEG-encoded renders (the dataset's image files, quality ``JPEG_QUALITY`` as the
+            writer uses), or None when rendering is off; :meth:`decoded_frames` gives the pixels.
+            Encoded right away so a ``paper`` run holds ~70 MB of frames instead of ~2 GB.
     """
 
     recording: Recording
     grasp: Grasp
     motion_kind: str
     tracking: Tracking
-    frames: np.ndarray | None
+    frames: tuple[bytes, ...] | None
+
+    def decoded_frames(self) -> np.ndarray | None:
+        """(N, S, S, 3) uint8 RGB frames, or None."""
+        if self.frames is None:
+            return None
+        return np.stack([np.asarray(Image.open(io.BytesIO(b)).convert("RGB")) for b in self.frames])
+
+
+def _jpeg(frame: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    Image.fromarray(frame, "RGB").save(buf, format="JPEG", quality=JPEG_QUALITY)
+    return buf.getvalue()
 
 
 def recording_lengths(plan: SplitPlan, min_frames: int, rng: np.random.Generator) -> list[int]:
@@ -77,17 +95,20 @@ def make_recording(obj: RigidObject, split: str, clip_ind: int, n_frames: int, c
     """One recording of ``n_frames`` frames (see the module docstring) whose first frame is at ``start``;
     ``rng`` is its only source of randomness."""
     gravity = np.asarray(sim_config.gravity, float)
-    for _ in range(cfg.max_grasp_tries):
+    limits = TrackingLimits(cfg.max_force, cfg.max_position_error, cfg.max_rotation_error)
+    for attempt in range(cfg.max_grasp_tries):
         grasp = sample_grasp(obj, rng, cfg.mu, cfg.min_normal, cfg.max_grasp_tries)
         kind = str(cfg.motion_kinds[rng.integers(len(cfg.motion_kinds))])
         _, traj = place_motion(obj, kind, n_frames, cfg.fps, camera, gravity, cfg.depth_range, rng)
         grip = sample_grip(n_frames - 1, cfg.fps, cfg.grip_range, cfg.grip_variation, rng)
-        tracking = track(obj, grasp, traj, grip, simulator, sim_config, distributor)
-        if tracking.exact.all():
+        tracking = track(obj, grasp, traj, grip, simulator, sim_config, distributor, limits=limits)
+        if tracking.ok:
             break
     else:
         raise ForceoptError(f"{obj.name}: no grasp could perform a motion within the friction cones "
-                            f"(mu={cfg.mu}) in {cfg.max_grasp_tries} tries")
+                            f"(mu={cfg.mu}) and the limits (max_force={cfg.max_force} N, tracking "
+                            f"{cfg.max_position_error} m / {cfg.max_rotation_error} rad) in "
+                            f"{cfg.max_grasp_tries} tries")
     # The ground truth is a fresh rollout of the forces (identical to the loop's states: same chain).
     states = simulator.rollout(obj, tracking.states[0], tracking.forces, grasp.contacts, sim_config)
     pos, quat = states[:, 0:3], states[:, 3:7]
@@ -104,9 +125,11 @@ def make_recording(obj: RigidObject, split: str, clip_ind: int, n_frames: int, c
         image_paths=tuple(image_path(obj.name, clip_ind, t) for t in times),
         keypoints_px=kp, visible=kp_vis, poses=poses, contacts=grasp.contacts.copy(),
         gt_states=states, gt_forces=tracking.forces.copy(), fingertips_px=ft,
-        meta={"motion": kind},
+        meta={"motion": kind, "attempts": attempt + 1},
     )
-    frames = renderer.render_states(states, tips) if renderer is not None else None
+    frames = None
+    if renderer is not None:
+        frames = tuple(_jpeg(renderer.render(s[0:3], s[3:7], tips)) for s in states)
     return SynthRecording(rec, grasp, kind, tracking, frames)
 
 
@@ -194,6 +217,8 @@ def synthesize(cfg: SynthConfig, camera: Camera = DATASETFORCE_CAMERA, progress:
 def _summary(recs: list[SynthRecording]) -> list[dict]:
     return [{"object": r.recording.object_name, "clip_ind": int(r.recording.clip_ind),
              "split": r.recording.split, "n_frames": int(r.recording.n_frames), "motion": r.motion_kind,
+             "attempts": int(r.recording.meta["attempts"]),
+             "max_force_n": float(np.linalg.norm(r.recording.gt_forces, axis=-1).max()),
              "max_position_error_m": float(r.tracking.position_error.max()),
              "max_rotation_error_rad": float(r.tracking.rotation_error.max())} for r in recs]
 
@@ -219,8 +244,8 @@ def generate(preset: str = "demo", seed: int = 0, out: Path | str = Path("synth_
     generator = cfg.to_dict() | {"recordings": _summary(recs)}
     config = DatasetConfig(camera=DATASETFORCE_CAMERA, gravity=sim_config.gravity, sim=sim_config,
                            generator=generator)
-    images = None
-    if cfg.render:
-        images = {(r.recording.object_name, int(r.recording.clip_ind)): r.frames for r in recs}
-    write_dataset(out, [r.recording for r in recs], objects, config, images, clip_length=cfg.clip_length)
+    write_dataset(out, [r.recording for r in recs], objects, config, images=None, clip_length=cfg.clip_length)
+    for r in recs:  # the frames are already JPEG files' bytes
+        for rel, data in zip(r.recording.image_paths, r.frames or ()):
+            atomic_write_bytes(out / rel, data)
     return out

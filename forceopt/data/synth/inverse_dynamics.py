@@ -32,6 +32,22 @@ from forceopt.wrench import WrenchDistributor, project_to_cone
 
 
 @dataclass(frozen=True)
+class TrackingLimits:
+    """When to give a recording up: a grasp that needs larger forces, or a motion the closed loop
+    cannot follow (fast unstable modes: a strong squeeze on a body with a small moment of inertia
+    diverges within one frame), is not a plausible hand-held interaction.
+
+    Attributes:
+        max_force: N, largest fingertip force.
+        max_position_error: m.   max_rotation_error: rad (distance to the target pose).
+    """
+
+    max_force: float = np.inf
+    max_position_error: float = np.inf
+    max_rotation_error: float = np.inf
+
+
+@dataclass(frozen=True)
 class Tracking:
     """Result of :func:`track` over a recording of N frames.
 
@@ -40,6 +56,7 @@ class Tracking:
         states: (N, 13) the simulated states of the loop.
         exact: (N-1,) bool, the SOCP reproduced the requested wrench in that frame.
         position_error: (N,) ‖p − p*‖ to the target, m.  rotation_error: (N,) rad.
+        failed_at: first frame that broke the :class:`TrackingLimits` (arrays end there), or None.
     """
 
     forces: np.ndarray
@@ -47,6 +64,12 @@ class Tracking:
     exact: np.ndarray
     position_error: np.ndarray
     rotation_error: np.ndarray
+    failed_at: int | None = None
+
+    @property
+    def ok(self) -> bool:
+        """Every frame reproduced its wrench and stayed within the limits."""
+        return self.failed_at is None and bool(self.exact.all())
 
 
 def state_from_target(traj: Trajectory, i: int = 0) -> np.ndarray:
@@ -56,7 +79,8 @@ def state_from_target(traj: Trajectory, i: int = 0) -> np.ndarray:
 
 def track(obj: RigidObject, grasp: Grasp, traj: Trajectory, grip: np.ndarray, simulator,
           config: SimConfig, distributor: WrenchDistributor, iterations: int = 4,
-          velocity_weight: float = 1.0, tol: float = 1e-6) -> Tracking:
+          velocity_weight: float = 1.0, tol: float = 1e-6,
+          limits: TrackingLimits = TrackingLimits()) -> Tracking:
     """Forces that make ``simulator`` follow ``traj`` holding ``obj`` with ``grasp``.
 
     Args:
@@ -65,6 +89,7 @@ def track(obj: RigidObject, grasp: Grasp, traj: Trajectory, grip: np.ndarray, si
         distributor: the compiled SOCP (its μ and minimum normal force apply).
         iterations: at most this many SOCP + rollout evaluations per frame.
         tol: stop a frame's iteration when the next correction would change the pose by less (m, rad).
+        limits: stop early (``failed_at``) when a frame breaks them.
     """
     n_frames = len(traj.positions)
     n_sub, dt = config.substeps, config.dt
@@ -109,9 +134,18 @@ def track(obj: RigidObject, grasp: Grasp, traj: Trajectory, grip: np.ndarray, si
                 break
             F, tau = F + dF, tau + I_w @ d_alpha
         states[t + 1], exact[t] = nxt, sol.feasible
-    pos_err = np.linalg.norm(states[:, 0:3] - traj.positions, axis=1)
-    rot_err = (Rotation.from_quat(states[:, 3:7]) * Rotation.from_quat(traj.quats).inv()).magnitude()
-    return Tracking(forces, states, exact, pos_err, rot_err)
+        if (np.linalg.norm(forces[t], axis=1).max() > limits.max_force
+                or np.linalg.norm(nxt[0:3] - p_star) > limits.max_position_error
+                or (Rotation.from_quat(nxt[3:7]) * R_star.inv()).magnitude() > limits.max_rotation_error):
+            return _result(forces[:t + 1], states[:t + 2], exact[:t + 1], traj, failed_at=t + 1)
+    return _result(forces, states, exact, traj)
+
+
+def _result(forces, states, exact, traj: Trajectory, failed_at: int | None = None) -> Tracking:
+    n = len(states)
+    pos_err = np.linalg.norm(states[:, 0:3] - traj.positions[:n], axis=1)
+    rot_err = (Rotation.from_quat(states[:, 3:7]) * Rotation.from_quat(traj.quats[:n]).inv()).magnitude()
+    return Tracking(forces, states, exact, pos_err, rot_err, failed_at)
 
 
 def sample_grip(n_transitions: int, fps: int, grip_range: tuple[float, float], variation: float,
