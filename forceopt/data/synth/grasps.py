@@ -7,7 +7,8 @@ A grasp is drawn in the object frame:
    ``MAX_TILT_DEG``) exits on the far side;
 3. index..pinky in a row through the opposing point, ~``FINGER_SPACING`` apart, along the region's axis
    when it has one (fingers wrap around a handle) — each snapped to the closest surface point;
-4. accepted only if every finger's normal opposes the thumb's, the fingers are distinct, and the
+4. accepted only if all five lie inside the region, every finger's normal opposes the thumb's, the
+   fingers are distinct, and the
    friction-cone SOCP can hold the object against gravity from each of the 6 axis directions
    (:func:`forceopt.wrench.distribute_wrench` feasible).
 """
@@ -108,6 +109,9 @@ def _candidate(obj: RigidObject, rng: np.random.Generator) -> Grasp | None:
     if (np.linalg.norm(fingers.points - targets, axis=1) > MAX_SNAP).any():
         return None
     contacts = file_exact(np.vstack([p_t, fingers.points]), obj.com_in_mesh)
+    # faces are selected by their centroid, but long faces (a handle's sides) reach beyond the region
+    if region >= 0 and not obj.grasp_regions[region].contains(contacts).all():
+        return None
     normals = np.vstack([n_t, fingers.normals])
     if (normals[1:] @ n_t > OPPOSITION_COS).any():
         return None
