@@ -54,6 +54,14 @@ class PoseTrack:
         trans = np.linalg.norm(self.poses[:, :3] - true_poses[:, :3], axis=1)
         return PoseTrack(self.poses, self.rms_px, self.n_visible, self.solved, rot, trans)
 
+    def frames(self, start: int, stop: int) -> PoseTrack:
+        """The track of frames ``start:stop`` (frames are solved independently, so this equals solving
+        those frames alone)."""
+        sl = slice(start, stop)
+        return PoseTrack(self.poses[sl], self.rms_px[sl], self.n_visible[sl], self.solved[sl],
+                         None if self.rotation_error is None else self.rotation_error[sl],
+                         None if self.translation_error_m is None else self.translation_error_m[sl])
+
     def summary(self) -> dict[str, float]:
         """Medians over solved frames (rms_px, and the errors when known) and the solved fraction."""
         s = self.solved

@@ -68,8 +68,21 @@ def _write_json(path: Path, value) -> None:
     atomic_write_json(path, value)
 
 
+def _pose_track(ds, sid: str, seq, cache: dict, min_visible: int):
+    """PnP track of ``seq``: its recording's track (solved once per recording, kept in ``cache``) cut to
+    the sequence's frames — the sliding windows of a split overlap, and frames are independent."""
+    from forceopt.annotate.poses import keypoints_px_to_poses
+
+    w = ds.window(sid)
+    key = (w.split, w.object_name, w.clip_ind)
+    if key not in cache:
+        rec, _ = _recording_of(ds, sid)
+        cache[key] = keypoints_px_to_poses(rec.keypoints_px, rec.visible, seq.object.keypoints, seq.camera,
+                                           min_visible)
+    return cache[key].frames(w.start, w.start + w.length)
+
+
 def run_poses(f: PosesFlags) -> int:
-    from forceopt.annotate.poses import sequence_poses
     from forceopt.data.fileio import atomic_write_bytes, npz_bytes
     from forceopt.fit.batch_store import safe_name
 
@@ -80,13 +93,16 @@ def run_poses(f: PosesFlags) -> int:
     if not ids:
         raise ForceoptError(f"--split: no sequences in {f.split!r}")
     out = Path(f.out)
+    cache: dict = {}
     for sid in ids:
         seq = ds.load(sid)
-        track = sequence_poses(seq, f.min_visible)
-        reference = "ground_truth"
-        if track.rotation_error is None and seq.poses is not None:
+        track = _pose_track(ds, sid, seq, cache, f.min_visible)
+        reference = None
+        if seq.gt_states is not None:
+            track, reference = track.with_ground_truth(seq.gt_states[:, :7]), "ground_truth"
+        elif seq.poses is not None:
             track, reference = track.with_ground_truth(seq.poses), "dataset_poses"
-        errors = track.rotation_error is not None
+        errors = reference is not None
         frames = [{
             "timestamp": seq.timestamps[t] if seq.timestamps else str(t),
             "position": _nan_to_none(track.poses[t, :3]), "quaternion_xyzw": _nan_to_none(track.poses[t, 3:]),
@@ -95,7 +111,7 @@ def run_poses(f: PosesFlags) -> int:
             **({"rotation_error": _nan_to_none(track.rotation_error[t]),
                 "translation_error_m": _nan_to_none(track.translation_error_m[t])} if errors else {}),
         } for t in range(seq.n_frames)]
-        summary = {"sequence": sid, "error_reference": reference if errors else None, **track.summary()}
+        summary = {"sequence": sid, "error_reference": reference, **track.summary()}
         name = safe_name(sid)
         _write_json(out / f"{name}.json", {"summary": summary, "frames": frames})
         arrays = {"poses": track.poses, "rms_px": track.rms_px, "n_visible": track.n_visible,
