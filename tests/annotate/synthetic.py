@@ -38,9 +38,10 @@ def project_object_points(poses: np.ndarray, points_obj: np.ndarray) -> np.ndarr
     return DATASETFORCE_CAMERA.project(xw)
 
 
-def write_box_dataset(root, seed: int = 0, n_frames: int = 16, noise_px: float = 0.0) -> dict:
+def write_box_dataset(root, seed: int = 0, n_frames: int = 16, noise_px: float = 0.0,
+                      fingertips: bool = True) -> dict:
     """A DatasetForce dataset with the box: one train and one test recording of ``n_frames`` frames,
-    exact (or ``noise_px``-noisy) keypoint and fingertip pixels, the true poses as the annotated poses
+    exact (or ``noise_px``-noisy) keypoint and (unless not ``fingertips``) fingertip pixels, the true poses as the annotated poses
     and as ground truth. Returns {(split, clip_ind): (poses (N, 7), contacts (5, 3))}."""
     import datetime as dt
 
@@ -61,7 +62,8 @@ def write_box_dataset(root, seed: int = 0, n_frames: int = 16, noise_px: float =
         times = timestamps_at_fps(dt.datetime(2020, 1, 1, 10, clip), n_frames, 30)
         states = np.concatenate([poses, np.zeros((n_frames, 6))], axis=1)
         recs.append(Recording(obj.name, clip, split, 30, times, tuple(image_path(obj.name, clip, t) for t in times),
-                              kp, visible, poses, contacts, gt_states=states, fingertips_px=tips))
+                              kp, visible, poses, contacts, gt_states=states,
+                              fingertips_px=tips if fingertips else None))
         truth[(split, clip)] = (poses, contacts)
     write_dataset(root, recs, objects={obj.name: obj}, config=DatasetConfig())
     return truth

@@ -82,6 +82,12 @@ def test_bad_input_exits_2_with_one_line(dataset, capsys, argv, message):
     assert message in _one_line_error(capsys)
 
 
+def test_contacts_without_fingertip_annotations_exits_2(tmp_path, capsys):
+    write_box_dataset(tmp_path, seed=3, n_frames=10, fingertips=False)
+    assert main(["contacts", "--sequence", "test_box-c000-t0000", "--data", str(tmp_path)]) == 2
+    assert "no fingertip annotations" in _one_line_error(capsys)
+
+
 def test_missing_data_dir_exits_2(tmp_path, capsys):
     assert main(["contacts", "--sequence", "x", "--data", str(tmp_path / "nope")]) == 2
     assert "does not exist" in _one_line_error(capsys)
