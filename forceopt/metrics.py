@@ -7,8 +7,8 @@ is a ratio of Frobenius norms over all frames: ``‖x − x_gt‖ / ‖x_gt‖``
 - ``kp_error_px``: mean Euclidean distance (px) between simulated and annotated keypoints over the
   visible keypoints of the simulated frames (the paper's KP error).
 - ``net_force_rel_error``: relative error of the per-frame net force Σ_k F_tk.
-- ``net_torque_rel_error``: relative error of the per-frame net torque about the COM,
-  Σ_k (R_t c_k) × F_tk, each side with its own contacts and rotations (R_t at the start of frame t).
+- ``net_torque_rel_error``: relative error of the per-frame net torque about the COM averaged over the
+  frame's substeps (:func:`net_torque`), each side with its own contacts and trajectory.
 - ``contact_force_rel_error``: relative error of the per-finger forces (the unobservable split:
   DESIGN.md §7; it measures the prior as much as the fit).
 - ``rotation_error``: mean over simulated frames of the paper's 1 − ⟨q, q_gt⟩² (sign-invariant).
@@ -50,11 +50,36 @@ def per_frame_kp_error_px(sim_px: np.ndarray, annotated_px: np.ndarray, visible:
     return out
 
 
-def net_torque(forces: np.ndarray, contacts: np.ndarray, quats: np.ndarray) -> np.ndarray:
-    """(T−1, 3) Σ_k (R(q_t) c_k) × F_tk, N·m, from forces (T−1, K, 3), contacts (K, 3) object frame
-    and the (T−1, 4) XYZW rotations at each frame's start."""
-    lever = np.einsum("tij,kj->tki", unitquat_to_rotmat(quats), contacts)
+def net_torque(forces: np.ndarray, contacts: np.ndarray, quats: np.ndarray, substeps: int = 8) -> np.ndarray:
+    """(T−1, 3) net torque about the COM each frame's forces exert, N·m, *averaged over the frame's
+    substeps*: mean_k Σ_i (R_{t,k} c_i) × F_ti with R_{t,k} the rotation at the start of substep k,
+    slerped between the frame rotations R_t and R_{t+1}.
+
+    The average, not the torque at the frame's start, is what the motion reveals: the lever arms turn
+    with the object during the frame, so the internal (squeeze) forces — unobservable, set by the
+    prior — add a torque of order |F|·|c|·ω·Δt that the frame-start torque misses (as large as the
+    whole net torque of a gently held object).
+
+    Args:
+        forces: (T−1, K, 3) world frame, N; contacts: (K, 3) object frame, m;
+        quats: (T, 4) XYZW rotations at every frame (the trajectory the forces drive).
+    """
+    lever = frame_lever_arms(contacts, quats, substeps)  # (T−1, K, 3)
     return np.cross(lever, forces).sum(1)
+
+
+def frame_lever_arms(contacts: np.ndarray, quats: np.ndarray, substeps: int = 8) -> np.ndarray:
+    """(T−1, K, 3) world lever arms of the contacts (K, 3) averaged over each frame's substeps,
+    mean_k R_{t,k} c_i, with R_{t,k} slerped between the (T, 4) XYZW frame rotations; m."""
+    from scipy.spatial.transform import Rotation, Slerp
+
+    T1 = quats.shape[0] - 1
+    out = np.zeros((T1,) + contacts.shape)
+    fractions = np.arange(substeps) / substeps
+    for t in range(T1):
+        rots = Slerp([0.0, 1.0], Rotation.from_quat(quats[t:t + 2]))(fractions).as_matrix()
+        out[t] = np.einsum("sij,kj->ki", rots, contacts) / substeps
+    return out
 
 
 def cone_violation(forces: np.ndarray, normals_obj: np.ndarray, quats: np.ndarray, mu: float) -> float:
@@ -77,8 +102,8 @@ class GroundTruthMetrics:
 def ground_truth_metrics(forces: np.ndarray, contacts: np.ndarray, states: np.ndarray,
                          gt_forces: np.ndarray, gt_contacts: np.ndarray, gt_states: np.ndarray) -> GroundTruthMetrics:
     """Fitted forces (T−1, K, 3), contacts (K, 3), simulated states (T, 13) against the truth."""
-    tau = net_torque(forces, contacts, states[:-1, 3:7])
-    tau_gt = net_torque(gt_forces, gt_contacts, gt_states[:-1, 3:7])
+    tau = net_torque(forces, contacts, states[:, 3:7])
+    tau_gt = net_torque(gt_forces, gt_contacts, gt_states[:, 3:7])
     return GroundTruthMetrics(
         net_force_rel_error=_rel(forces.sum(1), gt_forces.sum(1)),
         net_torque_rel_error=_rel(tau, tau_gt),

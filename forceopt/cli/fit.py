@@ -38,7 +38,7 @@ class FitFlags:
     cone: str = flag("penalty", "least_squares' friction-cone handling", choices=[c.value for c in ConeMode])
     robust_loss: str = flag("soft_l1", "robust loss of the keypoint errors", choices=[r.value for r in RobustLoss])
     robust_scale_px: float = flag(5.0, "robust loss scale, px")
-    max_iter: int = flag(100, "solver iteration cap")
+    max_iter: int = flag(50, "solver iteration cap")
     out: str = flag("", "output directory (default: runs/fit/<sequence>, or runs/fit/<split> for a batch)")
     json: bool = flag(False, "print one JSON object with the fit's summary on stdout")
     split: str = flag("", "batch: fit every sequence of this split (train|val|test)")

@@ -124,11 +124,12 @@ class FitConfig:
     w_smooth: float | None = None
     w_contact: float = 1e3
     w_cone: float = 1e6
+    cone_width: float = 0.0
     cone: str = "penalty"
     pyramid_sides: int = 8
     warm_start: bool = True
-    max_iter: int = 100
-    tol: float = 1e-10
+    max_iter: int = 50
+    tol: float = 1e-8
     fd_force_step: float = 0.01
     fd_state_step: float = 0.01
     fd_contact_step: float = 0.05

@@ -14,6 +14,11 @@ Stages:
    object: least_squares' penalty uses the simulated rotations directly; IPOPT's (and the
    pyramid's / smooth map's) normals are taken at a reference trajectory, re-linearised at the
    solution until the rotations change by < 1e-10 (≤ 3 rounds).
+With ``fit_velocity`` an extra stage runs before 2: a warm start and a full solve *without* cones
+estimating v0 (forces alone can absorb a wrong v0 — an alternating correction frame after frame —
+which only the priors tell apart; the cone's kinks stall that). Measured on the demo data this is
+reliable only with the smoothness prior and gentle motion, so it is off by default: the initial state
+is taken as given, as in the paper.
 4. With ``fit_contacts``: the contacts move in their tangent planes during a solve, are then projected
    onto the mesh, and the solve is repeated from there (≤ 3 rounds), so they end on the surface.
 
@@ -44,6 +49,8 @@ from forceopt.objects.surface import closest_surface_points
 from forceopt.sim.base import SimConfig
 
 MAX_ROUNDS = 3
+WARM_TOL = 1e-6  # per-frame problems: a start for the full solve, not the answer
+WARM_PENALTY = True  # per-frame fits keep the cone too: a free split would start the full solve far outside it
 ROTATION_TOL = 1e-10  # quaternion distance below which a re-linearisation changes nothing
 
 
@@ -84,7 +91,7 @@ class _Problem:
         if cfg.fit_contacts and t1 - t0 == seq.n_frames - 1:
             terms.append(ContactAnchor(cfg.w_contact, seq.contacts))
         if penalty:
-            terms.append(ConePenalty(cfg.w_cone, normals_obj, cfg.mu))
+            terms.append(ConePenalty(cfg.w_cone, normals_obj, cfg.mu, cfg.cone_width))
         return terms
 
     def force_param(self, normals_world: np.ndarray, constrained_by_solver: bool):
@@ -98,7 +105,7 @@ class _Problem:
 
 
 def _warm_start(problem: _Problem, forces0: np.ndarray, contacts: np.ndarray, normals_obj: np.ndarray,
-                velocity0: np.ndarray) -> tuple[np.ndarray, int]:
+                velocity0: np.ndarray, penalty: bool) -> tuple[np.ndarray, int]:
     """Frame-by-frame fit (pipeline stage 2); returns forces (T−1, K, 3) and the evaluations used."""
     seq, model = problem.seq, problem.model
     forces = forces0.copy()
@@ -111,9 +118,9 @@ def _warm_start(problem: _Problem, forces0: np.ndarray, contacts: np.ndarray, no
             continue
         nw = world_normals(state[None, 3:7], normals_obj)
         layout = VariableLayout(ComponentForces(nw, problem.cfg.mu), contacts, None, state[7:13].copy(), False)
-        objective = Objective(model, state, layout, problem.terms(t, t + 1, contacts, normals_obj, True),
+        objective = Objective(model, state, layout, problem.terms(t, t + 1, contacts, normals_obj, penalty),
                               eager_jacobian=model.name == "replica")
-        res = solve_scipy(objective, layout.x_from(forces[t:t + 1]), max_iter=problem.cfg.max_iter, tol=1e-8)
+        res = solve_scipy(objective, layout.x_from(forces[t:t + 1]), max_iter=problem.cfg.max_iter, tol=WARM_TOL)
         evals += res.n_evaluations
         if np.isfinite(res.cost):
             forces[t] = layout.params(res.x).forces[0]
@@ -122,17 +129,19 @@ def _warm_start(problem: _Problem, forces0: np.ndarray, contacts: np.ndarray, no
 
 
 def _solve(problem: _Problem, forces: np.ndarray, contacts: np.ndarray, normals_obj: np.ndarray,
-           velocity0: np.ndarray) -> tuple[SolverResult, Objective, int]:
-    """The full solve with re-linearised cone normals (pipeline stage 3)."""
+           velocity0: np.ndarray, constrained: bool = True) -> tuple[SolverResult, Objective, int]:
+    """A full solve (all frames); ``constrained``: with the configured solver and its cone handling
+    (normals re-linearised as needed), else least_squares without cones."""
     seq, cfg, model = problem.seq, problem.cfg, problem.model
-    use_casadi = Solver(cfg.solver) is Solver.CASADI
-    penalty = not use_casadi and ConeMode(cfg.cone) is ConeMode.PENALTY
+    use_casadi = constrained and Solver(cfg.solver) is Solver.CASADI
+    penalty = constrained and not use_casadi and ConeMode(cfg.cone) is ConeMode.PENALTY
     tangents = tangent_basis(normals_obj) if cfg.fit_contacts else None
     ref = simulate(model, seq.state0, PhysicalParams(forces, contacts, velocity0)).states
     iterations = 0
     for _ in range(MAX_ROUNDS):
         nw = world_normals(ref[:-1, 3:7], normals_obj)
-        layout = VariableLayout(problem.force_param(nw, use_casadi), contacts, tangents, velocity0, cfg.fit_velocity)
+        fparam = problem.force_param(nw, use_casadi) if constrained else ComponentForces(nw, cfg.mu)
+        layout = VariableLayout(fparam, contacts, tangents, velocity0, cfg.fit_velocity)
         objective = Objective(model, seq.state0, layout,
                               problem.terms(0, seq.n_frames - 1, contacts, normals_obj, penalty),
                               eager_jacobian=model.name == "replica")
@@ -150,8 +159,8 @@ def _solve(problem: _Problem, forces: np.ndarray, contacts: np.ndarray, normals_
         states = value.trajectory.states
         moved = float(np.max(1.0 - np.einsum("ti,ti->t", states[:-1, 3:7], ref[:-1, 3:7]) ** 2))
         ref = states
-        if penalty and not cfg.fit_contacts:
-            break  # the penalty's normals already follow the simulated rotations
+        if (penalty or not constrained) and not cfg.fit_contacts:
+            break  # no normals to re-linearise (the penalty's follow the simulated rotations)
         if cfg.fit_contacts:
             sp = closest_surface_points(seq.object, contacts)
             contacts, normals_obj = sp.points, sp.normals
@@ -186,12 +195,24 @@ def fit_sequence(seq: Sequence, cfg: FitConfig | None = None) -> FitResult:
         if np.isfinite(init_states).all() else float("nan")
     t_init = time.perf_counter()
 
-    forces, warm_evals = init.forces, 0
+    forces, warm_evals, iterations = init.forces, 0, 0
+    if cfg.fit_velocity:
+        # v0 first, without cones: forces alone can absorb a wrong v0 (an alternating correction
+        # frame after frame), which only the priors tell apart; Gauss-Newton resolves that exactly
+        # here, while cone penalties/constraints (kinks) make it crawl.
+        forces, warm_evals = _warm_start(problem, forces, seq.contacts, normals_obj, velocity0, penalty=False)
+        res0, objective, iterations = _solve(problem, forces, seq.contacts, normals_obj, velocity0,
+                                             constrained=False)
+        if res0.status != FAILED:
+            value = objective.evaluate(res0.x, jacobian=False)
+            forces, velocity0 = value.params.forces, value.params.velocity0
     if cfg.warm_start:
-        forces, warm_evals = _warm_start(problem, init.forces, seq.contacts, normals_obj, velocity0)
+        forces, evals = _warm_start(problem, forces, seq.contacts, normals_obj, velocity0, penalty=WARM_PENALTY)
+        warm_evals += evals
     t_warm = time.perf_counter()
 
-    res, objective, iterations = _solve(problem, forces, seq.contacts, normals_obj, velocity0)
+    res, objective, it = _solve(problem, forces, seq.contacts, normals_obj, velocity0)
+    iterations += it
     t_solve = time.perf_counter()
 
     value = objective.evaluate(res.x, jacobian=False)

@@ -27,7 +27,15 @@ from forceopt.sim.base import N_CONTACTS
 _EPS_N = 1e-9
 
 
-def build_cone_penalty(mu: float) -> ca.Function:
+def _soft_hinge(g, width: float):
+    """width·log(1 + exp(g/width)): a C∞ max(0, g) (overflow-safe); width 0 gives the exact hinge."""
+    if width <= 0:
+        return ca.fmax(0.0, g)
+    z = g / width
+    return width * (ca.fmax(z, 0.0) + ca.log1p(ca.exp(-ca.fabs(z))))
+
+
+def build_cone_penalty(mu: float, width: float = 0.0) -> ca.Function:
     """CasADi ``g(q (4), forces (3K), normals_obj (3K)) -> (viol (2K), d/dq (2K,4), d/dforces (2K,3K))``,
     viol = [max(0, −n·f), max(0, ‖f_t‖ − μ n·f)] per finger (normals rotated by R(q))."""
     q = ca.SX.sym("q", 4)
@@ -40,7 +48,7 @@ def build_cone_penalty(mu: float) -> ca.Function:
         n = R @ n_obj[3 * k:3 * k + 3]
         fn = ca.dot(n, fk)
         ft = ca.sqrt(ca.sumsqr(fk - fn * n) + _EPS_N**2)
-        rows += [ca.fmax(0.0, -fn), ca.fmax(0.0, ft - mu * fn)]
+        rows += [_soft_hinge(-fn, width), _soft_hinge(ft - mu * fn, width)]
     g = ca.vertcat(*rows)
     return ca.Function("cone_penalty", [q, f, n_obj], [g, ca.jacobian(g, q), ca.jacobian(g, f)])
 
@@ -52,12 +60,13 @@ class ConePenalty:
     weight: float
     normals_obj: np.ndarray
     mu: float
+    width: float = 0.0
     name: str = "cone_penalty"
     needs_trajectory: bool = True
     _fn: ca.Function = field(init=False, repr=False)
 
     def __post_init__(self):
-        self._fn = build_cone_penalty(self.mu)
+        self._fn = build_cone_penalty(self.mu, self.width)
 
     def __getstate__(self):  # CasADi functions do not pickle: rebuild on load
         d = dict(self.__dict__)
@@ -66,7 +75,7 @@ class ConePenalty:
 
     def __setstate__(self, d):
         self.__dict__.update(d)
-        self._fn = build_cone_penalty(self.mu)
+        self._fn = build_cone_penalty(self.mu, self.width)
 
     def evaluate(self, traj: Trajectory | None, params: PhysicalParams, jacobian: bool) -> Residual:
         T1 = params.n_transitions

@@ -1,0 +1,61 @@
+"""``forceopt fit``: the --json record, the files, exit codes."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from forceopt.cli.main import main
+from forceopt.data.datasetforce import DatasetForce
+
+REQUIRED = {"sequence", "status", "kp_error_px", "kp_error_init_px", "seconds", "iterations",
+            "net_force_rel_error", "net_torque_rel_error", "contact_force_rel_error", "rotation_error",
+            "translation_error_m"}
+
+
+def _first_id(root):
+    return DatasetForce(root).sequence_ids("test")[0]
+
+
+def test_fit_json_and_files(micro_dataset, tmp_path, capsys):
+    sid = _first_id(micro_dataset)
+    out = tmp_path / "fit"
+    code = main(["fit", "--sequence", sid, "--data", str(micro_dataset), "--out", str(out), "--json"])
+    record = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert code == 0
+    assert REQUIRED <= set(record)
+    assert record["sequence"] == sid
+    for name in ("pseudo_label.json", "result.json", "result.npz", "fit.png", "fit.gif"):
+        assert (out / name).stat().st_size > 0
+    labels = json.loads((out / "pseudo_label.json").read_text())
+    (key, forces), = labels.items()
+    assert len(key.split("__")) == 10 and np.asarray(forces).shape == (9, 5, 3)
+    saved = json.loads((out / "result.json").read_text())
+    assert saved["config"]["prior"] == "minnorm" and saved["prior"]["w_magnitude"] > 0
+
+
+def test_unknown_sequence_is_one_line(micro_dataset, capsys):
+    code = main(["fit", "--sequence", "standin_005_tomato_soup_can-c000-t00", "--data", str(micro_dataset)])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1 and "did you mean" in err
+
+
+def test_solver_failure_is_recorded_and_exits_1(micro_dataset, tmp_path, capsys, monkeypatch):
+    import forceopt.fit.pipeline as pipeline
+    from forceopt.fit.solvers.result import FAILED, SolverResult
+
+    real = pipeline.solve_scipy
+
+    def failing(objective, x0, **kw):  # the full solve fails; per-frame warm starts still run
+        if objective.layout.n_transitions > 1:
+            return SolverResult("scipy", x0, FAILED, "injected failure", 0, 0, float("nan"), (), 0.0)
+        return real(objective, x0, **kw)
+
+    monkeypatch.setattr(pipeline, "solve_scipy", failing)
+    sid = _first_id(micro_dataset)
+    out = tmp_path / "failed"
+    code = main(["fit", "--sequence", sid, "--data", str(micro_dataset), "--out", str(out), "--json"])
+    record = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert code == 1 and record["status"] == "failed" and "injected" in record["message"]
+    assert (out / "result.json").exists() and not (out / "pseudo_label.json").exists()

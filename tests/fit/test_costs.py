@@ -1,0 +1,108 @@
+"""Cost terms: residual Jacobians against central differences (float64), and the projection against
+the geometry module's."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from forceopt.fit.cone import ComponentForces, world_normals
+from forceopt.fit.costs import (ConePenalty, ContactAnchor, MagnitudePrior, ReprojectionTerm,
+                                SmoothnessPrior)
+from forceopt.fit.costs.robust import robustify
+from forceopt.fit.objective import Objective
+from forceopt.fit.replica_casadi import CasadiReplicaModel
+from forceopt.fit.trajectory import simulate
+from forceopt.fit.variables import PhysicalParams, VariableLayout
+from forceopt.geometry.projection import state_to_keypoints_px
+from forceopt.objects.surface import inward_normals
+from forceopt.sim.base import SimConfig
+from tests.common import assert_close, rng
+from tests.fit.conftest import central_jacobian
+
+
+@pytest.mark.parametrize("loss", ["soft_l1", "huber", "l2"])
+def test_robust_residual_jacobian(loss):
+    e = rng(1).normal(0, 6.0, (40, 2))  # errors across the robust scale (5 px)
+    _, J = robustify(e, loss, 5.0)
+    for i in range(len(e)):
+        num = central_jacobian(lambda x: robustify(x[None], loss, 5.0)[0][0], e[i])
+        assert_close(J[i], num, atol=1e-6, what=f"{loss} row {i}")
+
+
+@pytest.mark.parametrize("loss", ["soft_l1", "huber"])
+def test_robust_cost_is_the_loss(loss):
+    """½‖r‖² = ½ρ(z): quadratic below the scale, growing linearly (in ‖e‖) above it."""
+    e = np.array([[0.1, 0.0], [300.0, 400.0]])
+    r, _ = robustify(e, loss, 5.0)
+    cost = 0.5 * (r**2).sum(1)
+    assert cost[0] == pytest.approx(0.5 * 0.01, rel=1e-3)
+    assert cost[1] < 0.5 * 500.0**2 / 50  # far below the quadratic loss
+    assert cost[1] == pytest.approx(5.0 * 500.0, rel=0.05)  # ≈ δ·‖e‖ for ‖e‖ ≫ δ
+
+
+def _objective(seq, terms, fit_velocity=True):
+    model = CasadiReplicaModel(seq.object, SimConfig())
+    nw = world_normals(seq.gt_states[:-1, 3:7], inward_normals(seq.object, seq.contacts))
+    layout = VariableLayout(ComponentForces(nw, 0.8), seq.contacts, None, seq.state0[7:13], fit_velocity)
+    return Objective(model, seq.state0, layout, terms)
+
+
+def _perturbed_x(objective, seq, seed=2):
+    g = rng(seed)
+    forces = seq.gt_forces + g.normal(0, 0.3, seq.gt_forces.shape)
+    return objective.layout.x_from(forces, seq.state0[7:13] + g.normal(0, 0.02, 6))
+
+
+def _check_term_jacobian(seq, term, fit_velocity=True):
+    obj = _objective(seq, [term], fit_velocity)
+    x = _perturbed_x(obj, seq)
+    J = obj.jacobian(x)
+    num = central_jacobian(lambda z: obj.evaluate(z, jacobian=False).residuals, x)
+    assert_close(J, num, atol=1e-5 * max(1.0, np.abs(num).max()), what=term.name)
+
+
+def test_reprojection_jacobian(box_sequence):
+    seq = box_sequence
+    term = ReprojectionTerm(seq.camera, seq.object.keypoints, seq.keypoints_px, seq.visible, "soft_l1", 5.0)
+    _check_term_jacobian(seq, term)
+
+
+def test_priors_jacobians(box_sequence):
+    for term in (MagnitudePrior(1e-2), SmoothnessPrior(1e-1), ContactAnchor(10.0, box_sequence.contacts)):
+        _check_term_jacobian(box_sequence, term, fit_velocity=False)
+
+
+def test_cone_penalty_jacobian(box_sequence):
+    """The penalty depends on the forces and, through the normals' rotation, on the trajectory."""
+    seq = box_sequence
+    term = ConePenalty(1e2, inward_normals(seq.object, seq.contacts), 0.3, width=0.05)
+    obj = _objective(seq, [term])
+    x = _perturbed_x(obj, seq)
+    assert obj.evaluate(x).residuals.max() > 0, "test point must violate some cones"
+    _check_term_jacobian(seq, term)
+
+
+def test_projection_matches_geometry(box_sequence):
+    seq = box_sequence
+    term = ReprojectionTerm(seq.camera, seq.object.keypoints, seq.keypoints_px, seq.visible)
+    assert_close(term.project(seq.gt_states), state_to_keypoints_px(seq.gt_states, seq.object.keypoints, seq.camera),
+                 atol=1e-9, what="projection")
+
+
+def test_smoothness_zero_on_constant_forces(box_sequence):
+    f = np.tile(box_sequence.gt_forces[:1], (9, 1, 1))
+    params = PhysicalParams(f, box_sequence.contacts, np.zeros(6))
+    assert np.abs(SmoothnessPrior(1.0).evaluate(None, params, False).values).max() == 0.0
+
+
+def test_reprojection_zero_at_truth_and_skips_invisible(box_sequence):
+    seq = box_sequence
+    vis = seq.visible.copy()
+    vis[3, :8] = False  # a frame with only 2 visible keypoints: fewer residuals, still fine
+    term = ReprojectionTerm(seq.camera, seq.object.keypoints, seq.keypoints_px, vis)
+    model = CasadiReplicaModel(seq.object, SimConfig())
+    traj = simulate(model, seq.state0, PhysicalParams(seq.gt_forces, seq.contacts, seq.state0[7:13]))
+    res = term.evaluate(traj, PhysicalParams(seq.gt_forces, seq.contacts, seq.state0[7:13]), False)
+    assert res.values.size == 2 * int(vis[1:].sum())
+    assert np.abs(res.values).max() < 1e-6

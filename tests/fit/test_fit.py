@@ -1,0 +1,89 @@
+"""End-to-end fits on noise-free synthetic clips: accuracy, model and solver agreement, edge cases."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from forceopt.errors import ForceoptError
+from forceopt.fit import FitConfig, fit_sequence
+from forceopt.metrics import cone_violation
+from forceopt.objects.surface import inward_normals
+from tests.fit.synthetic import make_sequence
+
+
+@pytest.fixture(scope="module")
+def seq3():
+    return make_sequence(3)
+
+
+@pytest.fixture(scope="module")
+def fit3(seq3):
+    return fit_sequence(seq3, FitConfig())
+
+
+def _rel(a, b):
+    return float(np.linalg.norm(a - b) / np.linalg.norm(b))
+
+
+@pytest.mark.parametrize("seed", [0, 3])
+def test_noise_free_fit_reproduces_keypoints_and_net_force(seed, seq3, fit3):
+    seq = seq3 if seed == 3 else make_sequence(seed)
+    r = fit3 if seed == 3 else fit_sequence(seq, FitConfig())
+    assert r.status in ("converged", "max_iter"), r.message
+    assert r.kp_error_px <= 0.5
+    assert r.kp_error_init_px > r.kp_error_px  # the optimisation does something the init cannot
+    assert r.ground_truth.net_force_rel_error <= 0.02
+    assert r.ground_truth.rotation_error < 1e-6
+    assert r.cone_violation_N < 1e-4  # every finger pushes, inside its cone (penalty tolerance)
+    assert r.forces.shape == (seq.n_frames - 1, 5, 3)
+
+
+def test_replica_and_fd_pybullet_reach_the_same_forces():
+    """Same residuals (the physics agree to 1e-12), Jacobians exact vs central differences: the same
+    optimum. A 6-frame clip keeps the FD-PyBullet solve short; on 10 frames the two stop (at tol
+    1e-8) within ~1.4e-3 of each other, the remaining directions being the prior-only ones."""
+    seq = make_sequence(3, n_frames=6)
+    r_rep = fit_sequence(seq, FitConfig(sim="replica"))
+    r_pb = fit_sequence(seq, FitConfig(sim="pybullet"))
+    assert r_rep.status == r_pb.status == "converged"
+    assert _rel(r_pb.forces, r_rep.forces) <= 1e-3
+
+
+def test_casadi_and_scipy_agree(seq3, fit3):
+    """Both solve the same objective (IPOPT with the exact cone as constraints, least_squares with
+    the penalty); they agree to their (loose, 1e-8 on the cost) tolerances."""
+    r = fit_sequence(seq3, FitConfig(solver="casadi"))
+    assert r.status == "converged", r.message
+    assert _rel(r.forces, fit3.forces) <= 0.05
+    assert abs(r.ground_truth.net_force_rel_error - fit3.ground_truth.net_force_rel_error) <= 0.01
+    normals = inward_normals(seq3.object, seq3.contacts)
+    assert cone_violation(r.forces, normals, r.states[:-1, 3:7], 0.8) < 1e-3
+
+
+def test_all_invisible_sequence_is_an_error(seq3):
+    vis = np.zeros_like(seq3.visible)
+    bad = dataclasses.replace(seq3, visible=vis, keypoints_px=np.full_like(seq3.keypoints_px, np.nan))
+    with pytest.raises(ForceoptError, match="no keypoint is visible"):
+        fit_sequence(bad, FitConfig())
+
+
+def test_frames_with_few_keypoints_are_fitted():
+    """Frames 3 and 6 show 2 and 0 keypoints: they add fewer residuals; the dynamics carry the fit."""
+    invisible = np.zeros((10, 10), bool)
+    invisible[3, 2:] = True
+    invisible[6, :] = True
+    seq = make_sequence(3, invisible=invisible)
+    r = fit_sequence(seq, FitConfig())
+    assert r.status in ("converged", "max_iter")
+    assert r.kp_error_px <= 0.5
+    assert np.isnan(r.kp_errors_px[6]).all() and np.isfinite(r.keypoints_px[6]).all()
+
+
+def test_unknown_config_values_are_one_line_errors():
+    with pytest.raises(ForceoptError, match="choose one of"):
+        FitConfig(solver="adam")
+    with pytest.raises(ForceoptError, match="unknown keys"):
+        FitConfig.from_dict({"solver": "scipy", "learning_rate": 1.0})
