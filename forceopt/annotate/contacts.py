@@ -19,8 +19,8 @@ How "on the surface" is kept (documented choice):
    sensible point from a single annotated frame.
 2. **Refinement with a surface penalty.** Gauss–Newton/trust-region (scipy ``least_squares``) over c in
    3D on the reprojection residuals plus ``surface_weight · s(c)``, s the signed distance to the mesh
-   (closest point from :mod:`forceopt.objects.surface`, gradient = its face normal, exact inside a
-   face). Reprojection Jacobians are exact (torch autograd through :meth:`Camera.project`). With
+   (closest point from :mod:`forceopt.objects.surface`; gradient = the unit vector from the closest
+   point, the face normal on the surface). Reprojection Jacobians are exact (closed form). With
    noise-free data the unconstrained optimum already lies on the surface, so the penalty is zero there
    and the true point is recovered; with noise the penalty pulls the depth onto the surface.
 3. **Final projection** to the closest surface point (``surface_distance_m`` says how far it moved).
@@ -50,10 +50,10 @@ class ContactFitConfig:
 
     Attributes:
         n_samples: surface candidates for the global initialisation.
-        n_starts: refinements per finger, from the best candidates at least ``start_separation`` m
-            apart; the lowest final cost wins.
-        start_separation: m; with ``start_angle_deg``, how different two starts must be (see _starts).
-        start_angle_deg: degrees between surface normals.
+        n_starts: refinements per finger, from the best candidates that are ``start_separation`` m
+            apart or face ``start_angle_deg`` apart; the lowest final cost wins.
+        start_separation: m.
+        start_angle_deg: degrees between the starts' surface normals.
         seed: seeds the candidate sampling.
         surface_weight: px per metre of signed distance to the surface in the penalty (1e4: 1 mm off the
             surface costs as much as 10 px of reprojection error). Measured on 30 box and 30 cylinder
