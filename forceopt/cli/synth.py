@@ -15,7 +15,7 @@ from forceopt.cli.common import add_command, flag
 from forceopt.data.synth.config import PRESETS
 from forceopt.errors import ForceoptError
 
-OPTIONAL = ("noise_px", "drop_prob", "outlier_prob", "mu")
+OPTIONAL = ("noise_px", "drop_prob", "outlier_prob", "outlier_px", "pose_noise_m", "pose_noise_rad", "mu")
 
 
 @dataclass(frozen=True)
@@ -27,6 +27,9 @@ class SynthFlags:
     noise_px: float | None = flag(None, "σ of the annotation noise, px at 1920x1080 (default: the preset's)")
     drop_prob: float | None = flag(None, "probability a visible point is left unannotated (default: preset's)")
     outlier_prob: float | None = flag(None, "probability an annotation is an outlier (default: preset's)")
+    outlier_px: float | None = flag(None, "outlier displacement magnitude, px (default: the preset's)")
+    pose_noise_m: float | None = flag(None, "σ of the pose-annotation position noise, m (default 0: true pose)")
+    pose_noise_rad: float | None = flag(None, "σ of the pose-annotation rotation noise, rad (default 0)")
     mu: float | None = flag(None, "fingertip friction coefficient (default: the preset's)")
     jobs: int = flag(1, "worker processes (the output does not depend on it)")
     no_render: bool = flag(False, "write no images (annotations and ground truth only)")
