@@ -61,6 +61,7 @@ class BatchSummary:
         n_items: ids requested.
         n_computed: items run and finished in this run.
         n_skipped: items already finished before this run (resumed).
+        n_stale: items redone because their record was made with another configuration.
         failures: items whose last attempt failed (this run, or earlier with ``retry_failed=False``).
         merged_path: the split's merged pseudo-label file (every finished item), or None if none finished.
         seconds: wall time of this run.
@@ -73,6 +74,7 @@ class BatchSummary:
     n_items: int
     n_computed: int
     n_skipped: int
+    n_stale: int
     failures: tuple[ItemFailure, ...]
     merged_path: Path | None
     seconds: float
@@ -90,7 +92,8 @@ class BatchSummary:
     def to_json(self) -> dict:
         return {
             "split": self.split, "out_dir": str(self.out_dir), "n_items": self.n_items,
-            "n_computed": self.n_computed, "n_skipped": self.n_skipped, "n_failed": self.n_failed,
+            "n_computed": self.n_computed, "n_skipped": self.n_skipped, "n_stale": self.n_stale,
+            "n_failed": self.n_failed,
             "failures": [{"item_id": f.item_id, "error_type": f.error_type, "reason": f.reason}
                          for f in self.failures],
             "merged_path": None if self.merged_path is None else str(self.merged_path),
@@ -102,6 +105,7 @@ class BatchSummary:
         """A few human-readable lines: counts, then one line per failure."""
         lines = [f"{self.split}: {self.n_items} items, {self.n_computed} computed, {self.n_skipped} resumed, "
                  f"{self.n_failed} failed in {self.seconds:.1f} s"
+                 + (f"; {self.n_stale} redone: made with another configuration" if self.n_stale else "")
                  + (f" (finished: {', '.join(f'{n} {k}' for k, n in self.status_counts.items())})"
                     if self.status_counts else "")
                  + (f"; merged pseudo-labels: {self.merged_path}" if self.merged_path else "")]
@@ -184,6 +188,7 @@ def run_items(
     done = {i for i in ids if store.read_result(i) is not None}
     old_failed = {i for i in ids if i not in done and store.read_failure(i) is not None}
     todo = [i for i in ids if i not in done and (retry_failed or i not in old_failed)]
+    n_stale = sum(store.is_stale(i) for i in todo)
     for i in todo:  # a retried item's old failure is void; no record while it runs means "pending"
         store.error_path(i).unlink(missing_ok=True)
     n_skipped = len(done)
@@ -225,7 +230,7 @@ def run_items(
     computed = len(results) - n_skipped  # from disk: also counts items finished before a pool crash
     store.write_failures(failures)
     merged = store.write_merged(split, results) if results else None
-    summary = BatchSummary(split, store.out_dir, len(ids), computed, n_skipped, tuple(failures), merged,
+    summary = BatchSummary(split, store.out_dir, len(ids), computed, n_skipped, n_stale, tuple(failures), merged,
                            time.perf_counter() - t0, _metric_medians(results),
                            dict(sorted(Counter(r.status for r in results).items())))
     atomic_write_json(store.out_dir / "summary.json", summary.to_json())

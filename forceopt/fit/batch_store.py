@@ -150,6 +150,14 @@ class BatchStore:
         except (OSError, ValueError, KeyError, TypeError, AttributeError):
             return None  # ForceoptError is a ValueError: an invalid record is redone like a torn one
 
+    def is_stale(self, item_id: str) -> bool:
+        """The item has a finished record, but of another configuration fingerprint."""
+        try:
+            d = json.loads(self.result_path(item_id).read_text(encoding="utf-8"))
+            return d.get("format") == ITEM_FORMAT and d.get("fingerprint") != self.fingerprint
+        except (OSError, ValueError, AttributeError):
+            return False
+
     def write_failure(self, failure: ItemFailure) -> None:
         atomic_write_json(self.error_path(failure.item_id), {
             "format": FAILURE_FORMAT, "item_id": failure.item_id, "error_type": failure.error_type,

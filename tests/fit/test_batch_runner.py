@@ -153,7 +153,8 @@ def test_torn_invalid_or_stale_records_are_redone(tmp_path):
     _assert_merged(s.merged_path, ids)
     # another configuration: nothing is reused
     s2 = run_items(ids, StubTask(log), tmp_path, fingerprint="cfgB", progress=False)
-    assert s2.n_computed == 4 and s2.n_skipped == 0
+    assert s2.n_computed == 4 and s2.n_skipped == 0 and s2.n_stale == 4
+    assert "4 redone: made with another configuration" in s2.format()
 
 
 def test_dead_worker_is_a_recorded_failure_not_a_stop(tmp_path):
