@@ -208,3 +208,17 @@ def test_cluster_backend_tiny_run(tmp_path, backend):
                   jobs=2, backend=backend, progress=False)
     assert s.n_computed == 3 and [f.item_id for f in s.failures] == [ids[3]]
     _assert_merged(s.merged_path, ids[:3])
+
+
+@pytest.mark.slow  # starts a Dask cluster
+def test_dask_backend_joins_a_running_scheduler_and_leaves_it_running(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        ids = item_ids(3)
+        s = run_items(ids, StubTask(str(tmp_path / "c.log")), tmp_path, jobs=2, backend="dask",
+                      address=cluster.scheduler_address, progress=False)
+        assert s.ok and s.n_computed == 3
+        _assert_merged(s.merged_path, ids)
+        with distributed.Client(cluster.scheduler_address) as client:  # still up
+            assert len(client.scheduler_info()["workers"]) == 2
