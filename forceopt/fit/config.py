@@ -6,11 +6,15 @@ weight is in px² per (unit of the prior's residual)². Defaults and why:
 
 - ``robust_scale_px = 5``: soft-L1 on each keypoint's 2D error; quadratic below ~5 px (3 px Gaussian
   annotation noise per coordinate has an error norm of ~4.2 px), linear above (outliers, bad frames).
-- ``w_magnitude = 1e-3`` px²/N² (minimum-norm prior on every finger force). One newton of net force on
-  a 0.5 kg object moves its keypoints by ~2 px after one frame and more later, so the data term has a
-  stiffness of ≳ 40 px²/N² per frame: the prior biases the observable net wrench by ≲ 0.1 % while still
-  choosing the split inside the grasp map's null space (DESIGN.md §7).
-- ``w_smooth = 1e-2`` px²/N² on frame-to-frame force differences (temporal-smoothness prior).
+- ``w_magnitude = 1e-5`` px²/N² (minimum-norm prior on every finger force). It must choose the split
+  inside the grasp map's null space (DESIGN.md §7) without biasing the observable net wrench. The data
+  term's stiffness for a force along the optical axis (depth) in the clip's last frames is tiny (a
+  newton there moves the keypoints by ~0.1 px), so the weight is far below the lateral stiffness
+  (~50 px²/N²): measured on the synthetic clips, 1e-3 biased the net force by up to 5 %, 1e-5 by
+  ≤ 0.3 %; Gauss-Newton still resolves the split exactly (it is a quadratic direction).
+- ``w_smooth = 1e-4`` px²/N² on frame-to-frame force differences (temporal-smoothness prior).
+- ``w_cone = 1e3`` px²/N² (exterior cone penalty): stiff enough that violations stay ~1e-5 N, soft
+  enough for least_squares (1e6 made it crawl: measured 57 % net-force error at the iteration cap).
 
 A :class:`Prior` names which prior decided the split between fingers; it sets which weights are on.
 """
@@ -106,6 +110,12 @@ class FitConfig:
         warm_start: before the full solve, fit each frame's forces alone, frame after frame, through
             the simulator (a one-frame problem each); the full single-shooting problem is strongly
             nonlinear in the torque (rotations accumulate), and this puts it in its basin.
+        warm_window: frames each warm-start problem looks ahead (their forces are fitted together,
+            only the first is kept): one frame alone cannot tell a depth force from its velocity
+            consequences, which show only later.
+        w_warm_smooth: px²/N², pull of each warm-start frame's forces towards the previous frame's:
+            one frame alone turns annotation noise into acceleration noise ∝ σ/Δt², which the chain
+            of frames amplifies; this damps it (the full solve then uses only the configured prior).
         max_iter: solver iteration cap.
         tol: relative tolerance on the cost (scipy ftol/xtol, IPOPT tol).
         fd_force_step, fd_state_step, fd_contact_step: the paper's central-difference steps (N, state
@@ -123,11 +133,13 @@ class FitConfig:
     w_magnitude: float | None = None
     w_smooth: float | None = None
     w_contact: float = 1e3
-    w_cone: float = 1e6
+    w_cone: float = 1e3
     cone_width: float = 0.0
     cone: str = "penalty"
     pyramid_sides: int = 8
     warm_start: bool = True
+    warm_window: int = 3
+    w_warm_smooth: float = 0.0
     max_iter: int = 50
     tol: float = 1e-8
     fd_force_step: float = 0.01
@@ -148,11 +160,13 @@ class FitConfig:
             w = getattr(self, name)
             if w is not None and not (w >= 0):
                 raise ForceoptError(f"{name}: must be >= 0, got {w}")
-        for name in ("w_contact", "w_cone"):
+        for name in ("w_contact", "w_cone", "w_warm_smooth"):
             if not (getattr(self, name) >= 0):
                 raise ForceoptError(f"{name}: must be >= 0, got {getattr(self, name)}")
         if int(self.pyramid_sides) < 3:
             raise ForceoptError(f"pyramid_sides: must be >= 3, got {self.pyramid_sides}")
+        if int(self.warm_window) < 1:
+            raise ForceoptError(f"warm_window: must be >= 1, got {self.warm_window}")
         if int(self.max_iter) < 1:
             raise ForceoptError(f"max_iter: must be >= 1, got {self.max_iter}")
         check_positive("tol", self.tol)
@@ -163,9 +177,9 @@ class FitConfig:
         """(w_magnitude, w_smooth) in px²/N² after applying the prior's defaults."""
         prior = Prior(self.prior)
         default = {
-            Prior.MINNORM: (1e-3, 0.0),
-            Prior.SMOOTH: (1e-5, 1e-2),
-            Prior.MINNORM_SMOOTH: (1e-3, 1e-2),
+            Prior.MINNORM: (1e-5, 0.0),
+            Prior.SMOOTH: (1e-7, 1e-4),
+            Prior.MINNORM_SMOOTH: (1e-5, 1e-4),
         }[prior]
         wm = default[0] if self.w_magnitude is None else float(self.w_magnitude)
         ws = default[1] if self.w_smooth is None else float(self.w_smooth)

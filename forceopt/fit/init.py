@@ -42,6 +42,9 @@ class Initialisation:
         pnp_rms_px: (T,) PnP RMS reprojection error, px (NaN where unsolved; 0 for frame 0).
         wrench: (T−1, 6) implied net wrench [F (N); τ about the COM (N·m)], world frame.
         forces: (T−1, K, 3) its friction-cone split, world frame, N.
+        static_forces: (T−1, K, 3) the split of the static wrench (−m g, no torque): the fallback
+            start when noisy poses make the implied wrench useless (the fit keeps whichever of the two
+            reproduces the keypoints better when simulated).
         wrench_status: the SOCP's status ("optimal" or "soft": not every wrench reproducible).
         seconds: wall time, s.
     """
@@ -51,6 +54,7 @@ class Initialisation:
     pnp_rms_px: np.ndarray
     wrench: np.ndarray
     forces: np.ndarray
+    static_forces: np.ndarray
     wrench_status: str
     seconds: float
 
@@ -113,4 +117,8 @@ def initialise(seq: Sequence, normals_obj: np.ndarray, mu: float, config: SimCon
     lever = np.einsum("tij,kj->tki", R, seq.contacts)
     normals = np.einsum("tij,kj->tki", R, normals_obj)
     sol = distribute_wrench(wrench, lever, normals, mu=max(mu, 1e-6))
-    return Initialisation(poses, solved, rms, wrench, sol.forces, sol.status, time.perf_counter() - t0)
+    static = np.zeros_like(wrench)
+    static[:, :3] = -seq.object.mass * np.asarray(config.effective_gravity(), float)
+    static_sol = distribute_wrench(static, lever, normals, mu=max(mu, 1e-6))
+    return Initialisation(poses, solved, rms, wrench, sol.forces, static_sol.forces, sol.status,
+                          time.perf_counter() - t0)

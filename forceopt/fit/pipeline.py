@@ -113,18 +113,28 @@ def _warm_start(problem: _Problem, forces0: np.ndarray, contacts: np.ndarray, no
     state[7:13] = velocity0
     evals = 0
     for t in range(seq.n_frames - 1):
+        if not np.isfinite(state).all():  # a diverged frame: keep the initial guess for the rest
+            break
         if not seq.visible[t + 1].any():  # nothing to fit against: keep the initial guess
             state = model.step(state, forces[t], contacts)
             continue
-        nw = world_normals(state[None, 3:7], normals_obj)
+        w = min(problem.cfg.warm_window, seq.n_frames - 1 - t)  # frames t+1..t+w judge F_t..F_{t+w−1}
+        nw = world_normals(np.tile(state[3:7], (w, 1)), normals_obj)
         layout = VariableLayout(ComponentForces(nw, problem.cfg.mu), contacts, None, state[7:13].copy(), False)
-        objective = Objective(model, state, layout, problem.terms(t, t + 1, contacts, normals_obj, penalty),
-                              eager_jacobian=model.name == "replica")
-        res = solve_scipy(objective, layout.x_from(forces[t:t + 1]), max_iter=problem.cfg.max_iter, tol=WARM_TOL)
+        terms = problem.terms(t, t + w, contacts, normals_obj, penalty)
+        if t > 0 and problem.cfg.w_warm_smooth > 0:  # damp frame-to-frame jumps (noise, see config)
+            terms.append(MagnitudePrior(problem.cfg.w_warm_smooth, np.repeat(forces[t - 1:t], w, 0),
+                                        name="warm_smooth"))
+        objective = Objective(model, state, layout, terms, eager_jacobian=model.name == "replica")
+        res = solve_scipy(objective, layout.x_from(forces[t:t + w]), max_iter=problem.cfg.max_iter, tol=WARM_TOL)
         evals += res.n_evaluations
-        if np.isfinite(res.cost):
-            forces[t] = layout.params(res.x).forces[0]
-        state = model.step(state, forces[t], contacts)
+        window = layout.params(res.x).forces
+        nxt = model.step(state, window[0], contacts) if np.isfinite(res.cost) else None
+        if nxt is not None and np.isfinite(nxt).all():
+            forces[t:t + w] = window  # commit F_t; the rest starts the next window
+            state = nxt
+        else:
+            state = model.step(state, forces[t], contacts)
     return forces, evals
 
 
@@ -138,6 +148,8 @@ def _solve(problem: _Problem, forces: np.ndarray, contacts: np.ndarray, normals_
     tangents = tangent_basis(normals_obj) if cfg.fit_contacts else None
     ref = simulate(model, seq.state0, PhysicalParams(forces, contacts, velocity0)).states
     iterations = 0
+    if not np.isfinite(ref).all():
+        ref = np.tile(seq.state0, (seq.n_frames, 1))  # normals of the start pose; the solve will fail or fix it
     for _ in range(MAX_ROUNDS):
         nw = world_normals(ref[:-1, 3:7], normals_obj)
         fparam = problem.force_param(nw, use_casadi) if constrained else ComponentForces(nw, cfg.mu)
@@ -189,13 +201,23 @@ def fit_sequence(seq: Sequence, cfg: FitConfig | None = None) -> FitResult:
     velocity0 = seq.state0[7:13].copy()
 
     init = initialise(seq, normals_obj, cfg.mu, config)
-    init_states = simulate(model, seq.state0, PhysicalParams(init.forces, seq.contacts, velocity0)).states
     reproj = problem.terms(0, seq.n_frames - 1, seq.contacts, normals_obj, False)[0]
-    kp_init = kp_error_px(reproj.project(init_states), seq.keypoints_px, seq.visible) \
-        if np.isfinite(init_states).all() else float("nan")
+
+    def kp_of(forces):
+        states = simulate(model, seq.state0, PhysicalParams(forces, seq.contacts, velocity0)).states
+        if not np.isfinite(states).all():
+            return states, float("inf")
+        return states, kp_error_px(reproj.project(states), seq.keypoints_px, seq.visible)
+
+    init_states, kp_init = kp_of(init.forces)
+    init_forces = init.forces
+    static_states, kp_static = kp_of(init.static_forces)
+    if kp_static < kp_init:  # noisy poses: the implied wrench does worse than holding still
+        init_forces, init_states, kp_init = init.static_forces, static_states, kp_static
+    kp_init = kp_init if np.isfinite(kp_init) else float("nan")
     t_init = time.perf_counter()
 
-    forces, warm_evals, iterations = init.forces, 0, 0
+    forces, warm_evals, iterations = init_forces, 0, 0
     if cfg.fit_velocity:
         # v0 first, without cones: forces alone can absorb a wrong v0 (an alternating correction
         # frame after frame), which only the priors tell apart; Gauss-Newton resolves that exactly
@@ -232,7 +254,7 @@ def fit_sequence(seq: Sequence, cfg: FitConfig | None = None) -> FitResult:
         sequence=seq.id, timestamps=tuple(seq.timestamps) or tuple(seq.frames), status=status, message=message,
         config=cfg, weights=(problem.w_mag, problem.w_smooth), forces=params.forces, contacts=contacts_final,
         velocity0=params.velocity0, states=states, keypoints_px=sim_px, observed_px=seq.keypoints_px, kp_errors_px=errors,
-        init_forces=init.forces, init_states=init_states,
+        init_forces=init_forces, init_states=init_states,
         kp_error_px=kp_error_px(sim_px, seq.keypoints_px, seq.visible) if finite else float("nan"),
         kp_error_init_px=kp_init, iterations=int(iterations),
         n_evaluations=int(warm_evals + objective.n_evaluations), history=res.history,

@@ -42,7 +42,7 @@ def test_unknown_sequence_is_one_line(micro_dataset, capsys):
 
 
 def test_solver_failure_is_recorded_and_exits_1(micro_dataset, tmp_path, capsys, monkeypatch):
-    import forceopt.fit.pipeline as pipeline
+    from forceopt.fit import pipeline
     from forceopt.fit.solvers.result import FAILED, SolverResult
 
     real = pipeline.solve_scipy

@@ -7,8 +7,7 @@ import numpy as np
 import pytest
 
 from forceopt.fit.cone import ComponentForces, world_normals
-from forceopt.fit.costs import (ConePenalty, ContactAnchor, MagnitudePrior, ReprojectionTerm,
-                                SmoothnessPrior)
+from forceopt.fit.costs import ConePenalty, ContactAnchor, MagnitudePrior, ReprojectionTerm, SmoothnessPrior
 from forceopt.fit.costs.robust import robustify
 from forceopt.fit.objective import Objective
 from forceopt.fit.replica_casadi import CasadiReplicaModel

@@ -43,11 +43,12 @@ def test_noise_free_fit_reproduces_keypoints_and_net_force(seed, seq3, fit3):
 
 def test_replica_and_fd_pybullet_reach_the_same_forces():
     """Same residuals (the physics agree to 1e-12), Jacobians exact vs central differences: the same
-    optimum. A 6-frame clip keeps the FD-PyBullet solve short; on 10 frames the two stop (at tol
-    1e-8) within ~1.4e-3 of each other, the remaining directions being the prior-only ones."""
+    optimum, once both converge tightly (tol 1e-12; at the default 1e-8 they stop ~1e-3 apart along
+    the prior-only directions). A 6-frame clip keeps the FD-PyBullet solve short."""
     seq = make_sequence(3, n_frames=6)
-    r_rep = fit_sequence(seq, FitConfig(sim="replica"))
-    r_pb = fit_sequence(seq, FitConfig(sim="pybullet"))
+    cfg = dict(tol=1e-12, max_iter=200)
+    r_rep = fit_sequence(seq, FitConfig(sim="replica", **cfg))
+    r_pb = fit_sequence(seq, FitConfig(sim="pybullet", **cfg))
     assert r_rep.status == r_pb.status == "converged"
     assert _rel(r_pb.forces, r_rep.forces) <= 1e-3
 

@@ -6,8 +6,8 @@ residuals √w·max(0, −n·f) (pulling) and √w·max(0, ‖f_t‖ − μ n·f
 Gauss-Newton converges on it like on any other term, and a friction-saturated optimum (the usual
 minimum-norm split) is reached in a few iterations — unlike a smooth interior parameterisation, which
 reaches the cone's surface only asymptotically. The price: the cone holds to the balance of this
-weight against the others, a violation of order (prior gradient)/w, ~1e-8 N at the default
-w = 1e6 px²/N²; :func:`forceopt.metrics.cone_violation` reports it for every fit.
+weight against the others, a violation of order (prior gradient)/w, ~1e-5 N at the default
+w = 1e3 px²/N² (a stiffer 1e6 made least_squares crawl); :func:`forceopt.metrics.cone_violation` reports it for every fit.
 """
 
 from __future__ import annotations

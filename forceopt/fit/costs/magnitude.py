@@ -1,7 +1,9 @@
-"""Minimum-norm prior on the finger forces: residuals √w · F_tk (N), cost ½·w·Σ‖F_tk‖² (px²).
+"""Minimum-norm prior on the finger forces: residuals √w · (F_tk − F⁰_tk) (N), cost in px².
 
-Motion fixes only the net wrench; among the force splits that reproduce it this term prefers the
-smallest total squared force (DESIGN.md §7), the same criterion as the initialisation's SOCP.
+With the default reference F⁰ = 0: motion fixes only the net wrench; among the force splits that
+reproduce it this term prefers the smallest total squared force (DESIGN.md §7), the same criterion as
+the initialisation's SOCP. With a reference (the previous frame's forces) it is the one-frame form of
+the smoothness prior, which the frame-by-frame warm start uses.
 """
 
 from __future__ import annotations
@@ -17,15 +19,17 @@ from forceopt.fit.variables import PhysicalParams, force_slice
 
 @dataclass(frozen=True)
 class MagnitudePrior:
-    """weight: px²/N²."""
+    """weight: px²/N²; reference: (T−1, K, 3) world N, or None for zero."""
 
     weight: float
+    reference: np.ndarray | None = None
     name: str = "magnitude"
     needs_trajectory: bool = False
 
     def evaluate(self, traj: Trajectory | None, params: PhysicalParams, jacobian: bool) -> Residual:
         s = np.sqrt(self.weight)
-        values = s * params.forces.ravel()
+        ref = 0.0 if self.reference is None else self.reference
+        values = s * (params.forces - ref).ravel()
         J = None
         if jacobian:
             T1 = params.n_transitions

@@ -1,0 +1,141 @@
+"""The fit benchmark: accuracy of ``fit_sequence`` on the synthetic benchmark, printed as JSON.
+
+    python bench/fit_benchmark.py [--preset paper] [--seed 0] [--n-clips 30] [--priors minnorm,smooth]
+                                  [--initial-state truth|data] [--jobs 2] [--out runs/bench_fit]
+
+Protocol (documented, reproducible):
+- Two datasets of the preset are generated with the same seed (cached under ``--out``), without
+  images, drops or outliers: *clean* (``noise_px=0``) and *noisy* (Gaussian ``noise_px=3`` per
+  coordinate).
+- The subset: ``--n-clips`` sequence ids of the test split drawn without replacement by
+  ``numpy.random.default_rng(seed)`` from the sorted id list (all of them if the split is smaller),
+  in each dataset.
+- Initial state: ``truth`` (default; the paper's protocol — the clip's true initial state is given)
+  or ``data`` (the reader's estimate from the annotated poses, whose velocity is a finite difference;
+  forces then also absorb its error, see :mod:`forceopt.fit.pipeline`).
+- Every clip is fitted once per prior (default config otherwise: SciPy + replica, μ = 0.8).
+
+Output: one JSON object; per dataset and prior the medians (and 90th percentiles) of kp_error_px,
+net force/torque errors, per-contact force error, rotation/translation errors, fit seconds, status
+counts; for the noisy data the denoising check: RMS distance of the fitted trajectory's keypoints to
+the noise-free ground-truth keypoints (``rms_to_clean_px``, must be < 3√2 px) and to the noisy
+annotations (``rms_to_annotations_px``, must be ≤ 1.2·3√2 px), over visible keypoints of the simulated
+frames, median over clips, with pass flags.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+NOISE_PX = 3.0
+METRICS = ("kp_error_px", "kp_error_init_px", "net_force_rel_error", "net_torque_rel_error",
+           "contact_force_rel_error", "rotation_error", "translation_error_m", "seconds")
+
+
+def _dataset(out: Path, preset: str, seed: int, noise_px: float) -> Path:
+    from forceopt.data.default import ensure_dataset
+    from forceopt.data.synth import generate
+
+    target = out / f"{preset}-seed{seed}-noise{noise_px:g}"
+    return ensure_dataset(target, lambda tmp: generate(preset, seed, tmp, progress=False, noise_px=noise_px,
+                                                       drop_prob=0.0, outlier_prob=0.0, render=False))
+
+
+def subset(ids: list[str], n: int, seed: int) -> list[str]:
+    """The documented random subset: ``n`` of the sorted ids, drawn by default_rng(seed)."""
+    ids = sorted(ids)
+    if len(ids) <= n:
+        return ids
+    pick = np.random.default_rng(seed).choice(len(ids), size=n, replace=False)
+    return [ids[i] for i in sorted(pick)]
+
+
+def _rms(a: np.ndarray, b: np.ndarray, vis: np.ndarray) -> float:
+    v = vis.copy()
+    v[0] = False
+    return float(np.sqrt((np.linalg.norm(a[v] - b[v], axis=-1) ** 2).mean()))
+
+
+def fit_one(root: str, sid: str, prior: str, initial_state: str) -> dict:
+    """Fit one clip; its summary plus the denoising distances (picklable for joblib)."""
+    from forceopt.data.datasetforce import DatasetForce
+    from forceopt.fit import FitConfig, fit_sequence
+    from forceopt.geometry.projection import state_to_keypoints_px
+
+    seq = DatasetForce(root).load(sid)
+    if initial_state == "truth":
+        seq = dataclasses.replace(seq, state0=seq.gt_states[0].copy())
+    r = fit_sequence(seq, FitConfig(prior=prior))
+    rec = r.summary_dict()
+    clean = state_to_keypoints_px(seq.gt_states, seq.object.keypoints, seq.camera)
+    if np.isfinite(r.keypoints_px).all():
+        rec["rms_to_clean_px"] = _rms(r.keypoints_px, clean, seq.visible)
+        rec["rms_to_annotations_px"] = _rms(r.keypoints_px, seq.keypoints_px, seq.visible)
+        rec["annotations_rms_to_clean_px"] = _rms(seq.keypoints_px, clean, seq.visible)
+    return rec
+
+
+def _stats(records: list[dict], keys) -> dict:
+    out = {}
+    for k in keys:
+        vals = np.array([r[k] for r in records if r.get(k) is not None], float)
+        if vals.size:
+            out[k] = {"median": float(np.median(vals)), "p90": float(np.percentile(vals, 90))}
+    return out
+
+
+def run(preset: str = "paper", seed: int = 0, n_clips: int = 30, priors=("minnorm", "smooth"),
+        initial_state: str = "truth", jobs: int = 1, out: str | Path = "runs/bench_fit") -> dict:
+    from joblib import Parallel, delayed
+
+    from forceopt.data.datasetforce import DatasetForce
+
+    out = Path(out)
+    t0 = time.perf_counter()
+    report = {"preset": preset, "seed": seed, "n_clips": n_clips, "initial_state": initial_state,
+              "noise_px": NOISE_PX, "threshold_rms_px": float(NOISE_PX * np.sqrt(2)), "datasets": {}}
+    for name, noise in (("clean", 0.0), ("noisy", NOISE_PX)):
+        root = _dataset(out, preset, seed, noise)
+        ids = subset(DatasetForce(root).sequence_ids("test"), n_clips, seed)
+        per_prior = {}
+        for prior in priors:
+            recs = Parallel(n_jobs=jobs)(delayed(fit_one)(str(root), sid, prior, initial_state) for sid in ids)
+            entry = {"n": len(recs), "status": {s: sum(r["status"] == s for r in recs)
+                                                for s in sorted({r["status"] for r in recs})},
+                     **_stats(recs, METRICS)}
+            if name == "noisy":
+                entry.update(_stats(recs, ("rms_to_clean_px", "rms_to_annotations_px", "annotations_rms_to_clean_px")))
+                thr = NOISE_PX * np.sqrt(2)
+                if "rms_to_clean_px" in entry:
+                    entry["denoises"] = bool(entry["rms_to_clean_px"]["median"] < thr)
+                    entry["within_1.2x_of_annotations"] = bool(entry["rms_to_annotations_px"]["median"] <= 1.2 * thr)
+            per_prior[prior] = entry
+        report["datasets"][name] = {"root": str(root), "ids": ids, "priors": per_prior}
+    report["seconds"] = time.perf_counter() - t0
+    return report
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--preset", default="paper", choices=("paper", "demo", "micro"))
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--n-clips", type=int, default=30)
+    p.add_argument("--priors", default="minnorm,smooth")
+    p.add_argument("--initial-state", default="truth", choices=("truth", "data"))
+    p.add_argument("--jobs", type=int, default=1)
+    p.add_argument("--out", default="runs/bench_fit")
+    a = p.parse_args(argv)
+    report = run(a.preset, a.seed, a.n_clips, tuple(a.priors.split(",")), a.initial_state, a.jobs, a.out)
+    print(json.dumps(report, sort_keys=True))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
