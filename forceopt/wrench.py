@@ -152,7 +152,9 @@ def _problem(A, w, grip, grip_weight, n_rows: int, K: int, mu: float, min_normal
 
 def _solve(prob: cp.Problem) -> str:
     try:
-        prob.solve(solver=SOLVER)
+        # warm_start=False: cvxpy would otherwise reuse the previous CLARABEL solve, making the result
+        # depend on the history of solves (~1e-7 N), so output would depend on job scheduling
+        prob.solve(solver=SOLVER, warm_start=False)
     except cp.error.SolverError as e:  # numerical breakdown: let the caller fall back
         return f"solver_error: {e}".splitlines()[0]
     return prob.status

@@ -116,3 +116,15 @@ def test_bad_inputs_raise():
         distribute_wrench(np.zeros((2, 6)), r, n, mu=-1.0)
     with pytest.raises(ForceoptError, match="normals"):
         distribute_wrench(np.zeros((2, 6)), r, np.zeros_like(n))
+
+
+def test_solution_does_not_depend_on_earlier_solves():
+    """Bit-identical answers whatever was solved before (the generator's output must not depend on how
+    recordings are scheduled over processes)."""
+    _, r, n = _pinch(3, seed=6)
+    w = np.array([0.0, -4.9, 0.0, 0.01, 0.0, 0.0])
+    fresh = WrenchDistributor(5, mu=0.8).solve(w, r[0], n[0], grip=np.full(5, 2.0)).forces
+    used = WrenchDistributor(5, mu=0.8)
+    for t in (1, 2):
+        used.solve(-w, r[t], n[t], grip=np.full(5, 5.0))
+    assert np.array_equal(used.solve(w, r[0], n[0], grip=np.full(5, 2.0)).forces, fresh)

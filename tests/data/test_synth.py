@@ -11,7 +11,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from forceopt.data.datasetforce import DatasetForce
-from forceopt.data.synth import SynthConfig, generate, make_config, synthesize
+from forceopt.data.synth import SplitPlan, SynthConfig, generate, make_config, synthesize
 from forceopt.errors import ForceoptError
 from forceopt.geometry.camera import DATASETFORCE_CAMERA
 from forceopt.geometry.projection import state_to_keypoints_px
@@ -99,7 +99,12 @@ def test_same_seed_gives_byte_identical_files(tmp_path):
     c = _file_hashes(generate("micro", seed=8, out=tmp_path / "c", progress=False, **tiny))
     assert len(a) > 20 and any(k.endswith(".jpeg") for k in a)
     assert a == b
-    assert _file_hashes(generate("micro", seed=7, out=tmp_path / "p", progress=False, jobs=2, **tiny)) == a
+
+    # the output does not depend on how recordings are spread over worker processes (chunks of 4)
+    many = {"min_frames": 10, "render": False, "plan": (SplitPlan("standin_005_tomato_soup_can", "train", 3, 30),
+                                                        SplitPlan("standin_048_hammer", "val", 3, 30))}
+    serial = _file_hashes(generate("micro", seed=1, out=tmp_path / "s", progress=False, **many))
+    assert _file_hashes(generate("micro", seed=1, out=tmp_path / "p", progress=False, jobs=2, **many)) == serial
     assert a["synthetic/ground_truth.npz"] != c["synthetic/ground_truth.npz"]
 
 
