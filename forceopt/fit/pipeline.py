@@ -28,6 +28,7 @@ only the net wrench is observable (DESIGN.md §7).
 
 from __future__ import annotations
 
+import contextlib
 import time
 
 import numpy as np
@@ -37,6 +38,8 @@ from forceopt.errors import ForceoptError
 from forceopt.fit.cone import ComponentForces, PyramidForces, SmoothConeForces, tangent_basis, world_normals
 from forceopt.fit.config import ConeMode, FitConfig, SimModel, Solver
 from forceopt.fit.costs import ConePenalty, ContactAnchor, MagnitudePrior, ReprojectionTerm, SmoothnessPrior
+from forceopt.fit.costs.cone_penalty import build_cone_penalty
+from forceopt.fit.costs.reprojection import build_projection
 from forceopt.fit.init import initialise
 from forceopt.fit.objective import Objective
 from forceopt.fit.result import FitResult, Timings
@@ -79,19 +82,23 @@ class _Problem:
     def __init__(self, seq: Sequence, cfg: FitConfig, model):
         self.seq, self.cfg, self.model = seq, cfg, model
         self.w_mag, self.w_smooth = cfg.weights()
+        # CasADi functions shared by every window's terms (building them costs ~10 ms each).
+        self.projection = build_projection(seq.camera, seq.object.keypoints)
+        self.cone_fn = build_cone_penalty(cfg.mu, cfg.cone_width)
 
     def terms(self, t0: int, t1: int, contacts: np.ndarray, normals_obj: np.ndarray, penalty: bool) -> list:
         """Cost terms over frames t0..t1 (keypoints of t0+1..t1 are fitted)."""
         seq, cfg = self.seq, self.cfg
         terms = [ReprojectionTerm(seq.camera, seq.object.keypoints, seq.keypoints_px[t0:t1 + 1],
-                                  seq.visible[t0:t1 + 1], cfg.robust_loss, cfg.robust_scale_px),
+                                  seq.visible[t0:t1 + 1], cfg.robust_loss, cfg.robust_scale_px,
+                                  projection=self.projection),
                  MagnitudePrior(self.w_mag)]
         if self.w_smooth > 0 and t1 - t0 >= 2:
             terms.append(SmoothnessPrior(self.w_smooth))
         if cfg.fit_contacts and t1 - t0 == seq.n_frames - 1:
             terms.append(ContactAnchor(cfg.w_contact, seq.contacts))
         if penalty:
-            terms.append(ConePenalty(cfg.w_cone, normals_obj, cfg.mu, cfg.cone_width))
+            terms.append(ConePenalty(cfg.w_cone, normals_obj, cfg.mu, cfg.cone_width, fn=self.cone_fn))
         return terms
 
     def force_param(self, normals_world: np.ndarray, constrained_by_solver: bool):
@@ -184,6 +191,20 @@ def _solve(problem: _Problem, forces: np.ndarray, contacts: np.ndarray, normals_
     return res, objective, iterations
 
 
+def _single_threaded_blas():
+    """A context limiting BLAS/LAPACK to one thread (threadpoolctl, when installed).
+
+    The fit's linear algebra is many small dense SVDs (a few hundred columns): OpenBLAS's thread pool
+    only adds overhead there, and on a loaded 2-core machine it made a fit ~6× slower (measured:
+    68 s vs 11.6 s wall). Batch workers run one fit each, so one thread per fit is right there too.
+    """
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # optional: without it the fit is correct, only slower on busy machines
+        return contextlib.nullcontext()
+    return threadpool_limits(limits=1, user_api="blas")
+
+
 def fit_sequence(seq: Sequence, cfg: FitConfig | None = None) -> FitResult:
     """Fit the forces of one sequence (module docstring). Pure: same input, same output.
 
@@ -191,7 +212,11 @@ def fit_sequence(seq: Sequence, cfg: FitConfig | None = None) -> FitResult:
         ForceoptError: nothing to fit (no keypoint visible after the first frame), bad config.
     A solver failure is *not* raised: it is the result's ``status == "failed"``.
     """
-    cfg = cfg or FitConfig()
+    with _single_threaded_blas():
+        return _fit_sequence(seq, cfg or FitConfig())
+
+
+def _fit_sequence(seq: Sequence, cfg: FitConfig) -> FitResult:
     t_start = time.perf_counter()
     _check_sequence(seq)
     config = SimConfig(fps=int(seq.fps), gravity=tuple(float(g) for g in seq.gravity))

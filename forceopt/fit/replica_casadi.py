@@ -97,17 +97,27 @@ def build_frame_functions(substeps: int, dt: float) -> tuple[ca.Function, ca.Fun
     I = ca.SX.sym("inertia", 3, 3)
     I_inv = ca.SX.sym("inertia_inv", 3, 3)
     g = ca.SX.sym("gravity", 3)
-    out = s
-    for _ in range(substeps):
-        out = _substep(out, f, c, m, I, I_inv, g, dt)
     args = [s, f, c, m, I, I_inv, g]
     names = ["state", "forces", "contacts", "mass", "inertia", "inertia_inv", "gravity"]
-    step = ca.Function("frame_step", args, [out], names, ["next_state"])
-    jac = ca.Function(
-        "frame_jac", args,
-        [out, ca.jacobian(out, s), ca.jacobian(out, f), ca.jacobian(out, c)],
-        names, ["next_state", "d_state", "d_force", "d_contact"],
-    )
+    nxt = _substep(s, f, c, m, I, I_inv, g, dt)
+    sub = ca.Function("substep", args, [nxt, ca.jacobian(nxt, s), ca.jacobian(nxt, f), ca.jacobian(nxt, c)])
+    sub_value = ca.Function("substep_value", args, [nxt])
+    # Chain the substeps at the MX level: the frame's Jacobians are products of the substeps'
+    # (13×13 times 13×43), far cheaper than one SX Jacobian of the unrolled frame (~160k operations).
+    sm, fm, cm = ca.MX.sym("state", STATE_DIM), ca.MX.sym("forces", 3 * N_CONTACTS), ca.MX.sym("contacts", 3 * N_CONTACTS)
+    mm, Im, Iim, gm = ca.MX.sym("mass"), ca.MX.sym("inertia", 3, 3), ca.MX.sym("inertia_inv", 3, 3), ca.MX.sym("gravity", 3)
+    out, d_s, d_f, d_c = sm, ca.MX.eye(STATE_DIM), ca.MX.zeros(STATE_DIM, 3 * N_CONTACTS), ca.MX.zeros(STATE_DIM, 3 * N_CONTACTS)
+    step_out = sm
+    for _ in range(substeps):
+        out, A, B, C = sub(out, fm, cm, mm, Im, Iim, gm)
+        d_s, d_f, d_c = A @ d_s, A @ d_f + B, A @ d_c + C
+    for _ in range(substeps):
+        step_out = sub_value(step_out, fm, cm, mm, Im, Iim, gm)
+    margs = [sm, fm, cm, mm, Im, Iim, gm]
+    # expand(): one flat SX graph each, evaluated by CasADi's virtual machine without MX call overhead.
+    step = ca.Function("frame_step", margs, [step_out], names, ["next_state"]).expand()
+    jac = ca.Function("frame_jac", margs, [out, d_s, d_f, d_c], names,
+                      ["next_state", "d_state", "d_force", "d_contact"]).expand()
     return step, jac
 
 

@@ -63,14 +63,16 @@ class ConePenalty:
     width: float = 0.0
     name: str = "cone_penalty"
     needs_trajectory: bool = True
+    fn: ca.Function | None = field(default=None, repr=False)  # prebuilt build_cone_penalty(mu, width)
     _fn: ca.Function = field(init=False, repr=False)
 
     def __post_init__(self):
-        self._fn = build_cone_penalty(self.mu, self.width)
+        self._fn = self.fn or build_cone_penalty(self.mu, self.width)
 
     def __getstate__(self):  # CasADi functions do not pickle: rebuild on load
         d = dict(self.__dict__)
         d.pop("_fn", None)
+        d["fn"] = None
         return d
 
     def __setstate__(self, d):

@@ -66,6 +66,7 @@ class ReprojectionTerm:
     scale_px: float = 5.0
     name: str = "reprojection"
     needs_trajectory: bool = True
+    projection: ca.Function | None = field(default=None, repr=False)  # prebuilt build_projection(...)
     _project: ca.Function = field(init=False, repr=False)
 
     def __post_init__(self):
@@ -75,11 +76,12 @@ class ReprojectionTerm:
         if not self.visible[1:].any():
             raise ForceoptError("keypoints: no keypoint is visible in any frame after the first; "
                                 "nothing to fit")
-        self._project = build_projection(self.camera, self.points_obj)
+        self._project = self.projection or build_projection(self.camera, self.points_obj)
 
     def __getstate__(self):  # CasADi functions do not pickle: rebuild on load
         d = dict(self.__dict__)
         d.pop("_project", None)
+        d["projection"] = None
         return d
 
     def __setstate__(self, d):
