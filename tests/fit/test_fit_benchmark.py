@@ -1,0 +1,24 @@
+"""The fit benchmark script at a tiny size (the full run is ``python bench/fit_benchmark.py``)."""
+
+from __future__ import annotations
+
+import pytest
+
+from forceopt.bench.fit import run, subset
+
+
+def test_subset_is_documented_and_seeded():
+    ids = [f"s{i:02d}" for i in range(50)]
+    a, b = subset(ids, 30, seed=0), subset(list(reversed(ids)), 30, seed=0)
+    assert a == b and len(set(a)) == 30 and a == sorted(a)
+    assert subset(ids[:5], 30, seed=0) == ids[:5]
+
+
+@pytest.mark.slow
+def test_benchmark_smoke_micro(tmp_path):
+    report = run(preset="micro", seed=0, n_clips=1, priors=("minnorm",), out=tmp_path)
+    clean = report["datasets"]["clean"]["priors"]["minnorm"]
+    noisy = report["datasets"]["noisy"]["priors"]["minnorm"]
+    assert clean["n"] == 1 and clean["kp_error_px"]["median"] <= 0.5
+    assert clean["net_force_rel_error"]["median"] <= 0.02
+    assert noisy["denoises"] and noisy["within_1.2x_of_annotations"]
