@@ -3,12 +3,14 @@ optimisation through the simulator.
 
 Stages:
 1. **Initialisation** (:mod:`forceopt.fit.init`): PnP poses → implied net wrench → minimum-norm
-   friction-cone split; ``kp_error_init_px`` measures how far these forces alone get when simulated.
-2. **Warm start** (``FitConfig.warm_start``): frame after frame, the forces of frame t alone are fitted
-   to the keypoints of frame t+1 from the simulated state at t (robust reprojection + the priors +
-   the cone penalty; one small least-squares problem per frame). Single shooting over the whole clip
-   is strongly nonlinear in the torque — a wrong early torque spins the object and every later frame
-   with it — and this puts the full problem in its basin.
+   friction-cone split; if simulating the static wrench's split (−m g, no torque) reproduces the
+   keypoints better (noisy poses make the implied accelerations useless), that is the start instead.
+   ``kp_error_init_px`` measures how far the start alone gets when simulated.
+2. **Warm start** (``FitConfig.warm_start``): frame after frame, the forces of frames t..t+w−1
+   (w = ``warm_window``) are fitted to the keypoints of frames t+1..t+w from the simulated state at t
+   (robust reprojection + the priors + the cone penalty) and the first is kept. Single shooting over
+   the whole clip is strongly nonlinear in the torque — a wrong early torque spins the object and
+   every later frame with it — and this puts the full problem in its basin.
 3. **Full solve**: all frames at once with the chosen solver (SciPy least_squares or CasADi/IPOPT)
    through the chosen frame model (exact replica or FD-PyBullet). The friction cone moves with the
    object: least_squares' penalty uses the simulated rotations directly; IPOPT's (and the
