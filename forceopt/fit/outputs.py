@@ -7,7 +7,7 @@ Layout of ``out_dir``:
                        costs, timings, per-frame keypoint errors, solver history, forces and contacts.
     result.npz         arrays: forces, contacts, velocity0, states, keypoints_px, observed_px,
                        kp_errors_px, init_forces, init_states.
-    fit.png            per-frame keypoint error (fit and initialisation) and per-finger force profiles.
+    fit.png            per-frame keypoint error of the fit and per-finger (and net) force magnitudes.
     fit.gif            annotated (yellow) and simulated (cyan) keypoints with force arrows per frame,
                        drawn on blank frames (the fit does not read images).
 """
@@ -60,7 +60,7 @@ def result_record(result: FitResult) -> dict:
 
 
 def plot_png(result: FitResult) -> bytes:
-    """PNG of per-frame keypoint errors and per-finger force magnitudes."""
+    """PNG: per-frame keypoint error (px) and per-finger and net force magnitudes (N)."""
     import matplotlib
 
     matplotlib.use("Agg")
