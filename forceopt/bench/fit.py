@@ -13,7 +13,9 @@ Protocol (documented, reproducible):
 - Initial state: ``truth`` (default; the paper's protocol — the clip's true initial state is given)
   or ``data`` (the reader's estimate from the annotated poses, whose velocity is a finite difference;
   forces then also absorb its error, see :mod:`forceopt.fit.pipeline`).
-- Every clip is fitted once per prior (default config otherwise: SciPy + replica, μ = 0.8).
+- Every clip is fitted once per prior (default config otherwise: SciPy + replica, μ = 0.8); a prior
+  may carry a smoothness weight, ``smooth:10`` = the smooth prior with w_smooth = 10 px²/N² (the
+  setting that suits noisy annotations).
 
 Output: one JSON object; per dataset and prior the medians (and 90th percentiles) of kp_error_px,
 net force/torque errors, per-contact force error, rotation/translation errors, fit seconds, status
@@ -72,7 +74,8 @@ def fit_one(root: str, sid: str, prior: str, initial_state: str) -> dict:
     seq = DatasetForce(root).load(sid)
     if initial_state == "truth":
         seq = dataclasses.replace(seq, state0=seq.gt_states[0].copy())
-    r = fit_sequence(seq, FitConfig(prior=prior))
+    name, _, w_smooth = prior.partition(":")
+    r = fit_sequence(seq, FitConfig(prior=name, w_smooth=float(w_smooth) if w_smooth else None))
     rec = r.summary_dict()
     clean = state_to_keypoints_px(seq.gt_states, seq.object.keypoints, seq.camera)
     if np.isfinite(r.keypoints_px).all():
@@ -92,7 +95,8 @@ def _stats(records: list[dict], keys) -> dict:
 
 
 def run(preset: str = "paper", seed: int = 0, n_clips: int = 30, priors=("minnorm", "smooth"),
-        initial_state: str = "truth", jobs: int = 1, out: str | Path = "runs/bench_fit") -> dict:
+        initial_state: str = "truth", jobs: int = 1, out: str | Path = "runs/bench_fit",
+        datasets=("clean", "noisy")) -> dict:
     from joblib import Parallel, delayed
 
     from forceopt.data.datasetforce import DatasetForce
@@ -102,6 +106,8 @@ def run(preset: str = "paper", seed: int = 0, n_clips: int = 30, priors=("minnor
     report = {"preset": preset, "seed": seed, "n_clips": n_clips, "initial_state": initial_state,
               "noise_px": NOISE_PX, "threshold_rms_px": float(NOISE_PX * np.sqrt(2)), "datasets": {}}
     for name, noise in (("clean", 0.0), ("noisy", NOISE_PX)):
+        if name not in datasets:
+            continue
         root = _dataset(out, preset, seed, noise)
         ids = subset(DatasetForce(root).sequence_ids("test"), n_clips, seed)
         per_prior = {}
@@ -131,8 +137,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--initial-state", default="truth", choices=("truth", "data"))
     p.add_argument("--jobs", type=int, default=1)
     p.add_argument("--out", default="runs/bench_fit")
+    p.add_argument("--datasets", default="clean,noisy", help="which of clean,noisy to run")
     a = p.parse_args(argv)
-    report = run(a.preset, a.seed, a.n_clips, tuple(a.priors.split(",")), a.initial_state, a.jobs, a.out)
+    report = run(a.preset, a.seed, a.n_clips, tuple(a.priors.split(",")), a.initial_state, a.jobs, a.out,
+                 tuple(a.datasets.split(",")))
     print(json.dumps(report, sort_keys=True))
     return 0
 

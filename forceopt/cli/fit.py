@@ -35,6 +35,9 @@ class FitFlags:
     prior: str = flag("minnorm", "prior that splits the net wrench between fingers",
                       choices=[p.value for p in Prior])
     mu: float = flag(0.8, "friction coefficient")
+    w_magnitude: float | None = flag(None, "weight of the minimum-norm prior, px²/N² (default: the prior's)")
+    w_smooth: float | None = flag(None, "weight of the smoothness prior, px²/N² (default: the prior's; "
+                                        "~10 suits noisy annotations)")
     cone: str = flag("penalty", "least_squares' friction-cone handling", choices=[c.value for c in ConeMode])
     robust_loss: str = flag("soft_l1", "robust loss of the keypoint errors", choices=[r.value for r in RobustLoss])
     robust_scale_px: float = flag(5.0, "robust loss scale, px")
@@ -47,6 +50,7 @@ class FitFlags:
 
     def fit_config(self) -> FitConfig:
         return FitConfig(solver=self.solver, sim=self.sim, prior=self.prior, mu=self.mu,
+                         w_magnitude=self.w_magnitude, w_smooth=self.w_smooth,
                          fit_contacts=self.fit_contacts, fit_velocity=self.fit_velocity, cone=self.cone,
                          robust_loss=self.robust_loss, robust_scale_px=self.robust_scale_px,
                          max_iter=self.max_iter)
