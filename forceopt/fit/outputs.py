@@ -26,8 +26,9 @@ from forceopt.fit.result import FitResult
 from forceopt.geometry.camera import DATASETFORCE_CAMERA
 from forceopt.metrics import per_frame_kp_error_px
 
-GIF_SIZE = (480, 270)  # frame pixels, 1920×1080 scaled by 1/4
-FORCE_SCALE = 0.02  # arrow length per newton, m/N
+GIF_SIZE = (1920, 1080)  # drawing resolution (the annotations'), then zoomed and resized
+GIF_SIDE = 448  # px, side of the square GIF frames
+FORCE_SCALE = 0.02  # arrow length per newton, m/N (as `forceopt data show`)
 FINGERS = ("thumb", "index", "middle", "ring", "pinky")
 
 
@@ -91,13 +92,26 @@ def plot_png(result: FitResult) -> bytes:
 
 
 def gif_frames(result: FitResult) -> list[np.ndarray]:
-    """(H, W, 3) frames with annotated/simulated keypoints and force arrows (forceopt.viz helpers)."""
-    from forceopt.viz import blank_frame, draw_overlay, overlays_for_sequence
+    """(GIF_SIDE, GIF_SIDE, 3) frames with annotated/simulated keypoints and force arrows, zoomed on
+    the clip's drawn points (forceopt.viz helpers; arrows at FORCE_SCALE m/N)."""
+    from forceopt.viz import (
+        blank_frame,
+        crop_frame,
+        draw_overlay,
+        overlay_bounds,
+        overlays_for_sequence,
+        zoom_box,
+    )
 
     overlays = overlays_for_sequence(result.observed_px, result.states[:, :7], result.contacts,
                                      DATASETFORCE_CAMERA, GIF_SIZE, forces=result.forces,
                                      force_scale=FORCE_SCALE, predicted_px=result.keypoints_px)
-    return [draw_overlay(blank_frame(*GIF_SIZE), o) for o in overlays]
+    box = zoom_box(overlay_bounds(overlays), GIF_SIZE)
+    frames = []
+    for o in overlays:
+        frame, moved = crop_frame(blank_frame(*GIF_SIZE), o, box, GIF_SIDE)
+        frames.append(draw_overlay(frame, moved))
+    return frames
 
 
 def write_fit_outputs(result: FitResult, out_dir: str | Path) -> Path:
