@@ -8,7 +8,10 @@ is a ratio of Frobenius norms over all frames: ``‖x − x_gt‖ / ‖x_gt‖``
   visible keypoints of the simulated frames (the paper's KP error).
 - ``net_force_rel_error``: relative error of the per-frame net force Σ_k F_tk.
 - ``net_torque_rel_error``: relative error of the per-frame net torque about the COM averaged over the
-  frame's substeps (:func:`net_torque`), each side with its own contacts and trajectory.
+  frame's substeps (:func:`net_torque`), each side with its own contacts and (substep) trajectory.
+  A held object's net torque is often tiny (it barely turns), so this ratio can be large while the
+  torque error is far below what the keypoints resolve; ``net_torque_rms_error_Nm`` (RMS over frames
+  of the torque error's norm) gives the absolute size.
 - ``contact_force_rel_error``: relative error of the per-finger forces (the unobservable split:
   DESIGN.md §7; it measures the prior as much as the fit).
 - ``rotation_error``: mean over simulated frames of the paper's 1 − ⟨q, q_gt⟩² (sign-invariant).
@@ -50,10 +53,9 @@ def per_frame_kp_error_px(sim_px: np.ndarray, annotated_px: np.ndarray, visible:
     return out
 
 
-def net_torque(forces: np.ndarray, contacts: np.ndarray, quats: np.ndarray, substeps: int = 8) -> np.ndarray:
+def net_torque(forces: np.ndarray, contacts: np.ndarray, substep_quats: np.ndarray) -> np.ndarray:
     """(T−1, 3) net torque about the COM each frame's forces exert, N·m, *averaged over the frame's
-    substeps*: mean_k Σ_i (R_{t,k} c_i) × F_ti with R_{t,k} the rotation at the start of substep k,
-    slerped between the frame rotations R_t and R_{t+1}.
+    substeps*: mean_k Σ_i (R_{t,k} c_i) × F_ti, R_{t,k} the rotation at the start of substep k.
 
     The average, not the torque at the frame's start, is what the motion reveals: the lever arms turn
     with the object during the frame, so the internal (squeeze) forces — unobservable, set by the
@@ -62,24 +64,12 @@ def net_torque(forces: np.ndarray, contacts: np.ndarray, quats: np.ndarray, subs
 
     Args:
         forces: (T−1, K, 3) world frame, N; contacts: (K, 3) object frame, m;
-        quats: (T, 4) XYZW rotations at every frame (the trajectory the forces drive).
+        substep_quats: (T−1, n, 4) XYZW rotation at the start of every substep of every frame (from a
+            rollout of the trajectory these forces drive).
     """
-    lever = frame_lever_arms(contacts, quats, substeps)  # (T−1, K, 3)
+    R = unitquat_to_rotmat(np.asarray(substep_quats, float))  # (T−1, n, 3, 3)
+    lever = np.einsum("tsij,kj->tski", R, contacts).mean(1)  # (T−1, K, 3)
     return np.cross(lever, forces).sum(1)
-
-
-def frame_lever_arms(contacts: np.ndarray, quats: np.ndarray, substeps: int = 8) -> np.ndarray:
-    """(T−1, K, 3) world lever arms of the contacts (K, 3) averaged over each frame's substeps,
-    mean_k R_{t,k} c_i, with R_{t,k} slerped between the (T, 4) XYZW frame rotations; m."""
-    from scipy.spatial.transform import Rotation, Slerp
-
-    T1 = quats.shape[0] - 1
-    out = np.zeros((T1,) + contacts.shape)
-    fractions = np.arange(substeps) / substeps
-    for t in range(T1):
-        rots = Slerp([0.0, 1.0], Rotation.from_quat(quats[t:t + 2]))(fractions).as_matrix()
-        out[t] = np.einsum("sij,kj->ki", rots, contacts) / substeps
-    return out
 
 
 def cone_violation(forces: np.ndarray, normals_obj: np.ndarray, quats: np.ndarray, mu: float) -> float:
@@ -94,19 +84,23 @@ class GroundTruthMetrics:
 
     net_force_rel_error: float
     net_torque_rel_error: float
+    net_torque_rms_error_Nm: float
     contact_force_rel_error: float
     rotation_error: float
     translation_error_m: float
 
 
 def ground_truth_metrics(forces: np.ndarray, contacts: np.ndarray, states: np.ndarray,
-                         gt_forces: np.ndarray, gt_contacts: np.ndarray, gt_states: np.ndarray) -> GroundTruthMetrics:
-    """Fitted forces (T−1, K, 3), contacts (K, 3), simulated states (T, 13) against the truth."""
-    tau = net_torque(forces, contacts, states[:, 3:7])
-    tau_gt = net_torque(gt_forces, gt_contacts, gt_states[:, 3:7])
+                         gt_forces: np.ndarray, gt_contacts: np.ndarray, gt_states: np.ndarray,
+                         substep_quats: np.ndarray, gt_substep_quats: np.ndarray) -> GroundTruthMetrics:
+    """Fitted forces (T−1, K, 3), contacts (K, 3), simulated states (T, 13) and their substep
+    rotations (T−1, n, 4) against the truth (same shapes)."""
+    tau = net_torque(forces, contacts, substep_quats)
+    tau_gt = net_torque(gt_forces, gt_contacts, gt_substep_quats)
     return GroundTruthMetrics(
         net_force_rel_error=_rel(forces.sum(1), gt_forces.sum(1)),
         net_torque_rel_error=_rel(tau, tau_gt),
+        net_torque_rms_error_Nm=float(np.sqrt(((tau - tau_gt) ** 2).sum(-1).mean())),
         contact_force_rel_error=_rel(forces, gt_forces),
         rotation_error=float(quat_distance(states[1:, 3:7], gt_states[1:, 3:7]).mean()),
         translation_error_m=float(np.linalg.norm(states[1:, :3] - gt_states[1:, :3], axis=-1).mean()),

@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 
 NOISE_PX = 3.0
-METRICS = ("kp_error_px", "kp_error_init_px", "net_force_rel_error", "net_torque_rel_error",
+METRICS = ("kp_error_px", "kp_error_init_px", "net_force_rel_error", "net_torque_rel_error", "net_torque_rms_error_Nm",
            "contact_force_rel_error", "rotation_error", "translation_error_m", "seconds")
 
 

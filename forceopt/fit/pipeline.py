@@ -44,6 +44,7 @@ from forceopt.fit.costs.cone_penalty import build_cone_penalty
 from forceopt.fit.costs.reprojection import build_projection
 from forceopt.fit.init import initialise
 from forceopt.fit.objective import Objective
+from forceopt.fit.replica_casadi import CasadiReplicaModel
 from forceopt.fit.result import FitResult, Timings
 from forceopt.fit.solvers import solve_casadi, solve_scipy
 from forceopt.fit.solvers.result import CONVERGED, FAILED, SolverResult
@@ -62,8 +63,6 @@ ROTATION_TOL = 1e-10  # quaternion distance below which a re-linearisation chang
 def make_frame_model(cfg: FitConfig, obj, config: SimConfig):
     """The frame model ``cfg.sim`` names (the one place it is chosen)."""
     if SimModel(cfg.sim) is SimModel.REPLICA:
-        from forceopt.fit.replica_casadi import CasadiReplicaModel
-
         return CasadiReplicaModel(obj, config)
     from forceopt.fit.fd_pybullet import FDPyBulletModel
     from forceopt.sim.finite_diff import FDSteps
@@ -275,7 +274,12 @@ def _fit_sequence(seq: Sequence, cfg: FitConfig) -> FitResult:
     normals_final = closest_surface_points(seq.object, contacts_final).normals
     gt = None
     if seq.has_ground_truth and finite:
-        gt = ground_truth_metrics(params.forces, contacts_final, states, seq.gt_forces, seq.contacts, seq.gt_states)
+        # Substep rotations for the torque metric, from the exact replica (the same physics as either model).
+        replica = model if isinstance(model, CasadiReplicaModel) else CasadiReplicaModel(seq.object, config)
+        sub = replica.substep_states(states, params.forces, contacts_final)[..., 3:7]
+        gt_sub = replica.substep_states(seq.gt_states, seq.gt_forces, seq.contacts)[..., 3:7]
+        gt = ground_truth_metrics(params.forces, contacts_final, states, seq.gt_forces, seq.contacts, seq.gt_states,
+                                  sub, gt_sub)
     t_end = time.perf_counter()
     return FitResult(
         sequence=seq.id, timestamps=tuple(seq.timestamps) or tuple(seq.frames), status=status, message=message,

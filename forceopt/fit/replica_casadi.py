@@ -153,6 +153,7 @@ class CasadiReplicaModel:
         self._params = (float(obj.mass), np.asarray(obj.inertia, float), np.asarray(obj.inertia_inv, float),
                         np.asarray(config.effective_gravity(), float))
         self._step, self._jac = build_frame_functions(config.substeps, config.dt)
+        self._substep = build_frame_functions(1, config.dt)[0]
 
     def __getstate__(self):
         return {"obj": self.obj, "config": self.config}
@@ -164,6 +165,18 @@ class CasadiReplicaModel:
         """Next frame's state (13,) from state (13,), forces (K, 3) N world, contacts (K, 3) object."""
         out = self._step(state, np.ravel(forces), np.ravel(contacts), *self._params)
         return np.asarray(out, float).ravel()
+
+    def substep_states(self, states: np.ndarray, forces: np.ndarray, contacts: np.ndarray) -> np.ndarray:
+        """(T−1, n, 13) the state at the start of every substep of every frame, starting each frame
+        from ``states`` (T, 13) under ``forces`` (T−1, K, 3) world N, contacts (K, 3) object frame."""
+        n = self.config.substeps
+        out = np.empty((len(forces), n, 13))
+        for t in range(len(forces)):
+            s = states[t]
+            for k in range(n):
+                out[t, k] = s
+                s = np.asarray(self._substep(s, np.ravel(forces[t]), np.ravel(contacts), *self._params), float).ravel()
+        return out
 
     def linearise(self, state: np.ndarray, forces: np.ndarray, contacts: np.ndarray) -> FrameLinearisation:
         """The step and its exact Jacobians (see :class:`FrameLinearisation`)."""

@@ -46,6 +46,7 @@ class FitSummary:
     cone_violation_N: float
     net_force_rel_error: float = float("nan")
     net_torque_rel_error: float = float("nan")
+    net_torque_rms_error_Nm: float = float("nan")
     contact_force_rel_error: float = float("nan")
     rotation_error: float = float("nan")
     translation_error_m: float = float("nan")
@@ -114,7 +115,7 @@ class FitResult:
         for k, v in dataclasses.asdict(self.metrics).items():
             out[k] = None if isinstance(v, float) and not np.isfinite(v) else v
         if self.ground_truth is None:
-            for k in ("net_force_rel_error", "net_torque_rel_error", "contact_force_rel_error",
+            for k in ("net_force_rel_error", "net_torque_rel_error", "net_torque_rms_error_Nm", "contact_force_rel_error",
                       "rotation_error", "translation_error_m"):
                 out.pop(k)
         out["message"] = self.message
