@@ -31,10 +31,51 @@ def run_physics(flags: PhysicsBenchFlags) -> int:
     return 0
 
 
+@dataclass(frozen=True)
+class AnnotateBenchFlags:
+    """Flags of ``forceopt bench annotate``."""
+
+    preset: str = flag("demo", "synthetic preset the annotation tools are measured on",
+                       choices=("micro", "demo", "paper"))
+    seed: int = flag(0, "generator seed")
+    noise_px: float = flag(2.0, "annotation noise of the second run, px (the first is noise-free)")
+    items: int = flag(200, "no-op items timed through the batch runner")
+
+
+def run_annotate(flags: AnnotateBenchFlags) -> int:
+    from forceopt.bench.annotate import run
+
+    check_positive("--items", flags.items)
+    print(json.dumps(run(flags.preset, int(flags.seed), (0.0, float(flags.noise_px)), int(flags.items))))
+    return 0
+
+
+@dataclass(frozen=True)
+class DatasetBenchFlags:
+    """Flags of ``forceopt bench dataset``."""
+
+    seed: int = flag(0, "seed of the random recordings")
+    recordings: int = flag(174, "recordings written (the paper's dataset has 174)")
+    frames: int = flag(75, "frames per recording (174 x 75 = the paper's ~13k frames)")
+
+
+def run_dataset(flags: DatasetBenchFlags) -> int:
+    from forceopt.bench.dataset_io import run
+
+    check_positive("--recordings", flags.recordings)
+    check_positive("--frames", flags.frames)
+    print(json.dumps(run(int(flags.seed), int(flags.recordings), int(flags.frames))))
+    return 0
+
+
 def register(subparsers) -> None:
     parser = subparsers.add_parser("bench", help="performance benchmarks (JSON output)",
                                    description="Performance benchmarks; each prints one JSON object.")
     sub = parser.add_subparsers(dest="bench", metavar="BENCHMARK")
     add_command(sub, "physics", PhysicsBenchFlags, run_physics,
                 help="PyBullet rollouts and finite-difference Jacobians vs the torch replica")
+    add_command(sub, "annotate", AnnotateBenchFlags, run_annotate,
+                help="accuracy of the PnP pose and contact-point tools, and batch-runner overhead")
+    add_command(sub, "dataset", DatasetBenchFlags, run_dataset,
+                help="DatasetForce write/open/load speed and size on disk at the paper's scale")
     parser.set_defaults(_handler=lambda ns: parser.print_help() or 2)
