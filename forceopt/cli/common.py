@@ -51,7 +51,7 @@ def add_dataclass_args(parser: argparse.ArgumentParser, cls) -> None:
             parser.add_argument(name, dest=f.name, action="store_true", default=default, help=help_)
             continue
         conv = {int: int, float: float, Path: Path}.get(base, str)
-        kw = dict(dest=f.name, type=conv, default=default, choices=choices)
+        kw = {"dest": f.name, "type": conv, "default": default, "choices": choices}
         if default is not None and default != "":
             help_ = f"{help_} (default: {default})"
         parser.add_argument(name, help=help_, **kw)
