@@ -64,6 +64,8 @@ def _run_split(f: FitFlags, cfg: FitConfig, root: Path) -> int:
     summary = run_batch(root, f.split, cfg, out, jobs=f.jobs, backend=f.backend, progress=not f.json)
     if f.json:
         print(json.dumps(summary.to_json(), sort_keys=True, default=str))
+    else:
+        print(summary.format(), file=sys.stderr)
     return 0 if not summary.failures else 1
 
 

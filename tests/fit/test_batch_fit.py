@@ -69,6 +69,8 @@ def test_forceopt_fit_split_end_to_end_with_the_real_fitter(tmp_path, capsys):
     assert main(argv) == 0  # resumed: nothing to do
     again = json.loads(capsys.readouterr().out)
     assert again["n_skipped"] == len(ids) and again["n_computed"] == 0
+    assert main(argv[:-1]) == 0  # without --json: the human-readable summary on stderr
+    assert f"{len(ids)} resumed, 0 failed" in capsys.readouterr().err
 
 
 @pytest.mark.slow  # ~15-30 s: real fits in a killed and a resumed CLI run
