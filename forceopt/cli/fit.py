@@ -69,6 +69,15 @@ def _run_split(f: FitFlags, cfg: FitConfig, root: Path) -> int:
     return 0 if not summary.failures else 1
 
 
+def _clip_images(root: Path, seq) -> list | None:
+    """The clip's video frames for the result GIF, or None when the dataset has none of them."""
+    from forceopt.data.datasetforce import DatasetForce
+    from forceopt.data.show import load_frames
+
+    frames, found = load_frames(DatasetForce(root), seq, (224, 224))
+    return frames if found else None
+
+
 def run_fit(f: FitFlags) -> int:
     from forceopt.data.datasetforce import DatasetForce
     from forceopt.data.default import resolve_data_root
@@ -85,7 +94,7 @@ def run_fit(f: FitFlags) -> int:
     seq = DatasetForce(root).load(f.sequence)  # unknown ids: one line with close matches
     result = fit_sequence(seq, cfg)
     out = Path(f.out) if f.out else Path("runs") / "fit" / f.sequence
-    write_fit_outputs(result, out)
+    write_fit_outputs(result, out, images=_clip_images(root, seq))
     if f.json:
         record = result.summary_dict()
         record["out_dir"] = str(out)

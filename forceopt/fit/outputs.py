@@ -9,7 +9,8 @@ Layout of ``out_dir``:
                        kp_errors_px, init_forces, init_states.
     fit.png            per-frame keypoint error of the fit and per-finger (and net) force magnitudes.
     fit.gif            annotated (yellow) and simulated (cyan) keypoints with force arrows per frame,
-                       drawn on blank frames (the fit does not read images).
+                       drawn on the clip's video frames when the caller passes them (the CLI does),
+                       else on blank frames.
 """
 
 from __future__ import annotations
@@ -91,9 +92,12 @@ def plot_png(result: FitResult) -> bytes:
     return buf.getvalue()
 
 
-def gif_frames(result: FitResult) -> list[np.ndarray]:
+def gif_frames(result: FitResult, images: list[np.ndarray] | None = None) -> list[np.ndarray]:
     """(GIF_SIDE, GIF_SIDE, 3) frames with annotated/simulated keypoints and force arrows, zoomed on
-    the clip's drawn points (forceopt.viz helpers; arrows at FORCE_SCALE m/N)."""
+    the clip's drawn points (forceopt.viz helpers; arrows at FORCE_SCALE m/N).
+
+    ``images``: the clip's video frames, T × (H, W, 3) uint8 (any resolution: the overlay is drawn
+    with the camera scaled to it), or None to draw on blank frames."""
     from forceopt.viz import (
         blank_frame,
         crop_frame,
@@ -103,19 +107,22 @@ def gif_frames(result: FitResult) -> list[np.ndarray]:
         zoom_box,
     )
 
+    size = GIF_SIZE if images is None else (images[0].shape[1], images[0].shape[0])
     overlays = overlays_for_sequence(result.observed_px, result.states[:, :7], result.contacts,
-                                     DATASETFORCE_CAMERA, GIF_SIZE, forces=result.forces,
+                                     DATASETFORCE_CAMERA, size, forces=result.forces,
                                      force_scale=FORCE_SCALE, predicted_px=result.keypoints_px)
-    box = zoom_box(overlay_bounds(overlays), GIF_SIZE)
+    box = zoom_box(overlay_bounds(overlays), size)
     frames = []
-    for o in overlays:
-        frame, moved = crop_frame(blank_frame(*GIF_SIZE), o, box, GIF_SIDE)
+    for t, o in enumerate(overlays):
+        frame, moved = crop_frame(blank_frame(*size) if images is None else images[t], o, box, GIF_SIDE)
         frames.append(draw_overlay(frame, moved))
     return frames
 
 
-def write_fit_outputs(result: FitResult, out_dir: str | Path) -> Path:
-    """Write the files of the module docstring into ``out_dir`` (created); returns it."""
+def write_fit_outputs(result: FitResult, out_dir: str | Path, images: list[np.ndarray] | None = None) -> Path:
+    """Write the files of the module docstring into ``out_dir`` (created); returns it.
+
+    ``images``: the clip's video frames T × (H, W, 3) uint8 for the GIF, or None (blank frames)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     if result.status != "failed" and np.isfinite(result.forces).all():
@@ -130,5 +137,5 @@ def write_fit_outputs(result: FitResult, out_dir: str | Path) -> Path:
     if np.isfinite(result.states).all():
         from forceopt.viz import gif_bytes
 
-        atomic_write_bytes(out / "fit.gif", gif_bytes(gif_frames(result), fps=5))
+        atomic_write_bytes(out / "fit.gif", gif_bytes(gif_frames(result, images), fps=5))
     return out

@@ -59,3 +59,21 @@ def test_solver_failure_is_recorded_and_exits_1(micro_dataset, tmp_path, capsys,
     record = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert code == 1 and record["status"] == "failed" and "injected" in record["message"]
     assert (out / "result.json").exists() and not (out / "pseudo_label.json").exists()
+
+
+def test_fit_gif_is_drawn_on_the_clip_frames(micro_dataset, tmp_path):
+    """The CLI passes the dataset's rendered frames to the GIF: it differs from the blank-frame GIF."""
+    from PIL import Image
+
+    from forceopt.fit import FitConfig, fit_sequence
+    from forceopt.fit.outputs import gif_frames
+
+    ds = DatasetForce(micro_dataset)
+    seq = ds.load(_first_id(micro_dataset))
+    result = fit_sequence(seq, FitConfig(max_iter=2))
+    with Image.open(ds.frame_path(seq.frames[0])) as im:
+        first = np.asarray(im.convert("RGB"))
+    images = [first] * seq.n_frames
+    on_images, blank = gif_frames(result, images), gif_frames(result, None)
+    assert len(on_images) == seq.n_frames and on_images[0].shape == blank[0].shape
+    assert np.abs(on_images[0].astype(int) - blank[0].astype(int)).mean() > 1.0
