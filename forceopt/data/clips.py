@@ -29,7 +29,7 @@ import numpy as np
 
 from forceopt.errors import ForceoptError
 from forceopt.geometry.rotations import quat_conjugate, quat_multiply, unitquat_to_rotvec
-from forceopt.sim.base import STATE_DIM
+from forceopt.sim.base import STATE_DIM, SimConfig
 
 
 @dataclass(frozen=True)
@@ -98,17 +98,36 @@ def cut_clips(object_name: str, split: str, timeline: list[TimelineEntry], start
     return clips
 
 
-def state0_from_poses(poses: np.ndarray, fps: int) -> np.ndarray:
-    """Initial state (13,) [p, q xyzw, v, ω] from the first two annotated poses (2+, 7), world frame.
+def state0_from_poses(poses: np.ndarray, fps: int, substeps: int | None = None) -> np.ndarray:
+    """Initial state (13,) [p, q xyzw, v, ω] from the first annotated poses (2+, 7), world frame.
 
-    v = (p1 − p0)·fps and ω = rotvec(q1 ⊗ q0⁻¹)·fps (world frame, matching the integrator's
-    q ← exp(ω dt) ⊗ q): first-order finite differences over one video frame. A rough guess — the fit
-    optimises the initial velocity anyway.
+    With three or more poses the velocities are second-order differences that are *exact for the
+    integrator* (DESIGN.md §4) under a constant force: with n substeps of dt per frame (Δ = n·dt),
+    semi-implicit Euler gives p_k = p0 + k·v0·Δ + a·dt²·kn(kn+1)/2, so from frames 0, 1, 2
+
+        v0 = [(p1 − p0) − (p2 − 2·p1 + p0)·(n + 1)/(2n)] / Δ.
+
+    The same formula is applied to the world-frame rotation vectors r_k = rotvec(q_k ⊗ q0⁻¹) (r0 = 0),
+    exact for a constant angular acceleration about a fixed axis and a good estimate otherwise. A
+    first-order difference of two poses leaves an error of about a·Δ/2 (≈ 0.05 m/s for a hand's
+    accelerations), which a force fit then absorbs as an oscillation. With only two poses the estimate
+    falls back to that first-order difference.
+
+    Args:
+        poses: (N ≥ 2, 7) [p COM, q xyzw], world frame.
+        fps: video frames per second.
+        substeps: simulation substeps per frame (default: the simulator's, 240 Hz / fps).
     """
+    n = SimConfig(fps=fps).substeps if substeps is None else int(substeps)
     p0, q0 = poses[0, :3], poses[0, 3:7]
-    p1, q1 = poses[1, :3], poses[1, 3:7]
-    v = (p1 - p0) * fps
-    w = np.asarray(unitquat_to_rotvec(quat_multiply(q1, quat_conjugate(q0))), float) * fps
+    r = [np.asarray(unitquat_to_rotvec(quat_multiply(q, quat_conjugate(q0))), float) for q in poses[1:3, 3:7]]
+    if len(poses) >= 3:
+        c = (n + 1) / (2 * n)
+        v = ((poses[1, :3] - p0) - c * (poses[2, :3] - 2 * poses[1, :3] + p0)) * fps
+        w = (r[0] - c * (r[1] - 2 * r[0])) * fps
+    else:
+        v = (poses[1, :3] - p0) * fps
+        w = r[0] * fps
     state = np.concatenate([p0, q0, v, w])
     assert state.shape == (STATE_DIM,)
     return state

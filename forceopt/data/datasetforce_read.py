@@ -104,7 +104,7 @@ class DatasetForce:
     def load(self, sequence_id: str) -> Sequence:
         """The Sequence ``sequence_id`` (see :class:`~forceopt.data.sequence.Sequence` for shapes).
 
-        state0 is the first frame's annotated pose with finite-difference velocities of the first two
+        state0 is the first frame's annotated pose with finite-difference velocities of the first three
         poses (:func:`~forceopt.data.clips.state0_from_poses`); ground truth, when the dataset has it,
         is the recording's ground truth over the clip's frames.
         """
@@ -115,7 +115,7 @@ class DatasetForce:
             id=sequence_id, object=self.object(w.object_name), camera=self.config.camera,
             gravity=np.asarray(self.config.gravity, float), fps=self.fps, frames=rec.image_paths[s:e],
             keypoints_px=rec.keypoints_px[s:e].copy(), visible=rec.visible[s:e].copy(),
-            state0=state0_from_poses(rec.poses[s:s + 2], self.fps), contacts=rec.contacts.copy(),
+            state0=state0_from_poses(rec.poses[s:min(s + 3, e)], self.fps), contacts=rec.contacts.copy(),
             split=w.split, timestamps=rec.timestamps[s:e], poses=rec.poses[s:e].copy(),
             gt_states=None if rec.gt_states is None else rec.gt_states[s:e].copy(),
             gt_forces=None if rec.gt_forces is None else rec.gt_forces[s:e - 1].copy(),

@@ -80,14 +80,16 @@ def test_state0_is_first_pose_with_finite_difference_velocities(written):
     ds = DatasetForce(root, clip_length=L, objects=objs)
     r = recs[1]
     s = ds.load(f"{r.object_name}-c{r.clip_ind:03d}-t0003")
-    p0, p1 = r.poses[3, :3], r.poses[4, :3]
-    R0, R1 = Rotation.from_quat(r.poses[3, 3:]), Rotation.from_quat(r.poses[4, 3:])
+    p0, p1, p2 = r.poses[3, :3], r.poses[4, :3], r.poses[5, :3]
+    R0, R1, R2 = (Rotation.from_quat(r.poses[k, 3:]) for k in (3, 4, 5))
     assert_close(s.state0[:3], p0, atol=1e-12, what="p")
     assert_close(Rotation.from_quat(s.state0[3:7]).as_matrix(), R0.as_matrix(), atol=1e-12, what="q")
-    assert_close(s.state0[7:10], (p1 - p0) * 30, atol=1e-9, what="v")
-    # ω is world-frame: integrating it over one frame (left multiplication) lands on the next pose.
-    step = Rotation.from_rotvec(s.state0[10:13] / 30) * R0
-    assert_close(step.as_matrix(), R1.as_matrix(), atol=1e-9, what="exp(ω dt) R0 = R1")
+    # Second-order differences of the next two poses, exact for the integrator (8 substeps a frame).
+    c = 9 / 16
+    assert_close(s.state0[7:10], ((p1 - p0) - c * (p2 - 2 * p1 + p0)) * 30, atol=1e-9, what="v")
+    # ω is world-frame: rotation vectors of R_k·R0⁻¹ (left multiplication), differenced the same way.
+    r1, r2 = (R1 * R0.inv()).as_rotvec(), (R2 * R0.inv()).as_rotvec()
+    assert_close(s.state0[10:13], (r1 - c * (r2 - 2 * r1)) * 30, atol=1e-9, what="ω")
 
 
 def test_objects_written_in_mesh_coordinates(written):
