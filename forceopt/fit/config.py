@@ -6,13 +6,25 @@ weight is in px² per (unit of the prior's residual)². Defaults and why:
 
 - ``robust_scale_px = 5``: soft-L1 on each keypoint's 2D error; quadratic below ~5 px (3 px Gaussian
   annotation noise per coordinate has an error norm of ~4.2 px), linear above (outliers, bad frames).
-- ``w_magnitude = 1e-5`` px²/N² (minimum-norm prior on every finger force). It must choose the split
-  inside the grasp map's null space (DESIGN.md §7) without biasing the observable net wrench. The data
-  term's stiffness for a force along the optical axis (depth) in the clip's last frames is tiny (a
-  newton there moves the keypoints by ~0.1 px), so the weight is far below the lateral stiffness
-  (~50 px²/N²): measured on the synthetic clips, 1e-3 biased the net force by up to 5 %, 1e-5 by
-  ≤ 0.3 %; Gauss-Newton still resolves the split exactly (it is a quadratic direction).
-- ``w_smooth = 1e-4`` px²/N² on frame-to-frame force differences (temporal-smoothness prior).
+- ``w_magnitude = 1e-8`` px²/N² (minimum-norm prior on every finger force). It must choose the split
+  inside the grasp map's null space (DESIGN.md §7) without biasing the observable net wrench. The
+  data term is weakest for the *torque* of the clip's last frames: a torque in frame t reaches the
+  keypoints only through the rotation it adds by frame t+1 (O(Δt²), never through later frames'
+  angular velocity), and a held object's torque is ~1e-3 N·m. Any pull of the prior on the finger
+  forces (a few N each, w·F per N) moves that torque until the data term balances it. Measured on 8
+  clean benchmark clips (true initial state): median net-torque error 25 % at 1e-5 (5 of 8 fits
+  crawling along the prior-vs-data valley to the iteration cap; 300 iterations did not help),
+  2.6 % at 1e-6, 1.9 % at 1e-7, 1.1 % at 1e-8 (all converged, median net force ≤ 0.01 %, per-finger error
+  unchanged: the split is the minimum-norm one at any weight); 1e-3 biased even the net force by up
+  to 5 %. Gauss-Newton still resolves the split exactly (it is a quadratic direction).
+- ``w_smooth = 1e-6`` px²/N² on frame-to-frame force differences (temporal-smoothness prior), for
+  the same reason: on the same clips the median net-torque error was 3.3 % at 1e-4 (4 of 8 at the
+  cap), 1.1 % at 1e-6 (with the SMOOTH prior's w_magnitude = 1e-7; 1e-9 there left one clip's
+  squeeze loose, 87 %). On all 30 clean benchmark clips: results/README.md.
+  Noisy annotations need far more (``w_smooth`` ~10: results/README.md).
+  These are least_squares' defaults. IPOPT (``solver="casadi"``) keeps 1e-5 (minnorm) and 1e-4
+  (smooth): on a test clip it stopped at its iteration cap at 1e-7 (50 iterations) and 1e-8 (200),
+  4–5 % off in torque and its forces ~100 % from least_squares'; it needs that curvature.
 - ``w_cone = 1e3`` px²/N² (exterior cone penalty): stiff enough that violations stay ~1e-5 N, soft
   enough for least_squares (1e6 made it crawl: measured 57 % net-force error at the iteration cap).
 
@@ -48,8 +60,8 @@ class Prior(_Choice):
     """Which prior decides the split of the net wrench between fingers.
 
     MINNORM: minimum total squared force (magnitude prior only).
-    SMOOTH: temporal smoothness, plus the magnitude prior at 1/100 of its weight (smoothness alone
-        leaves a constant internal squeeze undetermined).
+    SMOOTH: temporal smoothness, plus a weak magnitude prior (w_magnitude = 1e-7; smoothness alone
+        leaves a constant internal squeeze undetermined, and 1e-9 measured too weak to fix it).
     MINNORM_SMOOTH: both at their default weights.
     """
 
@@ -174,13 +186,14 @@ class FitConfig:
             check_positive(name, getattr(self, name))
 
     def weights(self) -> tuple[float, float]:
-        """(w_magnitude, w_smooth) in px²/N² after applying the prior's defaults."""
+        """(w_magnitude, w_smooth) in px²/N² after applying the prior's defaults (module docstring;
+        IPOPT keeps the older, stronger ones: it reached its iteration cap at the weak ones)."""
         prior = Prior(self.prior)
-        default = {
-            Prior.MINNORM: (1e-5, 0.0),
-            Prior.SMOOTH: (1e-7, 1e-4),
-            Prior.MINNORM_SMOOTH: (1e-5, 1e-4),
-        }[prior]
+        if Solver(self.solver) is Solver.CASADI:
+            table = {Prior.MINNORM: (1e-5, 0.0), Prior.SMOOTH: (1e-7, 1e-4), Prior.MINNORM_SMOOTH: (1e-5, 1e-4)}
+        else:
+            table = {Prior.MINNORM: (1e-8, 0.0), Prior.SMOOTH: (1e-7, 1e-6), Prior.MINNORM_SMOOTH: (1e-8, 1e-6)}
+        default = table[prior]
         wm = default[0] if self.w_magnitude is None else float(self.w_magnitude)
         ws = default[1] if self.w_smooth is None else float(self.w_smooth)
         if wm == 0.0:
