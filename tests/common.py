@@ -43,3 +43,27 @@ def quat_sign_aligned(actual, expected) -> np.ndarray:
 def assert_states_close(actual, expected, atol: float = 0.0, rtol: float = 0.0, what: str = "") -> None:
     """assert_close for (..., 13) states, comparing quaternions up to sign."""
     assert_close(quat_sign_aligned(actual, expected), expected, atol, rtol, what)
+
+
+def sigkill_once_records_exist(cmd: list[str], records_dir, at_least: int, timeout_s: float = 120.0,
+                               **popen_kw) -> None:
+    """Start ``cmd`` in its own session and SIGKILL its whole process group (workers included, as when
+    a job is killed) once ``records_dir`` holds ``at_least`` ``*.json`` records; assert it was killed,
+    not finished."""
+    import os
+    import signal
+    import subprocess
+    import time
+    from pathlib import Path
+
+    records_dir = Path(records_dir)
+    proc = subprocess.Popen(cmd, start_new_session=True, **popen_kw)
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and proc.poll() is None:
+        if records_dir.exists() and len(list(records_dir.glob("*.json"))) >= at_least:
+            break
+        time.sleep(0.05)
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert proc.returncode == -signal.SIGKILL, "the batch finished before it could be killed"

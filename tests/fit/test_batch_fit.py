@@ -75,28 +75,19 @@ def test_forceopt_fit_split_end_to_end_with_the_real_fitter(tmp_path, capsys):
 
 @pytest.mark.slow  # ~15-30 s: real fits in a killed and a resumed CLI run
 def test_sigkill_of_forceopt_fit_split_then_rerun(tmp_path):
-    import os
-    import signal
     import subprocess
     import sys
-    import time
+
+    from tests.common import sigkill_once_records_exist
 
     root, out = tmp_path / "data", tmp_path / "out"
     write_box_dataset(root, seed=7, n_frames=16)  # 7 train sequences
     ids = DatasetForce(root).sequence_ids("train")
     argv = [sys.executable, "-m", "forceopt", "fit", "--split", "train", "--data", str(root), "--out", str(out),
             "--jobs", "2", "--max-iter", "10", "--json"]
-    proc = subprocess.Popen(argv, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     items = out / "items"
-    deadline = time.monotonic() + 300
-    while time.monotonic() < deadline and proc.poll() is None:
-        if items.exists() and len(list(items.glob("*.json"))) >= 2:
-            break
-        time.sleep(0.05)
-    if proc.poll() is None:
-        os.killpg(proc.pid, signal.SIGKILL)
-    proc.wait()
-    assert proc.returncode == -signal.SIGKILL, "the batch finished before it could be killed"
+    sigkill_once_records_exist(argv, items, at_least=2, timeout_s=300, stdout=subprocess.DEVNULL,
+                               stderr=subprocess.DEVNULL)
     records = sorted(p for p in items.iterdir() if not p.name.startswith("."))
     for p in records:
         json.loads(p.read_text())

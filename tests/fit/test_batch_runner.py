@@ -4,10 +4,7 @@ from __future__ import annotations
 
 import json
 import os
-import signal
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -15,6 +12,7 @@ import pytest
 from forceopt.errors import ForceoptError
 from forceopt.fit.batch import config_fingerprint, run_items
 from forceopt.fit.batch_store import BatchStore, ItemResult, atomic_write_json, safe_name
+from tests.common import sigkill_once_records_exist
 from tests.fit.batch_stubs import StubTask, expected_labels, item_ids, read_calls
 
 REPO = Path(__file__).resolve().parents[2]
@@ -33,21 +31,10 @@ def _visible_files(d: Path) -> list[Path]:
 
 
 def _kill_mid_run(argv: list[str], items_dir: Path, at_least: int) -> None:
-    """Start ``python -m tests.fit.batch_stubs *argv`` and SIGKILL it (and its workers) once
-    ``at_least`` item records exist."""
+    """Run ``python -m tests.fit.batch_stubs *argv`` and SIGKILL it once ``at_least`` records exist."""
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    # its own session, so that SIGKILL reaches the loky workers too (as when a job is killed)
-    proc = subprocess.Popen([sys.executable, "-m", "tests.fit.batch_stubs", *argv], cwd=REPO, env=env,
-                            start_new_session=True)
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and proc.poll() is None:
-        if items_dir.exists() and len(list(items_dir.glob("*.json"))) >= at_least:
-            break
-        time.sleep(0.05)
-    if proc.poll() is None:
-        os.killpg(proc.pid, signal.SIGKILL)
-    proc.wait()
-    assert proc.returncode == -signal.SIGKILL, "the batch finished before it could be killed"
+    sigkill_once_records_exist([sys.executable, "-m", "tests.fit.batch_stubs", *argv], items_dir, at_least,
+                               cwd=REPO, env=env)
 
 
 def _check_no_corrupt_file(items_dir: Path) -> None:
