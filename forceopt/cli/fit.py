@@ -69,12 +69,11 @@ def _run_split(f: FitFlags, cfg: FitConfig, root: Path) -> int:
     return 0 if not summary.failures else 1
 
 
-def _clip_images(root: Path, seq) -> list | None:
+def _clip_images(ds, seq) -> list | None:
     """The clip's video frames for the result GIF, or None when the dataset has none of them."""
-    from forceopt.data.datasetforce import DatasetForce
     from forceopt.data.show import load_frames
 
-    frames, found = load_frames(DatasetForce(root), seq, (224, 224))
+    frames, found = load_frames(ds, seq, (224, 224))
     return frames if found else None
 
 
@@ -91,10 +90,11 @@ def run_fit(f: FitFlags) -> int:
         return _run_split(f, cfg, root)
     if not f.sequence:
         raise ForceoptError("--sequence: required (ids: `forceopt data list`), or --split for a batch")
-    seq = DatasetForce(root).load(f.sequence)  # unknown ids: one line with close matches
+    ds = DatasetForce(root)  # opened once: it parses every annotation file
+    seq = ds.load(f.sequence)  # unknown ids: one line with close matches
     result = fit_sequence(seq, cfg)
     out = Path(f.out) if f.out else Path("runs") / "fit" / f.sequence
-    write_fit_outputs(result, out, images=_clip_images(root, seq))
+    write_fit_outputs(result, out, images=_clip_images(ds, seq))
     if f.json:
         record = result.summary_dict()
         record["out_dir"] = str(out)
