@@ -15,7 +15,11 @@ Protocol (documented, reproducible):
   forces then also absorb its error, see :mod:`forceopt.fit.pipeline`).
 - Every clip is fitted once per prior (default config otherwise: SciPy + replica, μ = 0.8); a prior
   may carry a smoothness weight, ``smooth:10`` = the smooth prior with w_smooth = 10 px²/N² (the
-  setting that suits noisy annotations).
+  setting that suits noisy annotations). ``oracle`` is a diagnostic, not a method: the minimum-norm
+  prior pulled towards the *true* forces instead of zero, i.e. the split the motion cannot tell is
+  given. The gap between it and ``minnorm`` is what the split alone costs the net torque: the lever
+  arms turn with the object during a frame while each world-frame force is held, so the frame's
+  torque depends on the internal (squeeze) forces at order |F_int|·|c|·ω·Δt (DESIGN.md §3, §7).
 
 Output: one JSON object; per dataset and prior the medians (and 90th percentiles) of kp_error_px,
 net force/torque errors, per-contact force error, rotation/translation errors, fit seconds, status
@@ -37,6 +41,7 @@ from pathlib import Path
 import numpy as np
 
 NOISE_PX = 3.0
+ORACLE = "oracle"
 METRICS = ("kp_error_px", "kp_error_init_px", "net_force_rel_error", "net_torque_rel_error", "net_torque_rms_error_Nm",
            "contact_force_rel_error", "rotation_error", "translation_error_m", "seconds")
 
@@ -75,7 +80,11 @@ def fit_one(root: str, sid: str, prior: str, initial_state: str) -> dict:
     if initial_state == "truth":
         seq = dataclasses.replace(seq, state0=seq.gt_states[0].copy())
     name, _, w_smooth = prior.partition(":")
-    r = fit_sequence(seq, FitConfig(prior=name, w_smooth=float(w_smooth) if w_smooth else None))
+    reference = None
+    if name == ORACLE:  # the minimum-norm prior pulled towards the *true* split (a diagnostic, not a method)
+        name, reference = "minnorm", seq.gt_forces
+    r = fit_sequence(seq, FitConfig(prior=name, w_smooth=float(w_smooth) if w_smooth else None),
+                     force_reference=reference)
     rec = r.summary_dict()
     clean = state_to_keypoints_px(seq.gt_states, seq.object.keypoints, seq.camera)
     if np.isfinite(r.keypoints_px).all():

@@ -80,8 +80,9 @@ def _check_sequence(seq: Sequence) -> None:
 class _Problem:
     """The pieces of one sequence's objective, rebuilt for each window, layout or contact set."""
 
-    def __init__(self, seq: Sequence, cfg: FitConfig, model):
+    def __init__(self, seq: Sequence, cfg: FitConfig, model, force_reference: np.ndarray | None = None):
         self.seq, self.cfg, self.model = seq, cfg, model
+        self.force_reference = force_reference
         self.w_mag, self.w_smooth = cfg.weights()
         # CasADi functions shared by every window's terms (building them costs ~10 ms each).
         self.projection = build_projection(seq.camera, seq.object.keypoints)
@@ -93,7 +94,7 @@ class _Problem:
         terms = [ReprojectionTerm(seq.camera, seq.object.keypoints, seq.keypoints_px[t0:t1 + 1],
                                   seq.visible[t0:t1 + 1], cfg.robust_loss, cfg.robust_scale_px,
                                   projection=self.projection),
-                 MagnitudePrior(self.w_mag)]
+                 MagnitudePrior(self.w_mag, None if self.force_reference is None else self.force_reference[t0:t1])]
         if self.w_smooth > 0 and t1 - t0 >= 2:
             terms.append(SmoothnessPrior(self.w_smooth))
         if cfg.fit_contacts and t1 - t0 == seq.n_frames - 1:
@@ -206,23 +207,33 @@ def _single_threaded_blas():
     return threadpool_limits(limits=1, user_api="blas")
 
 
-def fit_sequence(seq: Sequence, cfg: FitConfig | None = None) -> FitResult:
+def fit_sequence(seq: Sequence, cfg: FitConfig | None = None, force_reference: np.ndarray | None = None) -> FitResult:
     """Fit the forces of one sequence (module docstring). Pure: same input, same output.
+
+    ``force_reference``: (T−1, K, 3) world-frame N, an optional split the minimum-norm prior pulls
+    towards instead of zero (a previous pseudo-label, a grasp model's prediction; the fit benchmark's
+    *oracle* row uses the true forces to show what the split alone costs the net torque).
 
     Raises:
         ForceoptError: nothing to fit (no keypoint visible after the first frame), bad config.
     A solver failure is *not* raised: it is the result's ``status == "failed"``.
     """
     with _single_threaded_blas():
-        return _fit_sequence(seq, cfg or FitConfig())
+        return _fit_sequence(seq, cfg or FitConfig(), force_reference)
 
 
-def _fit_sequence(seq: Sequence, cfg: FitConfig) -> FitResult:
+def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | None) -> FitResult:
     t_start = time.perf_counter()
     _check_sequence(seq)
+    if force_reference is not None:
+        force_reference = np.asarray(force_reference, float)
+        expected = (seq.n_frames - 1, seq.contacts.shape[0], 3)
+        if force_reference.shape != expected or not np.isfinite(force_reference).all():
+            raise ForceoptError(f"force_reference: expected a finite array of shape {expected}, "
+                                f"got shape {force_reference.shape}")
     config = SimConfig(fps=int(seq.fps), gravity=tuple(float(g) for g in seq.gravity))
     model = make_frame_model(cfg, seq.object, config)
-    problem = _Problem(seq, cfg, model)
+    problem = _Problem(seq, cfg, model, force_reference)
     normals_obj = closest_surface_points(seq.object, seq.contacts).normals
     velocity0 = seq.state0[7:13].copy()
 

@@ -88,3 +88,36 @@ def test_unknown_config_values_are_one_line_errors():
         FitConfig(solver="adam")
     with pytest.raises(ForceoptError, match="unknown keys"):
         FitConfig.from_dict({"solver": "scipy", "learning_rate": 1.0})
+
+
+def test_fit_contacts_ends_on_the_surface_and_reproduces_the_motion():
+    """Contacts start 6 mm off the true ones (along the surface). Motion fixes only the net wrench,
+    so the true contacts are not recoverable from it (DESIGN.md §7); what must hold: the fitted
+    contacts lie on the mesh, stay near their start (the anchor; here the start already explains the
+    motion, so they barely move), the motion is reproduced and every finger pushes inside its cone at
+    its final contact."""
+    from forceopt.objects.surface import closest_surface_points
+
+    seq = make_sequence(3, n_frames=6)
+    rng = np.random.default_rng(0)
+    start = closest_surface_points(seq.object, seq.contacts + rng.normal(0, 0.006, seq.contacts.shape)).points
+    moved = dataclasses.replace(seq, contacts=start)
+    r = fit_sequence(moved, FitConfig(fit_contacts=True))
+    assert r.status in ("converged", "max_iter"), r.message
+    on_surface = closest_surface_points(seq.object, r.contacts)
+    assert on_surface.distances.max() < 1e-6
+    assert np.linalg.norm(r.contacts - start, axis=-1).max() < 0.02
+    assert r.kp_error_px <= 0.5
+    assert r.ground_truth.net_force_rel_error <= 0.02
+    assert cone_violation(r.forces, on_surface.normals, r.states[:-1, 3:7], 0.8) < 1e-3
+
+
+def test_a_reference_split_steers_the_unobservable_part_only(seq3, fit3):
+    """With the true forces as the minimum-norm prior's reference the per-finger split follows them;
+    the net wrench (observable) is reproduced either way. A reference of the wrong shape is an error."""
+    r = fit_sequence(seq3, FitConfig(), force_reference=seq3.gt_forces)
+    assert r.kp_error_px <= 0.5
+    assert r.ground_truth.net_force_rel_error <= 0.02
+    assert r.ground_truth.contact_force_rel_error < 0.1 * fit3.ground_truth.contact_force_rel_error
+    with pytest.raises(ForceoptError, match="force_reference: expected"):
+        fit_sequence(seq3, FitConfig(), force_reference=seq3.gt_forces[:-1])

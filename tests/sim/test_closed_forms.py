@@ -94,3 +94,38 @@ def test_torque_free_spin_conserves_momentum_to_integrator_accuracy(sim, asymmet
     assert 1.6 < drifts[0] / drifts[1] < 2.4, f"momentum drift not first order: {drifts}"
     print(f"{sim.name} at 240, 480 Hz: |ΔL|/|L| = {drifts[0]:.3e}, {drifts[1]:.3e}; "
           f"ΔE/E = {edrifts[0]:.3e}, {edrifts[1]:.3e}")
+
+
+def test_internal_squeeze_turns_with_the_body_and_changes_the_motion(sim, box):
+    """Two opposite fingers squeezing along the line through their contacts: zero net force and zero
+    torque at the frame's start. The lever arms turn with the body during the frame while the
+    world-frame forces are held (DESIGN.md §3-4), so the squeeze adds a torque that grows linearly
+    over the substeps: ΔL ≈ −2f (ω × a) × â · dt² Σ_k k, a = R c₁ (to first order in ω·dt). Without
+    rotation it changes nothing. This is why a fit's net torque depends on the unobservable split."""
+    cfg = SimConfig(gravity=(0.0, 0.0, 0.0))
+    s0 = random_state(rng(5))
+    R = Rotation.from_quat(s0[3:7])
+    contacts = np.zeros((5, 3))
+    contacts[0], contacts[1] = [0.06, 0.0, 0.0], [-0.06, 0.0, 0.0]  # on the box's ±x faces
+    a = R.apply(contacts[0])
+    a_hat = a / np.linalg.norm(a)
+
+    def omega_change(omega, f):
+        s = s0.copy()
+        s[10:13] = omega
+        forces = np.zeros((1, 5, 3))
+        forces[0, 0], forces[0, 1] = -f * a_hat, f * a_hat  # both push inwards
+        squeezed = sim.rollout(box, s, forces, contacts, cfg)[-1]
+        free = sim.rollout(box, s, np.zeros((1, 5, 3)), contacts, cfg)[-1]
+        assert_close(squeezed[7:10], free[7:10], atol=1e-12, what="net force of the squeeze")
+        return squeezed[10:13] - free[10:13]
+
+    assert np.abs(omega_change(np.zeros(3), 5.0)).max() < 1e-12
+    omega = R.apply([0.0, 1.5, 0.0])  # perpendicular to the squeeze axis
+    d = omega_change(omega, 5.0)
+    n = cfg.substeps
+    dL = -2 * 5.0 * np.cross(np.cross(omega, a), a_hat) * cfg.dt**2 * (n * (n - 1) / 2)
+    I_w = R.as_matrix() @ box.inertia @ R.as_matrix().T
+    assert_close(d, np.linalg.solve(I_w, dL), rtol=0.05, atol=0.0, what="squeeze-induced Δω")
+    assert_close(omega_change(2 * omega, 5.0), 2 * d, rtol=0.05, atol=0.0, what="linear in ω")
+    assert_close(omega_change(omega, 10.0), 2 * d, rtol=0.05, atol=0.0, what="linear in f")
