@@ -42,6 +42,8 @@ class FitFlags:
     robust_loss: str = flag("soft_l1", "robust loss of the keypoint errors", choices=[r.value for r in RobustLoss])
     robust_scale_px: float = flag(5.0, "robust loss scale, px")
     max_iter: int = flag(50, "solver iteration cap")
+    warm_max_iter: int | None = flag(None, "iteration cap of each warm-start window (default: --max-iter; "
+                                           "5 with --max-iter 15 is the batch setting for noisy data)")
     out: str = flag("", "output directory (default: runs/fit/<sequence>, or runs/fit/<split> for a batch)")
     json: bool = flag(False, "print one JSON object with the fit's summary on stdout")
     split: str = flag("", "batch: fit every sequence of this split (train|val|test)")
@@ -53,7 +55,7 @@ class FitFlags:
                          w_magnitude=self.w_magnitude, w_smooth=self.w_smooth,
                          fit_contacts=self.fit_contacts, fit_velocity=self.fit_velocity, cone=self.cone,
                          robust_loss=self.robust_loss, robust_scale_px=self.robust_scale_px,
-                         max_iter=self.max_iter)
+                         max_iter=self.max_iter, warm_max_iter=self.warm_max_iter)
 
 
 def _run_split(f: FitFlags, cfg: FitConfig, root: Path) -> int:

@@ -129,6 +129,10 @@ class FitConfig:
             one frame alone turns annotation noise into acceleration noise ∝ σ/Δt², which the chain
             of frames amplifies; this damps it (the full solve then uses only the configured prior).
         max_iter: solver iteration cap.
+        warm_max_iter: iteration cap of each warm-start window (None → ``max_iter``). The windows only
+            start the full solve: on noisy annotations a cap of 5 (with ``max_iter`` 15) gave the same
+            median keypoint and net-force errors on 8 train clips of the ``paper`` preset as 50/50,
+            in 0.28× the time (the batch pseudo-labelling setting, results/README.md).
         tol: relative tolerance on the cost (scipy ftol/xtol, IPOPT tol).
         fd_force_step, fd_state_step, fd_contact_step: the paper's central-difference steps (N, state
             units, m) for the FD-PyBullet model.
@@ -153,6 +157,7 @@ class FitConfig:
     warm_window: int = 3
     w_warm_smooth: float = 0.0
     max_iter: int = 50
+    warm_max_iter: int | None = None
     tol: float = 1e-8
     fd_force_step: float = 0.01
     fd_state_step: float = 0.01
@@ -181,6 +186,8 @@ class FitConfig:
             raise ForceoptError(f"warm_window: must be >= 1, got {self.warm_window}")
         if int(self.max_iter) < 1:
             raise ForceoptError(f"max_iter: must be >= 1, got {self.max_iter}")
+        if self.warm_max_iter is not None and int(self.warm_max_iter) < 1:
+            raise ForceoptError(f"warm_max_iter: must be >= 1, got {self.warm_max_iter}")
         check_positive("tol", self.tol)
         for name in ("fd_force_step", "fd_state_step", "fd_contact_step"):
             check_positive(name, getattr(self, name))

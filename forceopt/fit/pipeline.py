@@ -135,7 +135,8 @@ def _warm_start(problem: _Problem, forces0: np.ndarray, contacts: np.ndarray, no
             terms.append(MagnitudePrior(problem.cfg.w_warm_smooth, np.repeat(forces[t - 1:t], w, 0),
                                         name="warm_smooth"))
         objective = Objective(model, state, layout, terms, eager_jacobian=model.name == "replica")
-        res = solve_scipy(objective, layout.x_from(forces[t:t + w]), max_iter=problem.cfg.max_iter, tol=WARM_TOL)
+        cap = problem.cfg.warm_max_iter or problem.cfg.max_iter
+        res = solve_scipy(objective, layout.x_from(forces[t:t + w]), max_iter=cap, tol=WARM_TOL)
         evals += res.n_evaluations
         window = layout.params(res.x).forces
         nxt = model.step(state, window[0], contacts) if np.isfinite(res.cost) else None

@@ -121,3 +121,13 @@ def test_a_reference_split_steers_the_unobservable_part_only(seq3, fit3):
     assert r.ground_truth.contact_force_rel_error < 0.1 * fit3.ground_truth.contact_force_rel_error
     with pytest.raises(ForceoptError, match="force_reference: expected"):
         fit_sequence(seq3, FitConfig(), force_reference=seq3.gt_forces[:-1])
+
+
+def test_a_capped_warm_start_still_reaches_the_answer(seq3):
+    """The batch setting caps each warm-start window (``warm_max_iter``): the windows only start the
+    full solve, which still reproduces the clean motion; a cap below 1 is a one-line error."""
+    r = fit_sequence(seq3, FitConfig(warm_max_iter=1))
+    assert r.kp_error_px <= 0.5
+    assert r.ground_truth.net_force_rel_error <= 0.02
+    with pytest.raises(ForceoptError, match="warm_max_iter: must be >= 1"):
+        FitConfig(warm_max_iter=0)
