@@ -6,7 +6,7 @@ Layout of ``out_dir``:
     result.json        summary (the ``--json`` object), resolved config, prior weights, per-term
                        costs, timings, per-frame keypoint errors, solver history, forces and contacts.
     result.npz         arrays: forces, contacts, velocity0, states, keypoints_px, observed_px,
-                       kp_errors_px, init_forces, init_states.
+                       kp_errors_px, init_forces, init_states (and force_reference, when one was given).
     fit.png            per-frame keypoint error of the fit and per-finger (and net) force magnitudes.
     fit.gif            annotated (yellow) and simulated (cyan) keypoints with force arrows per frame,
                        drawn on the clip's video frames when the caller passes them (the CLI does),
@@ -48,7 +48,8 @@ def result_record(result: FitResult) -> dict:
     return {
         "summary": result.summary_dict(),
         "config": result.config.to_dict(),
-        "prior": {"name": result.config.prior, "w_magnitude": result.weights[0], "w_smooth": result.weights[1]},
+        "prior": {"name": result.config.prior, "w_magnitude": result.weights[0], "w_smooth": result.weights[1],
+                  "magnitude_reference": "zero" if result.force_reference is None else "given"},
         "term_costs_px2": dict(result.term_costs),
         "timings_s": dataclasses.asdict(result.timings),
         "timestamps": list(result.timestamps),
@@ -132,7 +133,8 @@ def write_fit_outputs(result: FitResult, out_dir: str | Path, images: list[np.nd
         "forces": result.forces, "contacts": result.contacts, "velocity0": result.velocity0,
         "states": result.states, "keypoints_px": result.keypoints_px, "observed_px": result.observed_px,
         "kp_errors_px": result.kp_errors_px, "init_forces": result.init_forces,
-        "init_states": result.init_states}))
+        "init_states": result.init_states,
+        **({} if result.force_reference is None else {"force_reference": result.force_reference})}))
     atomic_write_bytes(out / "fit.png", plot_png(result))
     if np.isfinite(result.states).all():
         from forceopt.viz import gif_bytes

@@ -305,7 +305,7 @@ def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | N
         cone_violation_N=cone_violation(params.forces, normals_final, states[:-1, 3:7], cfg.mu) if finite
         else float("nan"),
         timings=Timings(t_init - t_start, t_warm - t_init, t_solve - t_warm, t_end - t_start),
-        ground_truth=gt,
+        ground_truth=gt, force_reference=force_reference,
     )
 
 

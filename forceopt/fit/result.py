@@ -75,6 +75,8 @@ class FitResult:
         cone_violation_N: see :mod:`forceopt.metrics`.
         timings: per stage.
         ground_truth: errors against the truth, or None.
+        force_reference: (T−1, K, 3) world N, the split the minimum-norm prior pulled towards, or None
+            for zero (the default; see ``fit_sequence``).
     """
 
     sequence: str
@@ -101,6 +103,7 @@ class FitResult:
     cone_violation_N: float
     timings: Timings
     ground_truth: GroundTruthMetrics | None = None
+    force_reference: np.ndarray | None = None
 
     @property
     def metrics(self) -> FitSummary:

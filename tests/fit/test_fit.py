@@ -119,6 +119,7 @@ def test_a_reference_split_steers_the_unobservable_part_only(seq3, fit3):
     assert r.kp_error_px <= 0.5
     assert r.ground_truth.net_force_rel_error <= 0.02
     assert r.ground_truth.contact_force_rel_error < 0.1 * fit3.ground_truth.contact_force_rel_error
+    assert r.force_reference is not None and fit3.force_reference is None  # the record says which
     with pytest.raises(ForceoptError, match="force_reference: expected"):
         fit_sequence(seq3, FitConfig(), force_reference=seq3.gt_forces[:-1])
 
