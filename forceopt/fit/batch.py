@@ -67,6 +67,9 @@ class BatchSummary:
         seconds: wall time of this run.
         metric_medians: median over finished items of each metric they all report.
         status_counts: finished items per task status (e.g. {"converged": 28, "max_iter": 2}).
+        item_seconds_total: sum over finished items (this run's and resumed ones) of their own
+            ``seconds`` metric, s: the split's compute cost, which divided by a worker count
+            extrapolates the wall time on a cluster (0 when the items report no time).
     """
 
     split: str
@@ -80,6 +83,7 @@ class BatchSummary:
     seconds: float
     metric_medians: dict[str, float]
     status_counts: dict[str, int]
+    item_seconds_total: float = 0.0
 
     @property
     def n_failed(self) -> int:
@@ -98,7 +102,7 @@ class BatchSummary:
                          for f in self.failures],
             "merged_path": None if self.merged_path is None else str(self.merged_path),
             "seconds": self.seconds, "metric_medians": self.metric_medians,
-            "status_counts": self.status_counts,
+            "status_counts": self.status_counts, "item_seconds_total": self.item_seconds_total,
         }
 
     def format(self) -> str:
@@ -108,7 +112,9 @@ class BatchSummary:
                  + (f"; {self.n_stale} redone: made with another configuration" if self.n_stale else "")
                  + (f" (finished: {', '.join(f'{n} {k}' for k, n in self.status_counts.items())})"
                     if self.status_counts else "")
-                 + (f"; merged pseudo-labels: {self.merged_path}" if self.merged_path else "")]
+                 + (f"; merged pseudo-labels: {self.merged_path}" if self.merged_path else "")
+                 + (f"; the finished items' own time sums to {self.item_seconds_total:.0f} s"
+                    if self.item_seconds_total else "")]
         lines += [f"  failed {f.item_id}: {f.error_type}: {f.reason}" for f in self.failures]
         return "\n".join(lines)
 
@@ -232,7 +238,8 @@ def run_items(
     merged = store.write_merged(split, results) if results else None
     summary = BatchSummary(split, store.out_dir, len(ids), computed, n_skipped, n_stale, tuple(failures), merged,
                            time.perf_counter() - t0, _metric_medians(results),
-                           dict(sorted(Counter(r.status for r in results).items())))
+                           dict(sorted(Counter(r.status for r in results).items())),
+                           float(sum(r.metrics.get("seconds", 0.0) for r in results)))
     atomic_write_json(store.out_dir / "summary.json", summary.to_json())
     return summary
 

@@ -37,6 +37,9 @@ def _log_call(path: str, item_id: str) -> None:
     os.close(fd)
 
 
+STUB_SECONDS = 0.5  # the time each stub item reports (not its wall time)
+
+
 @dataclass(frozen=True)
 class StubTask:
     """Sleeps ``delay`` s, logs "<item_id> <pid>" to ``calls_log``, then returns or fails on purpose."""
@@ -53,7 +56,8 @@ class StubTask:
             os._exit(3)  # a worker dying as on a segfault
         if item_id in self.fail_ids:
             raise RuntimeError(f"solver diverged on {item_id}\n(second line)")
-        return ItemResult(item_id, "converged", expected_labels(item_id), {"kp_error_px": len(item_id) * 0.1})
+        return ItemResult(item_id, "converged", expected_labels(item_id),
+                          {"kp_error_px": len(item_id) * 0.1, "seconds": STUB_SECONDS})
 
 
 def read_calls(path: str) -> list[str]:

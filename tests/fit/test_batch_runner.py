@@ -13,7 +13,7 @@ from forceopt.errors import ForceoptError
 from forceopt.fit.batch import config_fingerprint, run_items
 from forceopt.fit.batch_store import BatchStore, ItemResult, atomic_write_json, safe_name
 from tests.common import sigkill_once_records_exist
-from tests.fit.batch_stubs import StubTask, expected_labels, item_ids, read_calls
+from tests.fit.batch_stubs import STUB_SECONDS, StubTask, expected_labels, item_ids, read_calls
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -111,6 +111,7 @@ def test_failure_is_recorded_batch_continues_and_rerun_retries(tmp_path):
     _assert_merged(s.merged_path, [i for i in ids if i != bad])
     assert s.merged_path.name == "pseudo_labels_val.json"
     assert s.metric_medians["kp_error_px"] == pytest.approx(len(ids[0]) * 0.1)
+    assert s.item_seconds_total == pytest.approx(5 * STUB_SECONDS)  # the failed item has no time
 
     kept = run_items(ids, StubTask(log, fail_ids=frozenset({bad})), tmp_path, split="val", progress=False,
                      retry_failed=False)
@@ -119,6 +120,8 @@ def test_failure_is_recorded_batch_continues_and_rerun_retries(tmp_path):
 
     retried = run_items(ids, StubTask(log), tmp_path, split="val", progress=False)
     assert retried.ok and retried.n_computed == 1 and retried.n_skipped == 5
+    assert retried.item_seconds_total == pytest.approx(6 * STUB_SECONDS)  # resumed items count too
+    assert "own time sums to 3 s" in retried.format()
     assert not BatchStore(tmp_path).error_path(bad).exists()
     assert json.loads((tmp_path / "failures.json").read_text()) == []
     _assert_merged(retried.merged_path, ids)
