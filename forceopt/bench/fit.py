@@ -2,6 +2,7 @@
 
     python bench/fit_benchmark.py [--preset paper] [--seed 0] [--n-clips 30] [--priors minnorm,smooth]
                                   [--initial-state truth|data] [--jobs 2] [--out runs/bench_fit]
+                                  [--max-iter N] [--warm-max-iter M]
 
 Protocol (documented, reproducible):
 - Two datasets of the preset are generated with the same seed (cached under ``--out``), without
@@ -70,7 +71,7 @@ def _rms(a: np.ndarray, b: np.ndarray, vis: np.ndarray) -> float:
     return float(np.sqrt((np.linalg.norm(a[v] - b[v], axis=-1) ** 2).mean()))
 
 
-def fit_one(root: str, sid: str, prior: str, initial_state: str) -> dict:
+def fit_one(root: str, sid: str, prior: str, initial_state: str, caps: dict | None = None) -> dict:
     """Fit one clip; its summary plus the denoising distances (picklable for joblib)."""
     from forceopt.data.datasetforce import DatasetForce
     from forceopt.fit import FitConfig, fit_sequence
@@ -83,7 +84,7 @@ def fit_one(root: str, sid: str, prior: str, initial_state: str) -> dict:
     reference = None
     if name == ORACLE:  # the minimum-norm prior pulled towards the *true* split (a diagnostic, not a method)
         name, reference = "minnorm", seq.gt_forces
-    r = fit_sequence(seq, FitConfig(prior=name, w_smooth=float(w_smooth) if w_smooth else None),
+    r = fit_sequence(seq, FitConfig(prior=name, w_smooth=float(w_smooth) if w_smooth else None, **(caps or {})),
                      force_reference=reference)
     rec = r.summary_dict()
     clean = state_to_keypoints_px(seq.gt_states, seq.object.keypoints, seq.camera)
@@ -105,14 +106,15 @@ def _stats(records: list[dict], keys) -> dict:
 
 def run(preset: str = "paper", seed: int = 0, n_clips: int = 30, priors=("minnorm", "smooth"),
         initial_state: str = "truth", jobs: int = 1, out: str | Path = "runs/bench_fit",
-        datasets=("clean", "noisy")) -> dict:
+        datasets=("clean", "noisy"), max_iter: int | None = None, warm_max_iter: int | None = None) -> dict:
     from joblib import Parallel, delayed
 
     from forceopt.data.datasetforce import DatasetForce
 
     out = Path(out)
     t0 = time.perf_counter()
-    report = {"preset": preset, "seed": seed, "n_clips": n_clips, "initial_state": initial_state,
+    caps = {k: v for k, v in (("max_iter", max_iter), ("warm_max_iter", warm_max_iter)) if v is not None}
+    report = {"preset": preset, "seed": seed, "n_clips": n_clips, "initial_state": initial_state, "caps": caps,
               "noise_px": NOISE_PX, "threshold_rms_px": float(NOISE_PX * np.sqrt(2)), "datasets": {}}
     for name, noise in (("clean", 0.0), ("noisy", NOISE_PX)):
         if name not in datasets:
@@ -121,7 +123,7 @@ def run(preset: str = "paper", seed: int = 0, n_clips: int = 30, priors=("minnor
         ids = subset(DatasetForce(root).sequence_ids("test"), n_clips, seed)
         per_prior = {}
         for prior in priors:
-            recs = Parallel(n_jobs=jobs)(delayed(fit_one)(str(root), sid, prior, initial_state) for sid in ids)
+            recs = Parallel(n_jobs=jobs)(delayed(fit_one)(str(root), sid, prior, initial_state, caps) for sid in ids)
             entry = {"n": len(recs), "status": {s: sum(r["status"] == s for r in recs)
                                                 for s in sorted({r["status"] for r in recs})},
                      **_stats(recs, METRICS)}
@@ -147,9 +149,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--jobs", type=int, default=1)
     p.add_argument("--out", default="runs/bench_fit")
     p.add_argument("--datasets", default="clean,noisy", help="which of clean,noisy to run")
+    p.add_argument("--max-iter", type=int, default=None, help="every fit's iteration cap (default: FitConfig's)")
+    p.add_argument("--warm-max-iter", type=int, default=None, help="every fit's warm-start window cap")
     a = p.parse_args(argv)
     report = run(a.preset, a.seed, a.n_clips, tuple(a.priors.split(",")), a.initial_state, a.jobs, a.out,
-                 tuple(a.datasets.split(",")))
+                 tuple(a.datasets.split(",")), a.max_iter, a.warm_max_iter)
     print(json.dumps(report, sort_keys=True))
     return 0
 
