@@ -31,7 +31,9 @@ class FitFlags:
     sim: str = flag("replica", "dynamics model: exact replica or FD-PyBullet (the paper's)",
                     choices=[s.value for s in SimModel])
     fit_contacts: bool = flag(False, "also fit the contact points (kept on the mesh surface)")
-    fit_velocity: bool = flag(False, "also fit the initial velocity (v0, ω0)")
+    fit_velocity: bool = flag(False, "also fit the initial velocity (v0, ω0); not observable with free "
+                                     "per-frame forces, so the prior decides it (worse than the data's "
+                                     "estimate on the benchmark: forceopt.fit.pipeline)")
     prior: str = flag("minnorm", "prior that splits the net wrench between fingers",
                       choices=[p.value for p in Prior])
     mu: float = flag(0.8, "friction coefficient")

@@ -17,10 +17,14 @@ Stages:
    pyramid's / smooth map's) normals are taken at a reference trajectory, re-linearised at the
    solution until the rotations change by < 1e-10 (≤ 3 rounds).
 With ``fit_velocity`` an extra stage runs before 2: a warm start and a full solve *without* cones
-estimating v0 (forces alone can absorb a wrong v0 — an alternating correction frame after frame —
-which only the priors tell apart; the cone's kinks stall that). Measured on the demo data this is
-reliable only with the smoothness prior and gentle motion, so it is off by default: the initial state
-is taken as given, as in the paper.
+estimating v0 (the cone's kinks stall that). With free per-frame forces v0 is **not observable** from
+the keypoints: a v0 offset δ and force changes m·δ_t/(c·Δt), δ_{t+1} = δ_t(1 − 1/c), c = (n+1)/(2n),
+reproduce every frame's pose exactly (``tests/fit/test_observability.py``), so only the priors decide
+it. Measured on the 30 benchmark clips from the reader's initial state (whose v0 comes from three poses
+under the same constant-force assumption): clean data, smooth prior — median |v0 error| 0.0039 given
+vs 0.0090 fitted, net-force error 0.07 % vs 2.8 %, one fit failed; 3 px noise, smooth (10) with the
+batch caps — 0.0039 vs 1.29, net force 13 % vs 59 %, two failed. So it is off by default: the initial
+state is taken as given, as in the paper.
 4. With ``fit_contacts``: the contacts move in their tangent planes during a solve, are then projected
    onto the mesh, and the solve is repeated from there (≤ 3 rounds), so they end on the surface.
 
