@@ -12,8 +12,8 @@ def test_the_initial_velocity_is_not_observable_with_free_per_frame_forces():
     """Change v0 by δ and every frame's force by Δa_t·m (spread so that it adds no torque): with
     c = (n+1)/(2n) from n semi-implicit substeps, Δa_t = −δ_t/(c·Δt) keeps frame t+1's position and
     leaves a velocity offset δ_{t+1} = δ_t·(1 − 1/c). Every frame's pose is then unchanged — a
-    6-dof family of (v0, forces) fits the keypoints equally, which only a prior can decide
-    (``--fit-velocity``)."""
+    3-dof family of (v0, forces) fits the keypoints equally (ω0 has the rotational analogue, which
+    torques absorb the same way), which only a prior can decide (``--fit-velocity``)."""
     seq = make_sequence(3)
     obj, cfg = seq.object, SimConfig()
     sim = make_simulator("pybullet")
