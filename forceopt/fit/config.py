@@ -130,9 +130,10 @@ class FitConfig:
             of frames amplifies; this damps it (the full solve then uses only the configured prior).
         max_iter: solver iteration cap.
         warm_max_iter: iteration cap of each warm-start window (None → ``max_iter``). The windows only
-            start the full solve: on noisy annotations a cap of 5 (with ``max_iter`` 15) gave the same
-            median keypoint and net-force errors on 8 train clips of the ``paper`` preset as 50/50,
-            in 0.28× the time (the batch pseudo-labelling setting, results/README.md).
+            start the full solve. On noisy annotations a cap of 5 with ``max_iter`` 15 beat 50/50 on
+            every error of the 30 benchmark clips (late iterations fit the noise) in a quarter of the
+            time: the batch pseudo-labelling setting (results/README.md). Clean data wants the
+            defaults.
         tol: relative tolerance on the cost (scipy ftol/xtol, IPOPT tol).
         fd_force_step, fd_state_step, fd_contact_step: the paper's central-difference steps (N, state
             units, m) for the FD-PyBullet model.
