@@ -8,10 +8,11 @@ weight is in px² per (unit of the prior's residual)². Defaults and why:
   annotation noise per coordinate has an error norm of ~4.2 px), linear above (outliers, bad frames).
 - ``w_magnitude = 1e-8`` px²/N² (minimum-norm prior on every finger force). It must choose the split
   inside the grasp map's null space (DESIGN.md §7) without biasing the observable net wrench. The
-  data term is weakest for the *torque* of the clip's last frames: a torque in frame t reaches the
-  keypoints only through the rotation it adds by frame t+1 (O(Δt²), never through later frames'
-  angular velocity), and a held object's torque is ~1e-3 N·m. Any pull of the prior on the finger
-  forces (a few N each, w·F per N) moves that torque until the data term balances it. Measured on 8
+  data term is weakest for the *torque*: a held object's torque is ~1e-3 N·m, and the squeeze (set
+  by the prior) adds a torque of order |F_int|·|c|·ω·Δt because the lever arms turn during a frame
+  while the world-frame forces are held, so the motion pins the net torque only up to the split
+  (results/README.md, the oracle row). Any pull of the prior on the finger forces (a few N each,
+  w·F per N) moves that torque until the data term balances it. Measured on 8
   clean benchmark clips (true initial state): median net-torque error 25 % at 1e-5 (5 of 8 fits
   crawling along the prior-vs-data valley to the iteration cap; 300 iterations did not help),
   2.6 % at 1e-6, 1.9 % at 1e-7, 1.1 % at 1e-8 (all converged, median net force ≤ 0.01 %, per-finger error
