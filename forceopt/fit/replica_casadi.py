@@ -82,12 +82,13 @@ def _substep(state, forces, contacts, mass, inertia, inertia_inv, gravity, dt):
     return ca.vertcat(p, q, v, w)
 
 
-def build_frame_functions(substeps: int, dt: float) -> tuple[ca.Function, ca.Function]:
+def build_frame_functions(substeps: int, dt: float) -> tuple[ca.Function, ca.Function, ca.Function]:
     """CasADi functions of one video frame of ``substeps`` substeps of ``dt`` s.
 
     ``step(state (13), forces (15), contacts (15), mass, inertia (3,3), inertia_inv (3,3), gravity (3))
     -> next_state (13)`` and ``jac(...) -> (next_state (13), d_state (13,13), d_force (13,15),
-    d_contact (13,15))``. Forces are (K, 3) world frame N flattened row-major; contacts (K, 3) object
+    d_contact (13,15))``; ``substep(...) -> next_state (13)`` after one substep of ``dt`` (what both
+    are built from). Forces are (K, 3) world frame N flattened row-major; contacts (K, 3) object
     frame m, flattened the same way.
     """
     s = ca.SX.sym("state", STATE_DIM)
@@ -118,7 +119,7 @@ def build_frame_functions(substeps: int, dt: float) -> tuple[ca.Function, ca.Fun
     step = ca.Function("frame_step", margs, [step_out], names, ["next_state"]).expand()
     jac = ca.Function("frame_jac", margs, [out, d_s, d_f, d_c], names,
                       ["next_state", "d_state", "d_force", "d_contact"]).expand()
-    return step, jac
+    return step, jac, sub_value
 
 
 @dataclass(frozen=True)
@@ -152,8 +153,7 @@ class CasadiReplicaModel:
         self.config = config
         self._params = (float(obj.mass), np.asarray(obj.inertia, float), np.asarray(obj.inertia_inv, float),
                         np.asarray(config.effective_gravity(), float))
-        self._step, self._jac = build_frame_functions(config.substeps, config.dt)
-        self._substep = build_frame_functions(1, config.dt)[0]
+        self._step, self._jac, self._substep = build_frame_functions(config.substeps, config.dt)
 
     def __getstate__(self):
         return {"obj": self.obj, "config": self.config}
