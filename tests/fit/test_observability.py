@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from forceopt.sim import SimConfig, make_simulator
+from tests.common import assert_states_close
 from tests.fit.synthetic import make_sequence
 
 
@@ -36,7 +37,5 @@ def test_the_initial_velocity_is_not_observable_with_free_per_frame_forces():
     s0_shifted[7:10] += delta
     ref = sim.rollout(obj, s0, seq.gt_forces, seq.contacts, cfg)
     alt = sim.rollout(obj, s0_shifted, forces, seq.contacts, cfg)
-    assert np.abs(alt[:, 0:3] - ref[:, 0:3]).max() < 1e-12  # every frame's position
-    dots = np.abs(np.einsum("ti,ti->t", alt[:, 3:7], ref[:, 3:7]))
-    assert (1 - dots).max() < 1e-12  # and rotation (sign-invariant)
+    assert_states_close(alt[:, :7], ref[:, :7], atol=1e-12, what="every frame's pose")
     assert np.abs(alt[0, 7:10] - ref[0, 7:10]).max() > 0.01  # while the initial velocity differs
