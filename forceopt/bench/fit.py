@@ -73,11 +73,11 @@ def _rms(a: np.ndarray, b: np.ndarray, vis: np.ndarray) -> float:
 
 def fit_one(root: str, sid: str, prior: str, initial_state: str, caps: dict | None = None) -> dict:
     """Fit one clip; its summary plus the denoising distances (picklable for joblib)."""
-    from forceopt.data.datasetforce import DatasetForce
+    from forceopt.data.datasetforce import open_dataset_cached
     from forceopt.fit import FitConfig, fit_sequence
     from forceopt.geometry.projection import state_to_keypoints_px
 
-    seq = DatasetForce(root).load(sid)
+    seq = open_dataset_cached(root).load(sid)
     if initial_state == "truth":
         seq = dataclasses.replace(seq, state0=seq.gt_states[0].copy())
     name, _, w_smooth = prior.partition(":")

@@ -18,6 +18,7 @@ Where things come from:
 from __future__ import annotations
 
 import difflib
+import functools
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping
 from pathlib import Path
@@ -33,6 +34,14 @@ from forceopt.data.sequence import SPLITS, Sequence
 from forceopt.errors import ForceoptError
 from forceopt.objects.rigid import N_KEYPOINTS, RigidObject
 from forceopt.sim.base import N_CONTACTS
+
+
+@functools.lru_cache(maxsize=2)
+def open_dataset_cached(root: str) -> DatasetForce:
+    """One reader per process and dataset root: opening parses every annotation file (~0.5 s at the
+    paper's scale), so workers that load many sequences (batch pseudo-labelling, the fit benchmark;
+    loky/ray/dask reuse their processes) open it once. The reader is read-only after construction."""
+    return DatasetForce(root)
 
 
 class DatasetForce:

@@ -28,7 +28,6 @@ Policy:
 
 from __future__ import annotations
 
-import functools
 import json
 import statistics
 import sys
@@ -41,6 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
+from forceopt.data.datasetforce import open_dataset_cached
 from forceopt.data.pseudo_labels import SEPARATOR as PSEUDO_LABEL_SEPARATOR
 from forceopt.errors import ForceoptError
 from forceopt.fit.batch_backends import BACKENDS, backend_context
@@ -262,15 +262,6 @@ def config_fingerprint(cfg) -> str:
 
 
 # ---------------------------------------------------------------------------------------------- fit
-@functools.lru_cache(maxsize=2)
-def _open_dataset(root: str):
-    """One reader per worker process and dataset: parsing the annotations once, not once per item
-    (loky/ray/dask workers are reused across items). The reader is read-only after construction."""
-    from forceopt.data.datasetforce import DatasetForce
-
-    return DatasetForce(root)
-
-
 def _scalar_metrics(result) -> dict[str, float]:
     """The finite real-valued scalar fields of a (dataclass) result or its ``metrics``, by name."""
     import dataclasses
@@ -313,7 +304,7 @@ class FitTask:
             from forceopt.fit import fit_sequence, write_fit_outputs
 
             fit_fn, write_fn = fit_fn or fit_sequence, write_fn or write_fit_outputs
-        seq = _open_dataset(self.data_root).load(sequence_id)
+        seq = open_dataset_cached(self.data_root).load(sequence_id)
         result = fit_fn(seq, self.cfg)
         status = str(getattr(result, "status", "unknown"))
         if self.write_outputs:  # a failed fit's files too: they say how it failed
@@ -354,7 +345,7 @@ def run_batch(
         fit_fn, write_fn: replace ``fit_sequence`` / ``write_fit_outputs`` (tests, custom fitters).
     """
     root = Path(data_root).resolve()
-    ids = _open_dataset(str(root)).sequence_ids(split)
+    ids = open_dataset_cached(str(root)).sequence_ids(split)
     if not ids:
         raise ForceoptError(f"split: no sequences in {split!r} of {root}")
     task = FitTask(str(root), cfg, str(Path(out_dir).resolve()), write_outputs, fit_fn, write_fn)
