@@ -1,0 +1,291 @@
+"""Clips of a DatasetForce dataset as torch tensors: one typed sample per clip, one typed batch.
+
+Shapes (B clips, T frames = clip_length, N = 10 keypoints, K = 5 contacts, O objects):
+    frames:       (B, T, 3, H, W) float RGB in [0, 1] at ``image_size``, or None (features cached).
+    frame_index:  (B, T) int64 rows of the split's frame table (``ClipDataset.frame_paths``).
+    object_index: (B,) int64 rows of the :class:`ObjectTable`.
+    keypoints_px: (B, T, N, 2) px at 1920×1080; **0 where invisible**, so no NaN reaches autograd.
+    visible:      (B, T, N) bool.
+    state0:       (B, 13) [p, q xyzw, v, ω] world (camera) frame, SI; contacts (B, K, 3) m object frame.
+    gt_forces:    (B, T-1, K, 3) N world (0 where ``has_gt`` is False); gt_states (B, T, 13).
+    pseudo_forces:(B, T-1, K, 3) N world pseudo-labels joined by timestamps (0 where ``has_pseudo`` is False).
+    poses:        (B, T, 7) annotated [p, q] per frame.
+A time-reversed clip (``DataConfig.reverse``) plays the frames backwards, starts from the last annotated
+pose with velocities estimated backwards, and has no ground-truth forces or pseudo-labels (gravity does
+not reverse).
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, fields, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+from PIL import Image
+
+from forceopt.data.clips import state0_from_poses
+from forceopt.data.datasetforce_read import DatasetForce
+from forceopt.data.default import resolve_data_root
+from forceopt.data.pseudo_labels import read_pseudo_labels
+from forceopt.errors import ForceoptError
+from learn.config import DataConfig
+
+
+@dataclass(frozen=True, eq=False)
+class ObjectTable:
+    """The objects of a dataset, indexed by ``object_index`` (same order in every split).
+
+    Attributes:
+        names: O names; objects: the RigidObjects (the simulator needs them).
+        mass (O,) kg; inertia (O, 3, 3) kg·m² body frame; keypoints (O, N, 3) m object frame;
+        radius (O,) m, the largest distance of a mesh vertex from the COM;
+        surface_points / surface_normals (O, S, 3) object frame, inward unit normals (S samples by area,
+        seeded, for the soft surface assignment and the cone head).
+    """
+
+    names: tuple[str, ...]
+    objects: tuple
+    mass: torch.Tensor
+    inertia: torch.Tensor
+    keypoints: torch.Tensor
+    radius: torch.Tensor
+    surface_points: torch.Tensor
+    surface_normals: torch.Tensor
+
+    @classmethod
+    def build(cls, objects, n_surface: int = 256, seed: int = 0) -> ObjectTable:
+        import trimesh
+
+        pts, nrm = [], []
+        for o in objects:
+            # trimesh's sampler takes a seed; inward normal = −face normal.
+            p, face = trimesh.sample.sample_surface(o.mesh, n_surface, seed=seed)
+            pts.append(np.asarray(p, float))
+            nrm.append(-np.asarray(o.mesh.face_normals[face], float))
+        f64 = torch.float64
+        return cls(
+            names=tuple(o.name for o in objects), objects=tuple(objects),
+            mass=torch.tensor([o.mass for o in objects], dtype=f64),
+            inertia=torch.tensor(np.stack([o.inertia for o in objects]), dtype=f64),
+            keypoints=torch.tensor(np.stack([o.keypoints for o in objects]), dtype=f64),
+            radius=torch.tensor([float(np.linalg.norm(o.mesh.vertices, axis=1).max()) for o in objects], dtype=f64),
+            surface_points=torch.tensor(np.stack(pts), dtype=f64),
+            surface_normals=torch.tensor(np.stack(nrm), dtype=f64))
+
+    def index(self, name: str) -> int:
+        return self.names.index(name)
+
+
+@dataclass(frozen=True, eq=False)
+class ClipBatch:
+    """A batch of clips (module docstring for shapes); tensors float64 except frames/features (float32)."""
+
+    ids: tuple[str, ...]
+    object_index: torch.Tensor
+    frame_index: torch.Tensor
+    keypoints_px: torch.Tensor
+    visible: torch.Tensor
+    state0: torch.Tensor
+    contacts: torch.Tensor
+    poses: torch.Tensor
+    gt_forces: torch.Tensor
+    gt_states: torch.Tensor
+    has_gt: torch.Tensor
+    pseudo_forces: torch.Tensor
+    has_pseudo: torch.Tensor
+    reversed: torch.Tensor
+    frames: torch.Tensor | None = None
+    features: torch.Tensor | None = None
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def with_(self, **kw) -> ClipBatch:
+        return replace(self, **kw)
+
+    def to(self, device) -> ClipBatch:
+        return replace(self, **{f.name: getattr(self, f.name).to(device) for f in fields(self)
+                                if isinstance(getattr(self, f.name), torch.Tensor)})
+
+    def select(self, rows) -> ClipBatch:
+        """The sub-batch of ``rows`` (index tensor or list)."""
+        rows = torch.as_tensor(rows, dtype=torch.long)
+        kw = {f.name: getattr(self, f.name)[rows] for f in fields(self)
+              if isinstance(getattr(self, f.name), torch.Tensor)}
+        kw["ids"] = tuple(self.ids[i] for i in rows.tolist())
+        return replace(self, **kw)
+
+
+def collate(samples: list[dict]) -> ClipBatch:
+    """Stack per-clip dicts made by :meth:`ClipDataset.__getitem__` into one ClipBatch."""
+    out = {}
+    for k in samples[0]:
+        if k == "ids":
+            out[k] = tuple(s[k] for s in samples)
+        elif samples[0][k] is None:
+            out[k] = None
+        else:
+            out[k] = torch.stack([s[k] for s in samples])
+    return ClipBatch(**out)
+
+
+def load_frame(path: Path, size: int) -> torch.Tensor:
+    """(3, size, size) float RGB in [0, 1], PIL bilinear resize (the 16:9 aspect is squashed)."""
+    with Image.open(path) as im:
+        im = im.convert("RGB")
+        if im.size != (size, size):
+            im = im.resize((size, size), Image.BILINEAR)
+        return torch.from_numpy(np.asarray(im, dtype=np.uint8).copy()).permute(2, 0, 1).float() / 255.0
+
+
+class ClipDataset(torch.utils.data.Dataset):
+    """The clips of one split of a DatasetForce root.
+
+    Args:
+        root: dataset directory, or None for the embedded demo dataset.
+        split: train | val | test.
+        config: DataConfig (clip length, objects, reversal, image size).
+        objects: ObjectTable to index into (share the train split's so indices agree), or None to build
+            one over every object of the dataset.
+        pseudo_labels: a pseudo-label file (``forceopt fit --split train`` writes one) or None.
+        load_frames: read the images in ``__getitem__`` (False when features come from the cache).
+        recordings: keep only clips of these (object, clip_ind) recordings (few-shot), or None.
+    """
+
+    def __init__(self, root, split: str, config: DataConfig = DataConfig(), objects: ObjectTable | None = None,
+                 pseudo_labels: str | Path | None = None, load_frames: bool = True,
+                 recordings: set[tuple[str, int]] | None = None):
+        self.root = resolve_data_root(root)
+        self.config = config
+        self.reader = DatasetForce(self.root, clip_length=config.clip_length)
+        if split not in self.reader.splits:
+            raise ForceoptError(f"split: {split!r} not in {self.root} (has {', '.join(self.reader.splits)})")
+        self.split = split
+        ids = self.reader.sequence_ids(split)
+        all_names = sorted({self.reader.window(i).object_name for s in self.reader.splits
+                            for i in self.reader.sequence_ids(s)})
+        if config.objects:
+            missing = sorted(set(config.objects) - set(all_names))
+            if missing:
+                raise ForceoptError(f"--objects: {', '.join(missing)} not in {self.root} (has {', '.join(all_names)})")
+            ids = [i for i in ids if self.reader.window(i).object_name in config.objects]
+        if recordings is not None:
+            ids = [i for i in ids if (self.reader.window(i).object_name, self.reader.window(i).clip_ind) in recordings]
+        if not ids:
+            raise ForceoptError(f"dataset {self.root}: no {config.clip_length}-frame clips in split {split}"
+                                + (f" for objects {', '.join(config.objects)}" if config.objects else ""))
+        self.objects = objects if objects is not None else ObjectTable.build(
+            [self.reader.object(n) for n in all_names])
+        self.sequences = [self.reader.load(i) for i in ids]
+        self.pseudo = None
+        if pseudo_labels is not None:
+            path = Path(pseudo_labels)
+            if not path.is_file():
+                raise ForceoptError(f"--pseudo-labels: {path} does not exist; make it with "
+                                    f"`forceopt fit --split train --data {self.root} --out DIR`")
+            self.pseudo = read_pseudo_labels(path)
+        # The frame table: every distinct image of the split, in first-use order.
+        self.frame_paths: list[Path] = []
+        index: dict[str, int] = {}
+        self._frame_rows = []
+        for s in self.sequences:
+            rows = []
+            for f in s.frames:
+                if f not in index:
+                    index[f] = len(self.frame_paths)
+                    self.frame_paths.append(self.reader.frame_path(f))
+                rows.append(index[f])
+            self._frame_rows.append(rows)
+        missing = next((p for p in self.frame_paths if not p.is_file()), None)
+        if missing is not None:
+            raise ForceoptError(f"dataset {self.root}: frame image {missing} does not exist "
+                                "(learn needs the video frames; regenerate the dataset with images)")
+        self.load_frames = load_frames
+        self.items = [(i, False) for i in range(len(self.sequences))]
+        if config.reverse:
+            self.items += [(i, True) for i in range(len(self.sequences))]
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def object_names(self) -> list[str]:
+        """The object of every item, in item order."""
+        return [self.sequences[i].object.name for i, _ in self.items]
+
+    def recordings(self) -> list[tuple[str, int]]:
+        """The distinct (object, clip_ind) recordings of this split, sorted."""
+        return sorted({(s.object.name, int(s.meta["clip_ind"])) for s in self.sequences})
+
+    def fingerprint(self) -> str:
+        """sha256 over the clip ids, their annotations and the frame files' names and sizes."""
+        h = hashlib.sha256()
+        for s in self.sequences:
+            h.update(s.id.encode())
+            h.update(np.nan_to_num(s.keypoints_px).tobytes())
+            h.update(s.state0.tobytes())
+            h.update(s.contacts.tobytes())
+        for p in self.frame_paths:
+            h.update(f"{p.name}:{p.stat().st_size}".encode())
+        return h.hexdigest()[:16]
+
+    def __getitem__(self, i: int) -> dict:
+        si, rev = self.items[i]
+        s = self.sequences[si]
+        T = s.n_frames
+        order = np.arange(T)[::-1].copy() if rev else np.arange(T)
+        f64 = torch.float64
+        kp = s.keypoints_px[order]
+        vis = s.visible[order]
+        poses = s.poses[order] if s.poses is not None else np.full((T, 7), np.nan)
+        if rev:
+            state0 = state0_from_poses(poses[:3], s.fps)
+        else:
+            state0 = s.state0.copy()
+        if self.config.zero_initial_velocity:
+            state0[7:] = 0.0
+        has_gt = s.gt_forces is not None and not rev
+        has_pseudo = False
+        pseudo = np.zeros((T - 1, 5, 3))
+        if self.pseudo is not None and not rev:
+            lab = self.pseudo.get(tuple(s.timestamps))
+            if lab is not None:
+                pseudo, has_pseudo = lab, True
+        rows = torch.tensor(np.asarray(self._frame_rows[si])[order], dtype=torch.long)
+        frames = None
+        if self.load_frames:
+            frames = torch.stack([load_frame(self.frame_paths[r], self.config.image_size) for r in rows.tolist()])
+        return dict(
+            ids=s.id + ("-rev" if rev else ""),
+            object_index=torch.tensor(self.objects.index(s.object.name)),
+            frame_index=rows,
+            keypoints_px=torch.tensor(np.where(vis[..., None], kp, 0.0), dtype=f64),
+            visible=torch.tensor(vis),
+            state0=torch.tensor(state0, dtype=f64),
+            contacts=torch.tensor(s.contacts, dtype=f64),
+            poses=torch.tensor(np.nan_to_num(poses), dtype=f64),
+            gt_forces=torch.tensor(s.gt_forces if has_gt else np.zeros((T - 1, 5, 3)), dtype=f64),
+            gt_states=torch.tensor(s.gt_states if has_gt else np.zeros((T, 13)), dtype=f64),
+            has_gt=torch.tensor(has_gt),
+            pseudo_forces=torch.tensor(pseudo, dtype=f64),
+            has_pseudo=torch.tensor(has_pseudo),
+            reversed=torch.tensor(rev),
+            frames=frames,
+            features=None,
+        )
+
+
+def color_jitter(frames: torch.Tensor, strength: float) -> torch.Tensor:
+    """Per-frame colour jitter (hue, saturation, brightness ±strength, kornia; torch's global RNG).
+
+    Args:
+        frames: (B, T, 3, H, W) RGB in [0, 1]. Returns the same shape.
+    """
+    if strength <= 0:
+        return frames
+    import kornia.augmentation as K
+
+    aug = K.ColorJitter(brightness=strength, saturation=strength, hue=strength, p=1.0, same_on_batch=False)
+    b, t = frames.shape[:2]
+    return aug(frames.reshape(b * t, *frames.shape[2:])).reshape(frames.shape)

@@ -1,0 +1,79 @@
+"""The frozen-feature cache: every frame's backbone features computed once, on disk, fp16.
+
+Layout: ``<cache>/features/<key>/<frame digest>.npy`` with ``key`` = sha256 of (backbone name,
+weights digest, preprocessing); a frame digest is the sha256 of the image file's bytes, so a changed
+frame gets new features and identical frames are shared (clips overlap at stride 1: frames, not clips,
+are cached). One file per frame makes the cache resumable (a rerun computes only the missing files)
+and atomic (each file is written to a temporary name and renamed); files are read memory-mapped.
+``<cache>`` defaults to ``$FORCEOPT_CACHE`` (``~/.cache/forceopt``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from forceopt.data.default import cache_dir
+from learn.backbone import Backbone
+from learn.data import load_frame
+
+
+def frame_digest(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:24]
+
+
+class FeatureCache:
+    """Features of one backbone + preprocessing.
+
+    Args:
+        backbone: the frozen Backbone; image_size: input side, px; root: cache directory.
+    """
+
+    def __init__(self, backbone: Backbone, image_size: int, root: str | Path | None = None):
+        self.backbone = backbone
+        self.image_size = int(image_size)
+        ident = f"{backbone.config.name}|{backbone.digest}|{backbone.preprocessing(image_size)}"
+        self.key = hashlib.sha256(ident.encode()).hexdigest()[:16]
+        self.dir = Path(root if root is not None else cache_dir()) / "features" / self.key
+        self.identity = ident
+
+    def _path(self, digest: str) -> Path:
+        return self.dir / f"{digest}.npy"
+
+    def features(self, frame_paths: list[Path], batch_size: int = 16, progress: bool = True) -> torch.Tensor:
+        """(N, C, h, w) float16 features of the frames, computing the missing ones (resumable).
+
+        The returned tensor is built from memory-mapped files (read-only views copied into one tensor).
+        """
+        self.dir.mkdir(parents=True, exist_ok=True)
+        digests = [frame_digest(p) for p in frame_paths]
+        todo = sorted({d: p for d, p in zip(digests, frame_paths) if not self._path(d).is_file()}.items())
+        bar = tqdm(total=len(todo), desc=f"features {self.backbone.config.name}", unit="img",
+                   disable=not progress or not todo, leave=False)
+        for i in range(0, len(todo), batch_size):
+            chunk = todo[i:i + batch_size]
+            x = torch.stack([load_frame(p, self.image_size) for _, p in chunk])
+            f = self.backbone.features(x).to(torch.float16).numpy()
+            for (d, _), arr in zip(chunk, f):
+                _atomic_save(self._path(d), arr)
+            bar.update(len(chunk))
+        bar.close()
+        arrs = [np.load(self._path(d), mmap_mode="r") for d in digests]
+        return torch.from_numpy(np.stack(arrs))
+
+
+def _atomic_save(path: Path, arr: np.ndarray) -> None:
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            np.save(f, arr)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
