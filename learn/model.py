@@ -1,0 +1,154 @@
+"""One model assembled from a mode's parts (``ModelConfig.contacts/forces/initial/coupling``).
+
+Parameter prefixes are fixed per part, so a stage's checkpoint loads strictly into the next stage:
+``cp_tower.*`` (encoder + contact head), ``force_tower.*`` (encoder), ``decoder.*``, ``regressor.*``,
+``init_head.*``. Only the parts a mode uses are built.
+
+Outputs are SI (DESIGN §3): contacts = r_obj · head (object frame, m; ``soft`` puts them on the
+surface); forces = m·|g| · head (world frame, N; ``cone`` keeps them pushing inside the friction cone).
+The closed-loop decoder is fed the *simulated* state of the previous step (LEARN.md §1.0), through the
+:class:`learn.simulate.SimLayer`; gradients flow back through the simulator into the state input.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from forceopt.geometry.rotations import unitquat_to_rotmat
+from learn.config import ModelConfig
+from learn.data import ClipBatch, ObjectTable
+from learn.parts import (
+    ContactHead,
+    DecoderCell,
+    ForceRegressor,
+    InitialStateHead,
+    SequenceEncoder,
+    cone_forces,
+    soft_surface,
+)
+from learn.simulate import SimLayer
+
+IMAGE_WH = (1920.0, 1080.0)
+
+
+@dataclass(frozen=True, eq=False)
+class Prediction:
+    """What the model predicts for a batch (B clips, T frames, K = 5).
+
+    Attributes:
+        contacts: (B, K, 3) m object frame predicted by the tower, or None (contacts = gt).
+        contacts_used: (B, K, 3) what the simulator applied the forces at.
+        forces: (B, T-1, K, 3) N world, or None (cp-only).
+        states: (B, T, 13) simulated states (row 0 = the initial state), or None.
+        ok: (B,) bool, False where the simulation went non-finite (dropped from the loss).
+        state0: (B, 13) the initial state used.
+    """
+
+    contacts: torch.Tensor | None
+    contacts_used: torch.Tensor
+    forces: torch.Tensor | None
+    states: torch.Tensor | None
+    ok: torch.Tensor
+    state0: torch.Tensor
+
+
+def _encoder(cfg: ModelConfig, c_in: int, spatial: int) -> SequenceEncoder:
+    return SequenceEncoder(c_in, spatial, cfg.embed_channels, cfg.init_embed, cfg.hidden, cfg.layers,
+                           cfg.mlp_hidden, cfg.dropout)
+
+
+class ForceModel(nn.Module):
+    """The network of a mode.
+
+    Args:
+        cfg: widths and parts; feature_channels / feature_spatial: backbone C and h·w.
+    forward(batch, features (B, T, C, h, w), sim) -> Prediction.
+    """
+
+    def __init__(self, cfg: ModelConfig, feature_channels: int, feature_spatial: int):
+        super().__init__()
+        self.cfg = cfg
+        if cfg.contacts == "tower":
+            self.cp_tower = nn.ModuleDict({"encoder": _encoder(cfg, feature_channels, feature_spatial),
+                                           "head": ContactHead(cfg.hidden, cfg.mlp_hidden, cfg.dropout)})
+        if cfg.forces != "none":
+            self.force_tower = nn.ModuleDict({"encoder": _encoder(cfg, feature_channels, feature_spatial)})
+        if cfg.forces == "decoder":
+            self.decoder = DecoderCell(cfg.hidden, cfg.state_embed, cfg.mlp_hidden, cfg.dropout)
+        elif cfg.forces == "regressor":
+            self.regressor = ForceRegressor(cfg.hidden, cfg.state_embed, cfg.mlp_hidden, cfg.dropout)
+        if cfg.initial == "predicted":
+            self.init_head = InitialStateHead(cfg.mlp_hidden, cfg.dropout)
+
+    # ------------------------------------------------------------------ pieces
+    def initial_state(self, batch: ClipBatch, objects: ObjectTable) -> torch.Tensor:
+        if self.cfg.initial == "given":
+            return batch.state0
+        kp = batch.keypoints_px[:, :3] / torch.tensor(IMAGE_WH, dtype=batch.keypoints_px.dtype)
+        r = objects.radius[batch.object_index]
+        kp_r = objects.keypoints[batch.object_index] / r[:, None, None]
+        return self.init_head(kp, batch.visible[:, :3], kp_r).double()
+
+    def predict_contacts(self, feats, pose0, batch: ClipBatch, objects: ObjectTable):
+        """(B, K, 3) m object frame from the CP tower's last frame (and the normals there, or None)."""
+        out, _ = self.cp_tower["encoder"](feats, pose0)
+        raw = self.cp_tower["head"](out[:, -1]).double()
+        r = objects.radius[batch.object_index][:, None, None]
+        if self.cfg.surface == "soft":
+            pts, nrm = soft_surface(raw, objects.surface_points[batch.object_index] / r,
+                                    objects.surface_normals[batch.object_index], self.cfg.surface_temperature)
+            return pts * r, nrm
+        return raw * r, None
+
+    def _normals_at(self, contacts, batch, objects):
+        r = objects.radius[batch.object_index][:, None, None]
+        _, n = soft_surface(contacts / r, objects.surface_points[batch.object_index] / r,
+                            objects.surface_normals[batch.object_index], self.cfg.surface_temperature)
+        return n
+
+    def _scale_forces(self, raw, state, normals_obj, weight):
+        """raw (B, K, 3) -> N world; ``weight`` (B,) = m·|g|."""
+        if self.cfg.force_head == "cone":
+            n_world = normals_obj @ unitquat_to_rotmat(state[:, 3:7]).transpose(-1, -2)
+            raw = cone_forces(raw.double(), n_world, self.cfg.mu)
+        return raw.double() * weight[:, None, None]
+
+    # ------------------------------------------------------------------ forward
+    def forward(self, batch: ClipBatch, features: torch.Tensor, sim: SimLayer) -> Prediction:
+        objects = sim.objects
+        state0 = self.initial_state(batch, objects)
+        pose0 = state0[:, :7]
+        contacts_pred, normals = None, None
+        if self.cfg.contacts == "tower":
+            contacts_pred, normals = self.predict_contacts(features, pose0, batch, objects)
+        use_gt = self.cfg.contacts == "gt" or (self.cfg.coupling == "detached" and self.training)
+        contacts = batch.contacts if use_gt else contacts_pred
+        if use_gt and self.cfg.contacts == "tower":
+            normals = None
+        if self.cfg.forces == "none":
+            return Prediction(contacts_pred, contacts, None, None, torch.ones(len(batch), dtype=torch.bool), state0)
+        if self.cfg.force_head == "cone" and normals is None:
+            normals = self._normals_at(contacts.detach(), batch, objects)
+        weight = sim.weight[batch.object_index]
+        r = objects.radius[batch.object_index][:, None, None]
+        enc, hc = self.force_tower["encoder"](features, pose0)
+        T = features.shape[1]
+        if self.cfg.forces == "regressor":
+            raw = self.regressor(enc, contacts / r)
+            forces = torch.stack([self._scale_forces(raw[:, t], batch.state0, normals, weight) for t in range(T - 1)], 1)
+            with torch.no_grad():  # the authors simulate the regressed forces only to measure them
+                states, ok = sim.rollout(batch.object_index, state0.detach(), forces.detach(), contacts.detach())
+            return Prediction(contacts_pred, contacts, forces, states, ok, state0)
+        state, states, forces = state0, [state0], []
+        ok = torch.ones(len(batch), dtype=torch.bool)
+        for t in range(T - 1):
+            raw, hc = self.decoder(state, contacts / r, enc[:, t + 1], hc)
+            f = self._scale_forces(raw, state, normals, weight)
+            state, ok_t = sim.step(batch.object_index, state, f, contacts)
+            ok = ok & ok_t
+            forces.append(f)
+            states.append(state)
+        return Prediction(contacts_pred, contacts, torch.stack(forces, 1), torch.stack(states, 1), ok, state0)

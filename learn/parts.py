@@ -1,0 +1,164 @@
+"""The network's parts (LEARN.md §1.0), each a small nn.Module with documented shapes.
+
+Widths come from :class:`learn.config.ModelConfig`. Every MLP is the authors' ``[in, hidden, out]``:
+Linear → LeakyReLU(0.01) → Dropout → Linear (2 Linear layers; the paper counts 3 widths).
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+
+def mlp(n_in: int, hidden: int, n_out: int, dropout: float) -> nn.Sequential:
+    return nn.Sequential(nn.Linear(n_in, hidden), nn.LeakyReLU(0.01), nn.Dropout(dropout), nn.Linear(hidden, n_out))
+
+
+class FrameEmbed(nn.Module):
+    """1×1 conv of backbone features, flattened: (B, T, C, h, w) -> (B, T, E·h·w)."""
+
+    def __init__(self, c_in: int, c_out: int, dropout: float):
+        super().__init__()
+        self.conv = nn.Conv2d(c_in, c_out, 1)
+        self.drop = nn.Dropout(dropout)
+
+    def forward(self, feats):
+        b, t = feats.shape[:2]
+        x = self.drop(F.leaky_relu(self.conv(feats.flatten(0, 1).float()), 0.01))
+        return x.reshape(b, t, -1)
+
+
+class SequenceEncoder(nn.Module):
+    """Frame embedding ⊕ initial-pose embedding (repeated over T) -> LSTM.
+
+    forward(feats (B, T, C, h, w), pose0 (B, 7) [p m, q xyzw]) -> (out (B, T, H), (h, c) of the last layer
+    (B, H) each) — the "sequence embedding" that starts the decoder.
+    """
+
+    def __init__(self, c_in: int, spatial: int, embed: int, init_embed: int, hidden: int, layers: int,
+                 mlp_hidden: int, dropout: float):
+        super().__init__()
+        self.frame = FrameEmbed(c_in, embed, dropout)
+        self.init = mlp(7, mlp_hidden, init_embed, dropout)
+        self.lstm = nn.LSTM(embed * spatial + init_embed, hidden, num_layers=layers, batch_first=True)
+
+    def forward(self, feats, pose0):
+        x = self.frame(feats)
+        e0 = self.init(pose0.float())[:, None].expand(-1, x.shape[1], -1)
+        out, (h, c) = self.lstm(torch.cat([x, e0], -1))
+        return out, (h[-1], c[-1])
+
+
+class ContactHead(nn.Module):
+    """Contact points from the CP tower's last output: (B, H) -> (B, K, 3) in units of the object radius."""
+
+    def __init__(self, hidden: int, mlp_hidden: int, dropout: float, k: int = 5):
+        super().__init__()
+        self.k = k
+        self.net = mlp(hidden, mlp_hidden, 3 * k, dropout)
+
+    def forward(self, h):
+        return self.net(h).reshape(-1, self.k, 3)
+
+
+class DecoderCell(nn.Module):
+    """One closed-loop decoder step: [MLP(state ⊕ CP/r), encoder output t+1] -> LSTMCell -> raw head.
+
+    forward(state (B, 13), contacts_r (B, K, 3), enc_next (B, H), hc) -> (raw (B, K, 3), hc).
+    """
+
+    def __init__(self, hidden: int, state_embed: int, mlp_hidden: int, dropout: float, k: int = 5):
+        super().__init__()
+        self.k = k
+        self.state = mlp(13 + 3 * k, mlp_hidden, state_embed, dropout)
+        self.cell = nn.LSTMCell(state_embed + hidden, hidden)
+        self.head = mlp(hidden, mlp_hidden, 3 * k, dropout)
+
+    def forward(self, state, contacts_r, enc_next, hc):
+        e = self.state(torch.cat([state.float(), contacts_r.flatten(1).float()], -1))
+        h, c = self.cell(torch.cat([e, enc_next], -1), hc)
+        return self.head(h).reshape(-1, self.k, 3), (h, c)
+
+
+class ForceRegressor(nn.Module):
+    """Open loop (the L_force baseline): MLP([encoder out_t, MLP(CP/r)]) per frame t = 1..T-1.
+
+    forward(enc (B, T, H), contacts_r (B, K, 3)) -> raw (B, T-1, K, 3).
+    """
+
+    def __init__(self, hidden: int, state_embed: int, mlp_hidden: int, dropout: float, k: int = 5):
+        super().__init__()
+        self.k = k
+        self.cp = mlp(3 * k, mlp_hidden, state_embed, dropout)
+        self.head = mlp(hidden + state_embed, mlp_hidden, 3 * k, dropout)
+
+    def forward(self, enc, contacts_r):
+        e = self.cp(contacts_r.flatten(1).float())[:, None].expand(-1, enc.shape[1] - 1, -1)
+        raw = self.head(torch.cat([enc[:, 1:], e], -1))
+        return raw.reshape(enc.shape[0], enc.shape[1] - 1, self.k, 3)
+
+
+class InitialStateHead(nn.Module):
+    """The initial state from the first three frames' 2D keypoint annotations and the object's 3D keypoints.
+
+    The authors' ``PredictInitPoseAndForce`` used frame 0's keypoints for the pose and set v = ω = 0; here
+    frames 0..2 also give the velocities. Output: (B, 13) = mean + scale ⊙ MLP(input), q normalised;
+    ``mean``/``scale`` are buffers set from the training split (:meth:`set_stats`).
+    forward(kp_norm (B, 3, N, 2) px / (1920, 1080), visible (B, 3, N), keypoints_r (B, N, 3)) -> (B, 13).
+    """
+
+    def __init__(self, mlp_hidden: int, dropout: float, n: int = 10):
+        super().__init__()
+        self.net = mlp(3 * n * 3 + n * 3, mlp_hidden, 13, dropout)
+        self.register_buffer("mean", torch.zeros(13))
+        self.register_buffer("scale", torch.ones(13))
+        with torch.no_grad():
+            self.net[-1].weight.mul_(0.01)
+            self.net[-1].bias.zero_()
+
+    def set_stats(self, states0: torch.Tensor) -> None:
+        self.mean.copy_(states0.float().mean(0))
+        self.scale.copy_(states0.float().std(0).clamp_min(1e-3))
+
+    def forward(self, kp_norm, visible, keypoints_r):
+        x = torch.cat([kp_norm.flatten(1).float(), visible.flatten(1).float(), keypoints_r.flatten(1).float()], -1)
+        s = self.mean + self.scale * self.net(x)
+        q = s[:, 3:7] / s[:, 3:7].norm(dim=-1, keepdim=True).clamp_min(1e-6)
+        return torch.cat([s[:, :3], q, s[:, 7:]], -1)
+
+
+def soft_surface(points_r, surface_r, surface_normals, temperature: float):
+    """Differentiable projection onto the surface: a softmax over surface samples by distance.
+
+    Args:
+        points_r: (B, K, 3) raw points, units of the radius; surface_r (B, S, 3) samples, same units;
+        surface_normals: (B, S, 3) inward unit normals; temperature: softmax width, units of the radius.
+    Returns:
+        points (B, K, 3) (convex combinations of nearby samples), normals (B, K, 3) unit.
+    """
+    d2 = ((points_r[:, :, None] - surface_r[:, None]) ** 2).sum(-1)  # (B, K, S)
+    w = torch.softmax(-d2 / temperature ** 2, dim=-1)
+    pts = w @ surface_r
+    n = w @ surface_normals
+    return pts, n / n.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+
+
+def cone_forces(raw, normals_world, mu: float):
+    """Forces that push and lie inside the friction cone by construction.
+
+    raw (..., 3) = (a, b1, b2): normal magnitude softplus(a) ≥ 0 along the inward normal, tangential
+    vector b in the contact's tangent plane with magnitude μ·softplus(a)·tanh(|b|) < μ·normal.
+    normals_world (..., 3) unit inward. Returns (..., 3), in the raw head's units.
+    """
+    n = normals_world
+    ref = torch.where(n[..., :1].abs() < 0.9, torch.tensor([1.0, 0.0, 0.0], dtype=n.dtype, device=n.device),
+                      torch.tensor([0.0, 1.0, 0.0], dtype=n.dtype, device=n.device))
+    t1 = torch.linalg.cross(n, ref)
+    t1 = t1 / t1.norm(dim=-1, keepdim=True)
+    t2 = torch.linalg.cross(n, t1)
+    fn = F.softplus(raw[..., 0:1])
+    b = raw[..., 1:3]
+    bn = (b * b).sum(-1, keepdim=True).add(1e-12).sqrt()
+    tang = b * (torch.tanh(bn) / bn)
+    return fn * n + mu * fn * (tang[..., 0:1] * t1 + tang[..., 1:2] * t2)
