@@ -77,3 +77,17 @@ def _atomic_save(path: Path, arr: np.ndarray) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def batch_features(backbone: Backbone, table: torch.Tensor | None, batch, jitter: float = 0.0) -> torch.Tensor:
+    """(B, T, C, h, w) float32 features of a batch: rows of the cached ``table`` (N, C, h, w) by
+    ``batch.frame_index``, or — without a cache (fine-tuning, jitter) — the backbone on the batch's frames
+    after colour jitter."""
+    if table is not None:
+        return table[batch.frame_index].float()
+    from learn.data import color_jitter
+
+    frames = color_jitter(batch.frames, jitter)
+    b, t = frames.shape[:2]
+    f = backbone.features(frames.flatten(0, 1))
+    return f.reshape(b, t, *f.shape[1:])

@@ -1,0 +1,106 @@
+"""Loss terms (LEARN.md §2), per sample, so that dropped (non-finite) clips leave the mean.
+
+Shapes: states (B, T, 13) simulated, row 0 the initial state; keypoints px (B, T, N, 2) at 1920×1080
+with 0 where invisible and ``visible`` (B, T, N); only frames 1..T-1 count (frame 0 is given).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch.nn import functional as F
+
+from forceopt.geometry.camera import Camera
+from forceopt.geometry.rotations import unitquat_to_rotmat
+from learn.config import LossConfig
+from learn.data import ClipBatch, ObjectTable
+
+IMAGE_WH = (1920.0, 1080.0)
+
+
+def project_keypoints(states: torch.Tensor, keypoints_obj: torch.Tensor, camera: Camera) -> torch.Tensor:
+    """(B, T, 13) states and per-sample keypoints (B, N, 3) m object frame -> (B, T, N, 2) px."""
+    R = unitquat_to_rotmat(states[..., 3:7])  # (B, T, 3, 3)
+    world = torch.einsum("btij,bnj->btni", R, keypoints_obj) + states[..., None, :3]
+    # Points at or behind the camera cannot occur for a held object; clamp so no inf reaches autograd.
+    world = torch.cat([world[..., :2], world[..., 2:].clamp_min(1e-3)], -1)
+    return camera.project(world)
+
+
+def kp_loss(px: torch.Tensor, target: torch.Tensor, visible: torch.Tensor, kind: str) -> torch.Tensor:
+    """(B,) L_keypoint over frames 1..T-1.
+
+    ``squared`` (the paper's ‖l − π‖²): mean over visible keypoints of ‖(π − l)/1920‖².
+    ``smoothl1`` (the authors'): SmoothL1 (β = 1) on px / (1920, 1080) per axis, prediction clamped to
+    ±5, summed over visible coordinates / all coordinates.
+    """
+    px, target, vis = px[:, 1:], target[:, 1:], visible[:, 1:]
+    if kind == "squared":
+        d2 = (((px - target) / IMAGE_WH[0]) ** 2).sum(-1)
+        return (d2 * vis).flatten(1).sum(-1) / vis.flatten(1).sum(-1).clamp_min(1)
+    wh = torch.tensor(IMAGE_WH, dtype=px.dtype)
+    pred = (px / wh).clamp(-5, 5)
+    per = F.smooth_l1_loss(pred, target / wh, reduction="none", beta=1.0)
+    return (per * vis[..., None]).flatten(1).sum(-1) / (vis[0].numel() * 2)
+
+
+def cp_loss(pred: torch.Tensor, target: torch.Tensor, radius: torch.Tensor) -> torch.Tensor:
+    """(B,) L_cp = mean over fingers of ‖ĉ − c‖² / r² (contacts (B, K, 3) m, radius (B,) m)."""
+    return (((pred - target) / radius[:, None, None]) ** 2).sum(-1).mean(-1)
+
+
+def force_loss(pred: torch.Tensor, target: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
+    """(B,) L_force = mean over frames and fingers of ‖F − F_pseudo‖² / (m·|g|)² ((B, T-1, K, 3) N)."""
+    return (((pred - target) / weight[:, None, None, None]) ** 2).sum(-1).flatten(1).mean(-1)
+
+
+@dataclass(frozen=True)
+class LossTerms:
+    """The batch loss and its parts (means over the clips that count).
+
+    total: scalar tensor to back-propagate; kp, cp, force: floats (NaN when unused);
+    n_used: clips in the mean; n_dropped: clips dropped for non-finite simulation.
+    """
+
+    total: torch.Tensor
+    kp: float
+    cp: float
+    force: float
+    n_used: int
+    n_dropped: int
+
+
+def _masked_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    x = torch.where(mask, x, torch.zeros_like(x))
+    return x.sum() / mask.sum().clamp_min(1)
+
+
+def compute_loss(pred, batch: ClipBatch, objects: ObjectTable, camera: Camera, mode: str,
+                 config: LossConfig, gravity: float = 9.81) -> LossTerms:
+    """The mode's training loss for a batch's :class:`learn.model.Prediction`.
+
+    joint: L_kp + w·L_cp; separate: the same (the decoder saw the true contacts); gt-cp, init-pose: L_kp;
+    cp-only: L_cp; regress: L_force on the clips with pseudo-labels. ``gravity``: |g|, m/s².
+    """
+    ok = pred.ok
+    if mode == "regress":
+        ok = ok & batch.has_pseudo
+    total = torch.zeros((), dtype=torch.float64)
+    kp = cp = fl = float("nan")
+    r = objects.radius[batch.object_index]
+    if mode in ("joint", "separate", "gt-cp", "init-pose"):
+        px = project_keypoints(pred.states, objects.keypoints[batch.object_index], camera)
+        lk = _masked_mean(kp_loss(px, batch.keypoints_px, batch.visible, config.kp), ok)
+        total = total + lk
+        kp = float(lk)
+    if mode in ("joint", "separate", "cp-only"):
+        lc = _masked_mean(cp_loss(pred.contacts, batch.contacts, r), ok)
+        total = total + (config.cp_weight if mode != "cp-only" else 1.0) * lc
+        cp = float(lc)
+    if mode == "regress":
+        weight = objects.mass[batch.object_index] * gravity
+        lf = _masked_mean(force_loss(pred.forces, batch.pseudo_forces, weight), ok)
+        total = total + lf
+        fl = float(lf)
+    return LossTerms(total, kp, cp, fl, int(ok.sum()), int((~pred.ok).sum()))

@@ -1,0 +1,453 @@
+"""Train a mode: ``python -m learn.train --mode joint|separate|gt-cp|cp-only|regress|init-pose
+--preset tiny|paper [--data DIR] [--objects A,B] [--seed S] [--resume] [--init-from CKPT --shots K --lr 1e-4]
+[--grad exact|central|authors] [--pseudo-labels FILE] [--name NAME]``.
+
+A run writes ``runs/learn/<name>/``: ``config.json`` (resolved config, git sha, data fingerprint,
+backbone digest), ``metrics.jsonl`` (one line per epoch), ``curves.png``, ``ckpt_last.pt`` and
+``ckpt_best.pt`` (model, optimiser, RNG states, epoch; best by **val** KP error — CP error for cp-only),
+``eval_val.json`` / ``eval_test.json`` (model and baselines), ``forces_test.gif`` (predicted vs true forces
+on a few test clips) and, last, ``status.json`` with ``"complete": true``; a directory without it is an
+unfinished run (``--resume`` continues it exactly: same batches, same dropout draws, same result).
+
+``joint`` runs the paper's stages (LEARN.md §1.2): the ``separate`` model first (each branch alone: the
+CP tower on L_cp, the force tower on L_kp with the true contacts), written to ``<run>/separate/`` as a
+by-product, then both end to end on L_kp + w·L_cp from its weights.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import random
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from forceopt.data.fileio import atomic_write_bytes, atomic_write_json
+from forceopt.errors import ForceoptError
+from learn import config as C
+from learn.backbone import Backbone
+from learn.baselines import train_mean_contacts
+from learn.data import ClipDataset, collate
+from learn.evaluate import evaluate_baselines, evaluate_model
+from learn.features import FeatureCache, batch_features
+from learn.losses import compute_loss
+from learn.metrics import finite_or_none
+from learn.model import ForceModel
+from learn.simulate import SimLayer
+
+RUNS = Path("runs/learn")
+
+
+def git_sha() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True,
+                              cwd=Path(__file__).parent).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def _clean(obj):
+    """NaN -> None recursively (JSON)."""
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    return finite_or_none(obj)
+
+
+@dataclass
+class Context:
+    """Everything one stage trains or evaluates with."""
+
+    config: C.LearnConfig
+    train: ClipDataset | None
+    dataset: ClipDataset | None  # the split evaluated (val while training)
+    backbone: Backbone
+    table: torch.Tensor | None  # cached features of ``dataset``'s frame table
+    train_table: torch.Tensor | None
+    model: ForceModel
+    sim: SimLayer
+    camera: object
+    train_contacts: dict
+    checkpoint: Path | None = None
+
+
+def _features(backbone, cfg, ds, progress=True):
+    if not cfg.backbone.cache:
+        return None
+    return FeatureCache(backbone, cfg.data.image_size).features(ds.frame_paths, progress=progress)
+
+
+def build(cfg: C.LearnConfig, data, pseudo_labels=None, shots: int = 0, eval_split: str = "val",
+          progress: bool = True) -> Context:
+    """Datasets, cached features, model and simulator layer of a config (validates the inputs first)."""
+    if cfg.mode == "regress" and pseudo_labels is None:
+        raise ForceoptError("--mode regress needs --pseudo-labels FILE; make them with "
+                            "`forceopt fit --split train --data DIR --out DIR` (it writes pseudo_labels.json)")
+    load = not cfg.backbone.cache
+    train = ClipDataset(data, "train", cfg.data, pseudo_labels=pseudo_labels, load_frames=load)
+    if shots:
+        recs = train.recordings()
+        rng = np.random.default_rng(cfg.train.seed)
+        chosen = set()
+        for name in sorted({r[0] for r in recs}):
+            mine = [r for r in recs if r[0] == name]
+            chosen |= {mine[i] for i in rng.permutation(len(mine))[:shots]}
+        train = ClipDataset(data, "train", cfg.data, objects=train.objects, pseudo_labels=pseudo_labels,
+                            load_frames=load, recordings=chosen)
+    if cfg.mode == "regress" and not any(train[i]["has_pseudo"] for i in range(len(train))):
+        raise ForceoptError(f"--pseudo-labels {pseudo_labels}: no label matches a train clip of {train.root} "
+                            "(make them with `forceopt fit --split train ...` on this dataset)")
+    ev_cfg = dataclasses.replace(cfg.data, reverse=cfg.data.reverse)
+    dataset = ClipDataset(train.root, eval_split, ev_cfg, objects=train.objects, pseudo_labels=pseudo_labels,
+                          load_frames=load)
+    backbone = Backbone(cfg.backbone)
+    train_table = _features(backbone, cfg, train, progress)
+    table = _features(backbone, cfg, dataset, progress)
+    spatial = (cfg.data.image_size // 32) ** 2
+    torch.manual_seed(cfg.train.seed)
+    model = ForceModel(cfg.model, backbone.channels, spatial)
+    if cfg.model.initial == "predicted":
+        model.init_head.set_stats(torch.stack([train[i]["state0"] for i in range(len(train))]))
+    sim = SimLayer(cfg.sim, train.objects, train.reader.config.sim, seed=cfg.train.seed)
+    return Context(cfg, train, dataset, backbone, table, train_table, model, sim, train.reader.config.camera,
+                   train_mean_contacts(train))
+
+
+def _rng_state():
+    return {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()}
+
+
+def _set_rng_state(s):
+    torch.set_rng_state(s["torch"])
+    np.random.set_state(s["numpy"])
+    random.setstate(s["python"])
+
+
+def save_checkpoint(path: Path, ctx: Context, opt, epoch: int, best: float, extra: dict | None = None) -> None:
+    """Atomic torch.save of model, optimiser, RNG states, epoch and the config."""
+    import io
+
+    buf = io.BytesIO()
+    torch.save({"model": ctx.model.state_dict(), "optimizer": opt.state_dict(), "epoch": epoch, "best": best,
+                "rng": _rng_state(), "sim_rng": ctx.sim.generator.get_state(),
+                "config": ctx.config.to_dict(), **(extra or {})}, buf)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def load_state(model, state: dict, where: str) -> None:
+    """Strict load; a mismatch (another mode or width) is a one-line error naming the first bad keys."""
+    try:
+        model.load_state_dict(state, strict=True)
+    except RuntimeError as e:
+        mine, theirs = set(model.state_dict()), set(state)
+        missing, extra = sorted(mine - theirs)[:2], sorted(theirs - mine)[:2]
+        shape = next((k for k in mine & theirs if model.state_dict()[k].shape != state[k].shape), None)
+        why = (f"missing {missing}" if missing else "") + (f" unexpected {extra}" if extra else "") + \
+            (f" shape of {shape}: {tuple(state[shape].shape)} vs {tuple(model.state_dict()[shape].shape)}" if shape else "")
+        raise ForceoptError(f"{where}: checkpoint does not fit this model ({why.strip() or str(e).splitlines()[0]})") from None
+
+
+def _read_checkpoint(path: Path, where: str) -> dict:
+    if not Path(path).is_file():
+        raise ForceoptError(f"{where}: {path} does not exist")
+    try:
+        return torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as e:  # noqa: BLE001
+        raise ForceoptError(f"{where}: {path} is not a learn checkpoint ({type(e).__name__})") from None
+
+
+def _selection_metric(summary: dict, mode: str) -> float:
+    key = "cp_m" if mode == "cp-only" else "kp_px"
+    v = summary["overall"].get(key)
+    return float("inf") if v is None or not np.isfinite(v) else float(v)
+
+
+def train_stage(ctx: Context, run_dir: Path, resume: bool, progress: bool = True) -> dict:
+    """Train ``ctx.config.train.epochs`` epochs (or ``separate_epochs`` for the separate stage), writing
+    the run files into ``run_dir``; returns the best val summary."""
+    cfg = ctx.config
+    epochs = cfg.train.epochs
+    run_dir.mkdir(parents=True, exist_ok=True)
+    opt = torch.optim.Adam(ctx.model.parameters(), lr=cfg.train.lr)
+    start, best = 0, float("inf")
+    metrics_path = run_dir / "metrics.jsonl"
+    history = []
+    if resume and (run_dir / "ckpt_last.pt").is_file():
+        ck = _read_checkpoint(run_dir / "ckpt_last.pt", "--resume")
+        load_state(ctx.model, ck["model"], "--resume")
+        opt.load_state_dict(ck["optimizer"])
+        _set_rng_state(ck["rng"])
+        ctx.sim.generator.set_state(ck["sim_rng"])
+        start, best = ck["epoch"], ck["best"]
+        if metrics_path.is_file():
+            history = [json.loads(line) for line in metrics_path.read_text().splitlines() if line.strip()]
+            history = [h for h in history if h["epoch"] <= start]
+    elif metrics_path.exists():
+        metrics_path.unlink()
+    atomic_write_bytes(metrics_path, "".join(json.dumps(h, sort_keys=True) + "\n" for h in history).encode())
+    gravity = float(np.linalg.norm(ctx.sim.sim_config.effective_gravity()))
+    bar = tqdm(range(start, epochs), desc=f"train {cfg.mode}", unit="epoch", disable=not progress, leave=False)
+    for epoch in bar:
+        ctx.model.train()
+        g = torch.Generator().manual_seed(cfg.train.seed * 100003 + epoch)  # resume-safe order
+        order = torch.randperm(len(ctx.train), generator=g).tolist()
+        sums = {"loss": 0.0, "kp": 0.0, "cp": 0.0, "force": 0.0}
+        n_batches, dropped, used = 0, 0, 0
+        for i in range(0, len(order), cfg.train.batch_size):
+            batch = collate([ctx.train[j] for j in order[i:i + cfg.train.batch_size]])
+            feats = batch_features(ctx.backbone, ctx.train_table, batch, cfg.data.jitter)
+            pred = ctx.model(batch, feats, ctx.sim)
+            terms = compute_loss(pred, batch, ctx.sim.objects, ctx.camera, cfg.mode, cfg.loss, gravity)
+            opt.zero_grad(set_to_none=True)
+            if terms.n_used:
+                terms.total.backward()
+                if cfg.train.max_grad_norm > 0:
+                    torch.nn.utils.clip_grad_norm_(ctx.model.parameters(), cfg.train.max_grad_norm)
+                opt.step()
+            sums["loss"] += float(terms.total)
+            for k in ("kp", "cp", "force"):
+                sums[k] += getattr(terms, k)
+            n_batches += 1
+            dropped += terms.n_dropped
+            used += terms.n_used
+        row = {"epoch": epoch + 1, "dropped_nonfinite": dropped, "clips": used,
+               **{f"train_{k}": v / max(n_batches, 1) for k, v in sums.items()}}
+        if (epoch + 1) % cfg.train.eval_every == 0 or epoch + 1 == epochs:
+            summary, vdrop = evaluate_model(ctx.model, ctx.dataset, ctx.table, ctx.backbone, ctx.sim, ctx.camera)
+            row.update({f"val_{k}": v for k, v in summary["overall"].items() if k != "n_clips"})
+            row["val_dropped_nonfinite"] = vdrop
+            score = _selection_metric(summary, cfg.mode)
+            if score < best:
+                best = score
+                save_checkpoint(run_dir / "ckpt_best.pt", ctx, opt, epoch + 1, best)
+        history.append(_clean(row))
+        with open(metrics_path, "a") as f:
+            f.write(json.dumps(history[-1], sort_keys=True) + "\n")
+        save_checkpoint(run_dir / "ckpt_last.pt", ctx, opt, epoch + 1, best)
+        bar.set_postfix(loss=f"{row['train_loss']:.4g}")
+    bar.close()
+    plot_curves(history, run_dir / "curves.png", cfg.mode)
+    return {"best_val": best, "epochs": epochs, "history": history}
+
+
+def plot_curves(history: list[dict], path: Path, mode: str) -> None:
+    """Train loss and val KP (or CP) error per epoch."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 2, figsize=(9, 3.2))
+    ep = [h["epoch"] for h in history]
+    ax[0].plot(ep, [h["train_loss"] for h in history], label="train loss")
+    for k in ("train_kp", "train_cp", "train_force"):
+        if any(h.get(k) is not None for h in history):
+            ax[0].plot(ep, [h.get(k) for h in history], label=k, alpha=0.7)
+    ax[0].set_yscale("log")
+    ax[0].set_xlabel("epoch")
+    ax[0].legend(fontsize=7)
+    key = "val_cp_m" if mode == "cp-only" else "val_kp_px"
+    vals = [(h["epoch"], h[key]) for h in history if h.get(key) is not None]
+    if vals:
+        ax[1].plot(*zip(*vals), "o-", label=key)
+    if mode != "cp-only":
+        tr = [(h["epoch"], h["val_cp_m"]) for h in history if h.get("val_cp_m") is not None]
+        if tr:
+            ax2 = ax[1].twinx()
+            ax2.plot(*zip(*tr), "s--", color="C1", label="val_cp_m")
+            ax2.set_ylabel("val CP error (m)")
+    ax[1].set_xlabel("epoch")
+    ax[1].set_ylabel(key)
+    ax[1].set_title(mode)
+    fig.tight_layout()
+    import io
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=90)
+    plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def force_gif(ctx: Context, path: Path, n_clips: int = 3) -> None:
+    """A GIF of a few evaluation clips: predicted (left) vs true (right) forces drawn with forceopt.viz."""
+    from forceopt import viz
+    from learn.data import load_frame
+    from learn.evaluate import batches
+
+    ds = ctx.dataset
+    idx = [i for i in range(len(ds)) if ds[i]["has_gt"]][:n_clips] or list(range(min(n_clips, len(ds))))
+    batch = collate([ds[i] for i in idx])
+    with torch.no_grad():
+        ctx.model.eval()
+        pred = ctx.model(batch, batch_features(ctx.backbone, ctx.table, batch), ctx.sim)
+    if pred.forces is None:
+        return
+    frames = []
+    size = (ctx.config.data.image_size, ctx.config.data.image_size)
+    for b in range(len(batch)):
+        imgs = [(load_frame(ds.frame_paths[r], size[0]).permute(1, 2, 0).numpy() * 255).astype(np.uint8)
+                for r in batch.frame_index[b].tolist()]
+        kp = np.where(batch.visible[b].numpy()[..., None], batch.keypoints_px[b].numpy(), np.nan)
+        left = viz.overlays_for_sequence(kp, pred.states[b, :, :7].numpy(), pred.contacts_used[b].numpy(), ctx.camera,
+                                         size, forces=pred.forces[b].numpy(), force_scale=0.01)
+        truth = batch.gt_forces[b].numpy() if bool(batch.has_gt[b]) else None
+        right = viz.overlays_for_sequence(kp, batch.poses[b].numpy(), batch.contacts[b].numpy(), ctx.camera, size,
+                                          forces=truth, force_scale=0.01)
+        for t, img in enumerate(imgs):
+            frames.append(np.concatenate([viz.draw_overlay(img, left[t]), viz.draw_overlay(img, right[t])], axis=1))
+    viz.write_gif(path, frames, fps=5)
+    del batches
+
+
+# ---------------------------------------------------------------------- CLI
+def make_config(args) -> C.LearnConfig:
+    cfg = C.preset(args.preset, args.mode)
+    data = dataclasses.replace(cfg.data, objects=tuple(o for o in (args.objects or "").split(",") if o),
+                               reverse=args.reverse or cfg.data.reverse)
+    model = dataclasses.replace(cfg.model, force_head=args.force_head or cfg.model.force_head,
+                                surface=args.surface or cfg.model.surface)
+    train = dataclasses.replace(cfg.train, seed=args.seed, lr=args.lr or cfg.train.lr,
+                                epochs=cfg.train.epochs if args.epochs is None else args.epochs,
+                                separate_epochs=cfg.train.separate_epochs if args.separate_epochs is None
+                                else args.separate_epochs,
+                                batch_size=args.batch_size or cfg.train.batch_size)
+    backbone = dataclasses.replace(cfg.backbone, name=args.backbone or cfg.backbone.name,
+                                   weights=args.backbone_weights)
+    sim = dataclasses.replace(cfg.sim, grad=args.grad)
+    loss = dataclasses.replace(cfg.loss, kp=args.kp_loss or cfg.loss.kp)
+    return cfg.replace(data=data, model=model, train=train, backbone=backbone, sim=sim, loss=loss)
+
+
+def run(cfg: C.LearnConfig, data, run_dir: Path, pseudo_labels=None, resume=False, init_from=None, shots=0,
+        progress=True) -> dict:
+    """Train ``cfg`` (joint: both stages) into ``run_dir``; returns the test evaluation."""
+    run_dir = Path(run_dir)
+    if (run_dir / "status.json").is_file() and not resume:
+        raise ForceoptError(f"run directory {run_dir} already holds a complete run; pass another --name or --resume")
+    stages = [("separate", run_dir / "separate"), ("joint", run_dir)] if cfg.mode == "joint" else [(cfg.mode, run_dir)]
+    ctx = None
+    prev_state = None
+    for mode, where in stages:
+        scfg = cfg
+        if mode != cfg.mode:  # the separate stage of joint
+            scfg = cfg.replace(mode=mode, model=dataclasses.replace(cfg.model, **C.mode_parts(mode)),
+                               train=dataclasses.replace(cfg.train, epochs=cfg.train.separate_epochs))
+        ctx = build(scfg, data, pseudo_labels, shots, progress=progress)  # validates before anything is written
+        if prev_state is not None:
+            load_state(ctx.model, prev_state, f"stage {mode}")
+        elif init_from is not None:
+            ck = _read_checkpoint(Path(init_from), "--init-from")
+            load_state(ctx.model, ck["model"], f"--init-from {init_from}")
+        meta = {"config": scfg.to_dict(), "git_sha": git_sha(), "data_root": str(ctx.train.root),
+                "data_fingerprint": ctx.train.fingerprint(), "backbone_digest": ctx.backbone.digest,
+                "backbone_identity": f"{scfg.backbone.name} ({'random init, seed %d' % scfg.backbone.seed if scfg.backbone.name == 'resnet18' and not scfg.backbone.weights else 'pretrained'})",
+                "pseudo_labels": None if pseudo_labels is None else str(pseudo_labels), "shots": shots,
+                "init_from": None if init_from is None else str(init_from),
+                "train_clips": len(ctx.train), "val_clips": len(ctx.dataset)}
+        where.mkdir(parents=True, exist_ok=True)
+        if (where / "status.json").is_file() and resume:
+            ck = _read_checkpoint(where / "ckpt_best.pt", "--resume")
+            load_state(ctx.model, ck["model"], "--resume")
+            prev_state = ctx.model.state_dict()
+            continue
+        atomic_write_json(where / "config.json", meta)
+        result = train_stage(ctx, where, resume, progress)
+        ck = _read_checkpoint(where / "ckpt_best.pt", "best checkpoint")
+        load_state(ctx.model, ck["model"], "best checkpoint")
+        ctx.checkpoint = where / "ckpt_best.pt"
+        val, vdrop = evaluate_model(ctx.model, ctx.dataset, ctx.table, ctx.backbone, ctx.sim, ctx.camera)
+        atomic_write_json(where / "eval_val.json", _clean({"model": val, "dropped_nonfinite": vdrop,
+                                                           "best_epoch": ck["epoch"]}))
+        test = evaluate_split(ctx, "test")
+        atomic_write_json(where / "eval_test.json", _clean(test))
+        force_gif(ctx, where / "forces_test.gif")
+        atomic_write_json(where / "status.json", {"complete": True, "best_val": finite_or_none(result["best_val"]),
+                                                  "best_epoch": ck["epoch"]})
+        prev_state = ctx.model.state_dict()
+    return json.loads((run_dir / "eval_test.json").read_text())
+
+
+def evaluate_split(ctx: Context, split: str) -> dict:
+    """The model and the baselines on ``split`` (same objects table and backbone as training)."""
+    ds = ClipDataset(ctx.train.root, split, ctx.config.data, objects=ctx.train.objects,
+                     pseudo_labels=None if ctx.train.pseudo is None else None, load_frames=not ctx.config.backbone.cache)
+    if ctx.train.pseudo is not None:
+        ds.pseudo = ctx.train.pseudo
+    table = _features(ctx.backbone, ctx.config, ds, progress=False)
+    ctx.dataset, ctx.table = ds, table
+    summary, dropped = evaluate_model(ctx.model, ds, table, ctx.backbone, ctx.sim, ctx.camera)
+    return {"split": split, "model": summary, "dropped_nonfinite": dropped,
+            "baselines": evaluate_baselines(ds, ctx.sim, ctx.camera, ctx.train_contacts),
+            "backbone": ctx.config.backbone.name, "backbone_digest": ctx.backbone.digest}
+
+
+def load_for_evaluation(checkpoint, data, split: str) -> Context:
+    """A Context for evaluating a checkpoint file (or a run directory's ckpt_best.pt) on ``split``."""
+    path = Path(checkpoint)
+    if path.is_dir():
+        path = path / "ckpt_best.pt"
+    ck = _read_checkpoint(path, "--checkpoint")
+    cfg = C.LearnConfig.from_dict(ck["config"], where=f"{path}: config")
+    meta_path = path.parent / "config.json"
+    meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
+    root = data if data is not None else meta.get("data_root")
+    ctx = build(cfg, root, meta.get("pseudo_labels"), eval_split=split, progress=False)
+    load_state(ctx.model, ck["model"], f"--checkpoint {path}")
+    ctx.checkpoint = path
+    return ctx
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m learn.train", description=__doc__.split("\n\n")[0])
+    p.add_argument("--mode", default="joint", help=f"one of {', '.join(C.MODES)}")
+    p.add_argument("--preset", default="tiny", help=f"one of {', '.join(C.PRESETS)}")
+    p.add_argument("--data", default=None, help="DatasetForce root (default: the embedded demo data)")
+    p.add_argument("--objects", default=None, help="comma-separated object names (default: all)")
+    p.add_argument("--seed", type=int, default=10)
+    p.add_argument("--name", default=None, help="run name (default: <mode>-<preset>-s<seed>)")
+    p.add_argument("--out", default=str(RUNS), help="parent of the run directory")
+    p.add_argument("--resume", action="store_true")
+    p.add_argument("--init-from", default=None, help="checkpoint to start from (few-shot)")
+    p.add_argument("--shots", type=int, default=0, help="train on K recordings per object (few-shot)")
+    p.add_argument("--lr", type=float, default=None)
+    p.add_argument("--epochs", type=int, default=None)
+    p.add_argument("--separate-epochs", type=int, default=None)
+    p.add_argument("--batch-size", type=int, default=None)
+    p.add_argument("--grad", default="exact", help=f"one of {', '.join(C.GRADS)}")
+    p.add_argument("--pseudo-labels", default=None, help="pseudo-label file (regress)")
+    p.add_argument("--backbone", default=None, help=f"one of {', '.join(C.BACKBONES)}")
+    p.add_argument("--backbone-weights", default=None, help="torchvision resnet18 state dict")
+    p.add_argument("--reverse", action="store_true", help="add time-reversed clips (the authors')")
+    p.add_argument("--kp-loss", default=None, help="squared | smoothl1")
+    p.add_argument("--force-head", default=None, help="raw | cone")
+    p.add_argument("--surface", default=None, help="raw | soft")
+    p.add_argument("--no-progress", action="store_true")
+    return p
+
+
+def main(argv=None) -> int:
+    args = parser().parse_args(argv)
+    try:
+        cfg = make_config(args)
+        name = args.name or f"{cfg.mode}-{cfg.preset}-s{cfg.train.seed}"
+        run_dir = Path(args.out) / name
+        test = run(cfg, args.data, run_dir, args.pseudo_labels, args.resume, args.init_from, args.shots,
+                   progress=not args.no_progress)
+    except ForceoptError as e:
+        print(f"learn.train: error: {e}", file=sys.stderr)
+        return 2
+    print(json.dumps({"run": str(run_dir), "test": test["model"]["overall"],
+                      "baselines": {k: v["overall"] for k, v in test["baselines"].items()}}, sort_keys=True))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
