@@ -111,6 +111,10 @@ class ModelConfig:
         surface: ``raw`` contact points (× object radius, object frame) or ``soft`` (a softmax-weighted
             mean of surface samples: on the surface by construction, differentiable).
         mu: friction coefficient of the cone head; surface_samples / surface_temperature of ``soft``.
+        feature_norm: standardise the frozen features with the train split's statistics (per-element
+            mean, per-channel sd) before the 1×1 conv. Not in the paper: a fixed affine map the conv could
+            in principle learn, but a random frozen ResNet18's features vary across frames by ~0.07 of
+            their constant pattern (measured on the demo data), which stalls the contact tower without it.
     """
 
     embed_channels: int = 64
@@ -129,6 +133,7 @@ class ModelConfig:
     mu: float = 0.8
     surface_samples: int = 256
     surface_temperature: float = 0.05
+    feature_norm: bool = True
 
     def __post_init__(self):
         _choice("contacts", self.contacts, ("gt", "tower"))

@@ -93,14 +93,14 @@ def compute_loss(pred, batch: ClipBatch, objects: ObjectTable, camera: Camera, m
         px = project_keypoints(pred.states, objects.keypoints[batch.object_index], camera)
         lk = _masked_mean(kp_loss(px, batch.keypoints_px, batch.visible, config.kp), ok)
         total = total + lk
-        kp = float(lk)
+        kp = float(lk.detach())
     if mode in ("joint", "separate", "cp-only"):
         lc = _masked_mean(cp_loss(pred.contacts, batch.contacts, r), ok)
         total = total + (config.cp_weight if mode != "cp-only" else 1.0) * lc
-        cp = float(lc)
+        cp = float(lc.detach())
     if mode == "regress":
         weight = objects.mass[batch.object_index] * gravity
         lf = _masked_mean(force_loss(pred.forces, batch.pseudo_forces, weight), ok)
         total = total + lf
-        fl = float(lf)
+        fl = float(lf.detach())
     return LossTerms(total, kp, cp, fl, int(ok.sum()), int((~pred.ok).sum()))

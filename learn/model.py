@@ -29,7 +29,7 @@ from learn.parts import (
     cone_forces,
     soft_surface,
 )
-from learn.simulate import SimLayer
+from learn.simulate import SimLayer, sanitize_state
 
 IMAGE_WH = (1920.0, 1080.0)
 
@@ -82,6 +82,16 @@ class ForceModel(nn.Module):
             self.regressor = ForceRegressor(cfg.hidden, cfg.state_embed, cfg.mlp_hidden, cfg.dropout)
         if cfg.initial == "predicted":
             self.init_head = InitialStateHead(cfg.mlp_hidden, cfg.dropout)
+        side = int(round(feature_spatial ** 0.5))
+        self.register_buffer("feature_mean", torch.zeros(feature_channels, side, side))
+        self.register_buffer("feature_std", torch.ones(feature_channels, 1, 1))
+
+    def set_feature_stats(self, table: torch.Tensor) -> None:
+        """Standardisation of the features (``ModelConfig.feature_norm``) from the train split's cached
+        features ``table`` (N, C, h, w): per-element mean, per-channel sd of the rest."""
+        t = table.float()
+        self.feature_mean.copy_(t.mean(0))
+        self.feature_std.copy_((t - self.feature_mean).std(dim=(0, 2, 3)).clamp_min(1e-4)[:, None, None])
 
     # ------------------------------------------------------------------ pieces
     def initial_state(self, batch: ClipBatch, objects: ObjectTable) -> torch.Tensor:
@@ -119,7 +129,9 @@ class ForceModel(nn.Module):
     # ------------------------------------------------------------------ forward
     def forward(self, batch: ClipBatch, features: torch.Tensor, sim: SimLayer) -> Prediction:
         objects = sim.objects
-        state0 = self.initial_state(batch, objects)
+        if self.cfg.feature_norm:
+            features = (features.float() - self.feature_mean) / self.feature_std
+        state0, ok0 = sanitize_state(self.initial_state(batch, objects))
         pose0 = state0[:, :7]
         contacts_pred, normals = None, None
         if self.cfg.contacts == "tower":
@@ -129,7 +141,7 @@ class ForceModel(nn.Module):
         if use_gt and self.cfg.contacts == "tower":
             normals = None
         if self.cfg.forces == "none":
-            return Prediction(contacts_pred, contacts, None, None, torch.ones(len(batch), dtype=torch.bool), state0)
+            return Prediction(contacts_pred, contacts, None, None, ok0, state0)
         if self.cfg.force_head == "cone" and normals is None:
             normals = self._normals_at(contacts.detach(), batch, objects)
         weight = sim.weight[batch.object_index]
@@ -141,9 +153,9 @@ class ForceModel(nn.Module):
             forces = torch.stack([self._scale_forces(raw[:, t], batch.state0, normals, weight) for t in range(T - 1)], 1)
             with torch.no_grad():  # the authors simulate the regressed forces only to measure them
                 states, ok = sim.rollout(batch.object_index, state0.detach(), forces.detach(), contacts.detach())
-            return Prediction(contacts_pred, contacts, forces, states, ok, state0)
+            return Prediction(contacts_pred, contacts, forces, states, ok & ok0, state0)
         state, states, forces = state0, [state0], []
-        ok = torch.ones(len(batch), dtype=torch.bool)
+        ok = ok0
         for t in range(T - 1):
             raw, hc = self.decoder(state, contacts / r, enc[:, t + 1], hc)
             f = self._scale_forces(raw, state, normals, weight)

@@ -74,6 +74,21 @@ class _FDStep(torch.autograd.Function):
                 gin[:, STATE_DIM + 3 * k:].reshape(-1, k, 3), None, None, None, None, None, None)
 
 
+def parked_state(like: torch.Tensor) -> torch.Tensor:
+    """(B, 13) a finite placeholder (1 m in front of the camera, identity, at rest) for dropped samples, so
+    that nothing non-finite reaches the network or autograd."""
+    s = torch.zeros_like(like)
+    s[:, 2] = 1.0
+    s[:, 6] = 1.0
+    return s
+
+
+def sanitize_state(state: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(state with non-finite rows replaced by :func:`parked_state`, ok (B,) bool)."""
+    ok = torch.isfinite(state).all(-1)
+    return torch.where(ok[:, None], state, parked_state(state.detach())), ok
+
+
 class SimLayer:
     """The simulator in the loop for a batch over an :class:`ObjectTable`.
 
@@ -123,8 +138,7 @@ class SimLayer:
         state, forces, contacts = state.double(), forces.double(), contacts.double()
         ok = (torch.isfinite(state).all(-1) & torch.isfinite(forces).flatten(1).all(-1)
               & torch.isfinite(contacts).flatten(1).all(-1))
-        out = state.detach().clone()
-        out = torch.where(ok[:, None], out, torch.zeros_like(out))
+        out = torch.where(ok[:, None], state.detach(), parked_state(state))
         for o in torch.unique(object_index).tolist():
             rows = torch.nonzero((object_index == o) & ok).flatten()
             if len(rows) == 0:

@@ -114,6 +114,15 @@ def build(cfg: C.LearnConfig, data, pseudo_labels=None, shots: int = 0, eval_spl
     spatial = (cfg.data.image_size // 32) ** 2
     torch.manual_seed(cfg.train.seed)
     model = ForceModel(cfg.model, backbone.channels, spatial)
+    if cfg.model.feature_norm:
+        if train_table is None:
+            from learn.evaluate import batches
+
+            train_table = torch.cat([batch_features(backbone, None, b) .flatten(0, 1) for b in batches(train, 32)])
+            model.set_feature_stats(train_table)
+            train_table = None
+        else:
+            model.set_feature_stats(train_table)
     if cfg.model.initial == "predicted":
         model.init_head.set_stats(torch.stack([train[i]["state0"] for i in range(len(train))]))
     sim = SimLayer(cfg.sim, train.objects, train.reader.config.sim, seed=cfg.train.seed)

@@ -1,0 +1,63 @@
+"""Backbones: torchvision's ResNet18 names, strict weight loading, EfficientNet normalisation, the cache."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from forceopt.errors import ForceoptError
+from learn.backbone import Backbone, EfficientNetLite0, ResNet18
+from learn.config import BackboneConfig
+from learn.data import load_frame
+from learn.features import FeatureCache
+
+
+def test_resnet18_has_torchvisions_keys_and_loads_a_weight_file_strictly(tmp_path, backbone):
+    net = backbone.net
+    assert sum(p.numel() for p in net.parameters()) == 11_689_512
+    sd = net.state_dict()
+    assert len(sd) == 122 and "layer2.0.downsample.1.running_var" in sd and "fc.weight" in sd
+    torch.manual_seed(5)
+    other = ResNet18()
+    torch.save(other.state_dict(), tmp_path / "w.pth")
+    loaded = Backbone(BackboneConfig(weights=str(tmp_path / "w.pth")))
+    assert all(torch.equal(loaded.net.state_dict()[k], other.state_dict()[k]) for k in sd)
+    assert loaded.digest != backbone.digest
+    bad = dict(other.state_dict())
+    bad.pop("fc.bias")
+    torch.save(bad, tmp_path / "bad.pth")
+    with pytest.raises(ForceoptError, match="not a torchvision resnet18"):
+        Backbone(BackboneConfig(weights=str(tmp_path / "bad.pth")))
+
+
+def test_efficientnet_expects_tflite_normalisation(train_ds):
+    """The stem BN's running means are closer to the stem outputs under (255x − 127)/128 than under
+    ImageNet mean/std (median over channels, in running-sd units)."""
+    net = EfficientNetLite0().net
+    x = torch.stack([load_frame(p, 224) for p in train_ds.frame_paths[::4]])
+    score = {}
+    for name, fn in (("tflite", EfficientNetLite0.normalize), ("imagenet", ResNet18.normalize)):
+        with torch.no_grad():
+            y = net._conv_stem(fn(x))
+        rv = net._bn0.running_var
+        ok = rv > 1e-3
+        score[name] = float(((y.mean((0, 2, 3)) - net._bn0.running_mean) / rv.sqrt())[ok].abs().median())
+    assert score["tflite"] < 0.6 * score["imagenet"], score
+
+
+def test_feature_cache_is_resumable_and_keyed_by_weights(tmp_path, train_ds, backbone):
+    paths = train_ds.frame_paths[:6]
+    cache = FeatureCache(backbone, 224, tmp_path)
+    a = cache.features(paths, progress=False)
+    assert a.dtype == torch.float16 and a.shape == (6, 512, 7, 7)
+    files = sorted(cache.dir.glob("*.npy"))
+    assert len(files) == 6
+    files[2].unlink()
+    mtimes = {f: f.stat().st_mtime_ns for f in files if f.exists()}
+    b = cache.features(paths, progress=False)
+    assert torch.equal(a, b)
+    assert all(f.stat().st_mtime_ns == m for f, m in mtimes.items())  # only the missing one recomputed
+    direct = backbone.features(torch.stack([load_frame(p, 224) for p in paths])).half()
+    assert torch.equal(direct, a)
+    other = FeatureCache(Backbone(BackboneConfig(seed=1)), 224, tmp_path)
+    assert other.dir != cache.dir
