@@ -179,11 +179,17 @@ def _selection_metric(summary: dict, mode: str) -> float:
     return float("inf") if v is None or not np.isfinite(v) else float(v)
 
 
-def train_stage(ctx: Context, run_dir: Path, resume: bool, progress: bool = True) -> dict:
-    """Train ``ctx.config.train.epochs`` epochs (or ``separate_epochs`` for the separate stage), writing
-    the run files into ``run_dir``; returns the best val summary."""
+def train_stage(ctx: Context, run_dir: Path, resume: bool, progress: bool = True,
+                stop_after: int | None = None) -> dict:
+    """Train ``ctx.config.train.epochs`` epochs, writing the run files into ``run_dir``; returns the best
+    val score and the history. ``stop_after``: leave after that many epochs (an interruption, for tests)."""
+    from learn import distributed as D
+
     cfg = ctx.config
     epochs = cfg.train.epochs
+    rank, size = D.world()
+    net = D.wrap(ctx.model)
+    main = rank == 0
     run_dir.mkdir(parents=True, exist_ok=True)
     opt = torch.optim.Adam(ctx.model.parameters(), lr=cfg.train.lr)
     start, best = 0, float("inf")
@@ -199,9 +205,10 @@ def train_stage(ctx: Context, run_dir: Path, resume: bool, progress: bool = True
         if metrics_path.is_file():
             history = [json.loads(line) for line in metrics_path.read_text().splitlines() if line.strip()]
             history = [h for h in history if h["epoch"] <= start]
-    elif metrics_path.exists():
+    elif metrics_path.exists() and main:
         metrics_path.unlink()
-    atomic_write_bytes(metrics_path, "".join(json.dumps(h, sort_keys=True) + "\n" for h in history).encode())
+    if main:
+        atomic_write_bytes(metrics_path, "".join(json.dumps(h, sort_keys=True) + "\n" for h in history).encode())
     gravity = float(np.linalg.norm(ctx.sim.sim_config.effective_gravity()))
     bar = tqdm(range(start, epochs), desc=f"train {cfg.mode}", unit="epoch", disable=not progress, leave=False)
     for epoch in bar:
@@ -211,12 +218,12 @@ def train_stage(ctx: Context, run_dir: Path, resume: bool, progress: bool = True
         sums = {"loss": 0.0, "kp": 0.0, "cp": 0.0, "force": 0.0}
         n_batches, dropped, used = 0, 0, 0
         for i in range(0, len(order), cfg.train.batch_size):
-            batch = collate([ctx.train[j] for j in order[i:i + cfg.train.batch_size]])
+            batch = collate([ctx.train[j] for j in D.share(order[i:i + cfg.train.batch_size], rank, size)])
             feats = batch_features(ctx.backbone, ctx.train_table, batch, cfg.data.jitter)
-            pred = ctx.model(batch, feats, ctx.sim)
+            pred = net(batch, feats, ctx.sim)
             terms = compute_loss(pred, batch, ctx.sim.objects, ctx.camera, cfg.mode, cfg.loss, gravity)
             opt.zero_grad(set_to_none=True)
-            if terms.n_used:
+            if terms.n_used or size > 1:  # every rank joins DDP's all-reduce
                 terms.total.backward()
                 if cfg.train.max_grad_norm > 0:
                     torch.nn.utils.clip_grad_norm_(ctx.model.parameters(), cfg.train.max_grad_norm)
@@ -229,7 +236,7 @@ def train_stage(ctx: Context, run_dir: Path, resume: bool, progress: bool = True
             used += terms.n_used
         row = {"epoch": epoch + 1, "dropped_nonfinite": dropped, "clips": used,
                **{f"train_{k}": v / max(n_batches, 1) for k, v in sums.items()}}
-        if (epoch + 1) % cfg.train.eval_every == 0 or epoch + 1 == epochs:
+        if main and ((epoch + 1) % cfg.train.eval_every == 0 or epoch + 1 == epochs):
             summary, vdrop = evaluate_model(ctx.model, ctx.dataset, ctx.table, ctx.backbone, ctx.sim, ctx.camera)
             row.update({f"val_{k}": v for k, v in summary["overall"].items() if k != "n_clips"})
             row["val_dropped_nonfinite"] = vdrop
@@ -238,12 +245,16 @@ def train_stage(ctx: Context, run_dir: Path, resume: bool, progress: bool = True
                 best = score
                 save_checkpoint(run_dir / "ckpt_best.pt", ctx, opt, epoch + 1, best)
         history.append(_clean(row))
-        with open(metrics_path, "a") as f:
-            f.write(json.dumps(history[-1], sort_keys=True) + "\n")
-        save_checkpoint(run_dir / "ckpt_last.pt", ctx, opt, epoch + 1, best)
+        if main:
+            with open(metrics_path, "a") as f:
+                f.write(json.dumps(history[-1], sort_keys=True) + "\n")
+            save_checkpoint(run_dir / "ckpt_last.pt", ctx, opt, epoch + 1, best)
+        if stop_after is not None and epoch + 1 >= stop_after:
+            break
         bar.set_postfix(loss=f"{row['train_loss']:.4g}")
     bar.close()
-    plot_curves(history, run_dir / "curves.png", cfg.mode)
+    if main:
+        plot_curves(history, run_dir / "curves.png", cfg.mode)
     return {"best_val": best, "epochs": epochs, "history": history}
 
 
@@ -338,6 +349,9 @@ def make_config(args) -> C.LearnConfig:
 def run(cfg: C.LearnConfig, data, run_dir: Path, pseudo_labels=None, resume=False, init_from=None, shots=0,
         progress=True) -> dict:
     """Train ``cfg`` (joint: both stages) into ``run_dir``; returns the test evaluation."""
+    from learn import distributed as D
+
+    distributed = D.init_if_needed()
     run_dir = Path(run_dir)
     if (run_dir / "status.json").is_file() and not resume:
         raise ForceoptError(f"run directory {run_dir} already holds a complete run; pass another --name or --resume")
@@ -367,10 +381,16 @@ def run(cfg: C.LearnConfig, data, run_dir: Path, pseudo_labels=None, resume=Fals
             load_state(ctx.model, ck["model"], "--resume")
             prev_state = ctx.model.state_dict()
             continue
-        atomic_write_json(where / "config.json", meta)
-        result = train_stage(ctx, where, resume, progress)
+        if D.is_main():
+            atomic_write_json(where / "config.json", meta)
+        result = train_stage(ctx, where, resume, progress and D.is_main())
+        if distributed:
+            torch.distributed.barrier()  # rank 0 has written ckpt_best
         ck = _read_checkpoint(where / "ckpt_best.pt", "best checkpoint")
         load_state(ctx.model, ck["model"], "best checkpoint")
+        if not D.is_main():
+            prev_state = ctx.model.state_dict()
+            continue
         ctx.checkpoint = where / "ckpt_best.pt"
         val, vdrop = evaluate_model(ctx.model, ctx.dataset, ctx.table, ctx.backbone, ctx.sim, ctx.camera)
         atomic_write_json(where / "eval_val.json", _clean({"model": val, "dropped_nonfinite": vdrop,
@@ -381,6 +401,8 @@ def run(cfg: C.LearnConfig, data, run_dir: Path, pseudo_labels=None, resume=Fals
         atomic_write_json(where / "status.json", {"complete": True, "best_val": finite_or_none(result["best_val"]),
                                                   "best_epoch": ck["epoch"]})
         prev_state = ctx.model.state_dict()
+    if not D.is_main():
+        return None
     return json.loads((run_dir / "eval_test.json").read_text())
 
 
@@ -453,6 +475,8 @@ def main(argv=None) -> int:
     except ForceoptError as e:
         print(f"learn.train: error: {e}", file=sys.stderr)
         return 2
+    if test is None:  # a non-zero rank of a distributed run
+        return 0
     print(json.dumps({"run": str(run_dir), "test": test["model"]["overall"],
                       "baselines": {k: v["overall"] for k, v in test["baselines"].items()}}, sort_keys=True))
     return 0

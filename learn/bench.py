@@ -1,0 +1,99 @@
+"""``python -m learn.bench --json``: how fast learn runs here, as one JSON object.
+
+- ``features``: backbone images/s (224², batch 16, frozen, no grad) per backbone;
+- ``epoch``: seconds of one training epoch (forward + backward + Adam over every train clip) in a mode on
+  a dataset (default: joint on the embedded demo data with the ``paper`` preset's widths, cached
+  features, ``--grad exact``), extrapolated from ``--batches`` batches when given, and the same with
+  ``--grad central`` (FD-PyBullet) if ``--central``;
+- ``peak_rss_mb``: the process's peak resident memory.
+Compare numbers only within one run (the machine is shared).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import resource
+import sys
+import time
+
+import torch
+
+from forceopt.errors import ForceoptError
+from learn import config as C
+
+
+def bench_features(paths, name: str, n: int = 32) -> float:
+    from learn.backbone import Backbone
+    from learn.data import load_frame
+
+    bb = Backbone(C.BackboneConfig(name=name))
+    x = torch.stack([load_frame(p, 224) for p in (paths * (n // len(paths) + 1))[:n]])
+    bb.features(x[:2])  # warm-up
+    t = time.perf_counter()
+    for i in range(0, n, 16):
+        bb.features(x[i:i + 16])
+    return n / (time.perf_counter() - t)
+
+
+def bench_epoch(cfg: C.LearnConfig, data, batches: int | None) -> dict:
+    from learn.data import collate
+    from learn.features import batch_features
+    from learn.losses import compute_loss
+    from learn.train import build
+
+    ctx = build(cfg, data, progress=False)
+    opt = torch.optim.Adam(ctx.model.parameters(), lr=cfg.train.lr)
+    ctx.model.train()
+    bs = cfg.train.batch_size
+    n_total = (len(ctx.train) + bs - 1) // bs
+    n = n_total if batches is None else min(batches, n_total)
+    t = time.perf_counter()
+    for i in range(n):
+        batch = collate([ctx.train[j] for j in range(i * bs, min(len(ctx.train), (i + 1) * bs))])
+        pred = ctx.model(batch, batch_features(ctx.backbone, ctx.train_table, batch), ctx.sim)
+        terms = compute_loss(pred, batch, ctx.sim.objects, ctx.camera, cfg.mode, cfg.loss)
+        opt.zero_grad()
+        terms.total.backward()
+        opt.step()
+    sec = time.perf_counter() - t
+    return {"mode": cfg.mode, "grad": cfg.sim.grad, "train_clips": len(ctx.train), "batch_size": bs,
+            "batches_timed": n, "seconds_per_batch": sec / n, "seconds_per_epoch": sec / n * n_total,
+            "trainable_params": sum(p.numel() for p in ctx.model.parameters() if p.requires_grad),
+            "threads": torch.get_num_threads()}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m learn.bench", description=__doc__.split("\n\n")[0])
+    p.add_argument("--data", default=None)
+    p.add_argument("--preset", default="paper")
+    p.add_argument("--mode", default="joint")
+    p.add_argument("--batches", type=int, default=None, help="time this many batches and extrapolate")
+    p.add_argument("--central", action="store_true", help="also time --grad central (FD-PyBullet)")
+    p.add_argument("--no-efficientnet", action="store_true")
+    p.add_argument("--json", action="store_true")
+    args = p.parse_args(argv)
+    try:
+        from learn.data import ClipDataset
+
+        ds = ClipDataset(args.data, "train", load_frames=False)
+        out = {"features_images_per_s": {"resnet18": bench_features(ds.frame_paths, "resnet18")}}
+        if not args.no_efficientnet:
+            out["features_images_per_s"]["efficientnet_lite0"] = bench_features(ds.frame_paths, "efficientnet_lite0")
+        cfg = C.preset(args.preset, args.mode)
+        out["epoch"] = [bench_epoch(cfg, args.data, args.batches)]
+        if args.central:
+            cen = cfg.replace(sim=dataclasses.replace(cfg.sim, grad="central"))
+            out["epoch"].append(bench_epoch(cen, args.data, args.batches))
+        out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        out["data"] = str(ds.root)
+    except ForceoptError as e:
+        print(f"learn.bench: error: {e}", file=sys.stderr)
+        return 2
+    print(json.dumps(out, sort_keys=True))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
