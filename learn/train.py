@@ -228,7 +228,7 @@ def train_stage(ctx: Context, run_dir: Path, resume: bool, progress: bool = True
                 if cfg.train.max_grad_norm > 0:
                     torch.nn.utils.clip_grad_norm_(ctx.model.parameters(), cfg.train.max_grad_norm)
                 opt.step()
-            sums["loss"] += float(terms.total)
+            sums["loss"] += float(terms.total.detach())
             for k in ("kp", "cp", "force"):
                 sums[k] += getattr(terms, k)
             n_batches += 1

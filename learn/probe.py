@@ -1,0 +1,111 @@
+"""``python -m learn.probe --json``: do pretrained features carry more than random ones? A linear probe.
+
+For each backbone variant, the frozen features of every frame (avg-pooled to 2×2, so a little layout
+survives) are mapped by ridge regression to the frame's annotated object pose — COM position (m) and
+rotation matrix (9), each target standardised on the train split — fitted on the train split's frames
+and scored on the test split's frames as R² (1 = perfect, 0 = the train mean). The ridge weight is
+chosen on the val split. Variants: EfficientNet-Lite0 with its ImageNet weights vs the same network
+randomly initialised, and the random ResNet18 of the ``tiny`` preset.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import json
+import sys
+
+import numpy as np
+import torch
+
+from forceopt.errors import ForceoptError
+from forceopt.geometry.rotations import unitquat_to_rotmat
+from learn.data import ClipDataset, load_frame
+
+
+def _frames_and_targets(ds: ClipDataset, max_frames: int | None = None):
+    paths, targets, seen = [], [], set()
+    for s in ds.sequences:
+        for f, pose in zip(s.frames, s.poses):
+            if f in seen:
+                continue
+            seen.add(f)
+            paths.append(ds.reader.frame_path(f))
+            targets.append(np.concatenate([pose[:3], unitquat_to_rotmat(pose[3:7]).reshape(-1)]))
+    if max_frames is not None and len(paths) > max_frames:
+        keep = np.linspace(0, len(paths) - 1, max_frames).round().astype(int)  # evenly, deterministic
+        paths, targets = [paths[i] for i in keep], [targets[i] for i in keep]
+    return paths, np.asarray(targets)
+
+
+def _features(net_features, paths, batch=16):
+    out = []
+    for i in range(0, len(paths), batch):
+        x = torch.stack([load_frame(p, 224) for p in paths[i:i + batch]])
+        with torch.no_grad():
+            f = net_features(x)
+        out.append(torch.nn.functional.adaptive_avg_pool2d(f, 2).flatten(1).numpy())
+    return np.concatenate(out)
+
+
+def _variants():
+    from efficientnet_lite_pytorch import EfficientNet
+
+    from learn.backbone import Backbone, EfficientNetLite0, ResNet18
+    from learn.config import BackboneConfig
+
+    pre = Backbone(BackboneConfig(name="efficientnet_lite0"))
+    torch.manual_seed(0)
+    with contextlib.redirect_stdout(io.StringIO()):
+        rnd = EfficientNet.from_name("efficientnet-lite0").eval()
+    r18 = Backbone(BackboneConfig(name="resnet18"))
+    return {
+        "efficientnet_lite0_imagenet": pre.features,
+        "efficientnet_lite0_random": lambda x: rnd.extract_features(EfficientNetLite0.normalize(x)),
+        "resnet18_random": lambda x: r18.net.features(ResNet18.normalize(x)),
+    }
+
+
+def probe(root=None, max_frames: int | None = None) -> dict:
+    """{variant: {"r2_test": float, "alpha": float}} plus the frame counts (at most ``max_frames`` per split)."""
+    splits = {s: ClipDataset(root, s, load_frames=False) for s in ("train", "val", "test")}
+    data = {s: _frames_and_targets(d, max_frames) for s, d in splits.items()}
+    mu, sd = data["train"][1].mean(0), data["train"][1].std(0) + 1e-9
+    out = {"frames": {s: len(d[0]) for s, d in data.items()}}
+    for name, fn in _variants().items():
+        X = {s: _features(fn, data[s][0]) for s in data}
+        xm, xs = X["train"].mean(0), X["train"].std(0) + 1e-6
+        Z = {s: (X[s] - xm) / xs for s in X}
+        Y = {s: (data[s][1] - mu) / sd for s in data}
+
+        def fit(alpha):
+            K = Z["train"] @ Z["train"].T  # dual ridge: few frames, many features
+            a = np.linalg.solve(K + alpha * np.eye(len(K)), Y["train"])
+            return lambda z: (z @ Z["train"].T) @ a
+
+        def r2(pred, y):
+            return float(1 - ((pred - y) ** 2).sum() / ((y - Y["train"].mean(0)) ** 2).sum())
+
+        alphas = [10.0 ** k for k in range(-1, 6)]
+        best = max(alphas, key=lambda a: r2(fit(a)(Z["val"]), Y["val"]))
+        out[name] = {"r2_test": r2(fit(best)(Z["test"]), Y["test"]), "alpha": best}
+    return out
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m learn.probe", description=__doc__.split("\n\n")[0])
+    p.add_argument("--data", default=None)
+    p.add_argument("--max-frames", type=int, default=None, help="frames per split, evenly spaced")
+    p.add_argument("--json", action="store_true")
+    args = p.parse_args(argv)
+    try:
+        print(json.dumps(probe(args.data, args.max_frames), sort_keys=True))
+    except ForceoptError as e:
+        print(f"learn.probe: error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
