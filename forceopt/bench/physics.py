@@ -38,9 +38,8 @@ import pybullet_data
 import torch
 
 from forceopt.objects.rigid import RigidObject
-from forceopt.sim import SimConfig, make_simulator
-from forceopt.sim.finite_diff import FDSteps, fd_frame_jacobian, replica_frame_jacobian
-from forceopt.sim.replica import ReplicaSimulator
+from forceopt.sim import BodyBatch, SimConfig, make_simulator
+from forceopt.sim.finite_diff import FDSteps, FrameJacobian, fd_frame_jacobian
 from forceopt.sim.scenarios import random_scenario
 
 N_FD_ROLLOUTS = 1 + 2 * (13 + 15 + 15)
@@ -124,8 +123,10 @@ def _replica_clip(rep, obj, scenarios, cfg):
     f = torch.tensor(np.stack([x.forces for x in scenarios]), requires_grad=True)
     c = torch.tensor(np.stack([x.contacts for x in scenarios]), requires_grad=True)
 
+    bodies = BodyBatch.from_objects([obj] * len(scenarios), cfg)
+
     def run():
-        rep.rollout_torch(obj, s, f, c, cfg).square().sum().backward()
+        rep.rollout(bodies, s, f, c).states.square().sum().backward()
 
     return run
 
@@ -134,6 +135,10 @@ def _state_diff(a: np.ndarray, b: np.ndarray) -> float:
     d = np.abs(a - b)
     dq = np.minimum(np.abs(a[:, 3:7] - b[:, 3:7]), np.abs(a[:, 3:7] + b[:, 3:7]))
     return float(max(np.delete(d, np.s_[3:7], axis=1).max(), dq.max()))
+
+
+def _first(j: FrameJacobian) -> FrameJacobian:
+    return FrameJacobian(j.next_state[0], j.d_state[0], j.d_force[0], j.d_contact[0])
 
 
 def _rel(a: np.ndarray, b: np.ndarray) -> float:
@@ -145,7 +150,7 @@ def run(repeats: int = 7, seed: int = 0) -> dict:
     torch.set_num_threads(1)
     gen = np.random.default_rng(seed)
     cfg = SimConfig()
-    pb, rep = make_simulator("pybullet"), make_simulator("replica")
+    pb, rep = make_simulator("pybullet"), make_simulator("torch")
     box, bunny = bench_objects()
 
     # --- PyBullet: one frame, the FD Jacobian and its raw-call limit
@@ -155,15 +160,15 @@ def run(repeats: int = 7, seed: int = 0) -> dict:
     with _raw_rollouts(N_FD_ROLLOUTS, False) as raw, _raw_rollouts(N_FD_ROLLOUTS, True) as raw5:
         wall: dict = {}
         rollout_s, call_s, fd_s, raw_s, raw5_s = _interleaved_medians_s([
-            lambda: pb.step_frames(bunny, states, forces, sc.contacts, cfg),
-            lambda: pb.step_frame(bunny, sc.state0, sc.forces[0], sc.contacts, cfg),
+            lambda: pb.step_frames_object(bunny, states, forces, sc.contacts, cfg),
+            lambda: pb.step_frame_object(bunny, sc.state0, sc.forces[0], sc.contacts, cfg),
             lambda: fd_frame_jacobian(pb, bunny, sc.state0, sc.forces[0], sc.contacts, cfg),
             raw, raw5], repeats, wall, ("pybullet_87_rollouts_s", "pybullet_step_frame_call_s",
                                         "fd_jacobian_s", "raw_rollouts_s", "raw_rollouts_5forces_s"))
 
     # --- a 10-frame clip: FD on PyBullet vs replica forward + backward
     clip = random_scenario(bunny, CLIP_FRAMES, gen)
-    clip_states = pb.rollout(bunny, clip.state0, clip.forces, clip.contacts, cfg)
+    clip_states = pb.rollout_object(bunny, clip.state0, clip.forces, clip.contacts, cfg)
 
     def fd_clip():
         for t in range(CLIP_FRAMES):
@@ -172,7 +177,7 @@ def run(repeats: int = 7, seed: int = 0) -> dict:
     clip1 = _replica_clip(rep, bunny, [clip], cfg)
     batch64 = [random_scenario(bunny, CLIP_FRAMES, gen) for _ in range(64)]
     clip64 = _replica_clip(rep, bunny, batch64, cfg)
-    clip64_autograd = _replica_clip(ReplicaSimulator(backward="autograd"), bunny, batch64, cfg)
+    clip64_autograd = _replica_clip(make_simulator("torch", backward="autograd"), bunny, batch64, cfg)
     fd_clip_s, b1_s, b64_s, b64a_s = _interleaved_medians_s(
         [fd_clip, clip1, clip64, clip64_autograd], repeats, wall,
         ("fd_pybullet_clip_s", "replica_clip_b1_s", "replica_clip_b64_batch_s",
@@ -183,9 +188,10 @@ def run(repeats: int = 7, seed: int = 0) -> dict:
     diffs = []
     for obj in (box, bunny):
         s30 = random_scenario(obj, 30, gen)
-        diffs.append(_state_diff(pb.rollout(obj, s30.state0, s30.forces, s30.contacts, cfg),
-                                 rep.rollout(obj, s30.state0, s30.forces, s30.contacts, cfg)))
-    exact = replica_frame_jacobian(rep, bunny, sc.state0, sc.forces[0], sc.contacts, cfg)
+        diffs.append(_state_diff(pb.rollout_object(obj, s30.state0, s30.forces, s30.contacts, cfg),
+                                 rep.rollout_object(obj, s30.state0, s30.forces, s30.contacts, cfg)))
+    exact = _first(rep.frame_jacobians(BodyBatch.from_objects([bunny], cfg), sc.state0[None], sc.forces[:1],
+                                       sc.contacts))
     small = fd_frame_jacobian(pb, bunny, sc.state0, sc.forces[0], sc.contacts, cfg, FDSteps(1e-5, 1e-5, 1e-5))
     paper = fd_frame_jacobian(pb, bunny, sc.state0, sc.forces[0], sc.contacts, cfg, FDSteps())
     blocks = ("d_state", "d_force", "d_contact")

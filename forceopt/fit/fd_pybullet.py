@@ -33,7 +33,7 @@ class FDPyBulletModel:
 
     def step(self, state: np.ndarray, forces: np.ndarray, contacts: np.ndarray) -> np.ndarray:
         """Next frame's state (13,) from state (13,), forces (K, 3) N world, contacts (K, 3) object."""
-        return np.asarray(self.sim.step_frame(self.obj, state, forces, contacts, self.config), float)
+        return self.sim.step_frame_object(self.obj, state, forces, contacts, self.config)
 
     def linearise(self, state: np.ndarray, forces: np.ndarray, contacts: np.ndarray) -> FrameJacobian:
         return fd_frame_jacobian(self.sim, self.obj, state, forces, contacts, self.config, self.steps)

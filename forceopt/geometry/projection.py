@@ -32,17 +32,25 @@ def object_to_world(points_obj, p, q):
     """Object-frame points under poses, in the world frame.
 
     Args:
-        points_obj: (N, 3) object frame, m.
+        points_obj: (N, 3) object frame, m, shared by every pose; or (B, N, 3) per sample, B the
+            first batch dim of the poses (a batch of different objects).
         p: (..., 3) COM position, world frame, m.
         q: (..., 4) unit XYZW orientation (object -> world).
     Returns:
         (..., N, 3) world frame, m: ``R(q) @ x + p`` for every point x.
     """
-    if points_obj.ndim != 2 or points_obj.shape[-1] != 3:
-        raise ForceoptError(f"points_obj: expected shape (N, 3), got {tuple(points_obj.shape)}")
     if p.shape[-1:] != (3,) or q.shape[-1:] != (4,) or tuple(p.shape[:-1]) != tuple(q.shape[:-1]):
         raise ForceoptError(f"pose: expected p (..., 3) and q (..., 4) with equal batch dims, "
                             f"got {tuple(p.shape)} and {tuple(q.shape)}")
+    lead = tuple(p.shape[:-1])
+    if points_obj.ndim == 3 and points_obj.shape[-1] == 3:
+        if not lead or lead[0] != points_obj.shape[0]:
+            raise ForceoptError(f"points_obj: per-sample points {tuple(points_obj.shape)} need poses whose "
+                                f"first batch dim is {points_obj.shape[0]}, got {tuple(p.shape)}")
+        # (B, N, 3) -> (B, 1, ..., 1, N, 3): one point set per sample, broadcast over the other dims.
+        points_obj = points_obj.reshape((points_obj.shape[0],) + (1,) * (len(lead) - 1) + tuple(points_obj.shape[1:]))
+    elif points_obj.ndim != 2 or points_obj.shape[-1] != 3:
+        raise ForceoptError(f"points_obj: expected shape (N, 3) or (B, N, 3), got {tuple(points_obj.shape)}")
     pts = _like(points_obj, q)
     R = unitquat_to_rotmat(q)  # (..., 3, 3)
     # (..., N, 3) = points (N, 3) @ Rᵀ (..., 3, 3) + p (..., 1, 3)
@@ -56,7 +64,7 @@ def pose_to_keypoints_px(p, q, points_obj, camera: Camera):
     Args:
         p: (..., 3) COM position, world (= camera) frame, m.
         q: (..., 4) unit XYZW orientation.
-        points_obj: (N, 3) object frame, m (e.g. ``RigidObject.keypoints``).
+        points_obj: (N, 3) object frame, m (e.g. ``RigidObject.keypoints``), or (B, N, 3) per sample.
         camera: intrinsics and Brown–Conrady distortion.
     Returns:
         (..., N, 2) pixels (u, v); meaningless where the point is not in front of the camera (see
@@ -69,8 +77,8 @@ def state_to_keypoints_px(states, points_obj, camera: Camera):
     """Pixels of object points for simulator states.
 
     Args:
-        states: (..., 13) ``[p(3), q(4) XYZW, v(3), ω(3)]``, world frame, SI.
-        points_obj: (N, 3) object frame, m.
+        states: (..., 13) ``[p(3), q(4) XYZW, v(3), ω(3)]``, world frame, SI, e.g. (B, T, 13).
+        points_obj: (N, 3) object frame, m, or (B, N, 3) per sample (``BodyBatch.keypoints``).
     Returns:
         (..., N, 2) pixels (u, v).
     """

@@ -1,32 +1,49 @@
-"""Rigid-body simulation of the held object: one interface, several backends.
+"""The one dynamics layer: rigid-body simulation of the held object, batched over mixed objects.
 
-Choose a backend in exactly one place, :func:`make_simulator`:
+Read top-down:
 
-- ``"pybullet"`` — the reference (what the paper used): :class:`PyBulletSimulator`;
-- ``"replica"`` — the exact batched differentiable torch replica: :class:`ReplicaSimulator`.
-
-Both implement :class:`Simulator` (``rollout``) plus ``step_frame``/``step_frames``, which the
-finite-difference Jacobians of :mod:`forceopt.sim.finite_diff` use.
+- :mod:`~forceopt.sim.base` — :class:`SimConfig` (time, gravity, force frame, the authors'
+  :class:`CompatConfig`), the :class:`Simulator` protocol, :class:`Rollout`;
+- :mod:`~forceopt.sim.params` / :mod:`~forceopt.sim.bodies` — the numbers a backend integrates,
+  resolved once; :class:`BodyBatch`, the bodies of a batch (per-sample mass, inertia, gravity, keypoints);
+- backends, chosen in exactly one place, :func:`make_simulator`:
+  ``"pybullet"`` the reference (what the paper used), ``"torch"`` the exact batched differentiable
+  replica (autograd or hand-written adjoint);
+- :mod:`~forceopt.sim.finite_diff` — batched central / authors' finite-difference Jacobians;
+- :mod:`~forceopt.sim.differentiable` — :class:`DifferentiableStep`, the torch function the fit and
+  ``learn`` train through.
 """
 
 from forceopt.errors import ForceoptError
-from forceopt.sim.base import N_CONTACTS, STATE_DIM, CompatConfig, SimConfig, Simulator
+from forceopt.sim.base import (
+    N_CONTACTS,
+    STATE_DIM,
+    CompatConfig,
+    Rollout,
+    RolloutInfo,
+    SimConfig,
+    Simulator,
+)
+from forceopt.sim.bodies import BodyBatch
+from forceopt.sim.differentiable import DifferentiableStep
+from forceopt.sim.finite_diff import FDSteps, FrameJacobian
 
-SIMULATORS = ("pybullet", "replica")
+SIMULATORS = ("pybullet", "torch")
 
 
-def make_simulator(name: str) -> Simulator:
-    """The backend called ``name`` (one of :data:`SIMULATORS`)."""
+def make_simulator(name: str, **options) -> Simulator:
+    """The backend called ``name`` (one of :data:`SIMULATORS`); ``options`` go to its constructor
+    (the torch backend's ``backward="adjoint" | "autograd"``)."""
     if name == "pybullet":
         from forceopt.sim.pybullet_backend import PyBulletSimulator
 
-        return PyBulletSimulator()
-    if name == "replica":
-        from forceopt.sim.replica import ReplicaSimulator
+        return PyBulletSimulator(**options)
+    if name == "torch":
+        from forceopt.sim.torch_backend import TorchSimulator
 
-        return ReplicaSimulator()
+        return TorchSimulator(**options)
     raise ForceoptError(f"simulator: unknown name {name!r}; valid names: {', '.join(SIMULATORS)}")
 
 
-__all__ = ["N_CONTACTS", "SIMULATORS", "STATE_DIM", "CompatConfig", "SimConfig", "Simulator",
-           "make_simulator"]
+__all__ = ["N_CONTACTS", "SIMULATORS", "STATE_DIM", "BodyBatch", "CompatConfig", "DifferentiableStep",
+           "FDSteps", "FrameJacobian", "Rollout", "RolloutInfo", "SimConfig", "Simulator", "make_simulator"]

@@ -18,18 +18,10 @@ import numpy as np
 
 from forceopt.errors import ForceoptError
 
-STATE_DIM = 13
-N_CONTACTS = 5
+# Re-exported: the constants live in forceopt.conventions so no layer needs the simulator for them.
+from forceopt.conventions import DATASETFORCE_GRAVITY_DIR, G, N_CONTACTS, STATE_DIM, default_gravity
 
-# The authors' DatasetForce camera: unit gravity direction in the camera (= world) frame.
-DATASETFORCE_GRAVITY_DIR = np.array([-0.1397, 0.8652, -0.4816])
-G = 9.81  # m/s²
-
-
-def default_gravity() -> tuple[float, float, float]:
-    """Gravity of the DatasetForce camera, m/s², world (camera) frame."""
-    d = DATASETFORCE_GRAVITY_DIR / np.linalg.norm(DATASETFORCE_GRAVITY_DIR)
-    return tuple(float(x) for x in G * d)
+FORCE_FRAMES = ("world", "body")
 
 
 @dataclass(frozen=True)
@@ -61,12 +53,16 @@ class SimConfig:
         sim_hz: simulation steps per second; must be a multiple of ``fps``.
         gravity: (3,) m/s², world frame.
         compat: the authors' conventions, or None for SI + zero-order hold.
+        force_frame: "world" — a frame's forces are fixed world vectors over its substeps (the
+            paper's and PyBullet's WORLD_FRAME); "body" — fixed in the object frame, turning with it
+            (PyBullet's LINK_FRAME); the input forces are world vectors at the frame's start either way.
     """
 
     fps: int = 30
     sim_hz: int = 240
     gravity: tuple[float, float, float] = field(default_factory=default_gravity)
     compat: CompatConfig | None = None
+    force_frame: str = "world"
 
     def __post_init__(self):
         if not (isinstance(self.fps, (int, np.integer)) and self.fps > 0):
@@ -78,6 +74,8 @@ class SimConfig:
         g = np.asarray(self.gravity, float)
         if g.shape != (3,) or not np.isfinite(g).all():
             raise ForceoptError(f"gravity: expected 3 finite numbers, got {self.gravity!r}")
+        if self.force_frame not in FORCE_FRAMES:
+            raise ForceoptError(f"force_frame: expected one of {', '.join(FORCE_FRAMES)}, got {self.force_frame!r}")
 
     @property
     def substeps(self) -> int:
@@ -98,12 +96,57 @@ class SimConfig:
         return g
 
 
+@dataclass(frozen=True, eq=False)
+class RolloutInfo:
+    """Per-sample diagnostics of a rollout, (B,) arrays: numpy for the numpy backends, torch tensors
+    (without grad, on the states' device, so reading them is the caller's choice of a host sync) for
+    the torch backend.
+
+    Attributes:
+        clamp_hits: (B,) int, substeps at which btMultiBody's ±100 clamp of a v or ω component acted.
+        nonfinite: (B,) bool, the sample's states became NaN/inf somewhere.
+    """
+
+    clamp_hits: np.ndarray
+    nonfinite: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class Rollout:
+    """What every backend's ``rollout`` returns.
+
+    Attributes:
+        states: (B, T+1, 13) state at every video frame, row 0 the initial state (q renormalised);
+            torch for the torch backend (differentiable), float64 numpy for the others.
+        substates: (B, T, n, 13) state at the start of every substep of every frame (n = substeps),
+            or None unless requested (``substeps=True``).
+        info: clamp hits and non-finite flags per sample.
+    """
+
+    states: object
+    substates: object
+    info: RolloutInfo
+
+
 class Simulator(Protocol):
-    """What every backend provides (numpy in, numpy out, float64)."""
+    """What every backend provides (:func:`forceopt.sim.make_simulator` returns one).
+
+    ``bodies`` is a :class:`forceopt.sim.bodies.BodyBatch` of B (or N) samples; states are
+    ``[p, q(xyzw), v, ω]`` world frame SI, forces N world frame, contacts m object frame (origin COM).
+    """
 
     name: str
 
-    def rollout(self, obj, state0: np.ndarray, forces: np.ndarray, contacts: np.ndarray,
-                config: SimConfig) -> np.ndarray:
-        """states (T+1, 13) from state0 (13,), forces (T, K, 3) N world, contacts (K, 3) object frame."""
+    def rollout(self, bodies, state0, forces, contacts, substeps: bool = False) -> Rollout:
+        """state0 (B, 13), forces (B, T, K, 3), contacts (B, K, 3) or (K, 3) -> :class:`Rollout`."""
+        ...
+
+    def step_frames(self, bodies, states, forces, contacts):
+        """N independent one-frame steps: states (N, 13), forces (N, K, 3), contacts (N, K, 3) or
+        (K, 3) -> next states (N, 13)."""
+        ...
+
+    def frame_jacobians(self, bodies, states, forces, contacts):
+        """Derivatives of N independent frames: a :class:`forceopt.sim.finite_diff.FrameJacobian`
+        with next_state (N, 13), d_state (N, 13, 13), d_force and d_contact (N, 13, 3K)."""
         ...

@@ -1,15 +1,21 @@
-"""Jacobians of ONE video-frame step: the paper's central finite differences, for any backend, and
-the exact autograd Jacobian of the replica, both as a :class:`FrameJacobian`.
+"""Finite-difference Jacobians of video-frame steps, for any backend, batched.
 
-The step maps (state (13,), forces (K, 3) N world, contacts (K, 3) m object frame) to the next
+A frame step maps (state (13,), forces (K, 3) N world, contacts (K, 3) m object frame) to the next
 state (13,). Derivatives are w.r.t. the raw 13 state numbers *with the quaternion renormalised after
 perturbation*, as the paper did: column j of ``d_state`` is (f(n(x + h e_j)) − f(n(x − h e_j))) / 2h
-where n renormalises q. The autograd Jacobian differentiates the same composite f∘n, so the two agree
-to O(h²) (plus rounding/h). Forces and contacts are flattened row-major: column 3·i + a is
-component a of contact i.
+where n renormalises q. The torch backend's exact Jacobian differentiates the same composite f∘n, so
+the two agree to O(h²) (plus rounding/h). Forces and contacts are flattened row-major: column
+3·i + a is component a of contact i.
+
+Two schemes, both evaluating *all* perturbations of *all* N frames in one backend ``step_frames``
+call (PyBullet groups them by object inside one tight loop; the torch backend runs them as one batch):
+
+- central (the paper's eq. 2): 1 + 2·(13 + 6K) = 87 steps per frame;
+- the authors' release: one-sided differences with a random sign per input, (f(x + s h e_j) − f(x))
+  / (s h), s = ±1 — 1 + 13 + 6K = 44 steps per frame.
 
 Output quaternions are sign-continuous with the input's (see the PyBullet backend), so perturbed
-rollouts never differ by a sign flip.
+steps never differ by a sign flip.
 """
 
 from __future__ import annotations
@@ -21,12 +27,12 @@ import torch
 
 from forceopt.errors import ForceoptError, check_positive
 from forceopt.sim.base import STATE_DIM, SimConfig
-from forceopt.sim.validate import check_contacts, check_forces, check_state
+from forceopt.sim.validate import check_contacts, check_forces, check_frame_batch, check_state
 
 
 @dataclass(frozen=True)
 class FDSteps:
-    """Central-difference steps (the paper's: h_s = h_f = 0.01, h_c = 0.05).
+    """Finite-difference steps (the paper's: h_s = h_f = 0.01, h_c = 0.05).
 
     Attributes:
         state: step on every state entry (m, unit quaternion, m/s, rad/s alike).
@@ -60,84 +66,116 @@ class FrameJacobian:
     d_contact: np.ndarray
 
 
-def _frame_inputs(state, forces, contacts):
+def n_inputs(n_contacts: int) -> int:
+    """Number of differentiated inputs of one frame: 13 state + 3K force + 3K contact numbers."""
+    return STATE_DIM + 6 * n_contacts
+
+
+def _perturbed(s: np.ndarray, f: np.ndarray, c: np.ndarray, steps: FDSteps, signs: np.ndarray):
+    """Inputs of the perturbed steps of N frames, frame-major: for frame i, row 0 the unperturbed
+    input, then for every input j and every sign of ``signs`` (N, n_in, m) one row x + sign·h_j e_j
+    (q renormalised). Returns states (N·R, 13), forces (N·R, K, 3), contacts (N·R, K, 3), R = 1 + m·n_in."""
+    n, k = f.shape[0], f.shape[1]
+    n_in, m = n_inputs(k), signs.shape[2]
+    r = 1 + m * n_in
+    h = np.concatenate([np.full(STATE_DIM, steps.state), np.full(3 * k, steps.force),
+                        np.full(3 * k, steps.contact)])
+    x = np.concatenate([s, f.reshape(n, -1), c.reshape(n, -1)], axis=1)  # (N, n_in)
+    xs = np.repeat(x[:, None], r, axis=1)  # (N, R, n_in)
+    delta = np.zeros((n, n_in, m, n_in))
+    idx = np.arange(n_in)
+    delta[:, idx, :, idx] = (signs * h[None, :, None]).transpose(1, 0, 2)
+    xs[:, 1:] += delta.reshape(n, n_in * m, n_in)
+    xs = xs.reshape(n * r, n_in)
+    q = xs[:, 3:7]
+    q /= np.linalg.norm(q, axis=1, keepdims=True)  # the paper's renormalisation after perturbation
+    return (xs[:, :STATE_DIM], xs[:, STATE_DIM:STATE_DIM + 3 * k].reshape(-1, k, 3),
+            xs[:, STATE_DIM + 3 * k:].reshape(-1, k, 3)), h
+
+
+def _step_numpy(sim, bodies, s, f, c) -> np.ndarray:
+    with torch.no_grad():
+        out = sim.step_frames(bodies, s, f, c)
+    if isinstance(out, torch.Tensor):
+        out = out.detach().cpu().double().numpy()
+    return np.asarray(out, float)
+
+
+def _frame_batch(bodies, states, forces, contacts):
+    s, f, c = check_frame_batch(states, forces, contacts)
+    if c.ndim == 2:
+        c = np.broadcast_to(c, (f.shape[0],) + c.shape)
+    if len(bodies) != s.shape[0]:
+        raise ForceoptError(f"bodies: expected {s.shape[0]} bodies (one per frame), got {len(bodies)}")
+    return s, f, c
+
+
+def fd_frame_jacobians(sim, bodies, states, forces, contacts, steps: FDSteps = FDSteps()) -> FrameJacobian:
+    """Central-difference Jacobians of N independent frames on backend ``sim``, in ONE
+    ``sim.step_frames`` call of 87·N frames.
+
+    Args:
+        sim: a backend (:func:`forceopt.sim.make_simulator`).
+        bodies: N bodies (:class:`forceopt.sim.bodies.BodyBatch`), one per frame.
+        states: (N, 13); forces: (N, K, 3) N world; contacts: (N, K, 3) or (K, 3) m object frame.
+    Returns:
+        FrameJacobian of float64 arrays (N, 13), (N, 13, 13), (N, 13, 3K), (N, 13, 3K).
+    """
+    s, f, c = _frame_batch(bodies, states, forces, contacts)
+    n, k = f.shape[0], f.shape[1]
+    n_in = n_inputs(k)
+    signs = np.broadcast_to(np.array([1.0, -1.0]), (n, n_in, 2))
+    (ps, pf, pc), h = _perturbed(s, f, c, steps, signs)
+    r = 1 + 2 * n_in
+    out = _step_numpy(sim, bodies.repeat_interleave(r), ps, pf, pc).reshape(n, r, STATE_DIM)
+    jac = (out[:, 1::2] - out[:, 2::2]).transpose(0, 2, 1) / (2 * h)  # (N, 13, n_in)
+    return _split(out[:, 0], jac, k)
+
+
+def authors_frame_jacobians(sim, bodies, states, forces, contacts, generator: torch.Generator,
+                            steps: FDSteps = FDSteps()) -> FrameJacobian:
+    """The authors' one-sided differences with a random sign per input (drawn from ``generator``):
+    44 steps per frame (1 + 13 + 6K), all N frames in one ``sim.step_frames`` call. Same
+    arguments and result as :func:`fd_frame_jacobians`."""
+    s, f, c = _frame_batch(bodies, states, forces, contacts)
+    n, k = f.shape[0], f.shape[1]
+    n_in = n_inputs(k)
+    draw = torch.randint(0, 2, (n, n_in, 1), generator=generator).numpy()
+    signs = np.where(draw == 1, 1.0, -1.0)
+    (ps, pf, pc), h = _perturbed(s, f, c, steps, signs)
+    r = 1 + n_in
+    out = _step_numpy(sim, bodies.repeat_interleave(r), ps, pf, pc).reshape(n, r, STATE_DIM)
+    jac = (out[:, 1:] - out[:, :1]).transpose(0, 2, 1) / (signs[:, :, 0] * h)[:, None, :]
+    return _split(out[:, 0], jac, k)
+
+
+def _split(value: np.ndarray, jac: np.ndarray, k: int) -> FrameJacobian:
+    return FrameJacobian(value, jac[:, :, :STATE_DIM], jac[:, :, STATE_DIM:STATE_DIM + 3 * k],
+                         jac[:, :, STATE_DIM + 3 * k:])
+
+
+def fd_frame_jacobian(sim, obj, state, forces, contacts, config: SimConfig,
+                      steps: FDSteps = FDSteps()) -> FrameJacobian:
+    """Central-difference Jacobian of one frame of ``obj``: state (13,), forces (K, 3) N world,
+    contacts (K, 3) m object frame -> FrameJacobian of (13,), (13, 13), (13, 3K), (13, 3K)."""
+    from forceopt.sim.bodies import BodyBatch
+
     s = check_state("state", state)
     f = check_forces("forces", np.asarray(forces, float)[None])[0]
     c = check_contacts("contacts", contacts, f.shape[0])
     if c.ndim != 2:
         raise ForceoptError(f"contacts: expected shape ({f.shape[0]}, 3), got {c.shape}")
-    return s, f, c
+    j = fd_frame_jacobians(sim, BodyBatch.from_objects([obj], config), s[None], f[None], c, steps)
+    return FrameJacobian(j.next_state[0], j.d_state[0], j.d_force[0], j.d_contact[0])
 
 
-def fd_frame_jacobian(sim, obj, state, forces, contacts, config: SimConfig,
-                      steps: FDSteps = FDSteps()) -> FrameJacobian:
-    """Central-difference Jacobian of one frame on backend ``sim`` (1 + 2·(13 + 6K) one-frame steps).
+def frame_jacobian(sim, obj, state, forces, contacts, config: SimConfig) -> FrameJacobian:
+    """Backend ``sim``'s own Jacobian of one frame of ``obj`` (exact for torch/casadi, central
+    differences with the paper's steps for pybullet): state (13,), forces (K, 3), contacts (K, 3)."""
+    from forceopt.sim.bodies import BodyBatch
 
-    Args:
-        sim: a backend with ``step_frames`` (one batched call: PyBullet's tight loop, the replica's
-            batch) or at least ``step_frame``.
-        state: (13,) ``[p, q(xyzw), v, ω]`` world frame.
-        forces: (K, 3) world frame, N.  contacts: (K, 3) object frame, m.
-    """
-    s, f, c = _frame_inputs(state, forces, contacts)
-    k = f.shape[0]
-    n_in = STATE_DIM + 6 * k
-    n = 1 + 2 * n_in
-    states = np.tile(s, (n, 1))
-    frc = np.tile(f, (n, 1, 1))
-    con = np.tile(c, (n, 1, 1))
-    sign = np.array([1.0, -1.0])
-    for j in range(STATE_DIM):
-        states[1 + 2 * j: 3 + 2 * j, j] += sign * steps.state
-    q = states[:, 3:7]
-    q /= np.linalg.norm(q, axis=1, keepdims=True)  # the paper's renormalisation after perturbation
-    base = 1 + 2 * STATE_DIM
-    for j in range(3 * k):
-        frc[base + 2 * j: base + 2 * j + 2].reshape(2, -1)[:, j] += sign * steps.force
-        con[base + 6 * k + 2 * j: base + 6 * k + 2 * j + 2].reshape(2, -1)[:, j] += sign * steps.contact
-    if hasattr(sim, "step_frames"):
-        out = sim.step_frames(obj, states, frc, con, config)
-    else:
-        out = np.stack([sim.step_frame(obj, states[i], frc[i], con[i], config) for i in range(n)])
-    diff = (out[1::2] - out[2::2]).T  # (13, n_in): f(x + h) − f(x − h)
-    h = np.concatenate([np.full(STATE_DIM, steps.state), np.full(3 * k, steps.force),
-                        np.full(3 * k, steps.contact)])
-    jac = diff / (2 * h)
-    return FrameJacobian(out[0], jac[:, :STATE_DIM], jac[:, STATE_DIM:STATE_DIM + 3 * k],
-                         jac[:, STATE_DIM + 3 * k:])
-
-
-def replica_frame_jacobians(replica, obj, states, forces, contacts, config: SimConfig) -> FrameJacobian:
-    """Exact (autograd) Jacobians of N independent frames through the torch replica.
-
-    Args:
-        replica: a :class:`forceopt.sim.replica.ReplicaSimulator`.
-        states: (N, 13); forces: (N, K, 3) N world; contacts: (N, K, 3) or (K, 3) m object frame.
-    Returns:
-        FrameJacobian with arrays (N, 13), (N, 13, 13), (N, 13, 3K), (N, 13, 3K).
-    One forward of batch 13·N (each output row's inputs replicated) and one backward.
-    """
-    s = check_state("states", states, batch_dims=1)
-    f = check_forces("forces", forces)
-    c = check_contacts("contacts", contacts, f.shape[1], batch_dims=1)
-    n, k = f.shape[0], f.shape[1]
-    if c.ndim == 2:
-        c = np.broadcast_to(c, (n, k, 3))
-    dtype = replica.dtype
-    rep = STATE_DIM
-    s_t = torch.tensor(np.repeat(s, rep, axis=0), dtype=dtype, requires_grad=True)
-    f_t = torch.tensor(np.repeat(f, rep, axis=0), dtype=dtype, requires_grad=True)
-    c_t = torch.tensor(np.repeat(c, rep, axis=0), dtype=dtype, requires_grad=True)
-    nxt = replica.rollout_torch(obj, s_t, f_t[:, None], c_t, config)[:, 1]  # (13N, 13)
-    select = torch.eye(rep, dtype=dtype).repeat(n, 1)  # copy r of a frame differentiates output r
-    gs, gf, gc = torch.autograd.grad((nxt * select).sum(), (s_t, f_t, c_t))
-    value = nxt.detach().reshape(n, rep, rep)[:, 0].numpy()
-    return FrameJacobian(value, gs.reshape(n, rep, rep).numpy(), gf.reshape(n, rep, 3 * k).numpy(),
-                         gc.reshape(n, rep, 3 * k).numpy())
-
-
-def replica_frame_jacobian(replica, obj, state, forces, contacts, config: SimConfig) -> FrameJacobian:
-    """Exact Jacobian of one frame (state (13,), forces (K, 3), contacts (K, 3)) via the replica."""
-    s, f, c = _frame_inputs(state, forces, contacts)
-    j = replica_frame_jacobians(replica, obj, s[None], f[None], c, config)
+    s = check_state("state", state)
+    f = check_forces("forces", np.asarray(forces, float)[None])[0]
+    c = check_contacts("contacts", contacts, f.shape[0])
+    j = sim.frame_jacobians(BodyBatch.from_objects([obj], config), s[None], f[None], c)
     return FrameJacobian(j.next_state[0], j.d_state[0], j.d_force[0], j.d_contact[0])

@@ -1,13 +1,18 @@
 """The reference backend: the object as a free btMultiBody in a PyBullet DIRECT world (DESIGN.md §4).
 
 What it does, and why:
-- One DIRECT client per process, created lazily and cached under ``os.getpid()`` so a forked worker
-  (joblib, multiprocessing) opens its own instead of sharing its parent's socket-less handle.
-- One body per object, created once (cached by object identity, removed when the object is collected).
+- One DIRECT client per thread of each process, created lazily (thread-local, checked against
+  ``os.getpid()`` so a forked worker opens its own instead of sharing its parent's handle). Two
+  threads never share a client, so their reset/apply/step sequences cannot interleave (a shared
+  client did: 8 of 120 rollouts per thread differed from the serial result). A thread's client lives
+  as long as the thread's storage.
+- One body per object and client, created once (cached by object identity, removed when the object
+  is collected). A batch may mix objects: samples are grouped by object and parameters.
   The body has no collision shape: the held object touches nothing but the hand, and no two cached
   bodies can ever interact.
-- Inertia is explicit. btMultiBody only takes a diagonal inertia, so the body frame *inside* PyBullet
-  is the object's principal frame ``B = O·A`` (A: principal axes, columns in the object frame);
+- Inertia is explicit (the batch's, :class:`forceopt.sim.bodies.BodyBatch`). btMultiBody only takes a
+  diagonal inertia, so the body frame *inside* PyBullet is the principal frame ``B = O·A`` of that
+  inertia (A: principal axes, columns in the object frame);
   poses are converted at the boundary (``q_B = q_O ⊗ q_A``), and contact points are expressed in B.
   An object whose inertia is already diagonal uses A = I (no conversion at all).
 - Damping zeroed (SI mode) or set to Bullet's default law (compat mode).
@@ -17,8 +22,11 @@ What it does, and why:
   frame from forces and contacts — this replaces 5 force calls plus per-substep Python vector math by
   one small matmul and 2 calls, which is what makes an 87-rollout Jacobian take a few ms.
 - Quaternion sign: PyBullet rebuilds q from a rotation matrix, so its sign can flip between reads.
-  Every returned quaternion is made continuous with the previous frame's (⟨q_t, q_{t-1}⟩ ≥ 0; for a
-  single step, with the input state's q), which is also the path the replica integrates.
+  Every returned quaternion is put in the hemisphere of the previous frame's (⟨q_t, q_{t-1}⟩ ≥ 0;
+  for a single step, of the input state's q). The torch replica never flips sign within a rollout,
+  so the two agree exactly as long as a frame turns the body by less than π (half-angle < π/2);
+  beyond that the replica's q_t has ⟨q_t, q_{t-1}⟩ < 0 and the two differ by sign — compare up to
+  sign (every test and metric does).
 - btMultiBody clamps every world component of v and ω to ±100 after each substep; the replica
   replicates that clamp, so no guard is needed here.
 """
@@ -26,6 +34,7 @@ What it does, and why:
 from __future__ import annotations
 
 import os
+import threading
 import weakref
 from dataclasses import dataclass, field
 
@@ -33,16 +42,12 @@ import numpy as np
 import pybullet
 
 from forceopt.geometry.rotations import quat_conjugate, quat_multiply, rotmat_to_unitquat
-from forceopt.sim.base import STATE_DIM, SimConfig
-from forceopt.sim.params import Dynamics, resolve_dynamics
-from forceopt.sim.validate import (
-    check_contacts,
-    check_forces,
-    check_frame_batch,
-    check_rollout_inputs,
-    check_state,
-    check_states_finite,
-)
+from forceopt.errors import ForceoptError
+from forceopt.sim.base import STATE_DIM, Rollout, RolloutInfo
+from forceopt.sim.bodies import BodyBatch, ObjectCalls, refuse_grad
+from forceopt.sim.params import VELOCITY_CLAMP, Dynamics
+from forceopt.errors import check_shape
+from forceopt.sim.validate import _as_array, check_contacts, check_forces, check_state
 
 # Levi-Civita symbol: (a × b)_i = ε_ijk a_j b_k.
 _EPS = np.zeros((3, 3, 3))
@@ -66,30 +71,32 @@ def torque_matrices(forces: np.ndarray, contacts: np.ndarray) -> np.ndarray:
 
 @dataclass(eq=False)
 class _Body:
-    """A cached PyBullet body for one object.
+    """A cached PyBullet body for one object in one client.
 
     Attributes:
         uid: PyBullet body id.
-        axes: (3, 3) principal axes A (columns, object frame); identity when the inertia is diagonal.
-        q_axes: XYZW quaternion of A, or None when A = I.
-        to_body, to_object: (4, 4) right-multiplication matrices, ``q_O @ to_body = q_O ⊗ q_A`` and
-            ``q_B @ to_object = q_B ⊗ q_A⁻¹`` (one matmul per batch; None when A = I).
-        moments: (3,) principal moments of the object's own inertia, kg·m².
         dyn_key: the (mass, moments, damping) currently set on the body, to skip redundant calls.
     """
 
     uid: int
-    axes: np.ndarray
-    q_axes: tuple[float, float, float, float] | None
-    moments: np.ndarray
-    to_body: np.ndarray | None = None
-    to_object: np.ndarray | None = None
     dyn_key: tuple = ()
 
 
 @dataclass(eq=False)
+class _Frame:
+    """The principal frame of one inertia: moments (3,), axes A (3, 3) columns in the object frame
+    (det +1); ``to_body``/``to_object`` (4, 4) right-multiplication matrices, ``q_O @ to_body =
+    q_O ⊗ q_A`` and ``q_B @ to_object = q_B ⊗ q_A⁻¹`` (None when A = I: no conversion at all)."""
+
+    moments: np.ndarray
+    axes: np.ndarray
+    to_body: np.ndarray | None
+    to_object: np.ndarray | None
+
+
+@dataclass(eq=False)
 class _World:
-    """One DIRECT client of this process with its bodies and the world settings last applied."""
+    """One DIRECT client of this thread with its bodies and the world settings last applied."""
 
     cid: int
     pid: int
@@ -97,16 +104,16 @@ class _World:
     world_key: tuple = ()
 
 
-# Process-local cache (keyed by pid so forked children never reuse a parent's client).
-_WORLDS: dict[int, _World] = {}
+# Thread-local (and checked against the pid, so forked children never reuse a parent's client).
+_LOCAL = threading.local()
 
 
 def _world() -> _World:
     pid = os.getpid()
-    w = _WORLDS.get(pid)
-    if w is None or not pybullet.isConnected(physicsClientId=w.cid):
+    w = getattr(_LOCAL, "world", None)
+    if w is None or w.pid != pid or not pybullet.isConnected(physicsClientId=w.cid):
         w = _World(cid=pybullet.connect(pybullet.DIRECT), pid=pid)
-        _WORLDS[pid] = w
+        _LOCAL.world = w
     return w
 
 
@@ -115,46 +122,56 @@ def _remove_body(world: _World, uid: int) -> None:
         pybullet.removeBody(uid, physicsClientId=world.cid)
 
 
-def _principal_frame(inertia: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Moments (3,) and axes A (3, 3), det +1; A = I when ``inertia`` is already diagonal."""
+def _principal_frame(inertia: np.ndarray) -> _Frame:
+    """The principal frame of ``inertia`` (3, 3); A = I when it is already diagonal."""
     if not np.any(inertia - np.diag(np.diag(inertia))):
-        return np.diag(inertia).copy(), np.eye(3)
+        return _Frame(np.diag(inertia).copy(), np.eye(3), None, None)
     moments, axes = np.linalg.eigh(inertia)
     if np.linalg.det(axes) < 0:
         axes[:, 2] *= -1
-    return moments, axes
+    q_axes = rotmat_to_unitquat(axes)
+    eye = np.eye(4)  # q ↦ q ⊗ b is linear in q: rows are e_i ⊗ b
+    return _Frame(moments, axes, quat_multiply(eye, q_axes), quat_multiply(eye, quat_conjugate(q_axes)))
 
 
-class PyBulletSimulator:
-    """Reference simulator (name ``"pybullet"``): numpy in, numpy out, float64.
+def _groups(bodies: BodyBatch) -> list[tuple[object, Dynamics, np.ndarray]]:
+    """Samples of ``bodies`` grouped by object and parameters: (object, dynamics, row indices)."""
+    mass, inertia, _, gravity = bodies.numpy_params()
+    key = np.concatenate([mass[:, None], inertia.reshape(-1, 9), gravity], axis=1)
+    obj_ids = np.array([id(o) for o in bodies.objects], dtype=np.int64)
+    out = []
+    for oid in dict.fromkeys(obj_ids.tolist()):
+        rows = np.flatnonzero(obj_ids == oid)
+        _, first, inverse = np.unique(key[rows], axis=0, return_index=True, return_inverse=True)
+        for g, i0 in enumerate(first):
+            sel = rows[inverse.ravel() == g]
+            out.append((bodies.objects[rows[i0]], bodies.dynamics(int(rows[i0])), sel))
+    return out
+
+
+class PyBulletSimulator(ObjectCalls):
+    """Reference simulator (name ``"pybullet"``): numpy (or tensors without grad) in, float64 numpy out.
 
     States are ``[p(3) COM, q(4) XYZW, v(3), ω(3)]`` in the world frame; forces (…, K, 3) N world
-    frame; contacts (…, K, 3) m object frame.
+    frame; contacts (…, K, 3) m object frame. float32 inputs are computed in float64 (exact: every
+    float32 is a float64), like every numpy backend.
     """
 
     name = "pybullet"
 
     # ------------------------------------------------------------------ setup
-    def _prepare(self, obj, dyn: Dynamics) -> tuple[int, _Body]:
+    def _prepare(self, obj, dyn: Dynamics) -> tuple[int, int, _Frame]:
         world = _world()
         cid = world.cid
         body = world.bodies.get(obj)
         if body is None:
-            moments, axes = _principal_frame(np.asarray(obj.inertia, float))
-            uid = pybullet.createMultiBody(baseMass=float(obj.mass), baseCollisionShapeIndex=-1,
+            uid = pybullet.createMultiBody(baseMass=float(dyn.mass), baseCollisionShapeIndex=-1,
                                            physicsClientId=cid)
-            q_axes = (None if np.array_equal(axes, np.eye(3))
-                      else tuple(float(x) for x in rotmat_to_unitquat(axes)))
-            body = _Body(uid, axes, q_axes, moments)
-            if q_axes is not None:  # q ↦ q ⊗ b is linear in q: rows are e_i ⊗ b
-                eye = np.eye(4)
-                body.to_body = quat_multiply(eye, np.asarray(q_axes))
-                body.to_object = quat_multiply(eye, quat_conjugate(np.asarray(q_axes)))
+            body = _Body(uid)
             world.bodies[obj] = body
             weakref.finalize(obj, _remove_body, world, uid)
-        # Mass override scales the inertia, so the principal axes stay those of the object.
-        scale = dyn.mass / float(obj.mass)
-        key = (dyn.mass, tuple(body.moments * scale), dyn.damping)
+        frame = _principal_frame(np.asarray(dyn.inertia, float))
+        key = (dyn.mass, tuple(frame.moments), dyn.damping)
         if body.dyn_key != key:
             pybullet.changeDynamics(body.uid, -1, mass=dyn.mass, localInertiaDiagonal=list(key[1]),
                                     linearDamping=dyn.damping, angularDamping=dyn.damping,
@@ -165,19 +182,18 @@ class PyBulletSimulator:
             pybullet.setTimeStep(dyn.dt, physicsClientId=cid)
             pybullet.setGravity(*(float(g) for g in dyn.gravity), physicsClientId=cid)
             world.world_key = wkey
-        return cid, body
+        return cid, body.uid, frame
 
     # ------------------------------------------------------------------ core loop
-    def _run(self, obj, states: np.ndarray, forces: np.ndarray, contacts: np.ndarray,
-             config: SimConfig, chain: bool) -> np.ndarray:
+    def _run(self, obj, dyn: Dynamics, states: np.ndarray, forces: np.ndarray, contacts: np.ndarray,
+             chain: bool, want_sub: bool = False):
         """Integrate frames. ``chain``: forces (T, K, 3), one rollout from states[0] -> (T+1, 13);
         else N independent single frames from states (N, 13), forces (N, K, 3) -> (N, 13).
-        ``contacts`` (K, 3) or (N, K, 3) object frame."""
-        dyn = resolve_dynamics(obj, config)
-        cid, body = self._prepare(obj, dyn)
-        uid = body.uid
+        ``contacts`` (K, 3) or (N, K, 3) object frame. Also returns the substep states (T, n, 13)
+        (``want_sub``, chained only; else None) and the count of read states at the ±100 bound."""
+        cid, uid, frame = self._prepare(obj, dyn)
         n = forces.shape[0]
-        c_body = contacts @ body.axes  # object frame -> principal frame B (row vectors)
+        c_body = contacts @ frame.axes  # object frame -> principal frame B (row vectors)
         with np.errstate(over="ignore", invalid="ignore"):  # overflow is reported after the rollout
             f = forces * dyn.force_scale
             amats = torque_matrices(f, c_body if c_body.ndim == 3 else c_body[None]).tolist()
@@ -185,9 +201,9 @@ class PyBulletSimulator:
         n_force, n_free = dyn.force_substeps, dyn.substeps - dyn.force_substeps
         # Object frame O -> PyBullet's principal body frame B = O·A, vectorised before the loop.
         inputs = states
-        if body.q_axes is not None:
+        if frame.to_body is not None:
             inputs = states.copy()
-            inputs[:, 3:7] = states[:, 3:7] @ body.to_body
+            inputs[:, 3:7] = states[:, 3:7] @ frame.to_body
 
         get_pose, get_mat = pybullet.getBasePositionAndOrientation, pybullet.getMatrixFromQuaternion
         apply_f, apply_t = pybullet.applyExternalForce, pybullet.applyExternalTorque
@@ -198,6 +214,7 @@ class PyBulletSimulator:
         # Positional client ids and plain Python lists below: keyword parsing and numpy scalar
         # conversions each cost ~0.2-0.5 µs per call in this hot loop (~30 µs per frame in all).
         rows: list = []
+        sub_rows: list = []
         s_list = inputs.tolist()
         for t in range(n):
             if t == 0 or not chain:  # a chained rollout resets only once: Bullet's state carries on
@@ -212,6 +229,9 @@ class PyBulletSimulator:
             z0, z1, z2, z3, z4, z5, _, _, _ = a2
             for _ in range(n_force):
                 pos, quat = get_pose(uid, cid)
+                if want_sub:
+                    lin, ang = get_vel(uid, cid)
+                    sub_rows.append(pos + quat + lin + ang)
                 r0, r1, r2, r3, r4, r5, r6, r7, r8 = get_mat(quat)
                 tau = (x3 * r3 + x4 * r4 + x5 * r5 + x6 * r6 + x7 * r7 + x8 * r8,
                        y0 * r0 + y1 * r1 + y2 * r2 + y6 * r6 + y7 * r7 + y8 * r8,
@@ -220,44 +240,93 @@ class PyBulletSimulator:
                 apply_t(uid, -1, tau, world_frame, cid)
                 step(cid)
             for _ in range(n_free):
+                if want_sub:
+                    pos, quat = get_pose(uid, cid)
+                    lin, ang = get_vel(uid, cid)
+                    sub_rows.append(pos + quat + lin + ang)
                 step(cid)
             pos, quat = get_pose(uid, cid)
             lin, ang = get_vel(uid, cid)
             rows.append(pos + quat + lin + ang)
         out = np.array(rows, dtype=float).reshape(-1, STATE_DIM)
-        if body.q_axes is not None:  # B -> O
-            out[:, 3:7] = out[:, 3:7] @ body.to_object
+        sub = np.array(sub_rows, dtype=float).reshape(-1, STATE_DIM) if want_sub else None
+        if frame.to_object is not None:  # B -> O
+            out[:, 3:7] = out[:, 3:7] @ frame.to_object
+            if sub is not None:
+                sub[:, 3:7] = sub[:, 3:7] @ frame.to_object
+        read = out if sub is None else np.concatenate([out, sub])
+        hits = int((np.abs(read[:, 7:13]) >= VELOCITY_CLAMP).any(1).sum())
         # Sign continuity: with the input's q (independent frames) or the previous frame's (a chain:
         # cumulative product of the step-to-step signs).
         if chain:
             prev = np.concatenate([states[:1, 3:7], out[:-1, 3:7]])
             flips = np.cumprod(np.where((out[:, 3:7] * prev).sum(1) < 0, -1.0, 1.0))
             out[:, 3:7] *= flips[:, None]
-            return np.concatenate([states[:1], out])
+            if sub is not None:  # each substep state in the hemisphere of its frame's start
+                sub = sub.reshape(n, dyn.substeps, STATE_DIM)
+                start = np.concatenate([states[:1, 3:7], out[:-1, 3:7]])
+                sub[..., 3:7] *= np.where((sub[..., 3:7] * start[:, None]).sum(-1) < 0, -1.0, 1.0)[..., None]
+            return np.concatenate([states[:1], out]), sub, hits
         out[:, 3:7] *= np.where((out[:, 3:7] * states[:, 3:7]).sum(1) < 0, -1.0, 1.0)[:, None]
-        return out
+        return out, None, hits
 
-    # ------------------------------------------------------------------ public API
-    def rollout(self, obj, state0, forces, contacts, config: SimConfig) -> np.ndarray:
-        """States (T+1, 13) from state0 (13,), forces (T, K, 3) N world, contacts (K, 3) m object frame."""
-        s, f, c = check_rollout_inputs(state0, forces, contacts)
-        states = self._run(obj, s[None], f, c, config, chain=True)
-        check_states_finite(states)
-        return states
+    # ------------------------------------------------------------------ the protocol
+    def rollout(self, bodies: BodyBatch, state0, forces, contacts, substeps: bool = False) -> Rollout:
+        """state0 (B, 13), forces (B, T, K, 3) N world, contacts (B, K, 3) or (K, 3) m object frame ->
+        :class:`Rollout` (float64 numpy states (B, T+1, 13); a non-finite sample is flagged, not raised).
+        ``info.clamp_hits`` counts the read states (frame ends; every substep with ``substeps``) at
+        the ±100 bound — PyBullet does not expose the pre-clamp value."""
+        s, f, c = _batch_inputs(bodies, state0, forces, contacts)
+        b, n_frames = f.shape[0], f.shape[1]
+        states = np.empty((b, n_frames + 1, STATE_DIM))
+        sub = np.empty((b, n_frames, bodies.substeps, STATE_DIM)) if substeps else None
+        hits = np.zeros(b, dtype=np.int64)
+        for obj, dyn, rows in _groups(bodies):
+            for i in rows:
+                states[i], sub_i, hits[i] = self._run(obj, dyn, s[i:i + 1], f[i], c[i], chain=True,
+                                                      want_sub=substeps)
+                if substeps:
+                    sub[i] = sub_i
+        return Rollout(states, sub, RolloutInfo(hits, ~np.isfinite(states).all(axis=(1, 2))))
 
-    def step_frame(self, obj, state, forces, contacts, config: SimConfig) -> np.ndarray:
-        """Next state (13,) after one video frame from state (13,), forces (K, 3), contacts (K, 3)."""
-        s = check_state("state", state)
-        f = check_forces("forces", np.asarray(forces, float)[None])
-        c = check_contacts("contacts", contacts, f.shape[1])
-        states = self._run(obj, s[None], f, c, config, chain=True)
-        check_states_finite(states)
-        return states[1]
-
-    def step_frames(self, obj, states, forces, contacts, config: SimConfig) -> np.ndarray:
+    def step_frames(self, bodies: BodyBatch, states, forces, contacts) -> np.ndarray:
         """N independent one-frame steps (reset + substeps + read each): states (N, 13), forces
         (N, K, 3) N world, contacts (N, K, 3) or (K, 3) m object frame -> next states (N, 13)."""
-        s, f, c = check_frame_batch(states, forces, contacts)
-        out = self._run(obj, s, f, c, config, chain=False)
-        check_states_finite(out, "step_frames", chained=False)
+        refuse_grad(forces=forces)
+        f_in = _as_array("forces", forces)
+        check_shape("forces", f_in, (None, None, 3))
+        s, f, c = _batch_inputs(bodies, states, f_in[:, None], contacts, frames=True)
+        out = np.empty_like(s)
+        for obj, dyn, rows in _groups(bodies):
+            out[rows] = self._run(obj, dyn, s[rows], f[rows, 0], c[rows], chain=False)[0]
         return out
+
+    def frame_jacobians(self, bodies: BodyBatch, states, forces, contacts, steps=None):
+        """Central-difference Jacobians of N frames (the paper's eq. 2, ``steps`` default FDSteps()),
+        all 87·N perturbed frames in one :meth:`step_frames` call."""
+        from forceopt.sim.finite_diff import FDSteps, fd_frame_jacobians
+
+        return fd_frame_jacobians(self, bodies, states, forces, contacts, steps or FDSteps())
+
+
+def _batch_inputs(bodies: BodyBatch, state0, forces, contacts, frames: bool = False):
+    """Validated float64 copies: states (B, 13) (q renormalised), forces (B, T, K, 3), contacts (B, K, 3)."""
+    if not isinstance(bodies, BodyBatch):
+        raise ForceoptError(f"bodies: expected a BodyBatch, got {type(bodies).__name__}")
+    if bodies.force_frame != "world":
+        raise ForceoptError(f"force_frame: {bodies.force_frame!r} is not supported by this backend")
+    refuse_grad(state0=state0, forces=forces, contacts=contacts)
+    name = "states" if frames else "state0"
+    s = check_state(name, state0, batch_dims=1)
+    f = check_forces("forces", forces, batch_dims=1)
+    b = s.shape[0]
+    if f.shape[0] != b:
+        raise ForceoptError(f"forces: expected {b} samples (one per state), got {f.shape[0]}")
+    c = check_contacts("contacts", contacts, f.shape[2], batch_dims=1)
+    if c.ndim == 2:
+        c = np.broadcast_to(c, (b,) + c.shape)
+    elif c.shape[0] != b:
+        raise ForceoptError(f"contacts: expected {b} sets (one per state), got {c.shape[0]}")
+    if len(bodies) != b:
+        raise ForceoptError(f"bodies: expected {b} bodies (one per sample), got {len(bodies)}")
+    return s, f, c

@@ -17,7 +17,7 @@ def test_constant_force_velocity_is_exact_under_pybullet():
     state0 = np.concatenate([[0.02, -0.01, 0.7], Rotation.random(random_state=4).as_quat(),
                              gen.normal(0, 0.2, 3), np.zeros(3)])
     forces = np.repeat(gen.normal(0, 1.0, (1, 5, 3)), 4, axis=0)  # constant over the frames
-    states = make_simulator("pybullet").rollout(obj, state0, forces, np.zeros((5, 3)), SimConfig())
+    states = make_simulator("pybullet").rollout_object(obj, state0, forces, np.zeros((5, 3)), SimConfig())
     est = state0_from_poses(states[:3, :7], fps=30)
     assert_close(est[7:10], state0[7:10], atol=1e-9, what="v0")
     assert_close(est[10:13], np.zeros(3), atol=1e-9, what="ω0")

@@ -41,7 +41,7 @@ def test_ground_truth_states_are_a_fresh_pybullet_rollout(micro_root, micro_reco
     _, recs, objects = micro_recordings
     for sr in recs:  # in memory: the very same chained rollout, bit for bit
         r = sr.recording
-        fresh = sim.rollout(objects[r.object_name], r.gt_states[0], r.gt_forces, r.contacts, cfg)
+        fresh = sim.rollout_object(objects[r.object_name], r.gt_states[0], r.gt_forces, r.contacts, cfg)
         assert np.array_equal(fresh, r.gt_states)
     # From the files (states, forces, contact points as read back), with the generator's object.
     # Not bit-exact: the reader rebuilds com_in_mesh from the OBJ (~1e-18 m off), and a squeezing grasp
@@ -50,7 +50,7 @@ def test_ground_truth_states_are_a_fresh_pybullet_rollout(micro_root, micro_reco
     file_recs = ds.recordings()
     assert {r.split for r in file_recs} == {"train", "val", "test"}
     for r in file_recs:
-        fresh = sim.rollout(get_object(r.object_name), r.gt_states[0], r.gt_forces, r.contacts, cfg)
+        fresh = sim.rollout_object(get_object(r.object_name), r.gt_states[0], r.gt_forces, r.contacts, cfg)
         assert_close(fresh, r.gt_states, atol=1e-9, what=f"{r.object_name}/{r.clip_ind} states")
 
 

@@ -12,7 +12,7 @@ from forceopt.fit.variables import PhysicalParams
 from forceopt.geometry.rotations import quat_canonical
 from forceopt.sim import make_simulator
 from forceopt.sim.base import SimConfig
-from forceopt.sim.finite_diff import replica_frame_jacobian
+from forceopt.sim.finite_diff import frame_jacobian
 from tests.common import assert_close, rng
 from tests.fit.conftest import central_jacobian
 from tests.fit.synthetic import box_object
@@ -36,8 +36,8 @@ def test_rollout_matches_pybullet_and_torch_replica():
     state, _, contacts = _random_frame(0)
     forces = rng(1).normal(0, 2.0, (12, 5, 3))
     ours = simulate(CasadiReplicaModel(obj, cfg), state, PhysicalParams(forces, contacts, state[7:])).states
-    for name in ("pybullet", "replica"):
-        ref = make_simulator(name).rollout(obj, state, forces, contacts, cfg)
+    for name in ("pybullet", "torch"):
+        ref = make_simulator(name).rollout_object(obj, state, forces, contacts, cfg)
         assert_close(_canon(ours), _canon(ref), atol=1e-9, what=name)
 
 
@@ -45,7 +45,7 @@ def test_frame_jacobians_match_torch_autograd():
     obj, cfg = box_object(), SimConfig()
     state, forces, contacts = _random_frame(3)
     lin = CasadiReplicaModel(obj, cfg).linearise(state, forces, contacts)
-    ref = replica_frame_jacobian(make_simulator("replica"), obj, state, forces, contacts, cfg)
+    ref = frame_jacobian(make_simulator("torch"), obj, state, forces, contacts, cfg)
     for field in ("next_state", "d_state", "d_force", "d_contact"):
         assert_close(getattr(lin, field), getattr(ref, field), atol=1e-8, rtol=1e-8, what=field)
 

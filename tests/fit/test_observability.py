@@ -35,7 +35,7 @@ def test_the_initial_velocity_is_not_observable_with_free_per_frame_forces():
     s0 = seq.gt_states[0].copy()
     s0_shifted = s0.copy()
     s0_shifted[7:10] += delta
-    ref = sim.rollout(obj, s0, seq.gt_forces, seq.contacts, cfg)
-    alt = sim.rollout(obj, s0_shifted, forces, seq.contacts, cfg)
+    ref = sim.rollout_object(obj, s0, seq.gt_forces, seq.contacts, cfg)
+    alt = sim.rollout_object(obj, s0_shifted, forces, seq.contacts, cfg)
     assert_states_close(alt[:, :7], ref[:, :7], atol=1e-12, what="every frame's pose")
     assert np.abs(alt[0, 7:10] - ref[0, 7:10]).max() > 0.01  # while the initial velocity differs

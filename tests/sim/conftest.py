@@ -10,9 +10,14 @@ import pybullet_data
 import pytest
 
 from forceopt.objects.rigid import RigidObject
-from forceopt.sim import make_simulator
+from forceopt.sim import BodyBatch, make_simulator
 
-BACKENDS = ("pybullet", "replica")
+BACKENDS = ("pybullet", "torch")
+
+
+def roll(sim, obj, s, f, c, cfg, **kw):
+    """``sim.rollout`` of B samples of one object (a BodyBatch of ``obj`` repeated); the states."""
+    return sim.rollout(BodyBatch.from_objects([obj] * s.shape[0], cfg), s, f, c, **kw).states
 
 
 @pytest.fixture(scope="session")

@@ -34,7 +34,7 @@ def test_uniform_motion_without_forces_or_gravity(sim, box):
     r0 = Rotation.from_quat(s0[3:7])
     omega = r0.apply([0.0, 0.0, 2.5])  # the box's z axis (a principal axis), world frame
     s0[10:13] = omega
-    out = sim.rollout(box, s0, _zero_forces(), _contacts(box), NO_GRAVITY)
+    out = sim.rollout_object(box, s0, _zero_forces(), _contacts(box), NO_GRAVITY)
     t = np.arange(T + 1) / NO_GRAVITY.fps
     expected = np.tile(s0, (T + 1, 1))
     expected[:, 0:3] = s0[0:3] + t[:, None] * s0[7:10]
@@ -48,7 +48,7 @@ def test_gravity_only_is_the_discrete_parabola(sim, cylinder):
     cfg = SimConfig()
     s0 = random_state(rng(1))
     s0[10:13] = 0.0
-    out = sim.rollout(cylinder, s0, _zero_forces(), _contacts(cylinder), cfg)
+    out = sim.rollout_object(cylinder, s0, _zero_forces(), _contacts(cylinder), cfg)
     g, dt = np.asarray(cfg.gravity), cfg.dt
     t = np.arange(T + 1)[:, None] / cfg.fps
     assert_close(out[:, 7:10], s0[7:10] + g * t, atol=1e-12, what="velocity")
@@ -82,7 +82,7 @@ def test_torque_free_spin_conserves_momentum_to_integrator_accuracy(sim, asymmet
     drifts, edrifts = [], []
     for hz in (240, 480):
         cfg = SimConfig(sim_hz=hz, gravity=(0.0, 0.0, 0.0))
-        out = sim.rollout(asymmetric_box, s0, _zero_forces(), _contacts(asymmetric_box), cfg)
+        out = sim.rollout_object(asymmetric_box, s0, _zero_forces(), _contacts(asymmetric_box), cfg)
         lw, energy = _momentum_energy(asymmetric_box, out)
         drifts.append(np.linalg.norm(lw - lw[0], axis=1).max() / np.linalg.norm(lw[0]))
         edrifts.append(np.abs(energy - energy[0]).max() / energy[0])
@@ -115,8 +115,8 @@ def test_internal_squeeze_turns_with_the_body_and_changes_the_motion(sim, box):
         s[10:13] = omega
         forces = np.zeros((1, 5, 3))
         forces[0, 0], forces[0, 1] = -f * a_hat, f * a_hat  # both push inwards
-        squeezed = sim.rollout(box, s, forces, contacts, cfg)[-1]
-        free = sim.rollout(box, s, np.zeros((1, 5, 3)), contacts, cfg)[-1]
+        squeezed = sim.rollout_object(box, s, forces, contacts, cfg)[-1]
+        free = sim.rollout_object(box, s, np.zeros((1, 5, 3)), contacts, cfg)[-1]
         assert_close(squeezed[7:10], free[7:10], atol=1e-12, what="net force of the squeeze")
         return squeezed[10:13] - free[10:13]
 

@@ -18,7 +18,7 @@ def _impulse_frame(sim, obj, compat, seed=0):
     forces = 0.05 * gen.standard_normal((1, 5, 3))
     contacts = np.asarray(obj.mesh.vertices[:5], float)
     cfg = SimConfig(compat=compat)
-    return s0, forces, contacts, cfg, sim.rollout(obj, s0, forces, contacts, cfg)
+    return s0, forces, contacts, cfg, sim.rollout_object(obj, s0, forces, contacts, cfg)
 
 
 def test_impulse_convention_without_damping(sim, box):
@@ -38,7 +38,7 @@ def test_impulse_convention_without_damping(sim, box):
     dw = np.linalg.solve(inertia_w, tau) * dt
     # After the impulse ω precesses (torque-free), so Δω is checked on a one-substep frame.
     cfg1 = SimConfig(fps=240, sim_hz=240, gravity=cfg.gravity, compat=compat)
-    out1 = sim.rollout(box, s0, forces, contacts, cfg1)
+    out1 = sim.rollout_object(box, s0, forces, contacts, cfg1)
     assert_close(out1[1, 10:13], dw, atol=1e-12, rtol=1e-10, what="Δω")
     assert np.abs(dw).max() > 1e-3
 
@@ -65,6 +65,6 @@ def test_compat_gravity_is_rescaled(sim, box):
     cfg = SimConfig(compat=compat)
     s0 = random_state(rng(2))
     s0[7:13] = 0.0
-    out = sim.rollout(box, s0, np.zeros((1, 5, 3)), np.zeros((5, 3)), cfg)
+    out = sim.rollout_object(box, s0, np.zeros((1, 5, 3)), np.zeros((5, 3)), cfg)
     g = np.asarray(cfg.gravity)
     assert_close(out[1, 7:10], g / np.linalg.norm(g) / cfg.fps, atol=1e-14)

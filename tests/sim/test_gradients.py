@@ -6,12 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from forceopt.sim import CompatConfig, SimConfig, make_simulator
+from forceopt.sim import BodyBatch, CompatConfig, SimConfig, make_simulator
 from forceopt.sim.finite_diff import (
     FDSteps,
     fd_frame_jacobian,
-    replica_frame_jacobian,
-    replica_frame_jacobians,
+    frame_jacobian,
 )
 from forceopt.sim.scenarios import random_scenario
 from tests.common import assert_close, rng
@@ -31,7 +30,7 @@ def rel_err(approx: np.ndarray, exact: np.ndarray) -> float:
 def test_replica_gradients_equal_pybullet_central_differences(any_object, compat):
     cfg = SimConfig(compat=compat)
     sc = random_scenario(any_object, 1, rng(21), force_scale=0.1 if compat else 1.0)
-    exact = replica_frame_jacobian(make_simulator("replica"), any_object, sc.state0, sc.forces[0],
+    exact = frame_jacobian(make_simulator("torch"), any_object, sc.state0, sc.forces[0],
                                    sc.contacts, cfg)
     fd = fd_frame_jacobian(make_simulator("pybullet"), any_object, sc.state0, sc.forces[0], sc.contacts,
                            cfg, SMALL)
@@ -46,7 +45,7 @@ def test_fd_jacobian_is_backend_independent(sim, cylinder):
     approaches the exact one: the shared-suite form of the gradient test."""
     cfg = SimConfig()
     sc = random_scenario(cylinder, 1, rng(4))
-    exact = replica_frame_jacobian(make_simulator("replica"), cylinder, sc.state0, sc.forces[0], sc.contacts,
+    exact = frame_jacobian(make_simulator("torch"), cylinder, sc.state0, sc.forces[0], sc.contacts,
                                    cfg)
     fd = fd_frame_jacobian(sim, cylinder, sc.state0, sc.forces[0], sc.contacts, cfg, SMALL)
     for block in ("d_state", "d_force", "d_contact"):
@@ -59,7 +58,7 @@ def test_jacobian_structure(box):
     nothing (renormalisation): d_state @ q-direction = 0."""
     cfg = SimConfig()
     sc = random_scenario(box, 1, rng(3))
-    j = replica_frame_jacobian(make_simulator("replica"), box, sc.state0, sc.forces[0], sc.contacts, cfg)
+    j = frame_jacobian(make_simulator("torch"), box, sc.state0, sc.forces[0], sc.contacts, cfg)
     t_frame = cfg.substeps * cfg.dt
     for i in range(5):
         assert_close(j.d_force[7:10, 3 * i:3 * i + 3], np.eye(3) * t_frame / box.mass, atol=1e-12)
@@ -70,12 +69,11 @@ def test_jacobian_structure(box):
 def test_batched_jacobians_equal_single(bunny):
     gen = rng(8)
     scs = [random_scenario(bunny, 1, gen) for _ in range(3)]
-    rep, cfg = make_simulator("replica"), SimConfig()
-    batch = replica_frame_jacobians(rep, bunny, np.stack([s.state0 for s in scs]),
-                                    np.stack([s.forces[0] for s in scs]), np.stack([s.contacts for s in scs]),
-                                    cfg)
+    rep, cfg = make_simulator("torch"), SimConfig()
+    batch = rep.frame_jacobians(BodyBatch.from_objects([bunny] * 3, cfg), np.stack([s.state0 for s in scs]),
+                                np.stack([s.forces[0] for s in scs]), np.stack([s.contacts for s in scs]))
     for i, s in enumerate(scs):
-        one = replica_frame_jacobian(rep, bunny, s.state0, s.forces[0], s.contacts, cfg)
+        one = frame_jacobian(rep, bunny, s.state0, s.forces[0], s.contacts, cfg)
         for block in ("next_state", "d_state", "d_force", "d_contact"):
             assert_close(getattr(batch, block)[i], getattr(one, block), atol=1e-12, what=block)
 
@@ -87,7 +85,7 @@ def test_paper_steps_distance_from_exact_gradient(bunny, record_property):
     cfg = SimConfig()
     sc = random_scenario(bunny, 1, rng(21))
     pb = make_simulator("pybullet")
-    exact = replica_frame_jacobian(make_simulator("replica"), bunny, sc.state0, sc.forces[0], sc.contacts,
+    exact = frame_jacobian(make_simulator("torch"), bunny, sc.state0, sc.forces[0], sc.contacts,
                                    cfg)
     paper = fd_frame_jacobian(pb, bunny, sc.state0, sc.forces[0], sc.contacts, cfg, FDSteps())
     half = fd_frame_jacobian(pb, bunny, sc.state0, sc.forces[0], sc.contacts, cfg,

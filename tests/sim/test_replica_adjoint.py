@@ -8,9 +8,10 @@ import pytest
 import torch
 
 from forceopt.sim import CompatConfig, SimConfig
-from forceopt.sim.replica import ReplicaSimulator
+from forceopt.sim import make_simulator
 from forceopt.sim.scenarios import random_scenario
 from tests.common import assert_close, rng
+from tests.sim.conftest import roll
 
 
 def _batch(obj, n_frames, seed, b=3, force_scale=1.0):
@@ -24,10 +25,10 @@ def _batch(obj, n_frames, seed, b=3, force_scale=1.0):
 
 def test_gradcheck(bunny):
     s, f, c = _batch(bunny, 2, 0, b=2)
-    rep = ReplicaSimulator(backward="adjoint")
+    rep = make_simulator("torch", backward="adjoint")
     cfg = SimConfig(compat=CompatConfig(impulse=True, mass_override=None, gravity_magnitude=None,
                                         force_multiplier=1.0, damping=0.04))
-    assert torch.autograd.gradcheck(lambda s_, f_, c_: rep.rollout_torch(bunny, s_, f_, c_, cfg),
+    assert torch.autograd.gradcheck(lambda s_, f_, c_: roll(rep, bunny, s_, f_, c_, cfg),
                                     (s, f, c), eps=1e-6, atol=1e-7, rtol=1e-5)
 
 
@@ -52,7 +53,7 @@ def test_adjoint_equals_autograd(any_object, case):
     weights = torch.tensor(rng(2).standard_normal((3, 5, 13)))
     grads = {}
     for mode in ("adjoint", "autograd"):
-        out = ReplicaSimulator(backward=mode).rollout_torch(any_object, s, f, c, cfg)
+        out = roll(make_simulator("torch", backward=mode), any_object, s, f, c, cfg)
         grads[mode] = (out.detach(), *torch.autograd.grad((out * weights).sum(), (s, f, c)))
     names = ("states", "d_state0", "d_forces", "d_contacts")
     for name, a, b in zip(names, grads["adjoint"], grads["autograd"]):

@@ -110,7 +110,7 @@ def make_recording(obj: RigidObject, split: str, clip_ind: int, n_frames: int, c
                             f"{cfg.max_position_error} m / {cfg.max_rotation_error} rad) in "
                             f"{cfg.max_grasp_tries} tries")
     # The ground truth is a fresh rollout of the forces (identical to the loop's states: same chain).
-    states = simulator.rollout(obj, tracking.states[0], tracking.forces, grasp.contacts, sim_config)
+    states = simulator.rollout_object(obj, tracking.states[0], tracking.forces, grasp.contacts, sim_config)
     pos, quat = states[:, 0:3], states[:, 3:7]
     tips = fingertip_centres(grasp.contacts, grasp.normals, cfg.fingertip_radius)
     kp, kp_vis = project_visible(obj, pos, quat, obj.keypoints, camera, tips, cfg.fingertip_radius)

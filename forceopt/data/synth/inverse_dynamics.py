@@ -121,7 +121,7 @@ def track(obj: RigidObject, grasp: Grasp, traj: Trajectory, grip: np.ndarray, si
             # frames): resetting Bullet from a read-back state changes it by ~1e-16, and squeezed
             # contacts with world-fixed forces are unstable (growth ~ exp(t·sqrt(d·f/I))), so only
             # the chained rollout itself reproduces the ground truth bit for bit over a recording.
-            nxt = simulator.rollout(obj, states[0], forces[:t + 1], grasp.contacts, config)[-1]
+            nxt = simulator.rollout_object(obj, states[0], forces[:t + 1], grasp.contacts, config)[-1]
             if k == iterations - 1:
                 break
             e_p, e_v = nxt[0:3] - p_star, nxt[7:10] - v_star

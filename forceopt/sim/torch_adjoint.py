@@ -1,4 +1,4 @@
-"""The replica's rollout as one ``torch.autograd.Function`` with a hand-written backward (adjoint).
+"""The torch backend's rollout as one ``torch.autograd.Function`` with a hand-written backward (adjoint).
 
 Why hand-written: a 10-frame clip is 80 substeps of ~30 tiny batched ops each; plain autograd
 records ~2,500 graph nodes and its per-node overhead, not arithmetic, dominates at B = 64. Here the
@@ -7,10 +7,10 @@ below torch's dispatcher), saves each substep's intermediates, and the backward 
 in reverse with the closed-form vector-Jacobian products below. Measured at B = 64 on one core:
 ~2-3× faster forward + backward than plain autograd. Inputs on another device are copied to the
 CPU and the results back.
-``ReplicaSimulator(backward="autograd")`` keeps the plain-autograd path; tests compare the two and
+``TorchSimulator(backward="autograd")`` keeps the plain-autograd path; tests compare the two and
 run ``torch.autograd.gradcheck`` on this one. Double backward is not supported.
 
-Substep (row vectors (B, n), R (B, 3, 3) from q; same formulas as :mod:`forceopt.sim.replica`):
+Substep (row vectors (B, n), R (B, 3, 3) from q; same formulas as :mod:`forceopt.sim.torch_backend`):
   vec R = vec(q qᵀ) M;  ω_B = Rᵀω;  g = ω_B × Iω_B;  α_B = I⁻¹(A·vec R − g);  α = R α_B
   v⁻ = v + (a − c(1+|v|)v) dt;  ω⁻ = ω + (α − c(1+|ω|)ω) dt;  v', ω' = clamp(v⁻, ω⁻, ±100)
   p' = p + v' dt;  dq = [ω' s(|ω'|²), h(|ω'|²)];  u = dq ⊗ q;  q' = u / |u|
@@ -28,7 +28,7 @@ import torch
 from forceopt.sim.params import VELOCITY_CLAMP
 
 # Bullet's small-angle switch of the quaternion update and its Taylor coefficient (≈ 1/48), copied
-# so rounding matches; shared with the autograd path in forceopt.sim.replica.
+# so rounding matches; shared with the autograd path in forceopt.sim.torch_backend.
 _SMALL_ANGLE = 0.001
 _TAYLOR_C = 0.020833333333
 
@@ -38,7 +38,7 @@ class AdjointConsts:
     """Constants of one rollout (float64 numpy arrays).
 
     Attributes:
-        inertia, inertia_inv: (3, 3) body-frame inertia about the COM and its inverse.
+        inertia, inertia_inv: (B, 3, 3) body-frame inertia about the COM and its inverse, per sample.
         rot_map: (16, 9) vec(q qᵀ) -> vec R.  qmul_map: (16, 4) vec(a bᵀ) -> a ⊗ b.
         gravity: (B, 3) m/s² (the acceleration of substeps that carry no force).
         dt: substep, s.  substeps / force_substeps: per frame.  damping: Bullet's c (0 = off).
@@ -86,11 +86,11 @@ def _forward_substep(p, q, v, w, acc, amat, k: AdjointConsts):
     vec_r = (q[:, :, None] * q[:, None, :]).reshape(bsz, 16) @ k.rot_map
     rot = vec_r.reshape(bsz, 3, 3)
     w_b = _row_mat(w, rot)  # Rᵀω
-    iw_b = w_b @ k.inertia.T  # I ω_B
+    iw_b = _mat_col(k.inertia, w_b)  # I ω_B
     rhs = -_cross(w_b, iw_b)
     if amat is not None:
         rhs = rhs + _mat_col(amat, vec_r)
-    alpha_b = rhs @ k.inertia_inv.T
+    alpha_b = _mat_col(k.inertia_inv, rhs)
     alpha = _mat_col(rot, alpha_b)
     nv = nw = None
     if c:
@@ -152,10 +152,10 @@ def _backward_substep(gp, gq1, gv1, gw1, saved, k: AdjointConsts):
     # α = R α_B
     galpha_b = _row_mat(galpha, rot)
     grot = galpha[:, :, None] * alpha_b[:, None, :]
-    grhs = galpha_b @ k.inertia_inv
+    grhs = _row_mat(galpha_b, k.inertia_inv)
     gamat = None
     # rhs ∋ −(ω_B × Iω_B):  (a×b)·g = a·(b×g) = b·(g×a)
-    gw_b = _cross(grhs, iw_b) + _cross(w_b, grhs) @ k.inertia
+    gw_b = _cross(grhs, iw_b) + _row_mat(_cross(w_b, grhs), k.inertia)
     # ω_B = Rᵀω
     gw = gw + _mat_col(rot, gw_b)
     grot = grot + w[:, :, None] * gw_b[:, None, :]
@@ -169,7 +169,8 @@ def _backward_substep(gp, gq1, gv1, gw1, saved, k: AdjointConsts):
 
 
 class ReplicaRollout(torch.autograd.Function):
-    """states (B, T+1, 13) = rollout(state0 (B, 13) with unit q, lin_acc (B, T, 3), amat (B, T, 3, 9)).
+    """(states (B, T+1, 13), substates (B, T, n, 13), clamp_hits (B,)) = rollout(state0 (B, 13) with
+    unit q, lin_acc (B, T, 3), amat (B, T, 3, 9)); only ``states`` is differentiable.
 
     Computed in float64 numpy on the CPU; results come back in the inputs' dtype and device."""
 
@@ -179,26 +180,37 @@ class ReplicaRollout(torch.autograd.Function):
         acc_np = lin_acc.detach().cpu().double().numpy()
         amat_np = amat.detach().cpu().double().numpy()
         p, q, v, w = x0[:, 0:3], x0[:, 3:7], x0[:, 7:10], x0[:, 10:13]
-        n_frames = acc_np.shape[1]
-        out = np.empty((x0.shape[0], n_frames + 1, 13))
+        n_frames, bsz = acc_np.shape[1], x0.shape[0]
+        out = np.empty((bsz, n_frames + 1, 13))
+        sub = np.empty((bsz, n_frames, consts.substeps, 13))
+        hits = np.zeros(bsz, dtype=np.int64)
         out[:, 0] = x0
         tape = []
-        for t in range(n_frames):
-            acc_t, amat_t = acc_np[:, t], amat_np[:, t]
-            frame = []
-            for s in range(consts.substeps):
-                forced = s < consts.force_substeps
-                (p, q, v, w), saved = _forward_substep(p, q, v, w, acc_t if forced else consts.gravity,
-                                                       amat_t if forced else None, consts)
-                frame.append(saved)
-            tape.append(frame)
-            out[:, t + 1, 0:3], out[:, t + 1, 3:7], out[:, t + 1, 7:10], out[:, t + 1, 10:13] = p, q, v, w
+        with np.errstate(over="ignore", invalid="ignore"):  # blow-ups are flagged by the caller
+            for t in range(n_frames):
+                acc_t, amat_t = acc_np[:, t], amat_np[:, t]
+                frame = []
+                for s in range(consts.substeps):
+                    sub[:, t, s, 0:3], sub[:, t, s, 3:7], sub[:, t, s, 7:10], sub[:, t, s, 10:13] = p, q, v, w
+                    forced = s < consts.force_substeps
+                    (p, q, v, w), saved = _forward_substep(p, q, v, w, acc_t if forced else consts.gravity,
+                                                           amat_t if forced else None, consts)
+                    hits += (np.abs(saved[9]) > VELOCITY_CLAMP).any(1) | (np.abs(saved[10]) > VELOCITY_CLAMP).any(1)
+                    frame.append(saved)
+                tape.append(frame)
+                out[:, t + 1, 0:3], out[:, t + 1, 3:7], out[:, t + 1, 7:10], out[:, t + 1, 10:13] = p, q, v, w
         ctx.tape, ctx.consts = tape, consts
         ctx.meta = (acc_np.shape, amat_np.shape, state0.dtype, state0.device)
-        return torch.from_numpy(out).to(dtype=state0.dtype, device=state0.device)
+
+        def back(x):
+            return torch.from_numpy(x).to(dtype=state0.dtype, device=state0.device)
+
+        sub_t, hits_t = back(sub), torch.from_numpy(hits)
+        ctx.mark_non_differentiable(sub_t, hits_t)
+        return back(out), sub_t, hits_t
 
     @staticmethod
-    def backward(ctx, grad_states):
+    def backward(ctx, grad_states, _grad_sub=None, _grad_hits=None):
         k = ctx.consts
         acc_shape, amat_shape, dtype, device = ctx.meta
         gs_np = grad_states.detach().cpu().double().numpy()

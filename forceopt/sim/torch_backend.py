@@ -1,0 +1,304 @@
+"""The torch backend: an exact, batched, differentiable replica of PyBullet's free-body integrator.
+
+One substep of dt, for B bodies at once, in the order btMultiBody does it (DESIGN.md §4), with
+R = R(q) and the lever arms taken at the start of the substep:
+
+1. v ← clamp(v + (ΣF/m + g − c(1+|v|)v)·dt, ±100)
+2. ω ← clamp(ω + (I_w⁻¹(τ − ω × I_w ω) − c(1+|ω|)ω)·dt, ±100),  τ = Σ (R c_i) × F_i
+3. p ← p + v·dt
+4. q ← normalise(exp(ω·dt) ⊗ q), with Bullet's half-angle formula: axis = ω·sin(½|ω|dt)/|ω|, or its
+   Taylor expansion ω·(½dt − dt³/48·|ω|²) when |ω| < 0.001 (Bullet's constant 0.020833333333).
+
+(c = 0 unless compat mode sets Bullet's default damping; the ±100 clamp is btMultiBody's.)
+
+Speed (the fit and the learning loop call this thousands of times): every per-substep quantity is a
+single batched op. R(q) is one matmul of the outer product q qᵀ by a constant (16, 9) map; the
+body-frame torque is linear in R, τ_B = Rᵀτ = A·vec(R), with A (B, 3, 9) built once per *frame* from
+the forces and contacts; the gyroscopic term is evaluated in the body frame (I constant, no 3×3
+inverse per step); the quaternion product is one matmul of an outer product by a constant (16, 4)
+map. These are mathematically identical to Bullet's formulas and agree to ~1e-15 per step.
+
+Two backward modes: ``"adjoint"`` (default) runs the substeps as one autograd Function with a
+hand-written backward (:mod:`forceopt.sim.torch_adjoint`, ~2.5x faster at B = 64; no double
+backward, no vmap); ``"autograd"`` records every op of :meth:`TorchSimulator._substep` (higher-order
+derivatives, any device). Tests hold the two equal and gradcheck the adjoint.
+
+Quaternions are XYZW; the integrated path is continuous (q never flips sign), which is the sign
+convention the PyBullet backend restores on its output.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from forceopt.errors import ForceoptError, check_shape
+from forceopt.sim.base import STATE_DIM, SimConfig
+from forceopt.sim.base import Rollout, RolloutInfo
+from forceopt.sim.bodies import BodyBatch, ObjectCalls
+from forceopt.sim.params import VELOCITY_CLAMP
+from forceopt.sim.torch_adjoint import _SMALL_ANGLE, _TAYLOR_C, AdjointConsts, ReplicaRollout
+from forceopt.sim.validate import QUAT_NORM_TOL, check_frame_batch
+
+BACKWARDS = ("adjoint", "autograd")
+
+
+
+def _levi_civita() -> np.ndarray:
+    eps = np.zeros((3, 3, 3))
+    eps[0, 1, 2] = eps[1, 2, 0] = eps[2, 0, 1] = 1.0
+    eps[0, 2, 1] = eps[2, 1, 0] = eps[1, 0, 2] = -1.0
+    return eps
+
+
+def _rotmat_map() -> np.ndarray:
+    """(16, 9) M with vec(R(q)) = vec(q qᵀ) @ M for unit XYZW q (homogeneous quadratic form)."""
+    m = np.zeros((4, 4, 3, 3))
+    x, y, z, w = range(4)
+
+    def put(i, j, terms):
+        for (a, b), coef in terms:
+            m[a, b, i, j] += coef
+
+    put(0, 0, [((w, w), 1), ((x, x), 1), ((y, y), -1), ((z, z), -1)])
+    put(1, 1, [((w, w), 1), ((x, x), -1), ((y, y), 1), ((z, z), -1)])
+    put(2, 2, [((w, w), 1), ((x, x), -1), ((y, y), -1), ((z, z), 1)])
+    put(0, 1, [((x, y), 2), ((z, w), -2)])
+    put(1, 0, [((x, y), 2), ((z, w), 2)])
+    put(0, 2, [((x, z), 2), ((y, w), 2)])
+    put(2, 0, [((x, z), 2), ((y, w), -2)])
+    put(1, 2, [((y, z), 2), ((x, w), -2)])
+    put(2, 1, [((y, z), 2), ((x, w), 2)])
+    return m.reshape(16, 9)
+
+
+def _quatmul_map() -> np.ndarray:
+    """(16, 4) T with a ⊗ b = vec(a bᵀ) @ T for XYZW quaternions (Hamilton product)."""
+    t = np.zeros((4, 4, 4))
+    x, y, z, w = range(4)
+    for (i, j, k, s) in [
+        (w, x, x, 1), (x, w, x, 1), (y, z, x, 1), (z, y, x, -1),
+        (w, y, y, 1), (x, z, y, -1), (y, w, y, 1), (z, x, y, 1),
+        (w, z, z, 1), (x, y, z, 1), (y, x, z, -1), (z, w, z, 1),
+        (w, w, w, 1), (x, x, w, -1), (y, y, w, -1), (z, z, w, -1),
+    ]:
+        t[i, j, k] = s
+    return t.reshape(16, 4)
+
+
+_EPS_NP, _ROT_NP, _QMUL_NP = _levi_civita(), _rotmat_map(), _quatmul_map()
+
+
+def body_torque_matrices(forces: torch.Tensor, contacts: torch.Tensor) -> torch.Tensor:
+    """(..., 3, 9) A with body-frame torque ``Rᵀ Σ_i (R c_i) × F_i = c_i × (Rᵀ F_i) = A @ vec(R)``.
+
+    Args:
+        forces: (..., K, 3) world frame, N.
+        contacts: (..., K, 3) object frame, m (same leading dims as ``forces``).
+    (c × RᵀF)_a = ε_abd c_b R_ed F_e, so A[a, e, d] = Σ_i ε_abd c_ib F_ie (vec(R) row-major: e·3+d).
+    """
+    eps = torch.as_tensor(_EPS_NP, dtype=forces.dtype, device=forces.device)
+    a = torch.einsum("abd,...ib,...ie->...aed", eps, contacts, forces)
+    return a.reshape(a.shape[:-3] + (3, 9))
+
+
+def _tensor_inputs(bodies: BodyBatch, named: dict) -> tuple[list[torch.Tensor], torch.dtype, torch.device]:
+    """The inputs as tensors of one dtype and device: those of the first tensor among them, else the
+    bodies'. numpy inputs are converted; tensors of another dtype or device are refused (a silent cast
+    would hide a float32/float64 or CPU/GPU mix-up, and would break the caller's gradient)."""
+    ref = next((x for x in named.values() if isinstance(x, torch.Tensor)), None)
+    dtype, device = (ref.dtype, ref.device) if ref is not None else (bodies.dtype, bodies.device)
+    if not dtype.is_floating_point:
+        raise ForceoptError(f"inputs: expected floating-point tensors, got {dtype}")
+    out = []
+    for name, x in named.items():
+        if isinstance(x, torch.Tensor):
+            if x.dtype != dtype or x.device != device:
+                raise ForceoptError(f"{name}: dtype/device {x.dtype}/{x.device} differs from the other inputs' "
+                                    f"{dtype}/{device}; convert it first")
+            out.append(x)
+        else:
+            try:
+                out.append(torch.as_tensor(np.asarray(x, float), dtype=dtype, device=device))
+            except (TypeError, ValueError) as e:
+                raise ForceoptError(f"{name}: expected an array of numbers ({e})") from None
+    return out, dtype, device
+
+
+class TorchSimulator(ObjectCalls):
+    """The exact torch replica of the PyBullet backend (name ``"torch"``): batched over mixed
+    objects, differentiable, on the inputs' device and in their dtype.
+
+    Float policy: it computes in the dtype of its inputs. float64 is the reference (agreement with
+    PyBullet ≤ 1e-9); float32 runs (the autograd path entirely in float32, the adjoint path computes
+    in float64 on the CPU and rounds its result) agree with float64 to float32 rounding (~1e-6
+    relative over a clip; tested) — use it for speed on a GPU, not for comparisons with PyBullet.
+    """
+
+    name = "torch"
+
+    def __init__(self, backward: str = "adjoint"):
+        """``backward``: "adjoint" (hand-written VJP, :mod:`forceopt.sim.torch_adjoint`; fast, no
+        double backward, computes on the CPU) or "autograd" (plain autograd through every op, on the
+        inputs' device; supports higher order)."""
+        if backward not in BACKWARDS:
+            raise ForceoptError(f"backward: unknown mode {backward!r}; valid: {', '.join(BACKWARDS)}")
+        self.backward = backward
+
+    # ------------------------------------------------------------------ the protocol
+    def rollout(self, bodies: BodyBatch, state0, forces, contacts, substeps: bool = False,
+                normalize_q0: bool = True) -> Rollout:
+        """Differentiable batched rollout.
+
+        Args:
+            bodies: B bodies (:class:`BodyBatch`; moved to the inputs' device and dtype here).
+            state0: (B, 13) ``[p, q(xyzw), v, ω]`` world frame (SI).
+            forces: (B, T, K, 3) world frame, N, one per video frame.
+            contacts: (B, K, 3) or (K, 3) object frame, m.
+            substeps: also return the state at the start of every substep (``Rollout.substates``).
+            normalize_q0: divide q0 by its norm first (so derivatives w.r.t. the raw 13 numbers are
+                those of the renormalised state, as in the paper's finite differences). With False,
+                q0 must already be unit (to 1e-3); a non-unit q0 would integrate a scaled rotation.
+        Returns:
+            :class:`Rollout` with ``states`` (B, T+1, 13) torch (row 0 is state0, q0 normalised).
+        Shapes are checked (cheap); values are not scanned for NaN here (hot path): ``info.nonfinite``
+        flags samples that blew up.
+        """
+        if not isinstance(bodies, BodyBatch):
+            raise ForceoptError(f"bodies: expected a BodyBatch, got {type(bodies).__name__}")
+        if bodies.force_frame != "world":
+            raise ForceoptError(f"force_frame: the torch backend integrates world-frame forces only, "
+                                f"got {bodies.force_frame!r}")
+        (state0, forces, contacts), dtype, device = _tensor_inputs(
+            bodies, {"state0": state0, "forces": forces, "contacts": contacts})
+        check_shape("forces", forces, (None, None, None, 3))
+        b, n_frames, k = forces.shape[0], forces.shape[1], forces.shape[2]
+        check_shape("state0", state0, (b, STATE_DIM))
+        check_shape("contacts", contacts, (k, 3) if contacts.dim() == 2 else (b, k, 3))
+        if len(bodies) != b:
+            raise ForceoptError(f"bodies: expected {b} bodies (one per sample), got {len(bodies)}")
+        if contacts.dim() == 2:
+            contacts = contacts.expand(b, k, 3)
+        bodies = bodies.to(device=device, dtype=dtype)
+        q0 = state0[:, 3:7]
+        qn = torch.linalg.vector_norm(q0, dim=-1, keepdim=True)
+        if normalize_q0:
+            state0 = torch.cat([state0[:, 0:3], q0 / qn, state0[:, 7:13]], dim=-1)
+        elif bool(((qn - 1).abs() > QUAT_NORM_TOL).any()):
+            raise ForceoptError(f"state0: with normalize_q0=False the quaternion must be unit, got norm "
+                                f"{float(qn[((qn - 1).abs() > QUAT_NORM_TOL)][0]):.6g}")
+        f = forces * bodies.force_scale if bodies.force_scale != 1.0 else forces
+        lin = f.sum(dim=2) / bodies.mass[:, None, None] + bodies.gravity[:, None, :]  # (B, T, 3)
+        amats = body_torque_matrices(f, contacts.unsqueeze(1).expand(b, n_frames, k, 3))  # (B, T, 3, 9)
+        if self.backward == "adjoint":
+            _, inertia, inertia_inv, gravity = bodies.numpy_params()
+            consts = AdjointConsts(inertia, inertia_inv, _ROT_NP, _QMUL_NP, gravity, bodies.dt,
+                                   bodies.substeps, bodies.force_substeps, bodies.damping)
+            states, sub, hits = ReplicaRollout.apply(state0, lin, amats, consts)
+            sub = sub if substeps else None
+        else:
+            states, sub, hits = self._autograd_rollout(bodies, state0, lin, amats, substeps)
+        with torch.no_grad():  # flags stay tensors on the device: no host sync in the hot path
+            nonfinite = ~torch.isfinite(states).all(dim=2).all(dim=1)
+        return Rollout(states, sub, RolloutInfo(hits, nonfinite))
+
+    def step_frames(self, bodies: BodyBatch, states, forces, contacts):
+        """N independent one-frame steps (one batch): states (N, 13), forces (N, K, 3), contacts
+        (N, K, 3) or (K, 3) -> next states (N, 13) torch (differentiable)."""
+        forces = forces[:, None] if isinstance(forces, torch.Tensor) else np.asarray(forces, float)[:, None]
+        return self.rollout(bodies, states, forces, contacts).states[:, 1]
+
+    def frame_jacobians(self, bodies: BodyBatch, states, forces, contacts):
+        """Exact (autograd) Jacobians of N independent frames as a float64 numpy
+        :class:`forceopt.sim.finite_diff.FrameJacobian`: next_state (N, 13), d_state (N, 13, 13),
+        d_force, d_contact (N, 13, 3K). Derivatives w.r.t. the raw 13 state numbers with q
+        renormalised (as the paper's differences). One forward of batch 13·N (each output row's
+        inputs replicated) and one backward."""
+        from forceopt.sim.finite_diff import FrameJacobian
+
+        s, f, c = check_frame_batch(states, forces, contacts)
+        n, k = f.shape[0], f.shape[1]
+        if c.ndim == 2:
+            c = np.broadcast_to(c, (n, k, 3))
+        rep = STATE_DIM
+        dtype = torch.float64
+        s_t = torch.tensor(np.repeat(s, rep, axis=0), dtype=dtype, requires_grad=True)
+        f_t = torch.tensor(np.repeat(f, rep, axis=0), dtype=dtype, requires_grad=True)
+        c_t = torch.tensor(np.repeat(c, rep, axis=0), dtype=dtype, requires_grad=True)
+        bodies_rep = bodies.to(device="cpu", dtype=dtype).repeat_interleave(rep)
+        nxt = self.rollout(bodies_rep, s_t, f_t[:, None], c_t).states[:, 1]  # (13N, 13)
+        select = torch.eye(rep, dtype=dtype).repeat(n, 1)  # copy r of a frame differentiates output r
+        gs, gf, gc = torch.autograd.grad((nxt * select).sum(), (s_t, f_t, c_t))
+        value = nxt.detach().reshape(n, rep, rep)[:, 0].numpy()
+        return FrameJacobian(value, gs.reshape(n, rep, rep).numpy(), gf.reshape(n, rep, 3 * k).numpy(),
+                             gc.reshape(n, rep, 3 * k).numpy())
+
+    # ------------------------------------------------------------------ plain-autograd path
+    def _autograd_rollout(self, bodies: BodyBatch, state0, lin, amats, want_sub: bool):
+        b, n_frames = lin.shape[0], lin.shape[1]
+        dtype, device = state0.dtype, state0.device
+        # Constants on the inputs' device (a CPU constant would fail on any other device).
+        consts = (bodies.inertia.transpose(1, 2), bodies.inertia_inv.transpose(1, 2),
+                  torch.as_tensor(_ROT_NP, dtype=dtype, device=device),
+                  torch.as_tensor(_QMUL_NP, dtype=dtype, device=device))
+        # Vectors are kept as (B, 1, n) rows so every product below is one bmm without reshapes.
+        x0 = state0.unsqueeze(1)
+        p, q, v, w = x0[..., 0:3], x0[..., 3:7], x0[..., 7:10], x0[..., 10:13]
+        # Per frame (constant over its substeps): linear acceleration and torque matrices, unbound
+        # once so that each frame's gradient is accumulated without a full-size zero buffer per use.
+        lin_acc = lin.unsqueeze(2).unbind(1)  # T × (B, 1, 3)
+        amats_t = amats.transpose(-1, -2).unbind(1)  # T × (B, 9, 3): τ_B row = vec(R) row @ Aᵀ
+        gravity_b = bodies.gravity.unsqueeze(1)
+        hits = torch.zeros(b, dtype=torch.int64, device=device)
+        out, subs = [torch.cat([p, q, v, w], dim=-1)], []
+        for t in range(n_frames):
+            for s in range(bodies.substeps):
+                if want_sub:
+                    subs.append(torch.cat([p, q, v, w], dim=-1).detach())
+                forced = s < bodies.force_substeps
+                p, q, v, w, hit = self._substep(p, q, v, w, lin_acc[t] if forced else gravity_b,
+                                                amats_t[t] if forced else None, bodies.damping, bodies.dt,
+                                                *consts)
+                hits += hit
+            out.append(torch.cat([p, q, v, w], dim=-1))
+        sub = (torch.cat(subs, dim=1).reshape(b, n_frames, bodies.substeps, STATE_DIM)
+               if want_sub else None)
+        return torch.cat(out, dim=1), sub, hits
+
+    @staticmethod
+    def _substep(p, q, v, w, lin_acc, amat_t, damping, dt, inertia_t, inertia_inv_t, rot_map, qmul_map):
+        """One Bullet substep for (B, 1, n) row tensors; ``amat_t`` (B, 9, 3) or None (no force);
+        ``inertia_t``/``inertia_inv_t`` (B, 3, 3) transposed (row vector @ Mᵀ = (M x)ᵀ)."""
+        bsz = q.shape[0]
+        rot_flat = (q.transpose(1, 2) * q).reshape(bsz, 1, 16) @ rot_map  # (B, 1, 9) = vec(R)
+        rot = rot_flat.reshape(bsz, 3, 3)
+        w_b = torch.bmm(w, rot)  # (Rᵀω)ᵀ = ωᵀR
+        gyro = torch.linalg.cross(w_b, torch.bmm(w_b, inertia_t), dim=-1)
+        if amat_t is not None:
+            alpha_b = torch.bmm(torch.bmm(rot_flat, amat_t) - gyro, inertia_inv_t)
+        else:
+            alpha_b = -torch.bmm(gyro, inertia_inv_t)
+        alpha = torch.bmm(alpha_b, rot.transpose(1, 2))  # (R α_B)ᵀ
+        if damping:
+            c = damping
+            lin_acc = lin_acc - c * (1 + torch.linalg.vector_norm(v, dim=-1, keepdim=True)) * v
+            alpha = alpha - c * (1 + torch.linalg.vector_norm(w, dim=-1, keepdim=True)) * w
+        v_pre, w_pre = v + lin_acc * dt, w + alpha * dt
+        with torch.no_grad():
+            hit = ((v_pre.abs() > VELOCITY_CLAMP).any(-1) | (w_pre.abs() > VELOCITY_CLAMP).any(-1))[:, 0]
+        v = torch.clamp(v_pre, -VELOCITY_CLAMP, VELOCITY_CLAMP)
+        w = torch.clamp(w_pre, -VELOCITY_CLAMP, VELOCITY_CLAMP)
+        p = p + v * dt
+        # q ← exp(ω dt) ⊗ q with Bullet's branch; the unused branch sees a safe |ω| so no NaN leaks
+        # into gradients through torch.where. In the small branch cos(½|ω|dt) = 1 − ⅛dt²|ω|² to
+        # within 1e-23 (|ω|dt < 1e-5), which avoids a second square root.
+        ww = (w * w).sum(dim=-1, keepdim=True)
+        small = ww < _SMALL_ANGLE ** 2
+        angle = torch.sqrt(torch.where(small, torch.ones_like(ww), ww))
+        half = (0.5 * dt) * angle
+        sinc = torch.where(small, 0.5 * dt - (dt * dt * dt) * _TAYLOR_C * ww, torch.sin(half) / angle)
+        cos_half = torch.where(small, 1.0 - (0.125 * dt * dt) * ww, torch.cos(half))
+        dq = torch.cat([w * sinc, cos_half], dim=-1)
+        q = (dq.transpose(1, 2) * q).reshape(bsz, 1, 16) @ qmul_map
+        q = q / torch.linalg.vector_norm(q, dim=-1, keepdim=True)
+        return p, q, v, w, hit
