@@ -155,10 +155,10 @@ class SimLayerConfig:
     Attributes:
         grad: ``exact`` (the torch replica's gradient), ``central`` (paper eq. 2, finite differences of
             ``fd_backend``), ``authors`` (one-sided, random sign).
-        fd_backend: ``pybullet`` (what the paper differentiated) or ``replica``.
-        h_state, h_force, h_contact: finite-difference steps (the paper: 0.01, 0.01, 0.05); forces in
-            units of m·|g| and contacts in units of the object radius here, because the network's
-            outputs are scaled that way (the authors' steps were on their raw outputs).
+        fd_backend: ``pybullet`` (what the paper differentiated) or ``torch`` (the replica).
+        h_state, h_force, h_contact: finite-difference steps in SI (state entries, N, m; the paper's
+            0.01, 0.01, 0.05 — which the authors took on their scaled units, where 0.05 is ~0.25 m of a
+            real object: use smaller steps for SI contact gradients).
     """
 
     grad: str = "exact"
@@ -169,7 +169,7 @@ class SimLayerConfig:
 
     def __post_init__(self):
         _choice("grad", self.grad, GRADS)
-        _choice("fd_backend", self.fd_backend, ("pybullet", "replica"))
+        _choice("fd_backend", self.fd_backend, ("pybullet", "torch"))
 
 
 @dataclass(frozen=True)
