@@ -67,8 +67,10 @@ def _clip_rows(batch, objects, camera, states, contacts, forces, predicted_conta
 
 @torch.no_grad()
 def evaluate_model(model, dataset, table, backbone, sim, camera, batch_size: int = 32,
-                   init_noise: tuple[float, float] | None = None, seed: int = 0) -> tuple[dict, int]:
-    """(summary dict of :func:`learn.metrics.summarize`, number of dropped non-finite clips)."""
+                   init_noise: tuple[float, float] | None = None, seed: int = 0,
+                   keep: dict | None = None) -> tuple[dict, int]:
+    """(summary dict of :func:`learn.metrics.summarize`, number of dropped non-finite clips). ``keep``: a
+    dict that receives the predictions (ids, forces (B, T-1, K, 3) N, contacts (B, K, 3) m, states (B, T, 13))."""
     model.eval()
     rows, dropped = [], 0
     rng = np.random.default_rng(seed)
@@ -77,11 +79,17 @@ def evaluate_model(model, dataset, table, backbone, sim, camera, batch_size: int
             batch = perturb_state0(batch, *init_noise, rng)
         pred = model(batch, batch_features(backbone, table, batch), sim)
         dropped += int((~pred.ok).sum())
-        keep = torch.nonzero(pred.ok).flatten()
-        sub = batch.select(keep)
-        rows += _clip_rows(sub, sim.objects, camera, None if pred.states is None else pred.states[keep],
-                           pred.contacts_used[keep], None if pred.forces is None else pred.forces[keep],
+        good = torch.nonzero(pred.ok).flatten()
+        sub = batch.select(good)
+        rows += _clip_rows(sub, sim.objects, camera, None if pred.states is None else pred.states[good],
+                           pred.contacts_used[good], None if pred.forces is None else pred.forces[good],
                            pred.contacts is not None)
+        if keep is not None:
+            keep.setdefault("ids", []).extend(sub.ids)
+            keep.setdefault("contacts", []).append(pred.contacts_used[good].numpy())
+            if pred.forces is not None:
+                keep.setdefault("forces", []).append(pred.forces[good].numpy())
+                keep.setdefault("states", []).append(pred.states[good].numpy())
     if not rows:
         raise ForceoptError("evaluate: every clip went non-finite")
     return summarize(rows), dropped

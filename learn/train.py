@@ -5,7 +5,8 @@
 A run writes ``runs/learn/<name>/``: ``config.json`` (resolved config, git sha, data fingerprint,
 backbone digest), ``metrics.jsonl`` (one line per epoch), ``curves.png``, ``ckpt_last.pt`` and
 ``ckpt_best.pt`` (model, optimiser, RNG states, epoch; best by **val** KP error — CP error for cp-only),
-``eval_val.json`` / ``eval_test.json`` (model and baselines), ``forces_test.gif`` (predicted vs true forces
+``tb/`` (TensorBoard events), ``eval_val.json`` / ``eval_test.json`` (model and baselines),
+``predictions_test.npz`` (ids, forces N, contacts m, states per test clip), ``forces_test.gif`` (predicted vs true forces
 on a few test clips) and, last, ``status.json`` with ``"complete": true``; a directory without it is an
 unfinished run (``--resume`` continues it exactly: same batches, same dropout draws, same result).
 
@@ -77,6 +78,7 @@ class Context:
     camera: object
     train_contacts: dict
     checkpoint: Path | None = None
+    predictions: dict | None = None
 
 
 def _features(backbone, cfg, ds, progress=True):
@@ -210,6 +212,11 @@ def train_stage(ctx: Context, run_dir: Path, resume: bool, progress: bool = True
     if main:
         atomic_write_bytes(metrics_path, "".join(json.dumps(h, sort_keys=True) + "\n" for h in history).encode())
     gravity = float(np.linalg.norm(ctx.sim.sim_config.effective_gravity()))
+    writer = None
+    if main:
+        from tensorboardX import SummaryWriter
+
+        writer = SummaryWriter(str(run_dir / "tb"))
     bar = tqdm(range(start, epochs), desc=f"train {cfg.mode}", unit="epoch", disable=not progress, leave=False)
     for epoch in bar:
         ctx.model.train()
@@ -245,6 +252,11 @@ def train_stage(ctx: Context, run_dir: Path, resume: bool, progress: bool = True
                 best = score
                 save_checkpoint(run_dir / "ckpt_best.pt", ctx, opt, epoch + 1, best)
         history.append(_clean(row))
+        if writer is not None:
+            for k, v in history[-1].items():
+                if isinstance(v, (int, float)) and k != "epoch":
+                    writer.add_scalar(k, v, epoch + 1)
+            writer.flush()
         if main:
             with open(metrics_path, "a") as f:
                 f.write(json.dumps(history[-1], sort_keys=True) + "\n")
@@ -253,6 +265,8 @@ def train_stage(ctx: Context, run_dir: Path, resume: bool, progress: bool = True
             break
         bar.set_postfix(loss=f"{row['train_loss']:.4g}")
     bar.close()
+    if writer is not None:
+        writer.close()
     if main:
         plot_curves(history, run_dir / "curves.png", cfg.mode)
     return {"best_val": best, "epochs": epochs, "history": history}
@@ -397,6 +411,9 @@ def run(cfg: C.LearnConfig, data, run_dir: Path, pseudo_labels=None, resume=Fals
                                                            "best_epoch": ck["epoch"]}))
         test = evaluate_split(ctx, "test")
         atomic_write_json(where / "eval_test.json", _clean(test))
+        from forceopt.data.fileio import npz_bytes
+
+        atomic_write_bytes(where / "predictions_test.npz", npz_bytes(ctx.predictions))
         force_gif(ctx, where / "forces_test.gif")
         atomic_write_json(where / "status.json", {"complete": True, "best_val": finite_or_none(result["best_val"]),
                                                   "best_epoch": ck["epoch"]})
@@ -414,7 +431,9 @@ def evaluate_split(ctx: Context, split: str) -> dict:
         ds.pseudo = ctx.train.pseudo
     table = _features(ctx.backbone, ctx.config, ds, progress=False)
     ctx.dataset, ctx.table = ds, table
-    summary, dropped = evaluate_model(ctx.model, ds, table, ctx.backbone, ctx.sim, ctx.camera)
+    kept: dict = {}
+    summary, dropped = evaluate_model(ctx.model, ds, table, ctx.backbone, ctx.sim, ctx.camera, keep=kept)
+    ctx.predictions = {k: (np.array(v) if k == "ids" else np.concatenate(v)) for k, v in kept.items()}
     return {"split": split, "model": summary, "dropped_nonfinite": dropped,
             "baselines": evaluate_baselines(ds, ctx.sim, ctx.camera, ctx.train_contacts),
             "backbone": ctx.config.backbone.name, "backbone_digest": ctx.backbone.digest}

@@ -31,9 +31,9 @@ def test_tiny_joint_learns_and_beats_the_baselines_on_train(tmp_path):
     test = T.run(cfg, None, run_dir, progress=False)
     sep, joint = _history(run_dir / "separate"), _history(run_dir)
     assert json.loads((run_dir / "status.json").read_text())["complete"]
-    assert (run_dir / "separate" / "status.json").is_file()
+    assert (run_dir / "separate" / "status.json").is_file() and any((run_dir / "tb").iterdir())
     for f in ("config.json", "curves.png", "ckpt_best.pt", "ckpt_last.pt", "eval_val.json", "eval_test.json",
-              "forces_test.gif"):
+              "forces_test.gif", "predictions_test.npz"):
         assert (run_dir / f).is_file(), f
     assert joint[-1]["train_kp"] <= 0.5 * sep[0]["train_kp"], (sep[0]["train_kp"], joint[-1]["train_kp"])
     assert set(test["baselines"]) == {"zero_force", "static_hold", "mean_cp"}
