@@ -1,0 +1,604 @@
+"""The paper's tables as experiments: ``python -m learn.experiments --preset tiny|standard|paper
+[--only NAME[,NAME]] [--seeds N] [--out DIR]``.
+
+An *experiment* is a table (or figure) of rows; a *row* is one :class:`RunSpec` trained with several
+seeds and read through one *view* (its test split, its train split, the joint run's separate stage, or
+the test split with a perturbed initial state). A run is the resumable unit: it trains with
+``learn.train.run(..., resume=True)`` into ``<out>/<preset>/runs/<key>/`` (a killed run continues from its
+last checkpoint), and once every view it is asked for has been evaluated, one record
+``<out>/<preset>/records/<key>.json`` is written atomically. A run with a record is never redone, and
+runs are shared between experiments (the GT-CP model of Tab. 2 is the L_kp row of Tab. 3, the model of
+Fig. 8, ...).
+
+Each experiment writes ``results/learn/<experiment>.json`` (every run's metrics, config digest and
+command), ``.md`` (mean ± 95 % t-interval over seeds, beside the zero-force / static-hold /
+pseudo-label-replay baselines in the same SI units) and ``.png``.
+
+Presets (:data:`PRESETS`): ``tiny`` (CI: the embedded demo data, 1 seed, a few epochs; shows the
+machinery, not the claims), ``standard`` (a generated 4-object synthetic dataset, 3 seeds, the CI
+widths), ``paper`` (the ``paper`` synthetic dataset and the paper's widths; several sittings).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import hashlib
+import json
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from forceopt.data.fileio import atomic_write_bytes, atomic_write_json
+from forceopt.errors import ForceoptError
+
+METRICS = ("cp_m", "kp_px", "rotation", "translation_m", "net_force_N", "net_torque_Nm", "finger_force_N")
+HEADERS = {"cp_m": "CP (m)", "kp_px": "KP (px)", "rotation": "rot (1-<q,q>²)", "translation_m": "trans (m)",
+           "net_force_N": "net F (N)", "net_torque_Nm": "net τ (N·m)", "finger_force_N": "finger F (N)"}
+SHOWN_BASELINES = ("zero_force", "static_hold", "pseudo_label")
+EXPERIMENTS = ("tab1", "tab2", "tab3", "tab4", "fig7", "fig8", "grads", "heads", "features")
+
+STANDIN = "standin_"
+PLANE, SKILLET, PITCHER, DRILL = (STANDIN + n for n in ("072-a_toy_airplane", "027_skillet", "019_pitcher_base",
+                                                        "035_power_drill"))
+CAN, HAMMER = STANDIN + "005_tomato_soup_can", STANDIN + "048_hammer"
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One training run (before the seed is chosen it is a row's recipe).
+
+    ``labels``: ``fit`` (``forceopt fit`` pseudo-labels) or ``true`` (the synthetic ground-truth forces
+    written as pseudo-labels) for ``regress``; ``init_from``: the run whose best checkpoint this one
+    starts from (few-shot); ``shots``: recordings per object (0 = all); ``lr``/``epochs``: overrides."""
+
+    mode: str
+    objects: tuple[str, ...] = ()
+    seed: int = 0
+    grad: str = "exact"
+    force_head: str = "raw"
+    backbone: str = "resnet18"
+    labels: str | None = None
+    init_from: RunSpec | None = None
+    shots: int = 0
+    lr: float | None = None
+    epochs: int | None = None
+
+    @property
+    def key(self) -> str:
+        """A readable, unique directory name."""
+        parts = [self.mode, "+".join(o.removeprefix(STANDIN) for o in self.objects) or "all"]
+        for name, default in (("grad", "exact"), ("force_head", "raw"), ("backbone", "resnet18"), ("labels", None),
+                              ("shots", 0), ("lr", None), ("epochs", None)):
+            v = getattr(self, name)
+            if v != default:
+                parts.append(f"{name}={v}")
+        if self.init_from is not None:
+            parts.append("from=" + hashlib.sha1(self.init_from.key.encode()).hexdigest()[:8])
+        parts.append(f"s{self.seed}")
+        return "-".join(parts).replace("/", "_")
+
+    def with_seed(self, seed: int) -> RunSpec:
+        init = None if self.init_from is None else self.init_from.with_seed(seed)
+        return dataclasses.replace(self, seed=seed, init_from=init)
+
+
+@dataclass(frozen=True)
+class Row:
+    """A table row: ``spec`` over the preset's seeds, read through ``view`` (``test``, ``train``,
+    ``separate`` = the joint run's separate stage on test, ``noise`` = test with ``noise`` (deg, m) on the
+    initial state). ``group``: rows of a group share baselines (the same objects)."""
+
+    label: str
+    spec: RunSpec
+    view: str = "test"
+    group: str = "all objects"
+    noise: tuple[float, float] = (0.0, 0.0)
+    x: float | None = None  # position on the figure's x axis (shots, noise level)
+
+
+@dataclass(frozen=True)
+class Experiment:
+    name: str
+    title: str
+    paper: str  # the paper's numbers (LEARN.md §4) or what it says
+    rows: tuple[Row, ...]
+    claim: str = ""
+
+
+@dataclass(frozen=True)
+class ExperimentPreset:
+    """Sizes of an experiment sweep.
+
+    Attributes:
+        learn_preset: ``learn.config`` preset of every run (widths, batch, lr).
+        data: dataset root (None = the embedded demo data); ``synth_plan``: (object, split, recordings,
+            frames) to generate it from when absent (``forceopt.data.synth.generate``, seed 0).
+        seeds: training seeds per row; epochs/separate_epochs: per run (joint = separate stage + joint).
+        per_object: objects with their own rows in Tab. 1–2 (beside "all objects").
+        pretrain: Fig. 7's pre-training object(s); heldout: its held-out objects; shots: recordings.
+        fewshot_lr/fewshot_epochs: fine-tuning (the paper: lr 1e-4).
+        noise: Fig. 8's paired (degrees, metres) levels; noise_seeds: draws per level.
+        fit_args: ``forceopt fit`` options for the pseudo-labels (the batch caps of results/README.md).
+    """
+
+    name: str
+    learn_preset: str
+    data: str | None
+    synth_plan: tuple[tuple[str, str, int, int], ...] = ()
+    seeds: int = 1
+    epochs: int = 3
+    separate_epochs: int = 2
+    per_object: tuple[str, ...] = ()
+    pretrain: tuple[str, ...] = (HAMMER,)
+    heldout: tuple[str, ...] = ()
+    shots: tuple[int, ...] = (1,)
+    fewshot_lr: float = 1e-3
+    fewshot_epochs: int = 3
+    noise: tuple[tuple[float, float], ...] = ((0, 0), (5, 0.01), (20, 0.05))
+    noise_seeds: int = 2
+    fit_args: tuple[str, ...] = ("--prior", "smooth", "--w-smooth", "10", "--max-iter", "15",
+                                 "--warm-max-iter", "5")
+    extra_grads: bool = True
+
+
+def _standard_plan(train: int, val: int, test: int, frames: int) -> tuple:
+    return tuple((o, s, n, n * frames) for o in (PLANE, SKILLET, PITCHER, DRILL)
+                 for s, n in (("train", train), ("val", val), ("test", test)))
+
+
+PRESETS = {
+    "tiny": ExperimentPreset("tiny", "tiny", None, seeds=1, epochs=1, separate_epochs=1, shots=(1,),
+                             fewshot_epochs=1, noise=((0, 0), (10, 0.02)), noise_seeds=2),
+    "standard": ExperimentPreset(
+        "standard", "tiny", "runs/data/synth_standard", _standard_plan(10, 2, 3, 16), seeds=3, epochs=15,
+        separate_epochs=8, pretrain=(PLANE,), heldout=(SKILLET, PITCHER, DRILL), shots=(1, 5, 10),
+        fewshot_lr=1e-3, fewshot_epochs=10,
+        noise=((0, 0), (2, 0.005), (5, 0.01), (10, 0.02), (20, 0.05), (30, 0.1)), noise_seeds=5),
+    "paper": ExperimentPreset(
+        "paper", "paper", "data/synth_paper", (), seeds=3, epochs=30, separate_epochs=10,
+        per_object=(PLANE, SKILLET, PITCHER, DRILL), pretrain=(PLANE,),
+        heldout=tuple(o for o in (SKILLET, PITCHER, DRILL, HAMMER, CAN, STANDIN + "021_bleach_cleanser",
+                                  STANDIN + "006_mustard_bottle")), shots=(1, 5, 10), fewshot_lr=1e-4,
+        fewshot_epochs=30, noise=((0, 0), (2, 0.005), (5, 0.01), (10, 0.02), (20, 0.05), (30, 0.1)),
+        noise_seeds=5),
+}
+
+
+def experiments(p: ExperimentPreset) -> dict[str, Experiment]:
+    """Every experiment of a preset, by name."""
+    groups = [("all objects", ())] + [(o.removeprefix(STANDIN), (o,)) for o in p.per_object]
+    gt = RunSpec("gt-cp")
+    tab1 = []
+    for g, objs in groups:
+        j = RunSpec("joint", objs)
+        tab1 += [Row("L_kp / L_cp (separate)", j, "separate", g), Row("L_kp + L_cp (joint)", j, "test", g)]
+    tab2 = [Row("image + CP_gt, L_kp", RunSpec("gt-cp", objs), "test", g) for g, objs in groups]
+    tab3 = []
+    for label, spec in (("L_kp (simulator in the loop)", gt), ("L_force on forceopt-fit pseudo-labels",
+                                                                 RunSpec("regress", labels="fit")),
+                        ("L_force on the true forces", RunSpec("regress", labels="true"))):
+        tab3 += [Row(f"{label}, train", spec, "train"), Row(f"{label}, test", spec, "test")]
+    tab4 = [Row("image (s0 predicted)", RunSpec("init-pose")), Row("image + s0_gt (GT-CP model)", gt)]
+    held = p.heldout
+    pre = RunSpec("gt-cp", p.pretrain)
+    fig7 = []
+    for k in p.shots:
+        fig7.append(Row(f"{k}-shot, pre-trained", RunSpec("gt-cp", held, init_from=pre, shots=k, lr=p.fewshot_lr,
+                                                          epochs=p.fewshot_epochs), x=k))
+    kmax = max(p.shots)
+    fig7.append(Row(f"{kmax}-shot, no pre-training", RunSpec("gt-cp", held, shots=kmax, lr=p.fewshot_lr,
+                                                            epochs=p.fewshot_epochs), x=kmax))
+    fig7.append(Row("whole training set", RunSpec("gt-cp", held)))
+    fig8 = [Row(f"{d:g}°, {m:g} m", gt, "noise", noise=(float(d), float(m)), x=float(d)) for d, m in p.noise]
+    grads = [Row("exact (torch replica)", gt)]
+    if p.extra_grads:
+        grads += [Row("central FD (paper eq. 2, PyBullet)", RunSpec("gt-cp", grad="central")),
+                  Row("authors' one-sided FD (PyBullet)", RunSpec("gt-cp", grad="authors"))]
+    heads = [Row("free force head", gt), Row("friction-cone head", RunSpec("gt-cp", force_head="cone"))]
+    feats = [Row("random frozen ResNet18", gt),
+             Row("pretrained EfficientNet-Lite0", RunSpec("gt-cp", backbone="efficientnet_lite0"))]
+    return {
+        "tab1": Experiment("tab1", "Tab. 1: contact points and keypoints, separate vs joint", "Plane 8.79e-2 | "
+                           "109.73 → 7.97e-2 | 99.89; All 6.83e-2 | 104.57 px → 6.71e-2 | 99.38 px (CP | KP)",
+                           tuple(tab1), "(a) joint < separate on CP and KP"),
+        "tab2": Experiment("tab2", "Tab. 2: ground-truth contact points as input", "All 102.40 px | 0.237 | 0.273; "
+                           "Plane 104.33 | 0.134 | 0.199", tuple(tab2)),
+        "tab3": Experiment("tab3", "Tab. 3: simulator in the loop vs L_force regression", "L_kp train 55.96 / "
+                           "test 105.60 px; L_force train 59.86 / test 185.33 px (plane)", tuple(tab3),
+                           "(b) the simulator-in-the-loop model generalises, L_force regression does not"),
+        "tab4": Experiment("tab4", "Tab. 4: predicting the initial state", "plane: s0 predicted 135.80 px | 0.160 "
+                           "| 0.496; with s0_gt 128.55 | 0.174 | 0.329", tuple(tab4)),
+        "fig7": Experiment("fig7", "Fig. 7: few-shot on held-out objects", "no numbers; 1-shot pre-trained ≈ "
+                           "10-shot without pre-training", tuple(fig7),
+                           "(c) pre-training helps few-shot"),
+        "fig8": Experiment("fig8", "Fig. 8: initial-pose noise (GT-CP model)", "no numbers; KP error grows with the "
+                           "noise", tuple(fig8), "(d) error grows with initial-pose noise"),
+        "grads": Experiment("grads", "Beyond: exact vs central vs authors' gradients", "not in the paper (it used "
+                            "one-sided FD, 0.12 s per call)", tuple(grads)),
+        "heads": Experiment("heads", "Beyond: free vs friction-cone force head", "not in the paper", tuple(heads)),
+        "features": Experiment("features", "Beyond: random vs pretrained frozen features", "not in the paper "
+                               "(ImageNet ResNet18)", tuple(feats)),
+    }
+
+
+# ---------------------------------------------------------------------------------------------- runs
+@dataclass
+class Runner:
+    """Trains and evaluates runs of one preset under ``root`` (``<out>/<preset>``)."""
+
+    preset: ExperimentPreset
+    root: Path
+    progress: bool = True
+    _data: Path | None = field(default=None, init=False)
+
+    def data(self) -> Path | None:
+        """The preset's dataset (generated on first use when it has a synth plan)."""
+        p = self.preset
+        if p.data is None:
+            return None
+        root = Path(p.data)
+        if not (root / "synthetic" / "config.json").is_file():
+            if not p.synth_plan:
+                raise ForceoptError(f"preset {p.name}: dataset {root} is missing; make it with "
+                                    f"`forceopt data synth --preset paper --out {root} --seed 0`")
+            from forceopt.data.synth import generate
+            from forceopt.data.synth.config import SplitPlan
+
+            plan = tuple(SplitPlan(o, s, n, f) for o, s, n, f in p.synth_plan)
+            generate("demo", seed=0, out=root, plan=plan, min_frames=min(f // n for _, _, n, f in p.synth_plan),
+                     progress=self.progress)
+        return root
+
+    def config(self, spec: RunSpec):
+        from learn import config as C
+
+        cfg = C.preset(self.preset.learn_preset, spec.mode)
+        train = dataclasses.replace(cfg.train, seed=spec.seed, epochs=spec.epochs or self.preset.epochs,
+                                    separate_epochs=self.preset.separate_epochs, lr=spec.lr or cfg.train.lr,
+                                    eval_every=1)
+        return cfg.replace(
+            data=dataclasses.replace(cfg.data, objects=spec.objects),
+            model=dataclasses.replace(cfg.model, force_head=spec.force_head),
+            backbone=dataclasses.replace(cfg.backbone, name=spec.backbone),
+            sim=dataclasses.replace(cfg.sim, grad=spec.grad), train=train)
+
+    def run_dir(self, spec: RunSpec) -> Path:
+        return self.root / "runs" / spec.key
+
+    def record_path(self, spec: RunSpec) -> Path:
+        return self.root / "records" / f"{spec.key}.json"
+
+    def command(self, spec: RunSpec) -> str:
+        """The ``learn.train`` command equivalent to the run."""
+        cfg = self.config(spec)
+        c = [f"python -m learn.train --mode {spec.mode} --preset {self.preset.learn_preset}",
+             f"--seed {spec.seed} --epochs {cfg.train.epochs}"]
+        if spec.mode == "joint":
+            c.append(f"--separate-epochs {cfg.train.separate_epochs}")
+        if self.preset.data:
+            c.append(f"--data {self.preset.data}")
+        if spec.objects:
+            c.append("--objects " + ",".join(spec.objects))
+        for flag, v, d in (("--grad", spec.grad, "exact"), ("--force-head", spec.force_head, "raw"),
+                           ("--backbone", spec.backbone, "resnet18"), ("--shots", spec.shots, 0),
+                           ("--lr", spec.lr, None)):
+            if v != d:
+                c.append(f"{flag} {v}")
+        if spec.init_from is not None:
+            c.append(f"--init-from {self.run_dir(spec.init_from) / 'ckpt_best.pt'}")
+        if spec.labels:
+            c.append(f"--pseudo-labels {self.labels(spec.labels, create=False)}")
+        c.append(f"--name {spec.key}")
+        return " ".join(c)
+
+    # -- pseudo-labels
+    def labels(self, kind: str, create: bool = True) -> Path:
+        """``fit``: ``forceopt fit --split train`` on the preset's data (resumable batch); ``true``: the
+        synthetic ground-truth forces of every train clip, in the same file format."""
+        out = self.root / "labels" / kind
+        path = out / "pseudo_labels_train.json"
+        if not create or path.is_file():
+            return path
+        if kind == "true":
+            from forceopt.data.pseudo_labels import write_pseudo_labels
+            from learn.config import DataConfig
+            from learn.data import ClipDataset
+
+            ds = ClipDataset(self.data(), "train", DataConfig(), load_frames=False)
+            write_pseudo_labels(path, {tuple(s.timestamps): s.gt_forces for s in ds.sequences
+                                       if s.gt_forces is not None})
+            return path
+        import subprocess
+
+        cmd = [sys.executable, "-m", "forceopt", "fit", "--split", "train", "--out", str(out), "--jobs", "1",
+               *self.preset.fit_args]
+        if self.data() is not None:
+            cmd += ["--data", str(self.data())]
+        r = subprocess.run(cmd, capture_output=True, text=True)
+        if r.returncode != 0 or not path.is_file():
+            raise ForceoptError(f"pseudo-labels: `{' '.join(cmd)}` failed: {(r.stderr or r.stdout).strip()[-300:]}")
+        return path
+
+    # -- one run
+    def ensure(self, spec: RunSpec, views: set) -> dict:
+        """The run's record, training / evaluating only what is missing (views: ``train``,
+        ``separate``, ``noise:D,M``; ``test`` always)."""
+        rec_path = self.record_path(spec)
+        rec = json.loads(rec_path.read_text()) if rec_path.is_file() else None
+        missing = {v for v in views if v != "test"} - set(rec["views"]) if rec else None
+        if rec is not None and not missing:
+            return rec
+        from learn.train import run
+
+        run_dir = self.run_dir(spec)
+        cfg = self.config(spec)
+        if rec is None:
+            init = None
+            if spec.init_from is not None:
+                init = self.run_dir(spec.init_from) / "ckpt_best.pt"
+                self.ensure(spec.init_from, set())
+            pseudo = self.labels(spec.labels) if spec.labels else None
+            t0 = time.perf_counter()
+            test = run(cfg, self.data(), run_dir, pseudo, resume=True, init_from=init, shots=spec.shots,
+                       progress=self.progress)
+            seconds = time.perf_counter() - t0
+            status = json.loads((run_dir / "status.json").read_text())
+            rec = {"key": spec.key, "spec": _spec_dict(spec), "command": self.command(spec),
+                   "config_digest": digest(cfg), "config": cfg.to_dict(), "seconds": seconds,
+                   "seconds_note": "wall time of learn.train.run this sitting (training + evaluation; "
+                                   "a resumed run counts only its last sitting)",
+                   "best_epoch": status.get("best_epoch"),
+                   "views": {"test": {"model": test["model"]["overall"], "per_object": test["model"]["per_object"],
+                                      "baselines": {k: v["overall"] for k, v in test["baselines"].items()},
+                                      "dropped_nonfinite": test["dropped_nonfinite"]}}}
+            missing = {v for v in views if v != "test"}
+        for v in sorted(missing):
+            rec["views"][v] = self._view(spec, v)
+        atomic_write_json(rec_path, rec)
+        return rec
+
+    def _view(self, spec: RunSpec, view: str) -> dict:
+        from learn.evaluate import evaluate_model
+        from learn.train import load_for_evaluation
+
+        run_dir = self.run_dir(spec)
+        if view == "separate":
+            ev = json.loads((run_dir / "separate" / "eval_test.json").read_text())
+            return {"model": ev["model"]["overall"], "baselines": {k: v["overall"] for k, v in ev["baselines"].items()}}
+        if view == "train":
+            ctx = load_for_evaluation(run_dir, self.data(), "train")
+            summary, dropped = evaluate_model(ctx.model, ctx.dataset, ctx.table, ctx.backbone, ctx.sim, ctx.camera)
+            return {"model": summary["overall"], "dropped_nonfinite": dropped}
+        if view.startswith("noise:"):
+            deg, met = (float(x) for x in view.removeprefix("noise:").split(","))
+            ctx = load_for_evaluation(run_dir, self.data(), "test")
+            draws = [evaluate_model(ctx.model, ctx.dataset, ctx.table, ctx.backbone, ctx.sim, ctx.camera,
+                                    init_noise=(deg, met), seed=s)[0]["overall"]
+                     for s in range(self.preset.noise_seeds)]
+            keys = [k for k in METRICS if all(k in d for d in draws)]
+            return {"model": {k: float(np.mean([d[k] for d in draws])) for k in keys},
+                    "draws": draws, "degrees": deg, "metres": met}
+        raise ForceoptError(f"unknown view {view!r}")
+
+
+def _spec_dict(spec: RunSpec) -> dict:
+    d = dataclasses.asdict(spec)
+    d["objects"] = list(spec.objects)
+    return d
+
+
+def digest(cfg) -> str:
+    """16 hex digits of the resolved config (what makes a run what it is)."""
+    return hashlib.sha256(json.dumps(cfg.to_dict(), sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def view_name(row: Row) -> str:
+    return f"noise:{row.noise[0]:g},{row.noise[1]:g}" if row.view == "noise" else row.view
+
+
+# ---------------------------------------------------------------------------------------------- tables
+def mean_ci(values) -> tuple[float, float, int]:
+    """(mean, half-width of the 95 % t-interval, n) of the finite values; half-width NaN for n < 2."""
+    from scipy import stats
+
+    v = np.asarray([x for x in values if x is not None and np.isfinite(x)], float)
+    n = len(v)
+    if n == 0:
+        return float("nan"), float("nan"), 0
+    if n == 1:
+        return float(v[0]), float("nan"), 1
+    return float(v.mean()), float(stats.t.ppf(0.975, n - 1) * v.std(ddof=1) / np.sqrt(n)), n
+
+
+def fmt(m: float, h: float) -> str:
+    if not np.isfinite(m):
+        return "–"
+
+    def f(x):
+        return f"{x:.3g}" if abs(x) >= 1e-3 or x == 0 else f"{x:.2e}"
+    return f(m) if not np.isfinite(h) else f"{f(m)} ± {f(h)}"
+
+
+def summarize_rows(exp: Experiment, records: dict[str, dict], seeds: int) -> list[dict]:
+    """One dict per table line (the rows, then each group's baselines): label, group, n seeds, per
+    metric (mean, ci) over seeds, x, and seconds (mean) for the gradient comparison."""
+    out = []
+    for row in exp.rows:
+        recs = [records.get(row.spec.with_seed(s).key) for s in range(seeds)]
+        recs = [r for r in recs if r is not None]
+        vals = [r["views"].get(view_name(row), {}).get("model", {}) for r in recs]
+        out.append({"label": row.label, "group": row.group, "kind": "model", "x": row.x, "n": len(vals),
+                    "metrics": {k: mean_ci([v.get(k) for v in vals]) for k in METRICS},
+                    "seconds": mean_ci([r["seconds"] for r in recs])})
+    for group in dict.fromkeys(r.group for r in exp.rows):
+        rows = [r for r in exp.rows if r.group == group]
+        for b in SHOWN_BASELINES:
+            vals = []
+            for s in range(seeds):  # baselines do not depend on the seed; any test-view run of the group has them
+                for r in rows:
+                    rec = records.get(r.spec.with_seed(s).key)
+                    if rec and b in rec["views"]["test"]["baselines"]:
+                        vals.append(rec["views"]["test"]["baselines"][b])
+                        break
+            if vals:
+                out.append({"label": f"baseline: {b.replace('_', ' ')}", "group": group, "kind": "baseline",
+                            "x": None, "n": len(vals), "metrics": {k: mean_ci([v.get(k) for v in vals])
+                                                                   for k in METRICS}})
+    return out
+
+
+def markdown(exp: Experiment, lines: list[dict], preset: ExperimentPreset, command: str) -> str:
+    cols = [k for k in METRICS if any(np.isfinite(line["metrics"][k][0]) for line in lines)]
+    timed = exp.name == "grads"
+    head = ["row", "group", "seeds"] + [HEADERS[k] for k in cols] + (["s / run"] if timed else [])
+    md = [f"### {exp.title}", "", f"Preset `{preset.name}` — `{command}`. Mean ± 95 % t-interval over seeds "
+          "(no interval with one seed); SI units; test split unless the row says otherwise. "
+          f"Paper: {exp.paper}.", ""]
+    if exp.claim:
+        md += [f"Claim {exp.claim}.", ""]
+    md += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for line in lines:
+        cells = [line["label"], line["group"], str(line["n"])] + [fmt(*line["metrics"][k][:2]) for k in cols]
+        if timed:
+            cells.append(fmt(*line["seconds"][:2]) if line.get("seconds") else "")
+        md.append("| " + " | ".join(cells) + " |")
+    return "\n".join(md) + "\n"
+
+
+def plot(exp: Experiment, lines: list[dict], path: Path) -> None:
+    """KP error (and net-force error where there are forces) per row, with 95 % intervals."""
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    keys = ["kp_px", "net_force_N"] + (["cp_m"] if exp.name == "tab1" else [])
+    fig, axes = plt.subplots(1, len(keys), figsize=(4.2 * len(keys), 3.6))
+    for ax, k in zip(axes, keys):
+        if exp.name == "fig8":
+            model = [ln for ln in lines if ln["kind"] == "model"]
+            xs = [ln["x"] for ln in model]
+            m = np.array([ln["metrics"][k][0] for ln in model])
+            h = np.nan_to_num(np.array([ln["metrics"][k][1] for ln in model]))
+            ax.errorbar(xs, m, yerr=h, fmt="o-", capsize=3)
+            ax.set_xlabel("initial rotation noise (°), paired with translation")
+        else:
+            labels = [f"{ln['label']}" + (f" [{ln['group']}]" if ln["group"] != "all objects" else "") for ln in lines]
+            m = np.array([ln["metrics"][k][0] for ln in lines])
+            h = np.nan_to_num(np.array([ln["metrics"][k][1] for ln in lines]))
+            colors = ["C0" if ln["kind"] == "model" else "0.6" for ln in lines]
+            y = np.arange(len(lines))
+            ax.barh(y, np.nan_to_num(m), xerr=h, color=colors, capsize=3)
+            ax.set_yticks(y)
+            ax.set_yticklabels(labels if ax is axes[0] else [""] * len(labels), fontsize=7)
+            ax.invert_yaxis()
+        ax.set_title(HEADERS[k], fontsize=9)
+    fig.suptitle(exp.title, fontsize=9)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=90)
+    plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def views_needed(exps) -> dict[RunSpec, set]:
+    """Every run (without seed) of the experiments with the views read from it, in first-seen order."""
+    need: dict[RunSpec, set] = {}
+    for e in exps:
+        for r in e.rows:
+            need.setdefault(r.spec, set()).add(view_name(r))
+    return need
+
+
+def run_preset(preset: ExperimentPreset, only: tuple[str, ...] = (), seeds: int | None = None,
+               out: Path = Path("runs/learn/experiments"), results: Path = Path("results/learn"),
+               progress: bool = True, command: str | None = None) -> dict[str, Path]:
+    """Run (or resume) the experiments and write their JSON / MD / PNG; returns {name: json path}."""
+    seeds = preset.seeds if seeds is None else seeds
+    if seeds < 1:
+        raise ForceoptError(f"--seeds: must be >= 1, got {seeds}")
+    all_exps = experiments(preset)
+    unknown = set(only) - set(all_exps)
+    if unknown:
+        raise ForceoptError(f"--only: unknown experiments {sorted(unknown)}; choose from {', '.join(all_exps)}")
+    exps = [all_exps[n] for n in (only or all_exps)]
+    runner = Runner(preset, Path(out) / preset.name, progress)
+    command = command or f"python -m learn.experiments --preset {preset.name} --seeds {seeds}" + \
+        (f" --only {','.join(only)}" if only else "")
+    need = views_needed(exps)
+    records: dict[str, dict] = {}
+    from tqdm import tqdm
+
+    todo = [(spec.with_seed(s), views) for s in range(seeds) for spec, views in need.items()]
+    written = {}
+    for spec, views in tqdm(todo, desc=f"experiments {preset.name}", unit="run", disable=not progress):
+        try:
+            records[spec.key] = runner.ensure(spec, views)
+        except ForceoptError as e:  # a failed run is recorded and the sweep goes on
+            print(f"learn.experiments: run {spec.key} failed: {e}", file=sys.stderr)
+        # tables are rewritten after every run, so a sitting that is cut off leaves its results behind
+        written = write_results(exps, records, preset, seeds, results, command, runner)
+    return written
+
+
+def write_results(exps, records, preset, seeds, results: Path, command: str, runner: Runner) -> dict[str, Path]:
+    results.mkdir(parents=True, exist_ok=True)
+    written = {}
+    for e in exps:
+        lines = summarize_rows(e, records, seeds)
+        runs = {}
+        for r in e.rows:
+            for s in range(seeds):
+                key = r.spec.with_seed(s).key
+                if key in records:
+                    runs[key] = {k: records[key][k] for k in ("command", "config_digest", "seconds", "best_epoch",
+                                                            "spec", "views")}
+        todo = sorted({r.spec.with_seed(s).key for r in e.rows for s in range(seeds)} - set(runs))
+        doc = {"experiment": e.name, "title": e.title, "preset": preset.name, "seeds": seeds, "command": command,
+               "paper": e.paper, "claim": e.claim, "runs": runs, "not_run": todo,
+               "rows": [{**ln, "metrics": {k: {"mean": v[0], "ci95": v[1], "n": v[2]}
+                                           for k, v in ln["metrics"].items()},
+                         **({"seconds": {"mean": ln["seconds"][0], "ci95": ln["seconds"][1]}} if "seconds" in ln
+                            else {})} for ln in lines]}
+        from learn.train import _clean
+
+        atomic_write_json(results / f"{e.name}.json", _clean(doc))
+        md = markdown(e, lines, preset, command)
+        if todo:
+            md += f"\nNot run yet: {len(todo)} of {len(todo) + len(runs)} runs.\n"
+        atomic_write_bytes(results / f"{e.name}.md", md.encode())
+        plot(e, lines, results / f"{e.name}.png")
+        written[e.name] = results / f"{e.name}.json"
+    return written
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m learn.experiments", description=__doc__.split("\n\n")[0])
+    p.add_argument("--preset", default="tiny", help=f"one of {', '.join(PRESETS)}")
+    p.add_argument("--only", default=None, help=f"comma-separated experiments ({', '.join(EXPERIMENTS)})")
+    p.add_argument("--seeds", type=int, default=None, help="training seeds per row (default: the preset's)")
+    p.add_argument("--out", default="runs/learn/experiments", help="parent of the runs and records")
+    p.add_argument("--results", default="results/learn", help="where the tables go")
+    p.add_argument("--no-progress", action="store_true")
+    args = p.parse_args(argv)
+    try:
+        if args.preset not in PRESETS:
+            raise ForceoptError(f"--preset: unknown {args.preset!r}; choose one of {', '.join(PRESETS)}")
+        only = tuple(x for x in (args.only or "").split(",") if x)
+        written = run_preset(PRESETS[args.preset], only, args.seeds, Path(args.out), Path(args.results),
+                             progress=not args.no_progress)
+    except ForceoptError as e:
+        print(f"learn.experiments: error: {e}", file=sys.stderr)
+        return 2
+    print(json.dumps({k: str(v) for k, v in written.items()}, sort_keys=True))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

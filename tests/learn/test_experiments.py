@@ -1,0 +1,103 @@
+"""learn.experiments: the tiny preset writes every file; a killed sweep resumes without redoing finished
+runs; the statistics are the t-interval."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from learn import experiments as E
+from tests.common import sigkill_once_records_exist
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _cmd(out, results, only):
+    return [sys.executable, "-m", "learn.experiments", "--preset", "tiny", "--only", only, "--out", str(out),
+            "--results", str(results), "--no-progress"]
+
+
+def _env():
+    return {**os.environ, "PYTHONPATH": str(ROOT)}
+
+
+def test_mean_ci_is_the_t_interval():
+    m, h, n = E.mean_ci([1.0, 2.0, 3.0, None, float("nan")])
+    # t_{0.975, 2} = 4.302653; sd = 1; sqrt(3)
+    assert (m, n) == (2.0, 3) and abs(h - 4.302653 / np.sqrt(3)) < 1e-5
+    assert np.isnan(E.mean_ci([5.0])[1]) and E.mean_ci([])[2] == 0
+
+
+def test_run_keys_are_unique_and_seeded():
+    exps = E.experiments(E.PRESETS["standard"])
+    specs = {r.spec for e in exps.values() for r in e.rows}
+    keys = {s.with_seed(k).key for s in specs for k in range(3)}
+    assert len(keys) == 3 * len(specs)
+    few = next(r.spec for r in exps["fig7"].rows if r.spec.init_from is not None)
+    # the fine-tuned seed-1 run starts from the seed-1 pre-training, not seed 0's
+    assert few.with_seed(1).init_from.seed == 1
+
+
+def test_kill_and_resume_does_not_redo_finished_runs(tmp_path):
+    """tab4 = two runs (init-pose, gt-cp). Kill once the first record exists, rerun: the first run's record
+    (and its checkpoint) are untouched, the second is completed, every file is written."""
+    out, results = tmp_path / "runs", tmp_path / "results"
+    records = out / "tiny" / "records"
+    sigkill_once_records_exist(_cmd(out, results, "tab4"), records, at_least=1, timeout_s=300, cwd=ROOT, env=_env(),
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    first = sorted(records.glob("*.json"))
+    assert len(first) == 1
+    before = {p.name: (p.stat().st_mtime_ns, p.read_bytes()) for p in first}
+    ckpt = out / "tiny" / "runs" / first[0].stem / "ckpt_best.pt"
+    ckpt_mtime = ckpt.stat().st_mtime_ns
+    r = subprocess.run(_cmd(out, results, "tab4"), cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    for name, (mtime, data) in before.items():
+        assert (records / name).stat().st_mtime_ns == mtime and (records / name).read_bytes() == data
+    assert ckpt.stat().st_mtime_ns == ckpt_mtime  # not retrained
+    assert len(list(records.glob("*.json"))) == 2
+    doc = json.loads((results / "tab4.json").read_text())
+    assert doc["not_run"] == [] and len(doc["runs"]) == 2
+    for run in doc["runs"].values():
+        assert run["command"].startswith("python -m learn.train") and len(run["config_digest"]) == 16
+        assert run["views"]["test"]["model"]["kp_px"] > 0
+    model_rows = [row for row in doc["rows"] if row["kind"] == "model"]
+    assert all(row["metrics"]["kp_px"]["n"] == 1 for row in model_rows)
+    assert {row["label"] for row in doc["rows"] if row["kind"] == "baseline"} >= {"baseline: zero force",
+                                                                                    "baseline: static hold"}
+    md = (results / "tab4.md").read_text()
+    assert "| image (s0 predicted) |" in md and "baseline: zero force" in md
+    assert (results / "tab4.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_bad_arguments_are_one_line_errors(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "learn.experiments", "--preset", "tiny", "--only", "tab9",
+                        "--out", str(tmp_path)], cwd=ROOT, env=_env(), capture_output=True, text=True)
+    assert r.returncode == 2 and "tab9" in r.stderr and "Traceback" not in r.stderr
+    r = subprocess.run([sys.executable, "-m", "learn.experiments", "--preset", "huge", "--out", str(tmp_path)],
+                       cwd=ROOT, env=_env(), capture_output=True, text=True)
+    assert r.returncode == 2 and "huge" in r.stderr and "Traceback" not in r.stderr
+
+
+@pytest.mark.slow
+def test_tiny_preset_writes_every_file(tmp_path):
+    """The whole tiny preset (CI-sized; several minutes on 2 loaded cores)."""
+    out, results = tmp_path / "runs", tmp_path / "results"
+    r = subprocess.run([sys.executable, "-m", "learn.experiments", "--preset", "tiny", "--out", str(out),
+                        "--results", str(results), "--no-progress"], cwd=ROOT, env=_env(), capture_output=True,
+                       text=True, timeout=1800)
+    assert r.returncode == 0, r.stderr[-2000:]
+    for name in E.EXPERIMENTS:
+        doc = json.loads((results / f"{name}.json").read_text())
+        assert doc["not_run"] == [], name
+        assert (results / f"{name}.md").is_file() and (results / f"{name}.png").is_file()
+    fig8 = json.loads((results / "fig8.json").read_text())
+    assert [row["x"] for row in fig8["rows"] if row["kind"] == "model"] == [0.0, 10.0]
+    tab3 = json.loads((results / "tab3.json").read_text())
+    assert any(row["label"] == "baseline: pseudo label" for row in tab3["rows"])
