@@ -154,9 +154,9 @@ PRESETS = {
     "tiny": ExperimentPreset("tiny", "tiny", None, seeds=1, epochs=1, separate_epochs=1, shots=(1,),
                              fewshot_epochs=1, noise=((0, 0), (10, 0.02)), noise_seeds=2),
     "standard": ExperimentPreset(
-        "standard", "tiny", "runs/data/synth_standard", _standard_plan(10, 2, 3, 16), seeds=3, epochs=15,
-        separate_epochs=8, pretrain=(PLANE,), heldout=(SKILLET, PITCHER, DRILL), shots=(1, 5, 10),
-        fewshot_lr=1e-3, fewshot_epochs=10,
+        "standard", "tiny", "runs/data/synth_standard", _standard_plan(10, 2, 3, 16), seeds=3, epochs=4,
+        separate_epochs=2, pretrain=(PLANE,), heldout=(SKILLET, PITCHER, DRILL), shots=(1, 5, 10),
+        fewshot_lr=1e-3, fewshot_epochs=4,
         noise=((0, 0), (2, 0.005), (5, 0.01), (10, 0.02), (20, 0.05), (30, 0.1)), noise_seeds=5),
     "paper": ExperimentPreset(
         "paper", "paper", "data/synth_paper", (), seeds=3, epochs=30, separate_epochs=10,
@@ -535,7 +535,10 @@ def run_preset(preset: ExperimentPreset, only: tuple[str, ...] = (), seeds: int 
     records: dict[str, dict] = {}
     from tqdm import tqdm
 
-    todo = [(spec.with_seed(s), views) for s in range(seeds) for spec, views in need.items()]
+    # claim by claim: every seed of an experiment's runs before the next experiment, so a sitting that is
+    # cut off leaves whole experiments (with their intervals) rather than one seed of everything
+    todo = list({spec.with_seed(s).key: (spec.with_seed(s), need[spec]) for e in exps for s in range(seeds)
+                 for spec in dict.fromkeys(r.spec for r in e.rows)}.values())
     written = {}
     for spec, views in tqdm(todo, desc=f"experiments {preset.name}", unit="run", disable=not progress):
         try:
