@@ -451,7 +451,56 @@ def summarize_rows(exp: Experiment, records: dict[str, dict], seeds: int) -> lis
     return out
 
 
-def markdown(exp: Experiment, lines: list[dict], preset: ExperimentPreset, command: str) -> str:
+def paired(records: dict, a: Row, b: Row, metric: str, seeds: int) -> tuple[float, float, int]:
+    """mean ± 95 % t-interval over seeds of (a − b) for ``metric``, paired by training seed."""
+    d = []
+    for s in range(seeds):
+        ra, rb = records.get(a.spec.with_seed(s).key), records.get(b.spec.with_seed(s).key)
+        if ra is None or rb is None:
+            continue
+        va = ra["views"].get(view_name(a), {}).get("model", {}).get(metric)
+        vb = rb["views"].get(view_name(b), {}).get("model", {}).get(metric)
+        if va is not None and vb is not None:
+            d.append(va - vb)
+    return mean_ci(d)
+
+
+def verdicts(exp: Experiment, records: dict, seeds: int) -> list[dict]:
+    """The claim's comparisons (a − b < 0 is the claim), paired by seed: ``held`` when the 95 % interval of
+    the difference lies below 0, ``refuted`` above 0, otherwise ``not shown`` (or ``not run``)."""
+    rows = {(r.label, r.group): r for r in exp.rows}
+    pairs = []
+    if exp.name == "tab1":
+        for g in dict.fromkeys(r.group for r in exp.rows):
+            for m in ("cp_m", "kp_px"):
+                pairs.append((f"joint − separate, {m}, {g}", rows[("L_kp + L_cp (joint)", g)],
+                              rows[("L_kp / L_cp (separate)", g)], m))
+    elif exp.name == "tab3":
+        lkp, lf = "L_kp (simulator in the loop)", "L_force on forceopt-fit pseudo-labels"
+        pairs.append(("L_kp − L_force(fit), test kp_px", rows[(f"{lkp}, test", "all objects")],
+                      rows[(f"{lf}, test", "all objects")], "kp_px"))
+        pairs.append(("L_kp − L_force(true forces), test kp_px", rows[(f"{lkp}, test", "all objects")],
+                      rows[("L_force on the true forces, test", "all objects")], "kp_px"))
+    elif exp.name == "fig7":
+        scratch = next(r for r in exp.rows if "no pre-training" in r.label)
+        for r in exp.rows:
+            if r.label.endswith("pre-trained"):
+                pairs.append((f"{r.label} − {scratch.label}, kp_px", r, scratch, "kp_px"))
+    elif exp.name == "fig8":
+        lo, hi = exp.rows[0], exp.rows[-1]
+        for m in ("kp_px", "rotation", "translation_m"):
+            pairs.append((f"({lo.label}) − ({hi.label}), {m}", lo, hi, m))
+    out = []
+    for what, a, b, m in pairs:
+        mean, h, n = paired(records, a, b, m, seeds)
+        verdict = ("not run" if n == 0 else "one seed: no interval" if n == 1 else
+                   "held" if mean + h < 0 else "refuted" if mean - h > 0 else "not shown")
+        out.append({"comparison": what, "mean": mean, "ci95": h, "n": n, "verdict": verdict})
+    return out
+
+
+def markdown(exp: Experiment, lines: list[dict], preset: ExperimentPreset, command: str,
+             checks: list[dict] = ()) -> str:
     cols = [k for k in METRICS if any(np.isfinite(line["metrics"][k][0]) for line in lines)]
     timed = exp.name == "grads"
     head = ["row", "group", "seeds"] + [HEADERS[k] for k in cols] + (["s / run"] if timed else [])
@@ -466,6 +515,9 @@ def markdown(exp: Experiment, lines: list[dict], preset: ExperimentPreset, comma
         if timed:
             cells.append(fmt(*line["seconds"][:2]) if line.get("seconds") else "")
         md.append("| " + " | ".join(cells) + " |")
+    if checks:
+        md += ["", "Claim check (a − b paired by training seed, mean ± 95 % t-interval; negative = the claim):", ""]
+        md += [f"- {c['comparison']}: {fmt(c['mean'], c['ci95'])} (n={c['n']}) → **{c['verdict']}**" for c in checks]
     return "\n".join(md) + "\n"
 
 
@@ -518,8 +570,9 @@ def views_needed(exps) -> dict[RunSpec, set]:
 
 def run_preset(preset: ExperimentPreset, only: tuple[str, ...] = (), seeds: int | None = None,
                out: Path = Path("runs/learn/experiments"), results: Path = Path("results/learn"),
-               progress: bool = True, command: str | None = None) -> dict[str, Path]:
-    """Run (or resume) the experiments and write their JSON / MD / PNG; returns {name: json path}."""
+               progress: bool = True, command: str | None = None, train: bool = True) -> dict[str, Path]:
+    """Run (or resume) the experiments and write their JSON / MD / PNG; returns {name: json path}.
+    ``train=False``: only tabulate the runs that already have a record."""
     seeds = preset.seeds if seeds is None else seeds
     if seeds < 1:
         raise ForceoptError(f"--seeds: must be >= 1, got {seeds}")
@@ -541,13 +594,18 @@ def run_preset(preset: ExperimentPreset, only: tuple[str, ...] = (), seeds: int 
                  for spec in dict.fromkeys(r.spec for r in e.rows)}.values())
     written = {}
     for spec, views in tqdm(todo, desc=f"experiments {preset.name}", unit="run", disable=not progress):
+        if not train:
+            path = runner.record_path(spec)
+            if path.is_file():
+                records[spec.key] = json.loads(path.read_text())
+            continue
         try:
             records[spec.key] = runner.ensure(spec, views)
         except ForceoptError as e:  # a failed run is recorded and the sweep goes on
             print(f"learn.experiments: run {spec.key} failed: {e}", file=sys.stderr)
         # tables are rewritten after every run, so a sitting that is cut off leaves its results behind
-        written = write_results(exps, records, preset, seeds, results, command, runner)
-    return written
+        written = write_results(exps, records, preset, seeds, results, command, runner) if train else {}
+    return written if train else write_results(exps, records, preset, seeds, results, command, runner)
 
 
 def write_results(exps, records, preset, seeds, results: Path, command: str, runner: Runner) -> dict[str, Path]:
@@ -571,8 +629,10 @@ def write_results(exps, records, preset, seeds, results: Path, command: str, run
                             else {})} for ln in lines]}
         from learn.train import _clean
 
+        checks = verdicts(e, records, seeds)
+        doc["claim_check"] = checks
         atomic_write_json(results / f"{e.name}.json", _clean(doc))
-        md = markdown(e, lines, preset, command)
+        md = markdown(e, lines, preset, command, checks)
         if todo:
             md += f"\nNot run yet: {len(todo)} of {len(todo) + len(runs)} runs.\n"
         atomic_write_bytes(results / f"{e.name}.md", md.encode())
@@ -588,6 +648,7 @@ def main(argv=None) -> int:
     p.add_argument("--seeds", type=int, default=None, help="training seeds per row (default: the preset's)")
     p.add_argument("--out", default="runs/learn/experiments", help="parent of the runs and records")
     p.add_argument("--results", default="results/learn", help="where the tables go")
+    p.add_argument("--tables-only", action="store_true", help="tabulate the finished runs; train nothing")
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
     try:
@@ -595,7 +656,7 @@ def main(argv=None) -> int:
             raise ForceoptError(f"--preset: unknown {args.preset!r}; choose one of {', '.join(PRESETS)}")
         only = tuple(x for x in (args.only or "").split(",") if x)
         written = run_preset(PRESETS[args.preset], only, args.seeds, Path(args.out), Path(args.results),
-                             progress=not args.no_progress)
+                             progress=not args.no_progress, train=not args.tables_only)
     except ForceoptError as e:
         print(f"learn.experiments: error: {e}", file=sys.stderr)
         return 2
