@@ -122,7 +122,8 @@ class ExperimentPreset:
         pretrain: Fig. 7's pre-training object(s); heldout: its held-out objects; shots: recordings.
         fewshot_lr/fewshot_epochs: fine-tuning (the paper: lr 1e-4).
         noise: Fig. 8's paired (degrees, metres) levels; noise_seeds: draws per level.
-        fit_args: ``forceopt fit`` options for the pseudo-labels (the batch caps of results/README.md).
+        fit_config: ``forceopt.fit.FitConfig`` of the pseudo-labels (the batch caps of results/README.md);
+        label_stride: label every label_stride-th clip start of each recording (see :meth:`Runner.labels`).
     """
 
     name: str
@@ -140,8 +141,9 @@ class ExperimentPreset:
     fewshot_epochs: int = 3
     noise: tuple[tuple[float, float], ...] = ((0, 0), (5, 0.01), (20, 0.05))
     noise_seeds: int = 2
-    fit_args: tuple[str, ...] = ("--prior", "smooth", "--w-smooth", "10", "--max-iter", "15",
-                                 "--warm-max-iter", "5")
+    fit_config: tuple[tuple[str, object], ...] = (("prior", "smooth"), ("w_smooth", 10.0), ("max_iter", 15),
+                                                  ("warm_max_iter", 5))
+    label_stride: int = 5
     extra_grads: bool = True
 
 
@@ -152,9 +154,11 @@ def _standard_plan(train: int, val: int, test: int, frames: int) -> tuple:
 
 PRESETS = {
     "tiny": ExperimentPreset("tiny", "tiny", None, seeds=1, epochs=1, separate_epochs=1, shots=(1,),
-                             fewshot_epochs=1, noise=((0, 0), (10, 0.02)), noise_seeds=2),
+                             fewshot_epochs=1, noise=((0, 0), (10, 0.02)), noise_seeds=2, label_stride=8,
+                             fit_config=(("prior", "smooth"), ("w_smooth", 10.0), ("max_iter", 5),
+                                         ("warm_max_iter", 2))),
     "standard": ExperimentPreset(
-        "standard", "tiny", "runs/data/synth_standard", _standard_plan(10, 2, 3, 16), seeds=3, epochs=4,
+        "standard", "tiny", "runs/data/synth_standard", _standard_plan(10, 2, 3, 16), seeds=3, epochs=4, label_stride=7,
         separate_epochs=2, pretrain=(PLANE,), heldout=(SKILLET, PITCHER, DRILL), shots=(1, 5, 10),
         fewshot_lr=1e-3, fewshot_epochs=4,
         noise=((0, 0), (2, 0.005), (5, 0.01), (10, 0.02), (20, 0.05), (30, 0.1)), noise_seeds=5),
@@ -297,30 +301,41 @@ class Runner:
 
     # -- pseudo-labels
     def labels(self, kind: str, create: bool = True) -> Path:
-        """``fit``: ``forceopt fit --split train`` on the preset's data (resumable batch); ``true``: the
-        synthetic ground-truth forces of every train clip, in the same file format."""
+        """``fit``: :func:`forceopt.fit.fit_sequence` (``forceopt fit``'s pipeline, the preset's
+        ``fit_config``) on every ``label_stride``-th train clip start of each recording — clips overlap at
+        stride 1, and a fit costs seconds on 2 cores, so the whole split is out of reach here; the regress
+        model trains on the labelled clips only. ``true``: the synthetic ground-truth forces of the same
+        clips, in the same file format. Resumable: one file per fitted clip, merged at the end."""
         out = self.root / "labels" / kind
         path = out / "pseudo_labels_train.json"
         if not create or path.is_file():
             return path
+        from forceopt.data.pseudo_labels import read_pseudo_labels, write_pseudo_labels
+        from learn.config import DataConfig
+        from learn.data import ClipDataset
+
+        ds = ClipDataset(self.data(), "train", DataConfig(), load_frames=False)
+        chosen = [s for s in ds.sequences if int(s.meta["start_frame"]) % self.preset.label_stride == 0]
         if kind == "true":
-            from forceopt.data.pseudo_labels import write_pseudo_labels
-            from learn.config import DataConfig
-            from learn.data import ClipDataset
-
-            ds = ClipDataset(self.data(), "train", DataConfig(), load_frames=False)
-            write_pseudo_labels(path, {tuple(s.timestamps): s.gt_forces for s in ds.sequences
-                                       if s.gt_forces is not None})
+            write_pseudo_labels(path, {tuple(s.timestamps): s.gt_forces for s in chosen if s.gt_forces is not None})
             return path
-        import subprocess
+        from tqdm import tqdm
 
-        cmd = [sys.executable, "-m", "forceopt", "fit", "--split", "train", "--out", str(out), "--jobs", "1",
-               *self.preset.fit_args]
-        if self.data() is not None:
-            cmd += ["--data", str(self.data())]
-        r = subprocess.run(cmd, capture_output=True, text=True)
-        if r.returncode != 0 or not path.is_file():
-            raise ForceoptError(f"pseudo-labels: `{' '.join(cmd)}` failed: {(r.stderr or r.stdout).strip()[-300:]}")
+        from forceopt.fit import FitConfig, fit_sequence
+
+        cfg = FitConfig(**dict(self.preset.fit_config))
+        labels = {}
+        for s in tqdm(chosen, desc="pseudo-labels (forceopt fit)", unit="clip", disable=not self.progress):
+            one = out / "clips" / (hashlib.sha1(s.id.encode()).hexdigest()[:16] + ".json")
+            if not one.is_file():
+                r = fit_sequence(s, cfg)
+                if not np.isfinite(r.forces).all():  # a failed fit leaves its clip unlabelled
+                    continue
+                write_pseudo_labels(one, {tuple(r.timestamps): r.forces})
+            labels.update(read_pseudo_labels(one))
+        if not labels:
+            raise ForceoptError("pseudo-labels: every forceopt fit failed")
+        write_pseudo_labels(path, labels)
         return path
 
     # -- one run

@@ -1,7 +1,8 @@
 """Shared by the notebooks: where the experiment JSON lives, and running the preset when it is absent.
 
 Environment: LEARN_PRESET (default ``tiny``), LEARN_RESULTS (default ``results/learn``), LEARN_RUNS
-(default ``runs/learn/experiments``). Run from the repository root.
+(default ``runs/learn/experiments``), LEARN_TRAIN (default 1; 0 = tabulate the finished runs of a
+missing experiment instead of training them). Run from the repository root.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from pathlib import Path
 PRESET = os.environ.get("LEARN_PRESET", "tiny")
 RESULTS = Path(os.environ.get("LEARN_RESULTS", "results/learn"))
 RUNS = Path(os.environ.get("LEARN_RUNS", "runs/learn/experiments"))
+TRAIN = os.environ.get("LEARN_TRAIN", "1") != "0"
 
 
 def load(*names: str) -> dict[str, dict]:
@@ -21,7 +23,7 @@ def load(*names: str) -> dict[str, dict]:
 
     missing = tuple(n for n in names if not (RESULTS / f"{n}.json").is_file())
     if missing:
-        run_preset(PRESETS[PRESET], missing, out=RUNS, results=RESULTS, progress=False)
+        run_preset(PRESETS[PRESET], missing, out=RUNS, results=RESULTS, progress=False, train=TRAIN)
     return {n: json.loads((RESULTS / f"{n}.json").read_text()) for n in names}
 
 
