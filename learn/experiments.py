@@ -10,8 +10,8 @@ last checkpoint), and once every view it is asked for has been evaluated, one re
 runs are shared between experiments (the GT-CP model of Tab. 2 is the L_kp row of Tab. 3, the model of
 Fig. 8, ...).
 
-Each experiment writes ``results/learn/<experiment>.json`` (every run's metrics, config digest and
-command), ``.md`` (mean ± 95 % t-interval over seeds, beside the zero-force / static-hold /
+Each experiment writes ``results/learn/<experiment>.json`` (``results/learn/tiny/`` for ``tiny``: every
+run's metrics, config digest and command), ``.md`` (mean ± 95 % t-interval over seeds, beside the zero-force / static-hold /
 pseudo-label-replay baselines in the same SI units) and ``.png``.
 
 Presets (:data:`PRESETS`): ``tiny`` (CI: the embedded demo data, 1 seed, a few epochs; shows the
@@ -662,7 +662,8 @@ def main(argv=None) -> int:
     p.add_argument("--only", default=None, help=f"comma-separated experiments ({', '.join(EXPERIMENTS)})")
     p.add_argument("--seeds", type=int, default=None, help="training seeds per row (default: the preset's)")
     p.add_argument("--out", default="runs/learn/experiments", help="parent of the runs and records")
-    p.add_argument("--results", default="results/learn", help="where the tables go")
+    p.add_argument("--results", default=None, help="where the tables go (default: results/learn; "
+                   "results/learn/tiny for the tiny preset)")
     p.add_argument("--tables-only", action="store_true", help="tabulate the finished runs; train nothing")
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
@@ -670,7 +671,8 @@ def main(argv=None) -> int:
         if args.preset not in PRESETS:
             raise ForceoptError(f"--preset: unknown {args.preset!r}; choose one of {', '.join(PRESETS)}")
         only = tuple(x for x in (args.only or "").split(",") if x)
-        written = run_preset(PRESETS[args.preset], only, args.seeds, Path(args.out), Path(args.results),
+        results = Path(args.results or ("results/learn/tiny" if args.preset == "tiny" else "results/learn"))
+        written = run_preset(PRESETS[args.preset], only, args.seeds, Path(args.out), results,
                              progress=not args.no_progress, train=not args.tables_only)
     except ForceoptError as e:
         print(f"learn.experiments: error: {e}", file=sys.stderr)
