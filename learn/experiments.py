@@ -161,7 +161,7 @@ PRESETS = {
         "standard", "tiny", "runs/data/synth_standard", _standard_plan(10, 2, 3, 16), seeds=3, epochs=4, label_stride=7,
         separate_epochs=2, pretrain=(PLANE,), heldout=(SKILLET, PITCHER, DRILL), shots=(1, 5, 10),
         fewshot_lr=1e-3, fewshot_epochs=4,
-        noise=((0, 0), (2, 0.005), (5, 0.01), (10, 0.02), (20, 0.05), (30, 0.1)), noise_seeds=5),
+        noise=((0, 0), (2, 0.005), (5, 0.01), (10, 0.02), (20, 0.05), (30, 0.1)), noise_seeds=3),
     "paper": ExperimentPreset(
         "paper", "paper", "data/synth_paper", (), seeds=3, epochs=30, separate_epochs=10,
         per_object=(PLANE, SKILLET, PITCHER, DRILL), pretrain=(PLANE,),
