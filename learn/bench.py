@@ -59,7 +59,7 @@ def bench_epoch(cfg: C.LearnConfig, data, batches: int | None) -> dict:
         opt.step()
     sec = time.perf_counter() - t
     return {"mode": cfg.mode, "grad": cfg.sim.grad, "train_clips": len(ctx.train), "batch_size": bs,
-            "batches_timed": n, "seconds_per_batch": sec / n, "seconds_per_epoch": sec / n * n_total,
+            "batches_timed": n, "objects": list(cfg.data.objects) or "all", "seconds_per_batch": sec / n, "seconds_per_epoch": sec / n * n_total,
             "trainable_params": sum(p.numel() for p in ctx.model.parameters() if p.requires_grad),
             "threads": torch.get_num_threads()}
 
@@ -69,6 +69,7 @@ def main(argv=None) -> int:
     p.add_argument("--data", default=None)
     p.add_argument("--preset", default="paper")
     p.add_argument("--mode", default="joint")
+    p.add_argument("--objects", default=None, help="comma-separated object names (default: all)")
     p.add_argument("--batches", type=int, default=None, help="time this many batches and extrapolate")
     p.add_argument("--central", action="store_true", help="also time --grad central (FD-PyBullet)")
     p.add_argument("--no-efficientnet", action="store_true")
@@ -77,11 +78,13 @@ def main(argv=None) -> int:
     try:
         from learn.data import ClipDataset
 
-        ds = ClipDataset(args.data, "train", load_frames=False)
+        objects = tuple(o for o in (args.objects or "").split(",") if o)
+        ds = ClipDataset(args.data, "train", C.DataConfig(objects=objects), load_frames=False)
         out = {"features_images_per_s": {"resnet18": bench_features(ds.frame_paths, "resnet18")}}
         if not args.no_efficientnet:
             out["features_images_per_s"]["efficientnet_lite0"] = bench_features(ds.frame_paths, "efficientnet_lite0")
         cfg = C.preset(args.preset, args.mode)
+        cfg = cfg.replace(data=dataclasses.replace(cfg.data, objects=objects))
         out["epoch"] = [bench_epoch(cfg, args.data, args.batches)]
         if args.central:
             cen = cfg.replace(sim=dataclasses.replace(cfg.sim, grad="central"))

@@ -331,10 +331,10 @@ def force_gif(ctx: Context, path: Path, n_clips: int = 3) -> None:
                 for r in batch.frame_index[b].tolist()]
         kp = np.where(batch.visible[b].numpy()[..., None], batch.keypoints_px[b].numpy(), np.nan)
         left = viz.overlays_for_sequence(kp, pred.states[b, :, :7].numpy(), pred.contacts_used[b].numpy(), ctx.camera,
-                                         size, forces=pred.forces[b].numpy(), force_scale=0.01)
+                                         size, forces=pred.forces[b].numpy(), force_scale=0.03)
         truth = batch.gt_forces[b].numpy() if bool(batch.has_gt[b]) else None
         right = viz.overlays_for_sequence(kp, batch.poses[b].numpy(), batch.contacts[b].numpy(), ctx.camera, size,
-                                          forces=truth, force_scale=0.01)
+                                          forces=truth, force_scale=0.03)
         for t, img in enumerate(imgs):
             frames.append(np.concatenate([viz.draw_overlay(img, left[t]), viz.draw_overlay(img, right[t])], axis=1))
     viz.write_gif(path, frames, fps=5)
@@ -426,9 +426,8 @@ def run(cfg: C.LearnConfig, data, run_dir: Path, pseudo_labels=None, resume=Fals
 def evaluate_split(ctx: Context, split: str) -> dict:
     """The model and the baselines on ``split`` (same objects table and backbone as training)."""
     ds = ClipDataset(ctx.train.root, split, ctx.config.data, objects=ctx.train.objects,
-                     pseudo_labels=None if ctx.train.pseudo is None else None, load_frames=not ctx.config.backbone.cache)
-    if ctx.train.pseudo is not None:
-        ds.pseudo = ctx.train.pseudo
+                     load_frames=not ctx.config.backbone.cache)
+    ds.pseudo = ctx.train.pseudo  # the same labels, already read (pseudo-label replay baseline)
     table = _features(ctx.backbone, ctx.config, ds, progress=False)
     ctx.dataset, ctx.table = ds, table
     kept: dict = {}
