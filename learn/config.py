@@ -48,8 +48,9 @@ class DataConfig:
         clip_length: frames per clip (the paper: 10 at 30 fps).
         image_size: square network input, px (frames are resized bilinearly; 16:9 is squashed as the
             authors did).
-        jitter: colour jitter strength (hue, saturation, brightness), train only; 0 = off. Frames go
-            through it before the backbone, so it applies only where features are not cached.
+        jitter: colour jitter strength (hue, saturation, brightness; the paper: 0.05), train only; 0 = off.
+            Frames go through it before the backbone, so it needs ``BackboneConfig.cache = False`` (the
+            backbone then runs on every step); the presets cache features and leave it off.
         reverse: add a time-reversed copy of every clip (the authors' augmentation; off by default).
         objects: restrict to these object names (empty = all).
         zero_initial_velocity: give the simulator v0 = ω0 = 0 as the authors did (default: the
@@ -58,7 +59,7 @@ class DataConfig:
 
     clip_length: int = 10
     image_size: int = 224
-    jitter: float = 0.05
+    jitter: float = 0.0
     reverse: bool = False
     objects: tuple[str, ...] = ()
     zero_initial_velocity: bool = False
@@ -110,7 +111,9 @@ class ModelConfig:
         force_head: ``raw`` (world-frame vector × m·|g|) or ``cone`` (pushes, inside the friction cone).
         surface: ``raw`` contact points (× object radius, object frame) or ``soft`` (a softmax-weighted
             mean of surface samples: on the surface by construction, differentiable).
-        mu: friction coefficient of the cone head; surface_samples / surface_temperature of ``soft``.
+        mu: friction coefficient of the cone head; surface_temperature: softmax width of ``soft`` (and of
+            the normals the cone head reads), units of the object radius, over the object table's 256
+            surface samples.
         feature_norm: standardise the frozen features with the train split's statistics (per-element
             mean, per-channel sd) before the 1×1 conv. Not in the paper: a fixed affine map the conv could
             in principle learn, but a random frozen ResNet18's features vary across frames by ~0.07 of
@@ -131,7 +134,6 @@ class ModelConfig:
     force_head: str = "raw"
     surface: str = "raw"
     mu: float = 0.8
-    surface_samples: int = 256
     surface_temperature: float = 0.05
     feature_norm: bool = True
 
@@ -234,6 +236,9 @@ class LearnConfig:
     def __post_init__(self):
         _choice("mode", self.mode, MODES)
         _choice("preset", self.preset, PRESETS)
+        if self.data.jitter > 0 and self.backbone.cache:
+            raise ForceoptError("jitter: colour jitter changes the frames, so it needs the backbone on every "
+                                "step (--no-cache)")
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -299,7 +304,6 @@ def preset(name: str, mode: str = "joint") -> LearnConfig:
         return LearnConfig(mode=mode, preset=name, model=ModelConfig(**parts))
     return LearnConfig(
         mode=mode, preset=name,
-        data=DataConfig(jitter=0.0),
         model=ModelConfig(embed_channels=8, hidden=64, layers=1, mlp_hidden=64, init_embed=32,
                           state_embed=64, dropout=0.0, **parts),
         train=TrainConfig(epochs=40, separate_epochs=15, batch_size=16, lr=3e-3, eval_every=5),

@@ -345,7 +345,8 @@ def force_gif(ctx: Context, path: Path, n_clips: int = 3) -> None:
 def make_config(args) -> C.LearnConfig:
     cfg = C.preset(args.preset, args.mode)
     data = dataclasses.replace(cfg.data, objects=tuple(o for o in (args.objects or "").split(",") if o),
-                               reverse=args.reverse or cfg.data.reverse)
+                               reverse=args.reverse or cfg.data.reverse,
+                               jitter=cfg.data.jitter if args.jitter is None else args.jitter)
     model = dataclasses.replace(cfg.model, force_head=args.force_head or cfg.model.force_head,
                                 surface=args.surface or cfg.model.surface)
     train = dataclasses.replace(cfg.train, seed=args.seed, lr=args.lr or cfg.train.lr,
@@ -354,7 +355,7 @@ def make_config(args) -> C.LearnConfig:
                                 else args.separate_epochs,
                                 batch_size=args.batch_size or cfg.train.batch_size)
     backbone = dataclasses.replace(cfg.backbone, name=args.backbone or cfg.backbone.name,
-                                   weights=args.backbone_weights)
+                                   weights=args.backbone_weights, cache=cfg.backbone.cache and not args.no_cache)
     sim = dataclasses.replace(cfg.sim, grad=args.grad)
     loss = dataclasses.replace(cfg.loss, kp=args.kp_loss or cfg.loss.kp)
     return cfg.replace(data=data, model=model, train=train, backbone=backbone, sim=sim, loss=loss)
@@ -475,6 +476,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--backbone", default=None, help=f"one of {', '.join(C.BACKBONES)}")
     p.add_argument("--backbone-weights", default=None, help="torchvision resnet18 state dict")
     p.add_argument("--reverse", action="store_true", help="add time-reversed clips (the authors')")
+    p.add_argument("--jitter", type=float, default=None, help="colour jitter, e.g. 0.05 (needs --no-cache)")
+    p.add_argument("--no-cache", action="store_true", help="run the frozen backbone every step (no feature cache)")
     p.add_argument("--kp-loss", default=None, help="squared | smoothl1")
     p.add_argument("--force-head", default=None, help="raw | cone")
     p.add_argument("--surface", default=None, help="raw | soft")

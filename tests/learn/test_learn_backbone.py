@@ -61,3 +61,16 @@ def test_feature_cache_is_resumable_and_keyed_by_weights(tmp_path, train_ds, bac
     assert torch.equal(direct, a)
     other = FeatureCache(Backbone(BackboneConfig(seed=1)), 224, tmp_path)
     assert other.dir != cache.dir
+
+
+def test_uncached_features_match_the_cache_and_jitter_changes_them(train_ds, backbone, train_table):
+    from learn.data import ClipDataset, collate
+    from learn.features import batch_features
+
+    ds = ClipDataset(None, "train", objects=train_ds.objects)
+    b = collate([ds[0], ds[40]])
+    plain = batch_features(backbone, None, b)
+    assert torch.allclose(plain, batch_features(backbone, train_table, b), rtol=2e-3, atol=2e-3)
+    torch.manual_seed(0)
+    jittered = batch_features(backbone, None, b, jitter=0.05)
+    assert not torch.allclose(jittered, plain, atol=1e-3)
