@@ -331,10 +331,10 @@ def force_gif(ctx: Context, path: Path, n_clips: int = 3) -> None:
                 for r in batch.frame_index[b].tolist()]
         kp = np.where(batch.visible[b].numpy()[..., None], batch.keypoints_px[b].numpy(), np.nan)
         left = viz.overlays_for_sequence(kp, pred.states[b, :, :7].numpy(), pred.contacts_used[b].numpy(), ctx.camera,
-                                         size, forces=pred.forces[b].numpy(), force_scale=0.01)
+                                         size, forces=pred.forces[b].numpy(), force_scale=0.03)
         truth = batch.gt_forces[b].numpy() if bool(batch.has_gt[b]) else None
         right = viz.overlays_for_sequence(kp, batch.poses[b].numpy(), batch.contacts[b].numpy(), ctx.camera, size,
-                                          forces=truth, force_scale=0.01)
+                                          forces=truth, force_scale=0.03)
         for t, img in enumerate(imgs):
             frames.append(np.concatenate([viz.draw_overlay(img, left[t]), viz.draw_overlay(img, right[t])], axis=1))
     viz.write_gif(path, frames, fps=5)
@@ -345,7 +345,8 @@ def force_gif(ctx: Context, path: Path, n_clips: int = 3) -> None:
 def make_config(args) -> C.LearnConfig:
     cfg = C.preset(args.preset, args.mode)
     data = dataclasses.replace(cfg.data, objects=tuple(o for o in (args.objects or "").split(",") if o),
-                               reverse=args.reverse or cfg.data.reverse)
+                               reverse=args.reverse or cfg.data.reverse,
+                               jitter=cfg.data.jitter if args.jitter is None else args.jitter)
     model = dataclasses.replace(cfg.model, force_head=args.force_head or cfg.model.force_head,
                                 surface=args.surface or cfg.model.surface)
     train = dataclasses.replace(cfg.train, seed=args.seed, lr=args.lr or cfg.train.lr,
@@ -354,7 +355,7 @@ def make_config(args) -> C.LearnConfig:
                                 else args.separate_epochs,
                                 batch_size=args.batch_size or cfg.train.batch_size)
     backbone = dataclasses.replace(cfg.backbone, name=args.backbone or cfg.backbone.name,
-                                   weights=args.backbone_weights)
+                                   weights=args.backbone_weights, cache=cfg.backbone.cache and not args.no_cache)
     sim = dataclasses.replace(cfg.sim, grad=args.grad)
     loss = dataclasses.replace(cfg.loss, kp=args.kp_loss or cfg.loss.kp)
     return cfg.replace(data=data, model=model, train=train, backbone=backbone, sim=sim, loss=loss)
@@ -426,9 +427,8 @@ def run(cfg: C.LearnConfig, data, run_dir: Path, pseudo_labels=None, resume=Fals
 def evaluate_split(ctx: Context, split: str) -> dict:
     """The model and the baselines on ``split`` (same objects table and backbone as training)."""
     ds = ClipDataset(ctx.train.root, split, ctx.config.data, objects=ctx.train.objects,
-                     pseudo_labels=None if ctx.train.pseudo is None else None, load_frames=not ctx.config.backbone.cache)
-    if ctx.train.pseudo is not None:
-        ds.pseudo = ctx.train.pseudo
+                     load_frames=not ctx.config.backbone.cache)
+    ds.pseudo = ctx.train.pseudo  # the same labels, already read (pseudo-label replay baseline)
     table = _features(ctx.backbone, ctx.config, ds, progress=False)
     ctx.dataset, ctx.table = ds, table
     kept: dict = {}
@@ -476,6 +476,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--backbone", default=None, help=f"one of {', '.join(C.BACKBONES)}")
     p.add_argument("--backbone-weights", default=None, help="torchvision resnet18 state dict")
     p.add_argument("--reverse", action="store_true", help="add time-reversed clips (the authors')")
+    p.add_argument("--jitter", type=float, default=None, help="colour jitter, e.g. 0.05 (needs --no-cache)")
+    p.add_argument("--no-cache", action="store_true", help="run the frozen backbone every step (no feature cache)")
     p.add_argument("--kp-loss", default=None, help="squared | smoothl1")
     p.add_argument("--force-head", default=None, help="raw | cone")
     p.add_argument("--surface", default=None, help="raw | soft")
