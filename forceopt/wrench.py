@@ -30,6 +30,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from forceopt.errors import ForceoptError, check_finite, check_shape
+from forceopt.geometry.kinematics import skew
 
 SOLVER = "CLARABEL"
 
@@ -59,12 +60,6 @@ class WrenchSolution:
 
 
 # ---------------------------------------------------------------------------------- grasp map, cones
-def _skew(v: np.ndarray) -> np.ndarray:
-    """(..., 3) -> (..., 3, 3) cross-product matrices, ``skew(a) @ b = a × b``."""
-    z = np.zeros_like(v[..., 0])
-    return np.stack([np.stack([z, -v[..., 2], v[..., 1]], -1),
-                     np.stack([v[..., 2], z, -v[..., 0]], -1),
-                     np.stack([-v[..., 1], v[..., 0], z], -1)], -2)
 
 
 def grasp_matrix(lever_arms: np.ndarray) -> np.ndarray:
@@ -72,7 +67,7 @@ def grasp_matrix(lever_arms: np.ndarray) -> np.ndarray:
     r = np.asarray(lever_arms, float)
     check_shape("lever_arms", r, (..., None, 3))
     eye = np.broadcast_to(np.eye(3), r.shape[:-1] + (3, 3))
-    blocks = np.concatenate([eye, _skew(r)], axis=-2)  # (..., K, 6, 3)
+    blocks = np.concatenate([eye, skew(r)], axis=-2)  # (..., K, 6, 3)
     return np.concatenate(np.moveaxis(blocks, -3, 0), axis=-1)
 
 

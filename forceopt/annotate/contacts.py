@@ -36,12 +36,12 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import least_squares
 
+from forceopt.conventions import N_CONTACTS
 from forceopt.errors import ForceoptError, check_finite, check_positive, check_shape
 from forceopt.geometry.camera import Camera
 from forceopt.geometry.rotations import unitquat_to_rotmat
 from forceopt.objects.rigid import RigidObject
 from forceopt.objects.surface import closest_surface_points, sample_surface
-from forceopt.sim.base import N_CONTACTS
 
 
 @dataclass(frozen=True)

@@ -21,8 +21,8 @@ from pathlib import Path
 import numpy as np
 
 from forceopt.cli.common import add_command, flag
+from forceopt.conventions import N_CONTACTS
 from forceopt.errors import ForceoptError
-from forceopt.sim.base import N_CONTACTS
 
 POSE_SOURCES = ("annotated", "pnp", "true")
 FRAME_SETS = ("recording", "sequence")

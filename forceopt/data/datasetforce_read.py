@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from forceopt.conventions import N_CONTACTS
 from forceopt.data import datasetforce_layout as lay
 from forceopt.data.clips import ClipWindow, TimelineEntry, cut_clips, state0_from_poses
 from forceopt.data.dataset_config import DatasetConfig
@@ -33,7 +34,6 @@ from forceopt.data.recording import Recording
 from forceopt.data.sequence import SPLITS, Sequence
 from forceopt.errors import ForceoptError
 from forceopt.objects.rigid import N_KEYPOINTS, RigidObject
-from forceopt.sim.base import N_CONTACTS
 
 
 @functools.lru_cache(maxsize=2)

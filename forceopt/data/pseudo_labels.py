@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
+from forceopt.conventions import N_CONTACTS
 from forceopt.data.fileio import atomic_write_json, read_json
 from forceopt.errors import ForceoptError
-from forceopt.sim.base import N_CONTACTS
 
 SEPARATOR = "__"
 

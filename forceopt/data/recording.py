@@ -19,9 +19,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from forceopt.conventions import N_CONTACTS, STATE_DIM
 from forceopt.errors import ForceoptError, check_shape
 from forceopt.objects.rigid import N_KEYPOINTS
-from forceopt.sim.base import N_CONTACTS, STATE_DIM
 
 
 @dataclass(frozen=True, eq=False)

@@ -18,10 +18,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from forceopt.conventions import N_CONTACTS, STATE_DIM
 from forceopt.errors import ForceoptError, check_finite, check_shape
 from forceopt.geometry.camera import Camera
 from forceopt.objects.rigid import N_KEYPOINTS, RigidObject
-from forceopt.sim.base import N_CONTACTS, STATE_DIM
 
 SPLITS = ("train", "val", "test")
 

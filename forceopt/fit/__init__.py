@@ -3,7 +3,8 @@
 Theseus-style separation: decision variables (:mod:`~forceopt.fit.variables`, :mod:`~forceopt.fit.cone`),
 cost terms returning residuals (:mod:`~forceopt.fit.costs`), the objective
 (:mod:`~forceopt.fit.objective`), solver adapters returning a result (:mod:`~forceopt.fit.solvers`),
-frame models (:mod:`~forceopt.fit.replica_casadi`, :mod:`~forceopt.fit.fd_pybullet`), and the
+frame models from :func:`forceopt.sim.make_simulator` (``frame_model``: the CasADi backend's exact
+model or PyBullet with central differences; the fit holds no integrator), and the
 pipeline (:func:`fit_sequence`) with its file writer (:func:`write_fit_outputs`).
 """
 

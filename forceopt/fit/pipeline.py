@@ -48,7 +48,6 @@ from forceopt.fit.costs.cone_penalty import build_cone_penalty
 from forceopt.fit.costs.reprojection import build_projection
 from forceopt.fit.init import initialise
 from forceopt.fit.objective import Objective
-from forceopt.fit.replica_casadi import CasadiReplicaModel
 from forceopt.fit.result import FitResult, Timings
 from forceopt.fit.solvers import solve_casadi, solve_scipy
 from forceopt.fit.solvers.result import CONVERGED, FAILED, SolverResult
@@ -56,7 +55,8 @@ from forceopt.fit.trajectory import simulate
 from forceopt.fit.variables import PhysicalParams, VariableLayout
 from forceopt.metrics import cone_violation, ground_truth_metrics, kp_error_px
 from forceopt.objects.surface import closest_surface_points
-from forceopt.sim.base import SimConfig
+from forceopt.sim import SimConfig, make_simulator
+from forceopt.sim.finite_diff import FDSteps
 
 MAX_ROUNDS = 3
 WARM_TOL = 1e-6  # per-frame problems: a start for the full solve, not the answer
@@ -65,13 +65,12 @@ ROTATION_TOL = 1e-10  # quaternion distance below which a re-linearisation chang
 
 
 def make_frame_model(cfg: FitConfig, obj, config: SimConfig):
-    """The frame model ``cfg.sim`` names (the one place it is chosen)."""
+    """The frame model ``cfg.sim`` names, from :func:`forceopt.sim.make_simulator`: "replica" is the
+    CasADi backend's exact model, "pybullet" PyBullet with the paper's central differences."""
     if SimModel(cfg.sim) is SimModel.REPLICA:
-        return CasadiReplicaModel(obj, config)
-    from forceopt.fit.fd_pybullet import FDPyBulletModel
-    from forceopt.sim.finite_diff import FDSteps
-
-    return FDPyBulletModel(obj, config, FDSteps(cfg.fd_state_step, cfg.fd_force_step, cfg.fd_contact_step))
+        return make_simulator("casadi").frame_model(obj, config)
+    return make_simulator("pybullet").frame_model(
+        obj, config, FDSteps(cfg.fd_state_step, cfg.fd_force_step, cfg.fd_contact_step))
 
 
 def _check_sequence(seq: Sequence) -> None:
@@ -138,7 +137,7 @@ def _warm_start(problem: _Problem, forces0: np.ndarray, contacts: np.ndarray, no
         if t > 0 and problem.cfg.w_warm_smooth > 0:  # damp frame-to-frame jumps (noise, see config)
             terms.append(MagnitudePrior(problem.cfg.w_warm_smooth, np.repeat(forces[t - 1:t], w, 0),
                                         name="warm_smooth"))
-        objective = Objective(model, state, layout, terms, eager_jacobian=model.name == "replica")
+        objective = Objective(model, state, layout, terms, eager_jacobian=model.name == "casadi")
         cap = problem.cfg.warm_max_iter or problem.cfg.max_iter
         res = solve_scipy(objective, layout.x_from(forces[t:t + w]), max_iter=cap, tol=WARM_TOL)
         evals += res.n_evaluations
@@ -170,7 +169,7 @@ def _solve(problem: _Problem, forces: np.ndarray, contacts: np.ndarray, normals_
         layout = VariableLayout(fparam, contacts, tangents, velocity0, cfg.fit_velocity)
         objective = Objective(model, seq.state0, layout,
                               problem.terms(0, seq.n_frames - 1, contacts, normals_obj, penalty),
-                              eager_jacobian=model.name == "replica")
+                              eager_jacobian=model.name == "casadi")
         x0 = layout.x_from(forces, velocity0)
         if use_casadi:
             res = solve_casadi(objective, x0, nw.reshape(-1, 3), cfg.mu, max_iter=cfg.max_iter, tol=cfg.tol)
@@ -290,10 +289,11 @@ def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | N
     normals_final = closest_surface_points(seq.object, contacts_final).normals
     gt = None
     if seq.has_ground_truth and finite:
-        # Substep rotations for the torque metric, from the exact replica (the same physics as either model).
-        replica = model if isinstance(model, CasadiReplicaModel) else CasadiReplicaModel(seq.object, config)
-        sub = replica.substep_states(states, params.forces, contacts_final)[..., 3:7]
-        gt_sub = replica.substep_states(seq.gt_states, seq.gt_forces, seq.contacts)[..., 3:7]
+        # Substep rotations for the torque metric, from the simulator (the same physics as either model).
+        sim = make_simulator("torch")
+        sub = sim.substep_states_object(seq.object, states, params.forces, contacts_final, config)[..., 3:7]
+        gt_sub = sim.substep_states_object(seq.object, seq.gt_states, seq.gt_forces, seq.contacts,
+                                           config)[..., 3:7]
         gt = ground_truth_metrics(params.forces, contacts_final, states, seq.gt_forces, seq.contacts, seq.gt_states,
                                   sub, gt_sub)
     t_end = time.perf_counter()

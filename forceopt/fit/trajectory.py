@@ -2,8 +2,9 @@
 
 Any *frame model* works: an object with ``step(state (13,), forces (K, 3), contacts (K, 3)) -> (13,)``
 and ``linearise(state, forces, contacts) -> FrameJacobian-like`` (``next_state (13,)``, ``d_state
-(13, 13)``, ``d_force (13, 3K)``, ``d_contact (13, 3K)``) — the exact CasADi replica
-(:mod:`forceopt.fit.replica_casadi`) or FD-PyBullet (:mod:`forceopt.fit.fd_pybullet`). The chain is
+(13, 13)``, ``d_force (13, 3K)``, ``d_contact (13, 3K)``) — a backend's ``frame_model`` (the exact
+CasADi model, :class:`forceopt.sim.casadi_backend.CasadiFrameModel`, or FD-PyBullet,
+:class:`forceopt.sim.finite_diff.FDFrameModel`). The chain is
 
     S_0 = [p0, q0, v0, ω0],   dS_0/dθ = [0; 0; I_6 on the velocity block]
     S_{t+1} = f(S_t, F_t, c),  dS_{t+1}/dθ = A_t dS_t/dθ + B_t dF_t/dθ + C_t dc/dθ
@@ -16,8 +17,8 @@ from typing import Protocol
 
 import numpy as np
 
+from forceopt.conventions import N_CONTACTS, STATE_DIM
 from forceopt.fit.variables import PhysicalParams, contact_slice, force_slice, velocity_slice
-from forceopt.sim.base import N_CONTACTS, STATE_DIM
 
 
 class FrameModel(Protocol):

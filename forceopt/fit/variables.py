@@ -21,8 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from forceopt.conventions import N_CONTACTS
 from forceopt.errors import check_shape
-from forceopt.sim.base import N_CONTACTS
 
 K = N_CONTACTS
 

@@ -71,19 +71,23 @@ class Camera:
             (..., 2) pixels (u, v), same type as ``points``. Points behind the camera (z <= 0) give
             meaningless pixels; callers mark them invisible.
         """
-        x = points[..., 0] / points[..., 2]
-        y = points[..., 1] / points[..., 2]
-        r2 = x * x + y * y
-        radial = 1.0 + r2 * (self.k1 + r2 * (self.k2 + r2 * self.k3))
-        xd = x * radial + 2.0 * self.p1 * x * y + self.p2 * (r2 + 2.0 * x * x)
-        yd = y * radial + self.p1 * (r2 + 2.0 * y * y) + 2.0 * self.p2 * x * y
-        u = self.fx * xd + self.cx
-        v = self.fy * yd + self.cy
+        u, v = self.project_xyz(points[..., 0], points[..., 1], points[..., 2])
         if isinstance(points, np.ndarray):
             return np.stack([u, v], axis=-1)
         import torch
 
         return torch.stack([u, v], dim=-1)
+
+    def project_xyz(self, X, Y, Z):
+        """Distorted pixel coordinates (u, v) of camera-frame coordinates X, Y, Z (m): the projection
+        written once for numpy arrays, torch tensors and CasADi symbols alike (elementwise only)."""
+        x = X / Z
+        y = Y / Z
+        r2 = x * x + y * y
+        radial = 1.0 + r2 * (self.k1 + r2 * (self.k2 + r2 * self.k3))
+        xd = x * radial + 2.0 * self.p1 * x * y + self.p2 * (r2 + 2.0 * x * x)
+        yd = y * radial + self.p1 * (r2 + 2.0 * y * y) + 2.0 * self.p2 * x * y
+        return self.fx * xd + self.cx, self.fy * yd + self.cy
 
     def pixels_to_normalized(self, pixels: np.ndarray, iterations: int = 30) -> np.ndarray:
         """Undistort pixels (..., 2) to normalised image coordinates (..., 2) = (X/Z, Y/Z), numpy.

@@ -23,6 +23,7 @@ from scipy.spatial.transform import Rotation
 
 from forceopt.errors import ForceoptError, check_finite, check_shape
 from forceopt.geometry.camera import Camera
+from forceopt.geometry.kinematics import skew
 
 
 @dataclass(frozen=True)
@@ -63,13 +64,6 @@ def _residuals(x, pts, px, camera):
     return (camera.project(pts @ R.T + x[3:]) - px).ravel()
 
 
-def _skew(v):
-    """(..., 3, 3) cross-product matrices of (..., 3) vectors."""
-    z = np.zeros(v.shape[:-1])
-    return np.stack([np.stack([z, -v[..., 2], v[..., 1]], -1), np.stack([v[..., 2], z, -v[..., 0]], -1),
-                     np.stack([-v[..., 1], v[..., 0], z], -1)], -2)
-
-
 def _jacobian(x, pts, px, camera: Camera):
     """(2N, 6) analytic d residuals / d (rotvec, t).
 
@@ -102,9 +96,9 @@ def _jacobian(x, pts, px, camera: Camera):
         a, b = 0.5 - theta ** 2 / 24, 1 / 6 - theta ** 2 / 120
     else:
         a, b = (1 - np.cos(theta)) / theta ** 2, (theta - np.sin(theta)) / theta ** 3
-    K = _skew(r)
+    K = skew(r)
     Jl = np.eye(3) + a * K + b * K @ K
-    dP_dr = -_skew(RX) @ Jl  # (N, 3, 3)
+    dP_dr = -skew(RX) @ Jl  # (N, 3, 3)
     J = np.concatenate([dpix_dP @ dP_dr, dpix_dP], axis=-1)  # (N, 2, 6)
     return J.reshape(-1, 6)
 

@@ -8,7 +8,8 @@ Read top-down:
   resolved once; :class:`BodyBatch`, the bodies of a batch (per-sample mass, inertia, gravity, keypoints);
 - backends, chosen in exactly one place, :func:`make_simulator`:
   ``"pybullet"`` the reference (what the paper used), ``"torch"`` the exact batched differentiable
-  replica (autograd or hand-written adjoint);
+  replica (autograd or hand-written adjoint), ``"casadi"`` the same integrator in CasADi symbols with
+  exact frame Jacobians (the fit's model, :meth:`CasadiSimulator.frame_model`);
 - :mod:`~forceopt.sim.finite_diff` — batched central / authors' finite-difference Jacobians;
 - :mod:`~forceopt.sim.differentiable` — :class:`DifferentiableStep`, the torch function the fit and
   ``learn`` train through.
@@ -28,7 +29,7 @@ from forceopt.sim.bodies import BodyBatch
 from forceopt.sim.differentiable import DifferentiableStep
 from forceopt.sim.finite_diff import FDSteps, FrameJacobian
 
-SIMULATORS = ("pybullet", "torch")
+SIMULATORS = ("pybullet", "torch", "casadi")
 
 
 def make_simulator(name: str, **options) -> Simulator:
@@ -42,6 +43,10 @@ def make_simulator(name: str, **options) -> Simulator:
         from forceopt.sim.torch_backend import TorchSimulator
 
         return TorchSimulator(**options)
+    if name == "casadi":
+        from forceopt.sim.casadi_backend import CasadiSimulator
+
+        return CasadiSimulator(**options)
     raise ForceoptError(f"simulator: unknown name {name!r}; valid names: {', '.join(SIMULATORS)}")
 
 

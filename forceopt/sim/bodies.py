@@ -187,6 +187,19 @@ class ObjectCalls:
         check_states_finite(out, "step_frames", chained=False)
         return out
 
+    def substep_states_object(self, obj, states, forces, contacts, config: SimConfig) -> np.ndarray:
+        """(T−1, n, 13) the state at the start of every substep of every frame of ``obj``, each frame
+        started from ``states[t]`` (T, 13) under ``forces[t]`` (T−1, K, 3), contacts (K, 3)."""
+        from forceopt.sim.validate import check_frame_batch
+
+        s = np.asarray(states, float)[:-1]
+        refuse_grad(states=states, forces=forces, contacts=contacts)
+        s, f, c = check_frame_batch(s, forces, contacts)
+        bodies = BodyBatch.from_objects([obj], config).repeat_interleave(len(s))
+        with torch.no_grad():
+            sub = self.rollout(bodies, s, f[:, None], c, substeps=True).substates
+        return _to_numpy(sub)[:, 0]
+
     def step_frame_object(self, obj, state, forces, contacts, config: SimConfig) -> np.ndarray:
         """Next state (13,) after one video frame from state (13,), forces (K, 3), contacts (K, 3)."""
         return self.rollout_object(obj, state, np.asarray(forces, float)[None], contacts, config)[1]

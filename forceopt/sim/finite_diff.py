@@ -179,3 +179,27 @@ def frame_jacobian(sim, obj, state, forces, contacts, config: SimConfig) -> Fram
     c = check_contacts("contacts", contacts, f.shape[0])
     j = sim.frame_jacobians(BodyBatch.from_objects([obj], config), s[None], f[None], c)
     return FrameJacobian(j.next_state[0], j.d_state[0], j.d_force[0], j.d_contact[0])
+
+
+class FDFrameModel:
+    """One object's frame dynamics on a backend with central-difference Jacobians — the paper's way
+    (PyBullet rollouts, 87 per linearisation, one batched ``step_frames`` call).
+
+    Same interface as :class:`forceopt.sim.casadi_backend.CasadiFrameModel` (``step``, ``linearise``);
+    picklable (PyBullet state is recreated lazily in each process by the backend).
+    """
+
+    def __init__(self, sim, obj, config: SimConfig, steps: FDSteps | None = None):
+        from forceopt.sim.bodies import BodyBatch
+
+        self.sim, self.obj, self.config = sim, obj, config
+        self.steps = steps or FDSteps()
+        self.name = sim.name
+        self._bodies = BodyBatch.from_objects([obj], config)
+
+    def step(self, state: np.ndarray, forces: np.ndarray, contacts: np.ndarray) -> np.ndarray:
+        """Next frame's state (13,) from state (13,), forces (K, 3) N world, contacts (K, 3) object."""
+        return self.sim.step_frame_object(self.obj, state, forces, contacts, self.config)
+
+    def linearise(self, state: np.ndarray, forces: np.ndarray, contacts: np.ndarray) -> FrameJacobian:
+        return fd_frame_jacobian(self.sim, self.obj, state, forces, contacts, self.config, self.steps)

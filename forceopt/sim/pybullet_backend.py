@@ -41,32 +41,14 @@ from dataclasses import dataclass, field
 import numpy as np
 import pybullet
 
+from forceopt.errors import ForceoptError, check_shape
+from forceopt.geometry.kinematics import torque_matrices
 from forceopt.geometry.rotations import quat_conjugate, quat_multiply, rotmat_to_unitquat
-from forceopt.errors import ForceoptError
 from forceopt.sim.base import STATE_DIM, Rollout, RolloutInfo
 from forceopt.sim.bodies import BodyBatch, ObjectCalls, refuse_grad
 from forceopt.sim.params import VELOCITY_CLAMP, Dynamics
-from forceopt.errors import check_shape
 from forceopt.sim.validate import _as_array, check_contacts, check_forces, check_state
 
-# Levi-Civita symbol: (a × b)_i = ε_ijk a_j b_k.
-_EPS = np.zeros((3, 3, 3))
-_EPS[0, 1, 2] = _EPS[1, 2, 0] = _EPS[2, 0, 1] = 1.0
-_EPS[0, 2, 1] = _EPS[2, 1, 0] = _EPS[1, 0, 2] = -1.0
-
-
-def torque_matrices(forces: np.ndarray, contacts: np.ndarray) -> np.ndarray:
-    """(N, 3, 9) matrices A with ``Σ_i (R c_i) × F_i = A @ R.reshape(9)`` (R row-major).
-
-    Args:
-        forces: (N, K, 3) world frame, N.
-        contacts: (N, K, 3) or (1, K, 3) body frame, m.
-    From (R c) × F = ε_abd (R_bc c_c) F_d: A[a, b, c] = Σ_i ε_abd F_id c_ic — two matmuls
-    (E_iab = Σ_d ε_abd F_id, then Σ_i E_iab c_ic), much faster than a 3-operand einsum.
-    """
-    e = forces @ _EPS.reshape(9, 3).T  # (N, K, 9): Σ_d ε_abd F_id
-    a = np.swapaxes(e, -1, -2) @ contacts  # (N, 9, 3)
-    return a.reshape(a.shape[:-2] + (3, 9))
 
 
 @dataclass(eq=False)
@@ -300,6 +282,13 @@ class PyBulletSimulator(ObjectCalls):
         for obj, dyn, rows in _groups(bodies):
             out[rows] = self._run(obj, dyn, s[rows], f[rows, 0], c[rows], chain=False)[0]
         return out
+
+    def frame_model(self, obj, config, steps=None):
+        """The fit's per-object frame model on PyBullet: central differences with ``steps``
+        (:class:`forceopt.sim.finite_diff.FDFrameModel`)."""
+        from forceopt.sim.finite_diff import FDFrameModel
+
+        return FDFrameModel(self, obj, config, steps)
 
     def frame_jacobians(self, bodies: BodyBatch, states, forces, contacts, steps=None):
         """Central-difference Jacobians of N frames (the paper's eq. 2, ``steps`` default FDSteps()),

@@ -33,8 +33,8 @@ import numpy as np
 import torch
 
 from forceopt.errors import ForceoptError, check_shape
-from forceopt.sim.base import STATE_DIM, SimConfig
-from forceopt.sim.base import Rollout, RolloutInfo
+from forceopt.geometry.kinematics import QUATMUL_MAP, ROTMAT_MAP, body_torque_matrices
+from forceopt.sim.base import STATE_DIM, Rollout, RolloutInfo
 from forceopt.sim.bodies import BodyBatch, ObjectCalls
 from forceopt.sim.params import VELOCITY_CLAMP
 from forceopt.sim.torch_adjoint import _SMALL_ANGLE, _TAYLOR_C, AdjointConsts, ReplicaRollout
@@ -44,62 +44,7 @@ BACKWARDS = ("adjoint", "autograd")
 
 
 
-def _levi_civita() -> np.ndarray:
-    eps = np.zeros((3, 3, 3))
-    eps[0, 1, 2] = eps[1, 2, 0] = eps[2, 0, 1] = 1.0
-    eps[0, 2, 1] = eps[2, 1, 0] = eps[1, 0, 2] = -1.0
-    return eps
-
-
-def _rotmat_map() -> np.ndarray:
-    """(16, 9) M with vec(R(q)) = vec(q qᵀ) @ M for unit XYZW q (homogeneous quadratic form)."""
-    m = np.zeros((4, 4, 3, 3))
-    x, y, z, w = range(4)
-
-    def put(i, j, terms):
-        for (a, b), coef in terms:
-            m[a, b, i, j] += coef
-
-    put(0, 0, [((w, w), 1), ((x, x), 1), ((y, y), -1), ((z, z), -1)])
-    put(1, 1, [((w, w), 1), ((x, x), -1), ((y, y), 1), ((z, z), -1)])
-    put(2, 2, [((w, w), 1), ((x, x), -1), ((y, y), -1), ((z, z), 1)])
-    put(0, 1, [((x, y), 2), ((z, w), -2)])
-    put(1, 0, [((x, y), 2), ((z, w), 2)])
-    put(0, 2, [((x, z), 2), ((y, w), 2)])
-    put(2, 0, [((x, z), 2), ((y, w), -2)])
-    put(1, 2, [((y, z), 2), ((x, w), -2)])
-    put(2, 1, [((y, z), 2), ((x, w), 2)])
-    return m.reshape(16, 9)
-
-
-def _quatmul_map() -> np.ndarray:
-    """(16, 4) T with a ⊗ b = vec(a bᵀ) @ T for XYZW quaternions (Hamilton product)."""
-    t = np.zeros((4, 4, 4))
-    x, y, z, w = range(4)
-    for (i, j, k, s) in [
-        (w, x, x, 1), (x, w, x, 1), (y, z, x, 1), (z, y, x, -1),
-        (w, y, y, 1), (x, z, y, -1), (y, w, y, 1), (z, x, y, 1),
-        (w, z, z, 1), (x, y, z, 1), (y, x, z, -1), (z, w, z, 1),
-        (w, w, w, 1), (x, x, w, -1), (y, y, w, -1), (z, z, w, -1),
-    ]:
-        t[i, j, k] = s
-    return t.reshape(16, 4)
-
-
-_EPS_NP, _ROT_NP, _QMUL_NP = _levi_civita(), _rotmat_map(), _quatmul_map()
-
-
-def body_torque_matrices(forces: torch.Tensor, contacts: torch.Tensor) -> torch.Tensor:
-    """(..., 3, 9) A with body-frame torque ``Rᵀ Σ_i (R c_i) × F_i = c_i × (Rᵀ F_i) = A @ vec(R)``.
-
-    Args:
-        forces: (..., K, 3) world frame, N.
-        contacts: (..., K, 3) object frame, m (same leading dims as ``forces``).
-    (c × RᵀF)_a = ε_abd c_b R_ed F_e, so A[a, e, d] = Σ_i ε_abd c_ib F_ie (vec(R) row-major: e·3+d).
-    """
-    eps = torch.as_tensor(_EPS_NP, dtype=forces.dtype, device=forces.device)
-    a = torch.einsum("abd,...ib,...ie->...aed", eps, contacts, forces)
-    return a.reshape(a.shape[:-3] + (3, 9))
+_ROT_NP, _QMUL_NP = ROTMAT_MAP, QUATMUL_MAP
 
 
 def _tensor_inputs(bodies: BodyBatch, named: dict) -> tuple[list[torch.Tensor], torch.dtype, torch.device]:

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from forceopt.conventions import default_gravity
 from forceopt.data.datasetforce import DatasetForce
 from forceopt.geometry.camera import DATASETFORCE_CAMERA
-from forceopt.sim.base import default_gravity
 from tests.common import assert_close
 from tests.data import handmade as hm
 

@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from forceopt.conventions import default_gravity
 from forceopt.data.synth.grasps import OPPOSITION_COS, holds_against_gravity, sample_grasp
 from forceopt.data.synth.motions import place_motion
 from forceopt.geometry.camera import DATASETFORCE_CAMERA
 from forceopt.geometry.projection import pose_to_keypoints_px
 from forceopt.objects.catalogue import get_object
 from forceopt.objects.surface import closest_surface_points
-from forceopt.sim.base import default_gravity
 from tests.common import assert_close, rng
 
 

@@ -11,13 +11,12 @@ from __future__ import annotations
 import numpy as np
 
 from forceopt.data.sequence import Sequence
-from forceopt.fit.replica_casadi import CasadiReplicaModel
 from forceopt.geometry.camera import DATASETFORCE_CAMERA
 from forceopt.geometry.projection import state_to_keypoints_px
 from forceopt.geometry.rotations import random_unitquat, unitquat_to_rotmat
 from forceopt.objects.rigid import RigidObject
 from forceopt.objects.surface import closest_surface_points
-from forceopt.sim.base import SimConfig
+from forceopt.sim import SimConfig, make_simulator
 from forceopt.wrench import distribute_wrench
 
 EXTENTS = (0.2, 0.1, 0.06)  # m; distinct principal moments, axes = object axes
@@ -44,7 +43,7 @@ def make_sequence(seed: int = 0, n_frames: int = 10, noise_px: float = 0.0, wobb
     rng = np.random.default_rng(seed)
     obj = box_object()
     config = SimConfig()
-    model = CasadiReplicaModel(obj, config)
+    model = make_simulator("casadi").frame_model(obj, config)
     contacts, normals = grasp_contacts(obj, rng)
     q0 = random_unitquat(1, rng)[0]
     state0 = np.concatenate([[rng.uniform(-0.05, 0.05), rng.uniform(-0.05, 0.05), rng.uniform(0.5, 0.7)],

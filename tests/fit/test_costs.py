@@ -10,12 +10,11 @@ from forceopt.fit.cone import ComponentForces, world_normals
 from forceopt.fit.costs import ConePenalty, ContactAnchor, MagnitudePrior, ReprojectionTerm, SmoothnessPrior
 from forceopt.fit.costs.robust import robustify
 from forceopt.fit.objective import Objective
-from forceopt.fit.replica_casadi import CasadiReplicaModel
 from forceopt.fit.trajectory import simulate
 from forceopt.fit.variables import PhysicalParams, VariableLayout
 from forceopt.geometry.projection import state_to_keypoints_px
 from forceopt.objects.surface import inward_normals
-from forceopt.sim.base import SimConfig
+from forceopt.sim import SimConfig, make_simulator
 from tests.common import assert_close, rng
 from tests.fit.conftest import central_jacobian
 
@@ -41,7 +40,7 @@ def test_robust_cost_is_the_loss(loss):
 
 
 def _objective(seq, terms, fit_velocity=True):
-    model = CasadiReplicaModel(seq.object, SimConfig())
+    model = make_simulator("casadi").frame_model(seq.object, SimConfig())
     nw = world_normals(seq.gt_states[:-1, 3:7], inward_normals(seq.object, seq.contacts))
     layout = VariableLayout(ComponentForces(nw, 0.8), seq.contacts, None, seq.state0[7:13], fit_velocity)
     return Objective(model, seq.state0, layout, terms)
@@ -100,7 +99,7 @@ def test_reprojection_zero_at_truth_and_skips_invisible(box_sequence):
     vis = seq.visible.copy()
     vis[3, :8] = False  # a frame with only 2 visible keypoints: fewer residuals, still fine
     term = ReprojectionTerm(seq.camera, seq.object.keypoints, seq.keypoints_px, vis)
-    model = CasadiReplicaModel(seq.object, SimConfig())
+    model = make_simulator("casadi").frame_model(seq.object, SimConfig())
     traj = simulate(model, seq.state0, PhysicalParams(seq.gt_forces, seq.contacts, seq.state0[7:13]))
     res = term.evaluate(traj, PhysicalParams(seq.gt_forces, seq.contacts, seq.state0[7:13]), False)
     assert res.values.size == 2 * int(vis[1:].sum())

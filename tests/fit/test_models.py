@@ -5,8 +5,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from forceopt.fit.fd_pybullet import FDPyBulletModel
-from forceopt.fit.replica_casadi import CasadiReplicaModel
 from forceopt.fit.trajectory import simulate
 from forceopt.fit.variables import PhysicalParams
 from forceopt.geometry.rotations import quat_canonical
@@ -35,7 +33,7 @@ def test_rollout_matches_pybullet_and_torch_replica():
     obj, cfg = box_object(), SimConfig()
     state, _, contacts = _random_frame(0)
     forces = rng(1).normal(0, 2.0, (12, 5, 3))
-    ours = simulate(CasadiReplicaModel(obj, cfg), state, PhysicalParams(forces, contacts, state[7:])).states
+    ours = simulate(make_simulator("casadi").frame_model(obj, cfg), state, PhysicalParams(forces, contacts, state[7:])).states
     for name in ("pybullet", "torch"):
         ref = make_simulator(name).rollout_object(obj, state, forces, contacts, cfg)
         assert_close(_canon(ours), _canon(ref), atol=1e-9, what=name)
@@ -44,7 +42,7 @@ def test_rollout_matches_pybullet_and_torch_replica():
 def test_frame_jacobians_match_torch_autograd():
     obj, cfg = box_object(), SimConfig()
     state, forces, contacts = _random_frame(3)
-    lin = CasadiReplicaModel(obj, cfg).linearise(state, forces, contacts)
+    lin = make_simulator("casadi").frame_model(obj, cfg).linearise(state, forces, contacts)
     ref = frame_jacobian(make_simulator("torch"), obj, state, forces, contacts, cfg)
     for field in ("next_state", "d_state", "d_force", "d_contact"):
         assert_close(getattr(lin, field), getattr(ref, field), atol=1e-8, rtol=1e-8, what=field)
@@ -54,8 +52,8 @@ def test_fd_pybullet_model_matches_exact_jacobians():
     """The paper's central differences (h = 0.01, 0.05) against the exact CasADi Jacobians."""
     obj, cfg = box_object(), SimConfig()
     state, forces, contacts = _random_frame(4)
-    exact = CasadiReplicaModel(obj, cfg).linearise(state, forces, contacts)
-    fd = FDPyBulletModel(obj, cfg).linearise(state, forces, contacts)
+    exact = make_simulator("casadi").frame_model(obj, cfg).linearise(state, forces, contacts)
+    fd = make_simulator("pybullet").frame_model(obj, cfg).linearise(state, forces, contacts)
     assert_close(fd.next_state, exact.next_state, atol=1e-10, what="next_state")
     assert_close(fd.d_force, exact.d_force, atol=1e-6, rtol=1e-6, what="d_force")  # nearly linear in F
     scale = np.abs(exact.d_contact).max()
@@ -66,7 +64,7 @@ def test_chained_trajectory_jacobian():
     obj, cfg = box_object(), SimConfig()
     state, _, contacts = _random_frame(5)
     forces = rng(6).normal(0, 1.0, (4, 5, 3))
-    model = CasadiReplicaModel(obj, cfg)
+    model = make_simulator("casadi").frame_model(obj, cfg)
     params = PhysicalParams(forces, contacts, state[7:])
     J = simulate(model, state, params, jacobian=True).d_params.reshape(-1, PhysicalParams.size(4))
     num = central_jacobian(

@@ -20,11 +20,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from forceopt.conventions import N_CONTACTS, G
 from forceopt.errors import ForceoptError
 from forceopt.objects.grasp import graspable_face_mask
 from forceopt.objects.rigid import RigidObject
 from forceopt.objects.surface import closest_surface_points, sample_surface
-from forceopt.sim.base import N_CONTACTS, G
 from forceopt.wrench import distribute_wrench
 
 FINGER_NAMES = ("thumb", "index", "middle", "ring", "pinky")

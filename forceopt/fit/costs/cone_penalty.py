@@ -17,11 +17,11 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from forceopt.conventions import N_CONTACTS
 from forceopt.fit.costs.base import Residual
-from forceopt.fit.replica_casadi import quat_to_rotmat_sx
 from forceopt.fit.trajectory import Trajectory
 from forceopt.fit.variables import PhysicalParams, force_slice
-from forceopt.sim.base import N_CONTACTS
+from forceopt.geometry.kinematics import quat_to_rotmat_ca
 
 # Regularises ‖f_t‖ at f_t = 0 (N); far below any force that matters.
 _EPS_N = 1e-9
@@ -41,7 +41,7 @@ def build_cone_penalty(mu: float, width: float = 0.0) -> ca.Function:
     q = ca.SX.sym("q", 4)
     f = ca.SX.sym("forces", 3 * N_CONTACTS)
     n_obj = ca.SX.sym("normals", 3 * N_CONTACTS)
-    R = quat_to_rotmat_sx(q)
+    R = quat_to_rotmat_ca(q)
     rows = []
     for k in range(N_CONTACTS):
         fk = f[3 * k:3 * k + 3]

@@ -21,10 +21,10 @@ import numpy as np
 from forceopt.errors import ForceoptError, check_shape
 from forceopt.fit.costs.base import Residual
 from forceopt.fit.costs.robust import robustify
-from forceopt.fit.replica_casadi import quat_to_rotmat_sx
 from forceopt.fit.trajectory import Trajectory
 from forceopt.fit.variables import PhysicalParams
 from forceopt.geometry.camera import Camera
+from forceopt.geometry.kinematics import quat_to_rotmat_ca
 
 
 def build_projection(camera: Camera, points_obj: np.ndarray) -> ca.Function:
@@ -33,16 +33,11 @@ def build_projection(camera: Camera, points_obj: np.ndarray) -> ca.Function:
     Same model as :meth:`forceopt.geometry.camera.Camera.project` (Brown–Conrady, OpenCV order).
     """
     pose = ca.SX.sym("pose", 7)
-    R = quat_to_rotmat_sx(pose[3:7])
+    R = quat_to_rotmat_ca(pose[3:7])
     rows = []
     for X in np.asarray(points_obj, float):
         P = R @ ca.DM(X) + pose[0:3]
-        x, y = P[0] / P[2], P[1] / P[2]
-        r2 = x * x + y * y
-        radial = 1.0 + r2 * (camera.k1 + r2 * (camera.k2 + r2 * camera.k3))
-        xd = x * radial + 2.0 * camera.p1 * x * y + camera.p2 * (r2 + 2.0 * x * x)
-        yd = y * radial + camera.p1 * (r2 + 2.0 * y * y) + 2.0 * camera.p2 * x * y
-        rows += [camera.fx * xd + camera.cx, camera.fy * yd + camera.cy]
+        rows += list(camera.project_xyz(P[0], P[1], P[2]))
     px = ca.vertcat(*rows)
     return ca.Function("project", [pose], [px, ca.jacobian(px, pose)], ["pose"], ["px", "d_pose"])
 
