@@ -11,6 +11,7 @@ authors' conventions instead (DESIGN.md §6) so numbers in the paper's units can
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -22,6 +23,13 @@ from forceopt.errors import ForceoptError
 from forceopt.conventions import DATASETFORCE_GRAVITY_DIR, G, N_CONTACTS, STATE_DIM, default_gravity
 
 FORCE_FRAMES = ("world", "body")
+
+# btMultiBody clamps every world component of v and ω to this after each substep (measured, DESIGN §4).
+VELOCITY_CLAMP = 100.0
+# Bullet also limits the rotation integrated per substep to π/4 (it scales ω·dt down beyond that), which
+# no backend here replicates. With the clamp, |ω| ≤ 100·√3, so at sim_hz ≥ 4·100·√3/π ≈ 220.5 Hz the
+# limit can never act; slower rates are refused (at 30 Hz the replicas departed from PyBullet by 0.51).
+MIN_SIM_HZ = math.ceil(4 * VELOCITY_CLAMP * math.sqrt(3) / math.pi)
 
 
 @dataclass(frozen=True)
@@ -50,7 +58,7 @@ class SimConfig:
 
     Attributes:
         fps: video frames per second.
-        sim_hz: simulation steps per second; must be a multiple of ``fps``.
+        sim_hz: simulation steps per second; a multiple of ``fps``, at least :data:`MIN_SIM_HZ`.
         gravity: (3,) m/s², world frame.
         compat: the authors' conventions, or None for SI + zero-order hold.
         force_frame: "world" — a frame's forces are fixed world vectors over its substeps (the
@@ -69,6 +77,9 @@ class SimConfig:
             raise ForceoptError(f"fps: must be a positive integer, got {self.fps!r}")
         if not (isinstance(self.sim_hz, (int, np.integer)) and self.sim_hz > 0):
             raise ForceoptError(f"sim_hz: must be a positive integer, got {self.sim_hz!r}")
+        if self.sim_hz < MIN_SIM_HZ:
+            raise ForceoptError(f"sim_hz: {self.sim_hz} Hz is below {MIN_SIM_HZ} Hz, where Bullet's per-substep "
+                                "angular-motion limit (π/4) can act and no replica reproduces it")
         if self.sim_hz % self.fps:
             raise ForceoptError(f"fps: {self.fps} does not divide the simulation rate {self.sim_hz} Hz")
         g = np.asarray(self.gravity, float)

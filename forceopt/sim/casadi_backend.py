@@ -59,7 +59,8 @@ def _safe_norm(x):
 
 
 def _clamp(x):
-    return ca.fmin(ca.fmax(x, -VELOCITY_CLAMP), VELOCITY_CLAMP)
+    """±100 per component, NaN passing through as in Bullet and torch.clamp (fmin/fmax would drop it)."""
+    return ca.if_else(x > VELOCITY_CLAMP, VELOCITY_CLAMP, ca.if_else(x < -VELOCITY_CLAMP, -VELOCITY_CLAMP, x))
 
 
 def _substep(x, forces, contacts, mass, inertia, inertia_inv, gravity, spec: _Spec, forced: bool):

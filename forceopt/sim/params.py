@@ -11,10 +11,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from forceopt.errors import ForceoptError, check_positive
-from forceopt.sim.base import SimConfig
+from forceopt.sim.base import VELOCITY_CLAMP, SimConfig
 
-# btMultiBody clamps every world component of v and ω to this after each substep (measured, DESIGN §4).
-VELOCITY_CLAMP = 100.0
+__all__ = ["VELOCITY_CLAMP", "Dynamics", "resolve_dynamics"]
 
 
 @dataclass(frozen=True, eq=False)

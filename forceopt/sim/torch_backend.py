@@ -136,6 +136,9 @@ class TorchSimulator(ObjectCalls):
         lin = f.sum(dim=2) / bodies.mass[:, None, None] + bodies.gravity[:, None, :]  # (B, T, 3)
         amats = body_torque_matrices(f, contacts.unsqueeze(1).expand(b, n_frames, k, 3))  # (B, T, 3, 9)
         if self.backward == "adjoint":
+            if device.type == "meta":
+                raise ForceoptError("device: backward='adjoint' computes from values on the CPU and meta "
+                                    "tensors have none; use backward='autograd'")
             _, inertia, inertia_inv, gravity = bodies.numpy_params()
             consts = AdjointConsts(inertia, inertia_inv, _ROT_NP, _QMUL_NP, gravity, bodies.dt,
                                    bodies.substeps, bodies.force_substeps, bodies.damping)

@@ -12,7 +12,7 @@ import pytest
 from forceopt.objects.rigid import RigidObject
 from forceopt.sim import BodyBatch, make_simulator
 
-BACKENDS = ("pybullet", "torch")
+BACKENDS = ("pybullet", "torch", "casadi")
 
 
 def roll(sim, obj, s, f, c, cfg, **kw):

@@ -1,5 +1,5 @@
-"""Replica autograd Jacobians of one frame against PyBullet's central differences, and how far the
-paper's finite-difference steps are from the exact Jacobian."""
+"""Frame Jacobians beyond the conformance suite: the exact Jacobian's structure, batched = single, and
+how far the paper's finite-difference steps are from the exact Jacobian."""
 
 from __future__ import annotations
 
@@ -24,32 +24,6 @@ def rel_err(approx: np.ndarray, exact: np.ndarray) -> float:
     """Normwise relative error max|approx − exact| / max|exact| (entries that are ~0 in a block
     would make an element-wise ratio meaningless)."""
     return float(np.abs(approx - exact).max() / np.abs(exact).max())
-
-
-@pytest.mark.parametrize("compat", [None, CompatConfig()], ids=["si", "compat"])
-def test_replica_gradients_equal_pybullet_central_differences(any_object, compat):
-    cfg = SimConfig(compat=compat)
-    sc = random_scenario(any_object, 1, rng(21), force_scale=0.1 if compat else 1.0)
-    exact = frame_jacobian(make_simulator("torch"), any_object, sc.state0, sc.forces[0],
-                                   sc.contacts, cfg)
-    fd = fd_frame_jacobian(make_simulator("pybullet"), any_object, sc.state0, sc.forces[0], sc.contacts,
-                           cfg, SMALL)
-    assert_close(fd.next_state, exact.next_state, atol=1e-12, what="next state")
-    for block in ("d_state", "d_force", "d_contact"):
-        err = rel_err(getattr(fd, block), getattr(exact, block))
-        assert err <= 1e-6, f"{any_object.name} {block}: rel. err {err:.2e} vs PyBullet FD"
-
-
-def test_fd_jacobian_is_backend_independent(sim, cylinder):
-    """The central-difference Jacobian on every backend (PyBullet's tight loop, the replica's batch)
-    approaches the exact one: the shared-suite form of the gradient test."""
-    cfg = SimConfig()
-    sc = random_scenario(cylinder, 1, rng(4))
-    exact = frame_jacobian(make_simulator("torch"), cylinder, sc.state0, sc.forces[0], sc.contacts,
-                                   cfg)
-    fd = fd_frame_jacobian(sim, cylinder, sc.state0, sc.forces[0], sc.contacts, cfg, SMALL)
-    for block in ("d_state", "d_force", "d_contact"):
-        assert rel_err(getattr(fd, block), getattr(exact, block)) <= 1e-6, block
 
 
 def test_jacobian_structure(box):
