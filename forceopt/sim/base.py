@@ -34,22 +34,59 @@ MIN_SIM_HZ = math.ceil(4 * VELOCITY_CLAMP * math.sqrt(3) / math.pi)
 
 @dataclass(frozen=True)
 class CompatConfig:
-    """The authors' simulation conventions (touchTorch), off by default.
+    """The authors' simulation environment (touchTorch's PhysicsEnv), off by default; every default
+    reproduces what their env does (:mod:`forceopt.sim.compat` implements the conventions).
 
     Attributes:
         impulse: apply each frame's force on its first substep only (instead of zero-order hold).
-        mass_override: kg, replaces the object's mass (inertia scaled with it); None keeps the mass.
-        gravity_magnitude: m/s², rescales the gravity vector (the authors used 1); None keeps it.
+        mass_override: kg, replaces the object's mass (their ``changeDynamics(mass=0.02)``); with
+            ``bullet_inertia`` Bullet recomputes the inertia for it, else the object's inertia is
+            scaled with the mass. None keeps the mass.
+        gravity: the gravity vector their env sets, m/s² (their constant: the DatasetForce camera's
+            direction, |g| = 1.0000128, not renormalised); None keeps ``SimConfig.gravity``.
+        gravity_magnitude: m/s², rescales the gravity vector; None (theirs) keeps its magnitude.
         force_multiplier: forces are multiplied by this before being applied (the authors used 4).
-        damping: Bullet's default linear and angular damping coefficient c; the damping force is
-            -c·m·(1 + |v|)·v and torque -c·I·(1 + |ω|)·ω (body frame), as btMultiBody applies it.
+        damping: Bullet's default linear and angular damping coefficient c (0.04; their env never
+            sets it); the damping law is -c·m·(1 + |v|)·v and -c·I·(1 + |ω|)·ω, as btMultiBody applies it.
+        float32: their numbers in float32, as their env holds them: the gravity vector (a float32
+            tensor), the damping (Bullet's literal 0.04f), the forces, and the world contact points
+            ``R_f32(q)·c + p`` computed in float32 from the frame-start pose (needs ``impulse``).
+        snap_to_vertices: every contact is moved to the nearest vertex of the convex collision mesh
+            (:func:`forceopt.sim.compat.collision_vertices`), as their env does; a finger whose
+            nearest vertex is further than ``max_snap_distance`` gets no force.
+        max_snap_distance: m, their MAXIMUM_CP_FINGER_DISTANCE (1; masked fingers sit at -100).
+        bullet_inertia: the inertia Bullet computes for the convex collision shape — the box of its
+            bounding box grown by the collision margin (three times, as Bullet adds it) — instead of
+            the mesh's exact inertia.
+        collision_margin: m, Bullet's convex collision margin (0.001).
     """
 
     impulse: bool = True
     mass_override: float | None = 0.02
-    gravity_magnitude: float | None = 1.0
+    gravity: tuple[float, float, float] | None = tuple(float(x) for x in DATASETFORCE_GRAVITY_DIR)
+    gravity_magnitude: float | None = None
     force_multiplier: float = 4.0
     damping: float = 0.04
+    float32: bool = True
+    snap_to_vertices: bool = True
+    max_snap_distance: float = 1.0
+    bullet_inertia: bool = True
+    collision_margin: float = 0.001
+
+    def __post_init__(self):
+        if self.gravity is not None:
+            g = np.asarray(self.gravity, float)
+            if g.shape != (3,) or not np.isfinite(g).all():
+                raise ForceoptError(f"compat.gravity: expected 3 finite numbers or None, got {self.gravity!r}")
+            object.__setattr__(self, "gravity", tuple(float(x) for x in g))
+        if self.float32 and not self.impulse:
+            raise ForceoptError("compat.float32: the authors' float32 contact points are taken at the frame "
+                                "start for a first-substep impulse; set impulse=True or float32=False")
+        if not (np.isfinite(self.max_snap_distance) and self.max_snap_distance > 0):
+            raise ForceoptError(f"compat.max_snap_distance: must be a positive finite number, "
+                                f"got {self.max_snap_distance}")
+        if not (np.isfinite(self.collision_margin) and self.collision_margin >= 0):
+            raise ForceoptError(f"compat.collision_margin: must be a finite number >= 0, got {self.collision_margin}")
 
 
 @dataclass(frozen=True)
@@ -99,11 +136,17 @@ class SimConfig:
         return 1.0 / self.sim_hz
 
     def effective_gravity(self) -> np.ndarray:
-        """(3,) gravity actually simulated (compat mode may rescale it), m/s²."""
+        """(3,) gravity actually simulated, m/s²: compat may replace it, rescale it, round it to float32."""
         g = np.asarray(self.gravity, float)
-        if self.compat is not None and self.compat.gravity_magnitude is not None:
-            n = np.linalg.norm(g)
-            g = g / n * self.compat.gravity_magnitude if n > 0 else g
+        compat = self.compat
+        if compat is not None:
+            if compat.gravity is not None:
+                g = np.asarray(compat.gravity, float)
+            if compat.gravity_magnitude is not None:
+                n = np.linalg.norm(g)
+                g = g / n * compat.gravity_magnitude if n > 0 else g
+            if compat.float32:
+                g = g.astype(np.float32).astype(float)
         return g
 
 

@@ -35,6 +35,7 @@ from forceopt.errors import ForceoptError
 from forceopt.geometry.kinematics import quat_multiply_ca, unitquat_to_rotmat_ca
 from forceopt.sim.base import STATE_DIM, Rollout, RolloutInfo, SimConfig
 from forceopt.sim.bodies import BodyBatch, ObjectCalls, refuse_grad
+from forceopt.sim.compat import float32_lever_arms, prepare_contacts
 from forceopt.sim.params import VELOCITY_CLAMP, resolve_dynamics
 from forceopt.sim.torch_adjoint import _SMALL_ANGLE, _TAYLOR_C
 
@@ -176,6 +177,20 @@ class CasadiFrameModel:
         self._fns = frame_functions(_spec(k, dyn.dt, dyn.substeps, dyn.force_substeps, dyn.force_scale,
                                           dyn.damping))
         self._force_substeps, self._substeps = dyn.force_substeps, dyn.substeps
+        self._bodies = BodyBatch.from_objects([obj], config)
+        compat = config.compat
+        self._lever32 = compat is not None and compat.float32
+        self._snap = compat is not None and compat.snap_to_vertices
+
+    def _inputs(self, state, forces, contacts):
+        """The frame's inputs after the compat conventions: flattened forces and (effective) contacts."""
+        f, c = prepare_contacts(self._bodies, np.asarray(forces, float)[None, None],
+                                np.asarray(contacts, float)[None])
+        c = c[0]
+        if self._lever32:
+            s = np.asarray(state, float)
+            c = float32_lever_arms(s[0:3], s[3:7] / np.linalg.norm(s[3:7]), c)
+        return np.ravel(f[0, 0]), np.ravel(c)
 
     def __getstate__(self):
         return {"obj": self.obj, "config": self.config}
@@ -184,26 +199,25 @@ class CasadiFrameModel:
         self.__init__(d["obj"], d["config"])
 
     def step(self, state, forces, contacts) -> np.ndarray:
-        out = self._fns.step(state, np.ravel(forces), np.ravel(contacts), *self._params)
+        out = self._fns.step(state, *self._inputs(state, forces, contacts), *self._params)
         return np.asarray(out, float).ravel()
 
     def linearise(self, state, forces, contacts):
         from forceopt.sim.finite_diff import FrameJacobian
 
-        nxt, ds, df, dc = self._fns.jac(state, np.ravel(forces), np.ravel(contacts), *self._params)
-        return FrameJacobian(np.asarray(nxt, float).ravel(), np.asarray(ds, float), np.asarray(df, float),
-                             np.asarray(dc, float))
+        nxt, ds, df, dc = self._fns.jac(state, *self._inputs(state, forces, contacts), *self._params)
+        dc = np.zeros(np.shape(dc)) if self._snap else np.asarray(dc, float)  # snapping: piecewise constant
+        return FrameJacobian(np.asarray(nxt, float).ravel(), np.asarray(ds, float), np.asarray(df, float), dc)
 
     def substep_states(self, states, forces, contacts) -> np.ndarray:
         """(T−1, n, 13) the state at the start of every substep of every frame, each frame started
         from ``states[t]`` (q renormalised) under ``forces[t]``."""
         n = self._substeps
         out = np.empty((len(forces), n, STATE_DIM))
-        c = np.ravel(contacts)
         for t in range(len(forces)):
             s = np.asarray(states[t], float).copy()
             s[3:7] /= np.linalg.norm(s[3:7])
-            f = np.ravel(forces[t])
+            f, c = self._inputs(s, forces[t], contacts)
             for i in range(n):
                 out[t, i] = s
                 fn = self._fns.substep_forced if i < self._force_substeps else self._fns.substep_free
@@ -214,6 +228,11 @@ class CasadiFrameModel:
 def _sample_params(bodies: BodyBatch):
     mass, inertia, inertia_inv, gravity = bodies.numpy_params()
     return [(float(mass[i]), inertia[i], inertia_inv[i], gravity[i]) for i in range(len(bodies))]
+
+
+def _lever32(bodies: BodyBatch) -> bool:
+    compat = bodies.config.compat
+    return compat is not None and compat.float32
 
 
 def _numpy_inputs(bodies, state0, forces, contacts, frames: bool):
@@ -245,6 +264,8 @@ class CasadiSimulator(ObjectCalls):
         """state0 (B, 13), forces (B, T, K, 3), contacts (B, K, 3) or (K, 3) -> :class:`Rollout`
         (float64 numpy; ``info.clamp_hits`` counts substeps ending with a v/ω component at ±100)."""
         s, f, c = _numpy_inputs(bodies, state0, forces, contacts, frames=False)
+        f, c = prepare_contacts(bodies, f, c)
+        lever32 = _lever32(bodies)
         b, n_frames, k = f.shape[0], f.shape[1], f.shape[2]
         fns = self._fns(bodies, k)
         params = _sample_params(bodies)
@@ -254,9 +275,9 @@ class CasadiSimulator(ObjectCalls):
         for i in range(b):
             x = s[i].copy()
             states[i, 0] = x
-            ci = np.ravel(c[i])
             for t in range(n_frames):
                 fi = np.ravel(f[i, t])
+                ci = np.ravel(float32_lever_arms(x[0:3], x[3:7], c[i]) if lever32 else c[i])
                 for j in range(bodies.substeps):
                     sub[i, t, j] = x
                     fn = fns.substep_forced if j < bodies.force_substeps else fns.substep_free
@@ -270,7 +291,7 @@ class CasadiSimulator(ObjectCalls):
         """N independent one-frame steps: states (N, 13), forces (N, K, 3), contacts (N, K, 3) or (K, 3)."""
         refuse_grad(forces=forces)
         f_in = forces.detach().cpu().numpy() if isinstance(forces, torch.Tensor) else np.asarray(forces, float)
-        s, f, c = _numpy_inputs(bodies, states, f_in[:, None], contacts, frames=True)
+        s, f, c = self._frame_inputs(bodies, states, f_in, contacts)
         fns = self._fns(bodies, f.shape[2])
         params = _sample_params(bodies)
         return np.stack([np.asarray(fns.step(s[i], np.ravel(f[i, 0]), np.ravel(c[i]), *params[i]), float).ravel()
@@ -282,9 +303,21 @@ class CasadiSimulator(ObjectCalls):
 
         refuse_grad(forces=forces)
         f_in = forces.detach().cpu().numpy() if isinstance(forces, torch.Tensor) else np.asarray(forces, float)
-        s, f, c = _numpy_inputs(bodies, states, f_in[:, None], contacts, frames=True)
+        s, f, c = self._frame_inputs(bodies, states, f_in, contacts)
         fns = self._fns(bodies, f.shape[2])
         params = _sample_params(bodies)
         rows = [fns.jac(s[i], np.ravel(f[i, 0]), np.ravel(c[i]), *params[i]) for i in range(len(s))]
-        return FrameJacobian(np.stack([np.asarray(r[0], float).ravel() for r in rows]),
-                             *(np.stack([np.asarray(r[j], float) for r in rows]) for j in (1, 2, 3)))
+        jac = FrameJacobian(np.stack([np.asarray(r[0], float).ravel() for r in rows]),
+                            *(np.stack([np.asarray(r[j], float) for r in rows]) for j in (1, 2, 3)))
+        if bodies.config.compat is not None and bodies.config.compat.snap_to_vertices:
+            jac = FrameJacobian(jac.next_state, jac.d_state, jac.d_force, np.zeros_like(jac.d_contact))
+        return jac
+
+    @staticmethod
+    def _frame_inputs(bodies, states, f_in, contacts):
+        """Validated frames with the compat conventions applied (contacts effective per frame)."""
+        s, f, c = _numpy_inputs(bodies, states, f_in[:, None], contacts, frames=True)
+        f, c = prepare_contacts(bodies, f, c)
+        if _lever32(bodies):
+            c = float32_lever_arms(s[:, 0:3], s[:, 3:7], c)
+        return s, f, c

@@ -57,6 +57,10 @@ def resolve_dynamics(obj, config: SimConfig) -> Dynamics:
             check_positive("compat.mass_override", float(compat.mass_override))
             inertia = inertia * (float(compat.mass_override) / mass)
             mass = float(compat.mass_override)
+        if compat.bullet_inertia:
+            from forceopt.sim.compat import bullet_convex_inertia, collision_vertices
+
+            inertia = bullet_convex_inertia(collision_vertices(obj), mass, compat.collision_margin)
         if compat.gravity_magnitude is not None and not (
             np.isfinite(compat.gravity_magnitude) and compat.gravity_magnitude >= 0
         ):
@@ -69,5 +73,7 @@ def resolve_dynamics(obj, config: SimConfig) -> Dynamics:
             raise ForceoptError(f"compat.damping: must be a finite number >= 0, got {compat.damping}")
         force_substeps = 1 if compat.impulse else config.substeps
         scale, damping = float(compat.force_multiplier), float(compat.damping)
+        if compat.float32:  # Bullet's default is the float literal 0.04f
+            damping = float(np.float32(damping))
     return Dynamics(mass, inertia, config.effective_gravity(), config.dt, config.substeps,
                     force_substeps, scale, damping)

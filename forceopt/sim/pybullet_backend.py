@@ -46,6 +46,7 @@ from forceopt.geometry.kinematics import torque_matrices
 from forceopt.geometry.rotations import quat_conjugate, quat_multiply, rotmat_to_unitquat
 from forceopt.sim.base import STATE_DIM, Rollout, RolloutInfo
 from forceopt.sim.bodies import BodyBatch, ObjectCalls, refuse_grad
+from forceopt.sim.compat import float32_lever_arms, prepare_contacts
 from forceopt.sim.params import VELOCITY_CLAMP, Dynamics
 from forceopt.sim.validate import _as_array, check_contacts, check_forces, check_state
 
@@ -168,11 +169,12 @@ class PyBulletSimulator(ObjectCalls):
 
     # ------------------------------------------------------------------ core loop
     def _run(self, obj, dyn: Dynamics, states: np.ndarray, forces: np.ndarray, contacts: np.ndarray,
-             chain: bool, want_sub: bool = False):
+             chain: bool, want_sub: bool = False, lever32: bool = False):
         """Integrate frames. ``chain``: forces (T, K, 3), one rollout from states[0] -> (T+1, 13);
         else N independent single frames from states (N, 13), forces (N, K, 3) -> (N, 13).
         ``contacts`` (K, 3) or (N, K, 3) object frame. Also returns the substep states (T, n, 13)
-        (``want_sub``, chained only; else None) and the count of read states at the ±100 bound."""
+        (``want_sub``, chained only; else None) and the count of read states at the ±100 bound.
+        ``lever32``: each frame's torque from the authors' float32 lever arms at its start pose."""
         cid, uid, frame = self._prepare(obj, dyn)
         n = forces.shape[0]
         c_body = contacts @ frame.axes  # object frame -> principal frame B (row vectors)
@@ -205,6 +207,13 @@ class PyBulletSimulator(ObjectCalls):
                 reset_vel(uid, s_in[7:10], s_in[10:13], cid)
             # A[a, a, :] = 0 (ε_aad = 0), so row a of τ = A·vec(R) needs only the other two rows of
             # R: 18 products, on local names (scalar Python beats a numpy call ~3x at this size).
+            if lever32:
+                pos, quat = get_pose(uid, cid)
+                q_o = np.asarray(quat) @ frame.to_object if frame.to_object is not None else np.asarray(quat)
+                c_t = contacts if contacts.ndim == 2 else contacts[t]
+                with np.errstate(over="ignore", invalid="ignore"):
+                    c_eff = float32_lever_arms(np.asarray(pos), q_o, c_t) @ frame.axes
+                    amats[t] = torque_matrices(f[t][None], c_eff[None])[0].tolist()
             (a0, a1, a2), fnet = amats[t], fnets[t]
             _, _, _, x3, x4, x5, x6, x7, x8 = a0
             y0, y1, y2, _, _, _, y6, y7, y8 = a1
@@ -259,6 +268,8 @@ class PyBulletSimulator(ObjectCalls):
         ``info.clamp_hits`` counts the read states (frame ends; every substep with ``substeps``) at
         the ±100 bound — PyBullet does not expose the pre-clamp value."""
         s, f, c = _batch_inputs(bodies, state0, forces, contacts)
+        f, c = prepare_contacts(bodies, f, c)
+        lever32 = _lever32(bodies)
         b, n_frames = f.shape[0], f.shape[1]
         states = np.empty((b, n_frames + 1, STATE_DIM))
         sub = np.empty((b, n_frames, bodies.substeps, STATE_DIM)) if substeps else None
@@ -266,7 +277,7 @@ class PyBulletSimulator(ObjectCalls):
         for obj, dyn, rows in _groups(bodies):
             for i in rows:
                 states[i], sub_i, hits[i] = self._run(obj, dyn, s[i:i + 1], f[i], c[i], chain=True,
-                                                      want_sub=substeps)
+                                                      want_sub=substeps, lever32=lever32)
                 if substeps:
                     sub[i] = sub_i
         return Rollout(states, sub, RolloutInfo(hits, ~np.isfinite(states).all(axis=(1, 2))))
@@ -278,9 +289,11 @@ class PyBulletSimulator(ObjectCalls):
         f_in = _as_array("forces", forces)
         check_shape("forces", f_in, (None, None, 3))
         s, f, c = _batch_inputs(bodies, states, f_in[:, None], contacts, frames=True)
+        f, c = prepare_contacts(bodies, f, c)
+        lever32 = _lever32(bodies)
         out = np.empty_like(s)
         for obj, dyn, rows in _groups(bodies):
-            out[rows] = self._run(obj, dyn, s[rows], f[rows, 0], c[rows], chain=False)[0]
+            out[rows] = self._run(obj, dyn, s[rows], f[rows, 0], c[rows], chain=False, lever32=lever32)[0]
         return out
 
     def frame_model(self, obj, config, steps=None):
@@ -296,6 +309,11 @@ class PyBulletSimulator(ObjectCalls):
         from forceopt.sim.finite_diff import FDSteps, fd_frame_jacobians
 
         return fd_frame_jacobians(self, bodies, states, forces, contacts, steps or FDSteps())
+
+
+def _lever32(bodies: BodyBatch) -> bool:
+    compat = bodies.config.compat
+    return compat is not None and compat.float32
 
 
 def _batch_inputs(bodies: BodyBatch, state0, forces, contacts, frames: bool = False):

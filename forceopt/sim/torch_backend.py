@@ -36,6 +36,7 @@ from forceopt.errors import ForceoptError, check_shape
 from forceopt.geometry.kinematics import QUATMUL_MAP, ROTMAT_MAP, body_torque_matrices
 from forceopt.sim.base import STATE_DIM, Rollout, RolloutInfo
 from forceopt.sim.bodies import BodyBatch, ObjectCalls
+from forceopt.sim.compat import float32_lever_arms_torch, prepare_contacts
 from forceopt.sim.params import VELOCITY_CLAMP
 from forceopt.sim.torch_adjoint import _SMALL_ANGLE, _TAYLOR_C, AdjointConsts, ReplicaRollout
 from forceopt.sim.validate import QUAT_NORM_TOL, check_frame_batch
@@ -125,6 +126,9 @@ class TorchSimulator(ObjectCalls):
         if contacts.dim() == 2:
             contacts = contacts.expand(b, k, 3)
         bodies = bodies.to(device=device, dtype=dtype)
+        forces, contacts = prepare_contacts(bodies, forces, contacts)
+        compat = bodies.config.compat
+        lever32 = compat is not None and compat.float32
         q0 = state0[:, 3:7]
         qn = torch.linalg.vector_norm(q0, dim=-1, keepdim=True)
         if normalize_q0:
@@ -135,7 +139,7 @@ class TorchSimulator(ObjectCalls):
         f = forces * bodies.force_scale if bodies.force_scale != 1.0 else forces
         lin = f.sum(dim=2) / bodies.mass[:, None, None] + bodies.gravity[:, None, :]  # (B, T, 3)
         amats = body_torque_matrices(f, contacts.unsqueeze(1).expand(b, n_frames, k, 3))  # (B, T, 3, 9)
-        if self.backward == "adjoint":
+        if self.backward == "adjoint" and not lever32:
             if device.type == "meta":
                 raise ForceoptError("device: backward='adjoint' computes from values on the CPU and meta "
                                     "tensors have none; use backward='autograd'")
@@ -144,8 +148,9 @@ class TorchSimulator(ObjectCalls):
                                    bodies.substeps, bodies.force_substeps, bodies.damping)
             states, sub, hits = ReplicaRollout.apply(state0, lin, amats, consts)
             sub = sub if substeps else None
-        else:
-            states, sub, hits = self._autograd_rollout(bodies, state0, lin, amats, substeps)
+        else:  # (the authors' float32 lever arms depend on each frame's start pose: autograd path)
+            states, sub, hits = self._autograd_rollout(bodies, state0, lin, amats, substeps,
+                                                       (f, contacts) if lever32 else None)
         with torch.no_grad():  # flags stay tensors on the device: no host sync in the hot path
             nonfinite = ~torch.isfinite(states).all(dim=2).all(dim=1)
         return Rollout(states, sub, RolloutInfo(hits, nonfinite))
@@ -176,13 +181,16 @@ class TorchSimulator(ObjectCalls):
         bodies_rep = bodies.to(device="cpu", dtype=dtype).repeat_interleave(rep)
         nxt = self.rollout(bodies_rep, s_t, f_t[:, None], c_t).states[:, 1]  # (13N, 13)
         select = torch.eye(rep, dtype=dtype).repeat(n, 1)  # copy r of a frame differentiates output r
-        gs, gf, gc = torch.autograd.grad((nxt * select).sum(), (s_t, f_t, c_t))
+        grads = torch.autograd.grad((nxt * select).sum(), (s_t, f_t, c_t), allow_unused=True)
+        gs, gf, gc = (torch.zeros_like(x) if g is None else g for g, x in zip(grads, (s_t, f_t, c_t)))
         value = nxt.detach().reshape(n, rep, rep)[:, 0].numpy()
         return FrameJacobian(value, gs.reshape(n, rep, rep).numpy(), gf.reshape(n, rep, 3 * k).numpy(),
                              gc.reshape(n, rep, 3 * k).numpy())
 
     # ------------------------------------------------------------------ plain-autograd path
-    def _autograd_rollout(self, bodies: BodyBatch, state0, lin, amats, want_sub: bool):
+    def _autograd_rollout(self, bodies: BodyBatch, state0, lin, amats, want_sub: bool, lever32=None):
+        """``lever32``: (scaled forces (B, T, K, 3), contacts (B, K, 3)) to rebuild each frame's torque
+        matrix from the authors' float32 lever arms at the frame-start pose; None: use ``amats``."""
         b, n_frames = lin.shape[0], lin.shape[1]
         dtype, device = state0.dtype, state0.device
         # Constants on the inputs' device (a CPU constant would fail on any other device).
@@ -200,12 +208,17 @@ class TorchSimulator(ObjectCalls):
         hits = torch.zeros(b, dtype=torch.int64, device=device)
         out, subs = [torch.cat([p, q, v, w], dim=-1)], []
         for t in range(n_frames):
+            amat_t = amats_t[t]
+            if lever32 is not None:
+                f_all, c_obj = lever32
+                c_eff = float32_lever_arms_torch(p[:, 0], q[:, 0], c_obj)
+                amat_t = body_torque_matrices(f_all[:, t], c_eff).transpose(-1, -2)
             for s in range(bodies.substeps):
                 if want_sub:
                     subs.append(torch.cat([p, q, v, w], dim=-1).detach())
                 forced = s < bodies.force_substeps
                 p, q, v, w, hit = self._substep(p, q, v, w, lin_acc[t] if forced else gravity_b,
-                                                amats_t[t] if forced else None, bodies.damping, bodies.dt,
+                                                amat_t if forced else None, bodies.damping, bodies.dt,
                                                 *consts)
                 hits += hit
             out.append(torch.cat([p, q, v, w], dim=-1))

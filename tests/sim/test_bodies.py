@@ -25,7 +25,7 @@ def mixed(box, bunny, cylinder):
 
 
 def test_from_objects_per_sample_parameters(box, bunny):
-    cfg = SimConfig(compat=CompatConfig(mass_override=0.02))
+    cfg = SimConfig(compat=CompatConfig(mass_override=0.02, bullet_inertia=False, gravity_magnitude=1.0))
     b = BodyBatch.from_objects([box, bunny, box], cfg)
     assert len(b) == 3 and b.objects == (box, bunny, box)
     assert b.mass.shape == (3,) and b.inertia.shape == (3, 3, 3) and b.gravity.shape == (3, 3)
@@ -35,8 +35,9 @@ def test_from_objects_per_sample_parameters(box, bunny):
     assert_close(b.inertia[1], bunny.inertia * 0.02 / bunny.mass, rtol=1e-15)
     assert_close(b.inertia[0] @ b.inertia_inv[0], np.eye(3), atol=1e-12)
     assert_close(b.keypoints[1], bunny.keypoints, atol=0)
-    assert_close(np.linalg.norm(b.gravity.numpy(), axis=1), [1.0] * 3, atol=1e-15)  # |g| = 1 in compat
-    assert b.force_substeps == 1 and b.force_scale == 4.0 and b.damping == 0.04
+    # |g| rescaled to 1, then rounded to float32 as the authors' env holds it
+    assert_close(np.linalg.norm(b.gravity.numpy(), axis=1), [1.0] * 3, atol=1e-7)
+    assert b.force_substeps == 1 and b.force_scale == 4.0 and b.damping == float(np.float32(0.04))
 
 
 def test_to_and_indexing(box, bunny, cylinder):

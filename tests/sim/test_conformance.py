@@ -27,7 +27,8 @@ BACKENDS = {
     "torch-autograd": lambda: make_simulator("torch", backward="autograd"),
     "casadi": lambda: make_simulator("casadi"),
 }
-DAMPING_ONLY = CompatConfig(impulse=False, mass_override=None, gravity_magnitude=None, force_multiplier=1.0)
+DAMPING_ONLY = CompatConfig(impulse=False, mass_override=None, gravity=None, force_multiplier=1.0, float32=False,
+                            snap_to_vertices=False, bullet_inertia=False)
 
 
 @pytest.fixture(scope="module", params=list(BACKENDS))
@@ -153,7 +154,12 @@ def test_rest_and_the_clamp_are_finite_and_agree(backend, reference, box):
 
 
 # ------------------------------------------------------------------ derivatives
-@pytest.mark.parametrize("compat", [None, CompatConfig()], ids=["si", "compat"])
+# The smooth compat conventions; float32 rounding and vertex snapping are not differentiable (their
+# derivatives are straight-through and zero by design) and would only add FD noise here.
+SMOOTH_COMPAT = CompatConfig(float32=False, snap_to_vertices=False)
+
+
+@pytest.mark.parametrize("compat", [None, SMOOTH_COMPAT], ids=["si", "compat"])
 def test_frame_jacobians_match_central_differences(backend, reference, any_object, compat):
     """Every backend's own frame Jacobians (exact for torch and CasADi; PyBullet's are central
     differences) against PyBullet's central differences at h = 1e-5."""

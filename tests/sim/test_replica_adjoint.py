@@ -26,15 +26,17 @@ def _batch(obj, n_frames, seed, b=3, force_scale=1.0):
 def test_gradcheck(bunny):
     s, f, c = _batch(bunny, 2, 0, b=2)
     rep = make_simulator("torch", backward="adjoint")
-    cfg = SimConfig(compat=CompatConfig(impulse=True, mass_override=None, gravity_magnitude=None,
-                                        force_multiplier=1.0, damping=0.04))
+    cfg = SimConfig(compat=CompatConfig(impulse=True, mass_override=None, gravity=None, force_multiplier=1.0,
+                                        damping=0.04, float32=False, snap_to_vertices=False,
+                                        bullet_inertia=False))
     assert torch.autograd.gradcheck(lambda s_, f_, c_: roll(rep, bunny, s_, f_, c_, cfg),
                                     (s, f, c), eps=1e-6, atol=1e-7, rtol=1e-5)
 
 
 CASES = {
     "si": (SimConfig(), 1.0, None),
-    "compat": (SimConfig(compat=CompatConfig()), 0.01, None),
+    # the smooth conventions (float32 lever arms run the autograd path; snapping has no contact gradient)
+    "compat": (SimConfig(compat=CompatConfig(float32=False, snap_to_vertices=False)), 0.01, None),
     "clamp": (SimConfig(), 1.0, "clamp"),
     "small_angle": (SimConfig(), 1e-6, "still"),
 }
