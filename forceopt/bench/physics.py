@@ -22,6 +22,14 @@ Keys:
   max_abs_state_diff_vs_pybullet   30-frame random rollouts (box, bunny), quaternions up to sign
   grad_max_rel_err_vs_fd        replica autograd vs PyBullet central differences (h = 1e-5)
   paper_h_rel_err               the paper's steps (0.01/0.01/0.05) vs the exact Jacobian, per block
+  fd_jacobians_ms_per_frame     central-difference Jacobians of N = 640 frames (bunny) in ONE batched
+                                PyBullet call (87·640 one-frame steps), per frame
+  fd_batched_over_raw           that per-frame time over the bare 87-rollout loop (raw_rollouts_ms)
+  fd_batched_over_single        ... and over one frame's fd_jacobian_ms (what batching saves)
+  exact_vjp_ms_per_frame_b64    torch backend (adjoint), a 10-frame clip forward + backward at B = 64
+                                mixed objects (box, bunny alternating), per sample-frame
+  mixed_batch_overhead          the same clip: mixed-object batch of 64 over a single-object (bunny) batch
+  casadi_frame_jacobian_us      one frame and its exact Jacobians through the CasADi frame model
 """
 
 from __future__ import annotations
@@ -39,11 +47,13 @@ import torch
 
 from forceopt.objects.rigid import RigidObject
 from forceopt.sim import BodyBatch, SimConfig, make_simulator
-from forceopt.sim.finite_diff import FDSteps, FrameJacobian, fd_frame_jacobian
+from forceopt.sim.finite_diff import FDSteps, FrameJacobian, fd_frame_jacobian, fd_frame_jacobians
 from forceopt.sim.scenarios import random_scenario
 
 N_FD_ROLLOUTS = 1 + 2 * (13 + 15 + 15)
 CLIP_FRAMES = 10
+FD_BATCH_FRAMES = 640
+CASADI_CALLS = 200  # linearise calls per timed run (one call is ~tens of µs)
 
 
 def _median_s(fn, repeats: int) -> float:
@@ -118,12 +128,13 @@ def _raw_rollouts(n: int, five_forces: bool):
 
 
 def _replica_clip(rep, obj, scenarios, cfg):
-    """A function running forward + backward of the replica on the batch of ``scenarios``."""
+    """A function running forward + backward of the replica on the batch of ``scenarios``; ``obj`` one
+    object or a list of one per scenario (a mixed batch)."""
     s = torch.tensor(np.stack([x.state0 for x in scenarios]), requires_grad=True)
     f = torch.tensor(np.stack([x.forces for x in scenarios]), requires_grad=True)
     c = torch.tensor(np.stack([x.contacts for x in scenarios]), requires_grad=True)
-
-    bodies = BodyBatch.from_objects([obj] * len(scenarios), cfg)
+    objs = obj if isinstance(obj, list) else [obj] * len(scenarios)
+    bodies = BodyBatch.from_objects(objs, cfg)
 
     def run():
         rep.rollout(bodies, s, f, c).states.square().sum().backward()
@@ -184,6 +195,27 @@ def run(repeats: int = 7, seed: int = 0) -> dict:
          "replica_autograd_b64_batch_s"))
     fd_clip_ms, b1, b64 = fd_clip_s * 1e3, b1_s * 1e3, b64_s * 1e3 / 64
 
+    # --- the batched layer: FD of 640 frames in one call, mixed batches, CasADi's frame Jacobian
+    fd_scs = [random_scenario(bunny, 1, gen) for _ in range(FD_BATCH_FRAMES)]
+    fd_bodies = BodyBatch.from_objects([bunny] * FD_BATCH_FRAMES, cfg)
+    fd_in = tuple(np.stack([getattr(x, k)[0] if k == "forces" else getattr(x, k) for x in fd_scs])
+                  for k in ("state0", "forces", "contacts"))
+    mixed_objs = [box, bunny] * 32
+    mixed_scs = [random_scenario(o, CLIP_FRAMES, gen) for o in mixed_objs]
+    clip64_mixed = _replica_clip(rep, mixed_objs, mixed_scs, cfg)
+    clip64_single = _replica_clip(rep, bunny, mixed_scs, cfg)  # same inputs, one object
+    model = make_simulator("casadi").frame_model(bunny, cfg)
+
+    def casadi_jac():
+        for _ in range(CASADI_CALLS):
+            model.linearise(sc.state0, sc.forces[0], sc.contacts)
+
+    fd640_s, mixed_s, single_s, casadi_s = _interleaved_medians_s(
+        [lambda: fd_frame_jacobians(pb, fd_bodies, *fd_in), clip64_mixed, clip64_single, casadi_jac],
+        max(1, min(repeats, 3)), wall, ("fd_jacobians_640_s", "exact_b64_mixed_s", "exact_b64_single_s",
+                                        "casadi_200_jacobians_s"))
+    fd_frame_ms = fd640_s * 1e3 / FD_BATCH_FRAMES
+
     # --- accuracy
     diffs = []
     for obj in (box, bunny):
@@ -211,7 +243,16 @@ def run(repeats: int = 7, seed: int = 0) -> dict:
         "max_abs_state_diff_vs_pybullet": max(diffs),
         "grad_max_rel_err_vs_fd": max(_rel(getattr(small, b), getattr(exact, b)) for b in blocks),
         "paper_h_rel_err": {b: _rel(getattr(paper, b), getattr(exact, b)) for b in blocks},
+        "fd_jacobians_ms_per_frame": fd_frame_ms,
+        "fd_batched_over_raw": fd_frame_ms / (raw_s * 1e3),
+        "fd_batched_over_single": fd_frame_ms / (fd_s * 1e3),
+        "exact_vjp_ms_per_frame_b64": mixed_s * 1e3 / (64 * CLIP_FRAMES),
+        "mixed_batch_overhead": mixed_s / single_s,
+        "casadi_frame_jacobian_us": casadi_s * 1e6 / CASADI_CALLS,
         "targets": {
+            "fd_batched<=1.0x_raw": fd_frame_ms <= raw_s * 1e3,
+            "mixed_batch_overhead<=1.2": mixed_s / single_s <= 1.2,
+            "exact_vjp_b64_ms_per_frame<=0.1": mixed_s * 1e3 / (64 * CLIP_FRAMES) <= 0.1,
             "fd_jacobian_ms<=3": fd_s * 1e3 <= 3.0,
             "fd_jacobian<=1.5x_raw": fd_s <= 1.5 * raw_s,
             "replica_b64_per_clip_ms<=1": b64 <= 1.0,

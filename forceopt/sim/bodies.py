@@ -160,6 +160,21 @@ class ObjectCalls:
     and a blown-up result raises naming the frame. Tensors that require grad are refused.
     """
 
+    def _object_bodies(self, obj, config: SimConfig) -> BodyBatch:
+        """A one-body batch of ``obj``, cached for the last few (object, config) pairs: building one
+        costs ~50-100 µs, as much as a PyBullet frame, and the fit asks for the same one per frame."""
+        if not isinstance(config, SimConfig):
+            raise ForceoptError(f"config: expected a SimConfig, got {type(config).__name__}")
+        cache = self.__dict__.setdefault("_bodies_cache", {})
+        key = (id(obj), config)
+        hit = cache.get(key)
+        if hit is not None and hit.objects[0] is obj:
+            return hit
+        if len(cache) >= 8:
+            cache.pop(next(iter(cache)))
+        cache[key] = bodies = BodyBatch.from_objects([obj], config)
+        return bodies
+
     def rollout_object(self, obj, state0, forces, contacts, config: SimConfig) -> np.ndarray:
         """States (T+1, 13) of ``obj`` from state0 (13,), forces (T, K, 3) N world, contacts (K, 3) m
         object frame, float64 numpy."""
@@ -167,7 +182,7 @@ class ObjectCalls:
 
         refuse_grad(state0=state0, forces=forces, contacts=contacts)
         s, f, c = check_rollout_inputs(state0, forces, contacts)
-        bodies = BodyBatch.from_objects([obj], config)
+        bodies = self._object_bodies(obj, config)
         with torch.no_grad():
             states = self.rollout(bodies, s[None], f[None], c[None]).states[0]
         states = _to_numpy(states)
@@ -181,7 +196,7 @@ class ObjectCalls:
 
         refuse_grad(states=states, forces=forces, contacts=contacts)
         s, f, c = check_frame_batch(states, forces, contacts)
-        bodies = BodyBatch.from_objects([obj], config).repeat_interleave(len(s))
+        bodies = self._object_bodies(obj, config).repeat_interleave(len(s))
         with torch.no_grad():
             out = _to_numpy(self.step_frames(bodies, s, f, c))
         check_states_finite(out, "step_frames", chained=False)

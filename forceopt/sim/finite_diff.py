@@ -165,7 +165,9 @@ def fd_frame_jacobian(sim, obj, state, forces, contacts, config: SimConfig,
     c = check_contacts("contacts", contacts, f.shape[0])
     if c.ndim != 2:
         raise ForceoptError(f"contacts: expected shape ({f.shape[0]}, 3), got {c.shape}")
-    j = fd_frame_jacobians(sim, BodyBatch.from_objects([obj], config), s[None], f[None], c, steps)
+    bodies = sim._object_bodies(obj, config) if hasattr(sim, "_object_bodies") else \
+        BodyBatch.from_objects([obj], config)
+    j = fd_frame_jacobians(sim, bodies, s[None], f[None], c, steps)
     return FrameJacobian(j.next_state[0], j.d_state[0], j.d_force[0], j.d_contact[0])
 
 

@@ -63,6 +63,7 @@ class _Body:
 
     uid: int
     dyn_key: tuple = ()
+    frames: dict = field(default_factory=dict)  # inertia bytes -> _Frame (eigh + quaternion: ~1 ms)
 
 
 @dataclass(eq=False)
@@ -121,6 +122,9 @@ def _groups(bodies: BodyBatch) -> list[tuple[object, Dynamics, np.ndarray]]:
     """Samples of ``bodies`` grouped by object and parameters: (object, dynamics, row indices)."""
     mass, inertia, _, gravity = bodies.numpy_params()
     key = np.concatenate([mass[:, None], inertia.reshape(-1, 9), gravity], axis=1)
+    first = bodies.objects[0]
+    if all(o is first for o in bodies.objects) and (key == key[0]).all():  # the common case, fast
+        return [(first, bodies.dynamics(0), np.arange(len(bodies)))]
     obj_ids = np.array([id(o) for o in bodies.objects], dtype=np.int64)
     out = []
     for oid in dict.fromkeys(obj_ids.tolist()):
@@ -153,7 +157,10 @@ class PyBulletSimulator(ObjectCalls):
             body = _Body(uid)
             world.bodies[obj] = body
             weakref.finalize(obj, _remove_body, world, uid)
-        frame = _principal_frame(np.asarray(dyn.inertia, float))
+        inertia = np.asarray(dyn.inertia, float)
+        frame = body.frames.get(inertia.tobytes())
+        if frame is None:
+            frame = body.frames[inertia.tobytes()] = _principal_frame(inertia)
         key = (dyn.mass, tuple(frame.moments), dyn.damping)
         if body.dyn_key != key:
             pybullet.changeDynamics(body.uid, -1, mass=dyn.mass, localInertiaDiagonal=list(key[1]),

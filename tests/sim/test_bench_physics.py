@@ -9,7 +9,8 @@ from forceopt.cli.main import main
 
 KEYS = ("pybullet_rollout_us", "fd_jacobian_ms", "raw_rollouts_ms", "replica_fwd_bwd_ms_per_clip_b1",
         "replica_fwd_bwd_ms_per_clip_b64", "fd_pybullet_ms_per_clip", "replica_speedup_vs_fd_per_clip",
-        "max_abs_state_diff_vs_pybullet", "grad_max_rel_err_vs_fd", "machine")
+        "max_abs_state_diff_vs_pybullet", "grad_max_rel_err_vs_fd", "machine", "fd_jacobians_ms_per_frame",
+        "exact_vjp_ms_per_frame_b64", "mixed_batch_overhead", "casadi_frame_jacobian_us")
 
 
 def test_bench_physics_json(capsys):
