@@ -50,6 +50,7 @@ class _Spec:
     dt: float
     force_scale: float
     damping: float
+    body_frame: bool = False
 
 
 def _safe_norm(x):
@@ -71,13 +72,13 @@ def _substep(x, forces, contacts, mass, inertia, inertia_inv, gravity, spec: _Sp
     w_b = R.T @ w
     rhs = -ca.cross(w_b, inertia @ w_b)
     acc = gravity
-    if forced:
+    if forced:  # body frame: ``forces`` are the frame's F_B, held in the body frame
         net = ca.DM.zeros(3)
         for i in range(spec.n_contacts):
             f_i = spec.force_scale * forces[3 * i:3 * i + 3]
             net = net + f_i
-            rhs = rhs + ca.cross(contacts[3 * i:3 * i + 3], R.T @ f_i)
-        acc = net / mass + gravity
+            rhs = rhs + ca.cross(contacts[3 * i:3 * i + 3], f_i if spec.body_frame else R.T @ f_i)
+        acc = (R @ net if spec.body_frame else net) / mass + gravity
     alpha = R @ (inertia_inv @ rhs)
     if c:
         acc = acc - c * (1 + _safe_norm(v)) * v
@@ -135,21 +136,40 @@ def frame_functions(spec: _Spec) -> FrameFunctions:
              ca.MX.sym("mass"), ca.MX.sym("inertia", 3, 3), ca.MX.sym("inertia_inv", 3, 3), ca.MX.sym("gravity", 3)]
     out, d_s = normalise(margs[0])
     d_f, d_c = ca.MX.zeros(STATE_DIM, 3 * k), ca.MX.zeros(STATE_DIM, 3 * k)
+    f_in, df_ds, df_df = margs[1], ca.MX.zeros(3 * k, STATE_DIM), ca.MX.eye(3 * k)
+    if spec.body_frame:  # F_B = R₀ᵀF from the (normalised) frame-start state, with its Jacobians
+        rot0 = unitquat_to_rotmat_ca(s[3:7])
+        f_b = ca.vertcat(*(rot0.T @ f[3 * i:3 * i + 3] for i in range(k)))
+        to_body = ca.Function("to_body", [s, f], [f_b, ca.jacobian(f_b, s), ca.jacobian(f_b, f)])
+        f_in, j_s, df_df = to_body(out, margs[1])
+        df_ds = j_s @ d_s
     value = out
     for i in range(spec.substeps):
         forced = i < spec.force_substeps
-        out, A, B, C = sub_jacs[forced](out, *margs[1:])
-        d_s, d_f, d_c = A @ d_s, A @ d_f + B, A @ d_c + C
-        value = subs[forced](value, *margs[1:])
+        out, A, B, C = sub_jacs[forced](out, f_in, *margs[2:])
+        d_s, d_f, d_c = A @ d_s + B @ df_ds, A @ d_f + B @ df_df, A @ d_c + C
+        value = subs[forced](value, f_in, *margs[2:])
     # expand(): one flat SX graph each, evaluated by CasADi's virtual machine without MX call overhead.
     step = ca.Function("frame_step", margs, [value], names, ["next_state"]).expand()
     jac = ca.Function("frame_jac", margs, [out, d_s, d_f, d_c], names,
                       ["next_state", "d_state", "d_force", "d_contact"]).expand()
+    # substep_forced takes the frame's forces as the backend holds them (world, or F_B in body frame)
     return FrameFunctions(step, jac, subs[True], subs[False])
 
 
-def _spec(k: int, dt: float, substeps: int, force_substeps: int, force_scale: float, damping: float) -> _Spec:
-    return _Spec(int(k), int(substeps), int(force_substeps), float(dt), float(force_scale), float(damping))
+def _spec(k: int, dt: float, substeps: int, force_substeps: int, force_scale: float, damping: float,
+          body_frame: bool = False) -> _Spec:
+    return _Spec(int(k), int(substeps), int(force_substeps), float(dt), float(force_scale), float(damping),
+                 bool(body_frame))
+
+
+def _to_body(state: np.ndarray, forces: np.ndarray) -> np.ndarray:
+    """Forces (..., K, 3) world -> F_B = R(q)ᵀF in the body frame of the (unit) state's q."""
+    from forceopt.geometry.rotations import unitquat_to_rotmat
+
+    q = np.asarray(state, float)[..., 3:7]
+    r = unitquat_to_rotmat(q / np.linalg.norm(q, axis=-1, keepdims=True))
+    return np.einsum("...ji,...kj->...ki", r, forces)
 
 
 class CasadiFrameModel:
@@ -166,16 +186,14 @@ class CasadiFrameModel:
     def __init__(self, obj, config: SimConfig, n_contacts: int | None = None):
         from forceopt.conventions import N_CONTACTS
 
-        if config.force_frame != "world":
-            raise ForceoptError(f"force_frame: the CasADi backend integrates world-frame forces only, "
-                                f"got {config.force_frame!r}")
         self.obj, self.config = obj, config
         dyn = resolve_dynamics(obj, config)
         self._params = (dyn.mass, np.asarray(dyn.inertia, float), np.linalg.inv(dyn.inertia),
                         np.asarray(dyn.gravity, float))
         k = N_CONTACTS if n_contacts is None else n_contacts
+        self._body_frame = config.force_frame == "body"
         self._fns = frame_functions(_spec(k, dyn.dt, dyn.substeps, dyn.force_substeps, dyn.force_scale,
-                                          dyn.damping))
+                                          dyn.damping, self._body_frame))
         self._force_substeps, self._substeps = dyn.force_substeps, dyn.substeps
         self._bodies = BodyBatch.from_objects([obj], config)
         compat = config.compat
@@ -218,6 +236,8 @@ class CasadiFrameModel:
             s = np.asarray(states[t], float).copy()
             s[3:7] /= np.linalg.norm(s[3:7])
             f, c = self._inputs(s, forces[t], contacts)
+            if self._body_frame:
+                f = np.ravel(_to_body(s, f.reshape(-1, 3)))
             for i in range(n):
                 out[t, i] = s
                 fn = self._fns.substep_forced if i < self._force_substeps else self._fns.substep_free
@@ -250,11 +270,8 @@ class CasadiSimulator(ObjectCalls):
 
     @staticmethod
     def _fns(bodies: BodyBatch, k: int) -> FrameFunctions:
-        if bodies.force_frame != "world":
-            raise ForceoptError(f"force_frame: the CasADi backend integrates world-frame forces only, "
-                                f"got {bodies.force_frame!r}")
         return frame_functions(_spec(k, bodies.dt, bodies.substeps, bodies.force_substeps,
-                                     bodies.force_scale, bodies.damping))
+                                     bodies.force_scale, bodies.damping, bodies.force_frame == "body"))
 
     def frame_model(self, obj, config: SimConfig) -> CasadiFrameModel:
         """The per-object frame model the fit linearises (see :class:`CasadiFrameModel`)."""
@@ -276,7 +293,7 @@ class CasadiSimulator(ObjectCalls):
             x = s[i].copy()
             states[i, 0] = x
             for t in range(n_frames):
-                fi = np.ravel(f[i, t])
+                fi = np.ravel(_to_body(x, f[i, t]) if bodies.force_frame == "body" else f[i, t])
                 ci = np.ravel(float32_lever_arms(x[0:3], x[3:7], c[i]) if lever32 else c[i])
                 for j in range(bodies.substeps):
                     sub[i, t, j] = x

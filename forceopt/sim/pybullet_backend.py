@@ -176,12 +176,13 @@ class PyBulletSimulator(ObjectCalls):
 
     # ------------------------------------------------------------------ core loop
     def _run(self, obj, dyn: Dynamics, states: np.ndarray, forces: np.ndarray, contacts: np.ndarray,
-             chain: bool, want_sub: bool = False, lever32: bool = False):
+             chain: bool, want_sub: bool = False, lever32: bool = False, body_frame: bool = False):
         """Integrate frames. ``chain``: forces (T, K, 3), one rollout from states[0] -> (T+1, 13);
         else N independent single frames from states (N, 13), forces (N, K, 3) -> (N, 13).
         ``contacts`` (K, 3) or (N, K, 3) object frame. Also returns the substep states (T, n, 13)
         (``want_sub``, chained only; else None) and the count of read states at the ±100 bound.
-        ``lever32``: each frame's torque from the authors' float32 lever arms at its start pose."""
+        ``lever32``: each frame's torque from the authors' float32 lever arms at its start pose.
+        ``body_frame``: forces held in the body frame (LINK_FRAME), F_B = R₀ᵀF at the frame start."""
         cid, uid, frame = self._prepare(obj, dyn)
         n = forces.shape[0]
         c_body = contacts @ frame.axes  # object frame -> principal frame B (row vectors)
@@ -198,7 +199,7 @@ class PyBulletSimulator(ObjectCalls):
 
         get_pose, get_mat = pybullet.getBasePositionAndOrientation, pybullet.getMatrixFromQuaternion
         apply_f, apply_t = pybullet.applyExternalForce, pybullet.applyExternalTorque
-        step, world_frame = pybullet.stepSimulation, pybullet.WORLD_FRAME
+        step, world_frame, link_frame = pybullet.stepSimulation, pybullet.WORLD_FRAME, pybullet.LINK_FRAME
         reset_pose, reset_vel = pybullet.resetBasePositionAndOrientation, pybullet.resetBaseVelocity
         get_vel = pybullet.getBaseVelocity
 
@@ -221,6 +222,29 @@ class PyBulletSimulator(ObjectCalls):
                 with np.errstate(over="ignore", invalid="ignore"):
                     c_eff = float32_lever_arms(np.asarray(pos), q_o, c_t) @ frame.axes
                     amats[t] = torque_matrices(f[t][None], c_eff[None])[0].tolist()
+            if body_frame:  # net force at the COM and torque, both in the (principal) body frame
+                _, quat = get_pose(uid, cid)
+                f_b = f[t] @ np.asarray(get_mat(quat)).reshape(3, 3)  # rows (R₀ᵀF)ᵀ
+                c_t = c_body if c_body.ndim == 2 else c_body[t]
+                fnet_b, tau_b = f_b.sum(0).tolist(), np.cross(c_t, f_b).sum(0).tolist()
+                for _ in range(n_force):
+                    if want_sub:
+                        pos, quat = get_pose(uid, cid)
+                        lin, ang = get_vel(uid, cid)
+                        sub_rows.append(pos + quat + lin + ang)
+                    apply_f(uid, -1, fnet_b, (0.0, 0.0, 0.0), link_frame, cid)
+                    apply_t(uid, -1, tau_b, link_frame, cid)
+                    step(cid)
+                for _ in range(n_free):
+                    if want_sub:
+                        pos, quat = get_pose(uid, cid)
+                        lin, ang = get_vel(uid, cid)
+                        sub_rows.append(pos + quat + lin + ang)
+                    step(cid)
+                pos, quat = get_pose(uid, cid)
+                lin, ang = get_vel(uid, cid)
+                rows.append(pos + quat + lin + ang)
+                continue
             (a0, a1, a2), fnet = amats[t], fnets[t]
             _, _, _, x3, x4, x5, x6, x7, x8 = a0
             y0, y1, y2, _, _, _, y6, y7, y8 = a1
@@ -276,7 +300,7 @@ class PyBulletSimulator(ObjectCalls):
         the ±100 bound — PyBullet does not expose the pre-clamp value."""
         s, f, c = _batch_inputs(bodies, state0, forces, contacts)
         f, c = prepare_contacts(bodies, f, c)
-        lever32 = _lever32(bodies)
+        lever32, body_frame = _lever32(bodies), bodies.force_frame == "body"
         b, n_frames = f.shape[0], f.shape[1]
         states = np.empty((b, n_frames + 1, STATE_DIM))
         sub = np.empty((b, n_frames, bodies.substeps, STATE_DIM)) if substeps else None
@@ -284,7 +308,8 @@ class PyBulletSimulator(ObjectCalls):
         for obj, dyn, rows in _groups(bodies):
             for i in rows:
                 states[i], sub_i, hits[i] = self._run(obj, dyn, s[i:i + 1], f[i], c[i], chain=True,
-                                                      want_sub=substeps, lever32=lever32)
+                                                      want_sub=substeps, lever32=lever32,
+                                                      body_frame=body_frame)
                 if substeps:
                     sub[i] = sub_i
         return Rollout(states, sub, RolloutInfo(hits, ~np.isfinite(states).all(axis=(1, 2))))
@@ -300,7 +325,8 @@ class PyBulletSimulator(ObjectCalls):
         lever32 = _lever32(bodies)
         out = np.empty_like(s)
         for obj, dyn, rows in _groups(bodies):
-            out[rows] = self._run(obj, dyn, s[rows], f[rows, 0], c[rows], chain=False, lever32=lever32)[0]
+            out[rows] = self._run(obj, dyn, s[rows], f[rows, 0], c[rows], chain=False, lever32=lever32,
+                                  body_frame=bodies.force_frame == "body")[0]
         return out
 
     def frame_model(self, obj, config, steps=None):
@@ -327,8 +353,6 @@ def _batch_inputs(bodies: BodyBatch, state0, forces, contacts, frames: bool = Fa
     """Validated float64 copies: states (B, 13) (q renormalised), forces (B, T, K, 3), contacts (B, K, 3)."""
     if not isinstance(bodies, BodyBatch):
         raise ForceoptError(f"bodies: expected a BodyBatch, got {type(bodies).__name__}")
-    if bodies.force_frame != "world":
-        raise ForceoptError(f"force_frame: {bodies.force_frame!r} is not supported by this backend")
     refuse_grad(state0=state0, forces=forces, contacts=contacts)
     name = "states" if frames else "state0"
     s = check_state(name, state0, batch_dims=1)

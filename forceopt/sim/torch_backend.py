@@ -112,9 +112,6 @@ class TorchSimulator(ObjectCalls):
         """
         if not isinstance(bodies, BodyBatch):
             raise ForceoptError(f"bodies: expected a BodyBatch, got {type(bodies).__name__}")
-        if bodies.force_frame != "world":
-            raise ForceoptError(f"force_frame: the torch backend integrates world-frame forces only, "
-                                f"got {bodies.force_frame!r}")
         (state0, forces, contacts), dtype, device = _tensor_inputs(
             bodies, {"state0": state0, "forces": forces, "contacts": contacts})
         check_shape("forces", forces, (None, None, None, 3))
@@ -129,6 +126,9 @@ class TorchSimulator(ObjectCalls):
         forces, contacts = prepare_contacts(bodies, forces, contacts)
         compat = bodies.config.compat
         lever32 = compat is not None and compat.float32
+        body_frame = bodies.force_frame == "body"
+        if body_frame and compat is not None and compat.float32:
+            raise ForceoptError("force_frame: 'body' is not the authors' convention; use compat float32=False")
         q0 = state0[:, 3:7]
         qn = torch.linalg.vector_norm(q0, dim=-1, keepdim=True)
         if normalize_q0:
@@ -139,7 +139,7 @@ class TorchSimulator(ObjectCalls):
         f = forces * bodies.force_scale if bodies.force_scale != 1.0 else forces
         lin = f.sum(dim=2) / bodies.mass[:, None, None] + bodies.gravity[:, None, :]  # (B, T, 3)
         amats = body_torque_matrices(f, contacts.unsqueeze(1).expand(b, n_frames, k, 3))  # (B, T, 3, 9)
-        if self.backward == "adjoint" and not lever32:
+        if self.backward == "adjoint" and not (lever32 or body_frame):
             if device.type == "meta":
                 raise ForceoptError("device: backward='adjoint' computes from values on the CPU and meta "
                                     "tensors have none; use backward='autograd'")
@@ -148,9 +148,10 @@ class TorchSimulator(ObjectCalls):
                                    bodies.substeps, bodies.force_substeps, bodies.damping)
             states, sub, hits = ReplicaRollout.apply(state0, lin, amats, consts)
             sub = sub if substeps else None
-        else:  # (the authors' float32 lever arms depend on each frame's start pose: autograd path)
+        else:  # (float32 lever arms and body-frame forces depend on each frame's start pose: autograd)
             states, sub, hits = self._autograd_rollout(bodies, state0, lin, amats, substeps,
-                                                       (f, contacts) if lever32 else None)
+                                                       (f, contacts) if lever32 else None,
+                                                       (f, contacts) if body_frame else None)
         with torch.no_grad():  # flags stay tensors on the device: no host sync in the hot path
             nonfinite = ~torch.isfinite(states).all(dim=2).all(dim=1)
         return Rollout(states, sub, RolloutInfo(hits, nonfinite))
@@ -188,9 +189,12 @@ class TorchSimulator(ObjectCalls):
                              gc.reshape(n, rep, 3 * k).numpy())
 
     # ------------------------------------------------------------------ plain-autograd path
-    def _autograd_rollout(self, bodies: BodyBatch, state0, lin, amats, want_sub: bool, lever32=None):
+    def _autograd_rollout(self, bodies: BodyBatch, state0, lin, amats, want_sub: bool, lever32=None,
+                          body=None):
         """``lever32``: (scaled forces (B, T, K, 3), contacts (B, K, 3)) to rebuild each frame's torque
-        matrix from the authors' float32 lever arms at the frame-start pose; None: use ``amats``."""
+        matrix from the authors' float32 lever arms at the frame-start pose; None: use ``amats``.
+        ``body``: the same pair for body-frame forces — F_B = R₀ᵀF at the frame start, then held in
+        the body frame: net force R·ΣF_B per substep, body torque Σ c × F_B constant."""
         b, n_frames = lin.shape[0], lin.shape[1]
         dtype, device = state0.dtype, state0.device
         # Constants on the inputs' device (a CPU constant would fail on any other device).
@@ -213,13 +217,20 @@ class TorchSimulator(ObjectCalls):
                 f_all, c_obj = lever32
                 c_eff = float32_lever_arms_torch(p[:, 0], q[:, 0], c_obj)
                 amat_t = body_torque_matrices(f_all[:, t], c_eff).transpose(-1, -2)
+            held = None
+            if body is not None:
+                f_all, c_obj = body
+                rot0 = ((q.transpose(1, 2) * q).reshape(-1, 16) @ consts[2]).reshape(-1, 3, 3)
+                f_b = torch.bmm(f_all[:, t], rot0)  # rows: (R₀ᵀF)ᵀ = Fᵀ R₀
+                held = (f_b.sum(dim=1, keepdim=True) / bodies.mass[:, None, None],
+                        torch.linalg.cross(c_obj, f_b, dim=-1).sum(dim=1, keepdim=True), gravity_b)
             for s in range(bodies.substeps):
                 if want_sub:
                     subs.append(torch.cat([p, q, v, w], dim=-1).detach())
                 forced = s < bodies.force_substeps
                 p, q, v, w, hit = self._substep(p, q, v, w, lin_acc[t] if forced else gravity_b,
                                                 amat_t if forced else None, bodies.damping, bodies.dt,
-                                                *consts)
+                                                *consts, held=held if forced else None)
                 hits += hit
             out.append(torch.cat([p, q, v, w], dim=-1))
         sub = (torch.cat(subs, dim=1).reshape(b, n_frames, bodies.substeps, STATE_DIM)
@@ -227,15 +238,20 @@ class TorchSimulator(ObjectCalls):
         return torch.cat(out, dim=1), sub, hits
 
     @staticmethod
-    def _substep(p, q, v, w, lin_acc, amat_t, damping, dt, inertia_t, inertia_inv_t, rot_map, qmul_map):
+    def _substep(p, q, v, w, lin_acc, amat_t, damping, dt, inertia_t, inertia_inv_t, rot_map, qmul_map,
+                 held=None):
         """One Bullet substep for (B, 1, n) row tensors; ``amat_t`` (B, 9, 3) or None (no force);
-        ``inertia_t``/``inertia_inv_t`` (B, 3, 3) transposed (row vector @ Mᵀ = (M x)ᵀ)."""
+        ``inertia_t``/``inertia_inv_t`` (B, 3, 3) transposed (row vector @ Mᵀ = (M x)ᵀ); ``held``:
+        body-frame forces (ΣF_B/m, τ_B, g) rows instead of ``lin_acc``/``amat_t``."""
         bsz = q.shape[0]
         rot_flat = (q.transpose(1, 2) * q).reshape(bsz, 1, 16) @ rot_map  # (B, 1, 9) = vec(R)
         rot = rot_flat.reshape(bsz, 3, 3)
         w_b = torch.bmm(w, rot)  # (Rᵀω)ᵀ = ωᵀR
         gyro = torch.linalg.cross(w_b, torch.bmm(w_b, inertia_t), dim=-1)
-        if amat_t is not None:
+        if held is not None:
+            lin_acc = torch.bmm(held[0], rot.transpose(1, 2)) + held[2]
+            alpha_b = torch.bmm(held[1] - gyro, inertia_inv_t)
+        elif amat_t is not None:
             alpha_b = torch.bmm(torch.bmm(rot_flat, amat_t) - gyro, inertia_inv_t)
         else:
             alpha_b = -torch.bmm(gyro, inertia_inv_t)

@@ -129,3 +129,27 @@ def test_internal_squeeze_turns_with_the_body_and_changes_the_motion(sim, box):
     assert_close(d, np.linalg.solve(I_w, dL), rtol=0.05, atol=0.0, what="squeeze-induced Δω")
     assert_close(omega_change(2 * omega, 5.0), 2 * d, rtol=0.05, atol=0.0, what="linear in ω")
     assert_close(omega_change(omega, 10.0), 2 * d, rtol=0.05, atol=0.0, what="linear in f")
+
+
+def test_body_frame_squeeze_is_an_exact_null_space(sim, box):
+    """Held in the body frame (force_frame="body", PyBullet's LINK_FRAME), the same squeeze turns with
+    the body: zero net force and zero torque on every substep, so the motion is exactly the free one
+    — the frame-start wrench is all the motion can reveal, and all it needs."""
+    cfg = SimConfig(gravity=(0.0, 0.0, 0.0), force_frame="body")
+    s0 = random_state(rng(5))
+    R = Rotation.from_quat(s0[3:7])
+    s0[10:13] = R.apply([0.0, 1.5, 0.0])
+    contacts = np.zeros((5, 3))
+    contacts[0], contacts[1] = [0.06, 0.0, 0.0], [-0.06, 0.0, 0.0]
+    a_hat = R.apply([1.0, 0.0, 0.0])
+    forces = np.zeros((3, 5, 3))
+    forces[:, 0], forces[:, 1] = -5.0 * a_hat, 5.0 * a_hat  # world vectors at the first frame's start
+    squeezed = sim.rollout_object(box, s0, forces[:1], contacts, cfg)
+    free = sim.rollout_object(box, s0, np.zeros((1, 5, 3)), contacts, cfg)
+    assert_states_close(squeezed, free, atol=1e-12, what="body-frame squeeze")
+    # a net force held in the body frame turns with it: after a frame its world direction has moved
+    push = np.zeros((1, 5, 3))
+    push[0, 0] = [0.0, 0.0, 1.0]
+    v_world = sim.rollout_object(box, s0, push, contacts, SimConfig(gravity=(0.0, 0.0, 0.0)))[1, 7:10]
+    v_body = sim.rollout_object(box, s0, push, contacts, cfg)[1, 7:10]
+    assert np.abs(v_world - v_body).max() > 1e-5

@@ -67,8 +67,9 @@ def _rollout(sim, objs, cfg, s, f, c, **kw):
 
 
 # ------------------------------------------------------------------ agreement with the reference
-def test_agrees_with_pybullet_over_30_frames(backend, reference, shape):
-    cfg = SimConfig()
+@pytest.mark.parametrize("force_frame", ["world", "body"])
+def test_agrees_with_pybullet_over_30_frames(backend, reference, shape, force_frame):
+    cfg = SimConfig(force_frame=force_frame)
     s, f, c = _batch([shape] * 2, N_FRAMES, 0)
     ref = _rollout(reference, [shape] * 2, cfg, s, f, c).states
     out = _np(_rollout(backend, [shape] * 2, cfg, s, f, c).states)
@@ -159,11 +160,12 @@ def test_rest_and_the_clamp_are_finite_and_agree(backend, reference, box):
 SMOOTH_COMPAT = CompatConfig(float32=False, snap_to_vertices=False)
 
 
-@pytest.mark.parametrize("compat", [None, SMOOTH_COMPAT], ids=["si", "compat"])
-def test_frame_jacobians_match_central_differences(backend, reference, any_object, compat):
+@pytest.mark.parametrize("compat, force_frame", [(None, "world"), (SMOOTH_COMPAT, "world"), (None, "body")],
+                         ids=["si", "compat", "body"])
+def test_frame_jacobians_match_central_differences(backend, reference, any_object, compat, force_frame):
     """Every backend's own frame Jacobians (exact for torch and CasADi; PyBullet's are central
     differences) against PyBullet's central differences at h = 1e-5."""
-    cfg = SimConfig(compat=compat)
+    cfg = SimConfig(compat=compat, force_frame=force_frame)
     s, f, c = _batch([any_object] * 2, 1, 21, force_scale=0.1 if compat else 1.0)
     bodies = BodyBatch.from_objects([any_object] * 2, cfg)
     fd = fd_frame_jacobians(reference, bodies, s, f[:, 0], c, SMALL)
