@@ -8,7 +8,8 @@ is a ratio of Frobenius norms over all frames: ``‖x − x_gt‖ / ‖x_gt‖``
   visible keypoints of the simulated frames (the paper's KP error).
 - ``net_force_rel_error``: relative error of the per-frame net force Σ_k F_tk.
 - ``net_torque_rel_error``: relative error of the per-frame net torque about the COM averaged over the
-  frame's substeps (:func:`net_torque`), each side with its own contacts and (substep) trajectory.
+  frame's substeps (:func:`net_torque`; the frame-start torque for body-frame forces), each side with
+  its own contacts and (substep) trajectory.
   A held object's net torque is often tiny (it barely turns), so this ratio can be large while the
   torque error is far below what the keypoints resolve; ``net_torque_rms_error_Nm`` (RMS over frames
   of the torque error's norm) gives the absolute size.
@@ -57,10 +58,15 @@ def net_torque(forces: np.ndarray, contacts: np.ndarray, substep_quats: np.ndarr
     """(T−1, 3) net torque about the COM each frame's forces exert, N·m, *averaged over the frame's
     substeps*: mean_k Σ_i (R_{t,k} c_i) × F_ti, R_{t,k} the rotation at the start of substep k.
 
-    The average, not the torque at the frame's start, is what the motion reveals: the lever arms turn
-    with the object during the frame, so the internal (squeeze) forces — unobservable, set by the
-    prior — add a torque of order |F|·|c|·ω·Δt that the frame-start torque misses (as large as the
-    whole net torque of a gently held object).
+    Why an average: with world-frame forces held over the frame (``SimConfig.force_frame="world"``)
+    the lever arms turn with the object during the frame, so the internal (squeeze) forces —
+    unobservable, set by the prior — add a torque of order |F|·|c|·ω·Δt (as large as the whole net
+    torque of a gently held object). The motion then pins neither the frame-start torque nor this
+    average exactly (it depends on the split through that squeeze term); the average is the torque
+    the integrator actually applied, so fitted and true forces are compared on the same footing.
+    With ``force_frame="body"`` the forces turn with the body, the squeeze is an exact null space
+    and the frame-start torque is exactly what the motion determines: pass the frame-start
+    rotations, ``substep_quats = states[:-1, None, 3:7]`` (n = 1).
 
     Args:
         forces: (T−1, K, 3) world frame, N; contacts: (K, 3) object frame, m;

@@ -47,13 +47,14 @@ METRICS = ("kp_error_px", "kp_error_init_px", "net_force_rel_error", "net_torque
            "contact_force_rel_error", "rotation_error", "translation_error_m", "seconds")
 
 
-def _dataset(out: Path, preset: str, seed: int, noise_px: float) -> Path:
+def _dataset(out: Path, preset: str, seed: int, noise_px: float, force_frame: str = "world") -> Path:
     from forceopt.data.default import ensure_dataset
     from forceopt.data.synth import generate
 
-    target = out / f"{preset}-seed{seed}-noise{noise_px:g}"
+    target = out / (f"{preset}-seed{seed}-noise{noise_px:g}" + ("" if force_frame == "world" else f"-{force_frame}"))
     return ensure_dataset(target, lambda tmp: generate(preset, seed, tmp, progress=False, noise_px=noise_px,
-                                                       drop_prob=0.0, outlier_prob=0.0, render=False))
+                                                       drop_prob=0.0, outlier_prob=0.0, render=False,
+                                                       force_frame=force_frame))
 
 
 def subset(ids: list[str], n: int, seed: int) -> list[str]:
@@ -71,7 +72,8 @@ def _rms(a: np.ndarray, b: np.ndarray, vis: np.ndarray) -> float:
     return float(np.sqrt((np.linalg.norm(a[v] - b[v], axis=-1) ** 2).mean()))
 
 
-def fit_one(root: str, sid: str, prior: str, initial_state: str, caps: dict | None = None) -> dict:
+def fit_one(root: str, sid: str, prior: str, initial_state: str, caps: dict | None = None,
+            force_frame: str = "world") -> dict:
     """Fit one clip; its summary plus the denoising distances (picklable for joblib)."""
     from forceopt.data.datasetforce import open_dataset_cached
     from forceopt.fit import FitConfig, fit_sequence
@@ -85,7 +87,7 @@ def fit_one(root: str, sid: str, prior: str, initial_state: str, caps: dict | No
     if name == ORACLE:  # the minimum-norm prior pulled towards the *true* split (a diagnostic, not a method)
         name, reference = "minnorm", seq.gt_forces
     r = fit_sequence(seq, FitConfig(prior=name, w_smooth=float(w_smooth) if w_smooth else None, **(caps or {})),
-                     force_reference=reference)
+                     force_reference=reference, force_frame=force_frame)
     rec = r.summary_dict()
     clean = state_to_keypoints_px(seq.gt_states, seq.object.keypoints, seq.camera)
     if np.isfinite(r.keypoints_px).all():
@@ -106,7 +108,8 @@ def _stats(records: list[dict], keys) -> dict:
 
 def run(preset: str = "paper", seed: int = 0, n_clips: int = 30, priors=("minnorm", "smooth"),
         initial_state: str = "truth", jobs: int = 1, out: str | Path = "runs/bench_fit",
-        datasets=("clean", "noisy"), max_iter: int | None = None, warm_max_iter: int | None = None) -> dict:
+        datasets=("clean", "noisy"), max_iter: int | None = None, warm_max_iter: int | None = None,
+        force_frame: str = "world") -> dict:
     from joblib import Parallel, delayed
 
     from forceopt.data.datasetforce import DatasetForce
@@ -115,15 +118,17 @@ def run(preset: str = "paper", seed: int = 0, n_clips: int = 30, priors=("minnor
     t0 = time.perf_counter()
     caps = {k: v for k, v in (("max_iter", max_iter), ("warm_max_iter", warm_max_iter)) if v is not None}
     report = {"preset": preset, "seed": seed, "n_clips": n_clips, "initial_state": initial_state, "caps": caps,
-              "noise_px": NOISE_PX, "threshold_rms_px": float(NOISE_PX * np.sqrt(2)), "datasets": {}}
+              "noise_px": NOISE_PX, "threshold_rms_px": float(NOISE_PX * np.sqrt(2)), "force_frame": force_frame,
+              "datasets": {}}
     for name, noise in (("clean", 0.0), ("noisy", NOISE_PX)):
         if name not in datasets:
             continue
-        root = _dataset(out, preset, seed, noise)
+        root = _dataset(out, preset, seed, noise, force_frame)
         ids = subset(DatasetForce(root).sequence_ids("test"), n_clips, seed)
         per_prior = {}
         for prior in priors:
-            recs = Parallel(n_jobs=jobs)(delayed(fit_one)(str(root), sid, prior, initial_state, caps) for sid in ids)
+            recs = Parallel(n_jobs=jobs)(delayed(fit_one)(str(root), sid, prior, initial_state, caps, force_frame)
+                                         for sid in ids)
             entry = {"n": len(recs), "status": {s: sum(r["status"] == s for r in recs)
                                                 for s in sorted({r["status"] for r in recs})},
                      **_stats(recs, METRICS)}
@@ -151,9 +156,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--datasets", default="clean,noisy", help="which of clean,noisy to run")
     p.add_argument("--max-iter", type=int, default=None, help="every fit's iteration cap (default: FitConfig's)")
     p.add_argument("--warm-max-iter", type=int, default=None, help="every fit's warm-start window cap")
+    p.add_argument("--force-frame", default="world", choices=("world", "body"),
+                   help="simulator force frame of both the generated data and the fit")
     a = p.parse_args(argv)
     report = run(a.preset, a.seed, a.n_clips, tuple(a.priors.split(",")), a.initial_state, a.jobs, a.out,
-                 tuple(a.datasets.split(",")), a.max_iter, a.warm_max_iter)
+                 tuple(a.datasets.split(",")), a.max_iter, a.warm_max_iter, a.force_frame)
     print(json.dumps(report, sort_keys=True))
     return 0
 

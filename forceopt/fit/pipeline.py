@@ -211,22 +211,26 @@ def _single_threaded_blas():
     return threadpool_limits(limits=1, user_api="blas")
 
 
-def fit_sequence(seq: Sequence, cfg: FitConfig | None = None, force_reference: np.ndarray | None = None) -> FitResult:
+def fit_sequence(seq: Sequence, cfg: FitConfig | None = None, force_reference: np.ndarray | None = None,
+                 force_frame: str = "world") -> FitResult:
     """Fit the forces of one sequence (module docstring). Pure: same input, same output.
 
     ``force_reference``: (T−1, K, 3) world-frame N, an optional split the minimum-norm prior pulls
     towards instead of zero (a previous pseudo-label, a grasp model's prediction; the fit benchmark's
     *oracle* row uses the true forces to show what the split alone costs the net torque).
+    ``force_frame``: the simulator's :attr:`SimConfig.force_frame` — must be the one the motion was
+    made with ("world", or "body": each frame's forces held in the body frame).
 
     Raises:
         ForceoptError: nothing to fit (no keypoint visible after the first frame), bad config.
     A solver failure is *not* raised: it is the result's ``status == "failed"``.
     """
     with _single_threaded_blas():
-        return _fit_sequence(seq, cfg or FitConfig(), force_reference)
+        return _fit_sequence(seq, cfg or FitConfig(), force_reference, force_frame)
 
 
-def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | None) -> FitResult:
+def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | None,
+                  force_frame: str = "world") -> FitResult:
     t_start = time.perf_counter()
     _check_sequence(seq)
     if force_reference is not None:
@@ -235,7 +239,7 @@ def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | N
         if force_reference.shape != expected or not np.isfinite(force_reference).all():
             raise ForceoptError(f"force_reference: expected a finite array of shape {expected}, "
                                 f"got shape {force_reference.shape}")
-    config = SimConfig(fps=int(seq.fps), gravity=tuple(float(g) for g in seq.gravity))
+    config = SimConfig(fps=int(seq.fps), gravity=tuple(float(g) for g in seq.gravity), force_frame=force_frame)
     model = make_frame_model(cfg, seq.object, config)
     problem = _Problem(seq, cfg, model, force_reference)
     normals_obj = closest_surface_points(seq.object, seq.contacts).normals
@@ -289,11 +293,16 @@ def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | N
     normals_final = closest_surface_points(seq.object, contacts_final).normals
     gt = None
     if seq.has_ground_truth and finite:
-        # Substep rotations for the torque metric, from the simulator (the same physics as either model).
-        sim = make_simulator("torch")
-        sub = sim.substep_states_object(seq.object, states, params.forces, contacts_final, config)[..., 3:7]
-        gt_sub = sim.substep_states_object(seq.object, seq.gt_states, seq.gt_forces, seq.contacts,
-                                           config)[..., 3:7]
+        # The torque the motion reveals: world-frame forces — averaged over the frame's substep
+        # rotations (from the simulator, the same physics as either model); body-frame forces turn
+        # with the body, so the frame-start torque is exact (forceopt.metrics).
+        if config.force_frame == "body":
+            sub, gt_sub = states[:-1, None, 3:7], seq.gt_states[:-1, None, 3:7]
+        else:
+            sim = make_simulator("torch")
+            sub = sim.substep_states_object(seq.object, states, params.forces, contacts_final, config)[..., 3:7]
+            gt_sub = sim.substep_states_object(seq.object, seq.gt_states, seq.gt_forces, seq.contacts,
+                                               config)[..., 3:7]
         gt = ground_truth_metrics(params.forces, contacts_final, states, seq.gt_forces, seq.contacts, seq.gt_states,
                                   sub, gt_sub)
     t_end = time.perf_counter()

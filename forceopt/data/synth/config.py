@@ -71,6 +71,8 @@ class SynthConfig:
         min_frames: shortest recording (≥ clip_length so every recording holds a clip).
         clip_length: L of the start states written for the reader.
         fps, sim_hz: video and simulation rates.
+        force_frame: the simulator's force frame ("world" or "body", :class:`forceopt.sim.SimConfig`);
+            a fit of the data must use the same one.
         mu: friction coefficient of the fingertips.
         min_normal: smallest normal force of every finger, N.
         grip_range: (lo, hi) N, range of the per-recording mean squeeze (target normal force per finger).
@@ -101,6 +103,7 @@ class SynthConfig:
     clip_length: int = 10
     fps: int = 30
     sim_hz: int = 240
+    force_frame: str = "world"
     mu: float = 0.8
     min_normal: float = 0.2
     grip_range: tuple[float, float] = (0.5, 2.0)

@@ -165,7 +165,7 @@ def _jobs(cfg: SynthConfig) -> list[_Job]:
 def _run_jobs(jobs: list[_Job], cfg: SynthConfig, camera: Camera, simulator_name: str,
               progress: bool = False) -> list[SynthRecording]:
     """Make ``jobs`` in order with one simulator, SOCP and renderer per object (reused across them)."""
-    sim_config = SimConfig(fps=cfg.fps, sim_hz=cfg.sim_hz)
+    sim_config = SimConfig(fps=cfg.fps, sim_hz=cfg.sim_hz, force_frame=cfg.force_frame)
     simulator = make_simulator(simulator_name)
     distributor = WrenchDistributor(5, mu=cfg.mu, min_normal=cfg.min_normal)
     renderers: dict[str, Renderer] = {}
@@ -240,7 +240,7 @@ def generate(preset: str = "demo", seed: int = 0, out: Path | str = Path("synth_
     cfg = make_config(preset, seed, **overrides)
     recs, objects = synthesize(cfg, progress=progress, jobs=jobs)
     out = Path(out)
-    sim_config = SimConfig(fps=cfg.fps, sim_hz=cfg.sim_hz)
+    sim_config = SimConfig(fps=cfg.fps, sim_hz=cfg.sim_hz, force_frame=cfg.force_frame)
     generator = cfg.to_dict() | {"recordings": _summary(recs)}
     config = DatasetConfig(camera=DATASETFORCE_CAMERA, gravity=sim_config.gravity, sim=sim_config,
                            generator=generator)
