@@ -124,14 +124,21 @@ class BodyBatch:
 
     def dynamics(self, i: int) -> Dynamics:
         """Sample ``i`` as float64 numpy :class:`Dynamics` (what the numpy backends integrate)."""
-        return Dynamics(float(self.mass[i]), self.inertia[i].detach().cpu().double().numpy(),
-                        self.gravity[i].detach().cpu().double().numpy(), self.dt, self.substeps,
+        mass, inertia, _, gravity = self.numpy_params()
+        return Dynamics(float(mass[i]), inertia[i], gravity[i], self.dt, self.substeps,
                         self.force_substeps, self.force_scale, self.damping)
 
     def numpy_params(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(mass (B,), inertia (B, 3, 3), inertia_inv (B, 3, 3), gravity (B, 3)) as float64 numpy."""
-        return tuple(getattr(self, k).detach().cpu().double().numpy()
-                     for k in ("mass", "inertia", "inertia_inv", "gravity"))
+        """(mass (B,), inertia (B, 3, 3), inertia_inv (B, 3, 3), gravity (B, 3)) as float64 numpy
+        (read-only; computed once per batch — the numpy backends ask for them on every call)."""
+        cached = self.__dict__.get("_numpy_params")
+        if cached is None:
+            cached = tuple(getattr(self, k).detach().cpu().double().numpy()
+                           for k in ("mass", "inertia", "inertia_inv", "gravity"))
+            for a in cached:
+                a.flags.writeable = False
+            object.__setattr__(self, "_numpy_params", cached)
+        return cached
 
 
 def as_bodies(bodies_or_obj, config: SimConfig | None, batch: int) -> BodyBatch:
