@@ -23,8 +23,14 @@ hand-written backward (:mod:`forceopt.sim.torch_adjoint`, ~2.5x faster at B = 64
 backward, no vmap); ``"autograd"`` records every op of :meth:`TorchSimulator._substep` (higher-order
 derivatives, any device). Tests hold the two equal and gradcheck the adjoint.
 
-Quaternions are XYZW; the integrated path is continuous (q never flips sign), which is the sign
-convention the PyBullet backend restores on its output.
+Quaternions are XYZW; the integrated path is continuous (q never flips sign within a rollout). The
+PyBullet backend instead puts each frame's q in the hemisphere of the previous frame's; the two agree
+while a frame turns the body by less than π and differ by sign beyond (compare up to sign).
+
+Device and dtype: everything is computed on the inputs' device and in their dtype (constants are
+built there); the adjoint computes in float64 numpy on the CPU and returns on the inputs' device.
+Body-frame forces and the authors' float32 lever arms depend on each frame's start pose, so they run
+the plain-autograd path whatever ``backward`` says.
 """
 
 from __future__ import annotations
