@@ -25,6 +25,8 @@ def _like(points, ref):
         import torch
 
         return torch.as_tensor(np.asarray(points, float), dtype=ref.dtype, device=ref.device)
+    if is_torch(ref) and (points.dtype != ref.dtype or points.device != ref.device):
+        return points.to(dtype=ref.dtype, device=ref.device)  # e.g. float64 BodyBatch keypoints, float32 states
     return points
 
 
