@@ -48,7 +48,6 @@ from forceopt.fit.costs.cone_penalty import build_cone_penalty
 from forceopt.fit.costs.reprojection import build_projection
 from forceopt.fit.init import initialise
 from forceopt.fit.objective import Objective
-from forceopt.fit.replica_casadi import CasadiReplicaModel
 from forceopt.fit.result import FitResult, Timings
 from forceopt.fit.solvers import solve_casadi, solve_scipy
 from forceopt.fit.solvers.result import CONVERGED, FAILED, SolverResult
@@ -56,7 +55,8 @@ from forceopt.fit.trajectory import simulate
 from forceopt.fit.variables import PhysicalParams, VariableLayout
 from forceopt.metrics import cone_violation, ground_truth_metrics, kp_error_px
 from forceopt.objects.surface import closest_surface_points
-from forceopt.sim.base import SimConfig
+from forceopt.sim import SimConfig, make_simulator
+from forceopt.sim.finite_diff import FDSteps
 
 MAX_ROUNDS = 3
 WARM_TOL = 1e-6  # per-frame problems: a start for the full solve, not the answer
@@ -65,13 +65,12 @@ ROTATION_TOL = 1e-10  # quaternion distance below which a re-linearisation chang
 
 
 def make_frame_model(cfg: FitConfig, obj, config: SimConfig):
-    """The frame model ``cfg.sim`` names (the one place it is chosen)."""
+    """The frame model ``cfg.sim`` names, from :func:`forceopt.sim.make_simulator`: "replica" is the
+    CasADi backend's exact model, "pybullet" PyBullet with the paper's central differences."""
     if SimModel(cfg.sim) is SimModel.REPLICA:
-        return CasadiReplicaModel(obj, config)
-    from forceopt.fit.fd_pybullet import FDPyBulletModel
-    from forceopt.sim.finite_diff import FDSteps
-
-    return FDPyBulletModel(obj, config, FDSteps(cfg.fd_state_step, cfg.fd_force_step, cfg.fd_contact_step))
+        return make_simulator("casadi").frame_model(obj, config)
+    return make_simulator("pybullet").frame_model(
+        obj, config, FDSteps(cfg.fd_state_step, cfg.fd_force_step, cfg.fd_contact_step))
 
 
 def _check_sequence(seq: Sequence) -> None:
@@ -138,7 +137,7 @@ def _warm_start(problem: _Problem, forces0: np.ndarray, contacts: np.ndarray, no
         if t > 0 and problem.cfg.w_warm_smooth > 0:  # damp frame-to-frame jumps (noise, see config)
             terms.append(MagnitudePrior(problem.cfg.w_warm_smooth, np.repeat(forces[t - 1:t], w, 0),
                                         name="warm_smooth"))
-        objective = Objective(model, state, layout, terms, eager_jacobian=model.name == "replica")
+        objective = Objective(model, state, layout, terms, eager_jacobian=model.name == "casadi")
         cap = problem.cfg.warm_max_iter or problem.cfg.max_iter
         res = solve_scipy(objective, layout.x_from(forces[t:t + w]), max_iter=cap, tol=WARM_TOL)
         evals += res.n_evaluations
@@ -170,7 +169,7 @@ def _solve(problem: _Problem, forces: np.ndarray, contacts: np.ndarray, normals_
         layout = VariableLayout(fparam, contacts, tangents, velocity0, cfg.fit_velocity)
         objective = Objective(model, seq.state0, layout,
                               problem.terms(0, seq.n_frames - 1, contacts, normals_obj, penalty),
-                              eager_jacobian=model.name == "replica")
+                              eager_jacobian=model.name == "casadi")
         x0 = layout.x_from(forces, velocity0)
         if use_casadi:
             res = solve_casadi(objective, x0, nw.reshape(-1, 3), cfg.mu, max_iter=cfg.max_iter, tol=cfg.tol)
@@ -212,22 +211,26 @@ def _single_threaded_blas():
     return threadpool_limits(limits=1, user_api="blas")
 
 
-def fit_sequence(seq: Sequence, cfg: FitConfig | None = None, force_reference: np.ndarray | None = None) -> FitResult:
+def fit_sequence(seq: Sequence, cfg: FitConfig | None = None, force_reference: np.ndarray | None = None,
+                 force_frame: str = "world") -> FitResult:
     """Fit the forces of one sequence (module docstring). Pure: same input, same output.
 
     ``force_reference``: (T−1, K, 3) world-frame N, an optional split the minimum-norm prior pulls
     towards instead of zero (a previous pseudo-label, a grasp model's prediction; the fit benchmark's
     *oracle* row uses the true forces to show what the split alone costs the net torque).
+    ``force_frame``: the simulator's :attr:`SimConfig.force_frame` — must be the one the motion was
+    made with ("world", or "body": each frame's forces held in the body frame).
 
     Raises:
         ForceoptError: nothing to fit (no keypoint visible after the first frame), bad config.
     A solver failure is *not* raised: it is the result's ``status == "failed"``.
     """
     with _single_threaded_blas():
-        return _fit_sequence(seq, cfg or FitConfig(), force_reference)
+        return _fit_sequence(seq, cfg or FitConfig(), force_reference, force_frame)
 
 
-def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | None) -> FitResult:
+def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | None,
+                  force_frame: str = "world") -> FitResult:
     t_start = time.perf_counter()
     _check_sequence(seq)
     if force_reference is not None:
@@ -236,7 +239,7 @@ def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | N
         if force_reference.shape != expected or not np.isfinite(force_reference).all():
             raise ForceoptError(f"force_reference: expected a finite array of shape {expected}, "
                                 f"got shape {force_reference.shape}")
-    config = SimConfig(fps=int(seq.fps), gravity=tuple(float(g) for g in seq.gravity))
+    config = SimConfig(fps=int(seq.fps), gravity=tuple(float(g) for g in seq.gravity), force_frame=force_frame)
     model = make_frame_model(cfg, seq.object, config)
     problem = _Problem(seq, cfg, model, force_reference)
     normals_obj = closest_surface_points(seq.object, seq.contacts).normals
@@ -290,10 +293,16 @@ def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | N
     normals_final = closest_surface_points(seq.object, contacts_final).normals
     gt = None
     if seq.has_ground_truth and finite:
-        # Substep rotations for the torque metric, from the exact replica (the same physics as either model).
-        replica = model if isinstance(model, CasadiReplicaModel) else CasadiReplicaModel(seq.object, config)
-        sub = replica.substep_states(states, params.forces, contacts_final)[..., 3:7]
-        gt_sub = replica.substep_states(seq.gt_states, seq.gt_forces, seq.contacts)[..., 3:7]
+        # The torque the motion reveals: world-frame forces — averaged over the frame's substep
+        # rotations (from the simulator, the same physics as either model); body-frame forces turn
+        # with the body, so the frame-start torque is exact (forceopt.metrics).
+        if config.force_frame == "body":
+            sub, gt_sub = states[:-1, None, 3:7], seq.gt_states[:-1, None, 3:7]
+        else:
+            sim = make_simulator("torch")
+            sub = sim.substep_states_object(seq.object, states, params.forces, contacts_final, config)[..., 3:7]
+            gt_sub = sim.substep_states_object(seq.object, seq.gt_states, seq.gt_forces, seq.contacts,
+                                               config)[..., 3:7]
         gt = ground_truth_metrics(params.forces, contacts_final, states, seq.gt_forces, seq.contacts, seq.gt_states,
                                   sub, gt_sub)
     t_end = time.perf_counter()

@@ -124,14 +124,21 @@ class BodyBatch:
 
     def dynamics(self, i: int) -> Dynamics:
         """Sample ``i`` as float64 numpy :class:`Dynamics` (what the numpy backends integrate)."""
-        return Dynamics(float(self.mass[i]), self.inertia[i].detach().cpu().double().numpy(),
-                        self.gravity[i].detach().cpu().double().numpy(), self.dt, self.substeps,
+        mass, inertia, _, gravity = self.numpy_params()
+        return Dynamics(float(mass[i]), inertia[i], gravity[i], self.dt, self.substeps,
                         self.force_substeps, self.force_scale, self.damping)
 
     def numpy_params(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(mass (B,), inertia (B, 3, 3), inertia_inv (B, 3, 3), gravity (B, 3)) as float64 numpy."""
-        return tuple(getattr(self, k).detach().cpu().double().numpy()
-                     for k in ("mass", "inertia", "inertia_inv", "gravity"))
+        """(mass (B,), inertia (B, 3, 3), inertia_inv (B, 3, 3), gravity (B, 3)) as float64 numpy
+        (read-only; computed once per batch — the numpy backends ask for them on every call)."""
+        cached = self.__dict__.get("_numpy_params")
+        if cached is None:
+            cached = tuple(getattr(self, k).detach().cpu().double().numpy()
+                           for k in ("mass", "inertia", "inertia_inv", "gravity"))
+            for a in cached:
+                a.flags.writeable = False
+            object.__setattr__(self, "_numpy_params", cached)
+        return cached
 
 
 def as_bodies(bodies_or_obj, config: SimConfig | None, batch: int) -> BodyBatch:
@@ -160,6 +167,21 @@ class ObjectCalls:
     and a blown-up result raises naming the frame. Tensors that require grad are refused.
     """
 
+    def _object_bodies(self, obj, config: SimConfig) -> BodyBatch:
+        """A one-body batch of ``obj``, cached for the last few (object, config) pairs: building one
+        costs ~50-100 µs, as much as a PyBullet frame, and the fit asks for the same one per frame."""
+        if not isinstance(config, SimConfig):
+            raise ForceoptError(f"config: expected a SimConfig, got {type(config).__name__}")
+        cache = self.__dict__.setdefault("_bodies_cache", {})
+        key = (id(obj), config)
+        hit = cache.get(key)
+        if hit is not None and hit.objects[0] is obj:
+            return hit
+        if len(cache) >= 8:
+            cache.pop(next(iter(cache)))
+        cache[key] = bodies = BodyBatch.from_objects([obj], config)
+        return bodies
+
     def rollout_object(self, obj, state0, forces, contacts, config: SimConfig) -> np.ndarray:
         """States (T+1, 13) of ``obj`` from state0 (13,), forces (T, K, 3) N world, contacts (K, 3) m
         object frame, float64 numpy."""
@@ -167,7 +189,7 @@ class ObjectCalls:
 
         refuse_grad(state0=state0, forces=forces, contacts=contacts)
         s, f, c = check_rollout_inputs(state0, forces, contacts)
-        bodies = BodyBatch.from_objects([obj], config)
+        bodies = self._object_bodies(obj, config)
         with torch.no_grad():
             states = self.rollout(bodies, s[None], f[None], c[None]).states[0]
         states = _to_numpy(states)
@@ -181,11 +203,24 @@ class ObjectCalls:
 
         refuse_grad(states=states, forces=forces, contacts=contacts)
         s, f, c = check_frame_batch(states, forces, contacts)
-        bodies = BodyBatch.from_objects([obj], config).repeat_interleave(len(s))
+        bodies = self._object_bodies(obj, config).repeat_interleave(len(s))
         with torch.no_grad():
             out = _to_numpy(self.step_frames(bodies, s, f, c))
         check_states_finite(out, "step_frames", chained=False)
         return out
+
+    def substep_states_object(self, obj, states, forces, contacts, config: SimConfig) -> np.ndarray:
+        """(T−1, n, 13) the state at the start of every substep of every frame of ``obj``, each frame
+        started from ``states[t]`` (T, 13) under ``forces[t]`` (T−1, K, 3), contacts (K, 3)."""
+        from forceopt.sim.validate import check_frame_batch
+
+        s = np.asarray(states, float)[:-1]
+        refuse_grad(states=states, forces=forces, contacts=contacts)
+        s, f, c = check_frame_batch(s, forces, contacts)
+        bodies = BodyBatch.from_objects([obj], config).repeat_interleave(len(s))
+        with torch.no_grad():
+            sub = self.rollout(bodies, s, f[:, None], c, substeps=True).substates
+        return _to_numpy(sub)[:, 0]
 
     def step_frame_object(self, obj, state, forces, contacts, config: SimConfig) -> np.ndarray:
         """Next state (13,) after one video frame from state (13,), forces (K, 3), contacts (K, 3)."""

@@ -41,32 +41,15 @@ from dataclasses import dataclass, field
 import numpy as np
 import pybullet
 
+from forceopt.errors import ForceoptError, check_shape
+from forceopt.geometry.kinematics import torque_matrices
 from forceopt.geometry.rotations import quat_conjugate, quat_multiply, rotmat_to_unitquat
-from forceopt.errors import ForceoptError
 from forceopt.sim.base import STATE_DIM, Rollout, RolloutInfo
 from forceopt.sim.bodies import BodyBatch, ObjectCalls, refuse_grad
+from forceopt.sim.compat import float32_lever_arms, prepare_contacts
 from forceopt.sim.params import VELOCITY_CLAMP, Dynamics
-from forceopt.errors import check_shape
 from forceopt.sim.validate import _as_array, check_contacts, check_forces, check_state
 
-# Levi-Civita symbol: (a × b)_i = ε_ijk a_j b_k.
-_EPS = np.zeros((3, 3, 3))
-_EPS[0, 1, 2] = _EPS[1, 2, 0] = _EPS[2, 0, 1] = 1.0
-_EPS[0, 2, 1] = _EPS[2, 1, 0] = _EPS[1, 0, 2] = -1.0
-
-
-def torque_matrices(forces: np.ndarray, contacts: np.ndarray) -> np.ndarray:
-    """(N, 3, 9) matrices A with ``Σ_i (R c_i) × F_i = A @ R.reshape(9)`` (R row-major).
-
-    Args:
-        forces: (N, K, 3) world frame, N.
-        contacts: (N, K, 3) or (1, K, 3) body frame, m.
-    From (R c) × F = ε_abd (R_bc c_c) F_d: A[a, b, c] = Σ_i ε_abd F_id c_ic — two matmuls
-    (E_iab = Σ_d ε_abd F_id, then Σ_i E_iab c_ic), much faster than a 3-operand einsum.
-    """
-    e = forces @ _EPS.reshape(9, 3).T  # (N, K, 9): Σ_d ε_abd F_id
-    a = np.swapaxes(e, -1, -2) @ contacts  # (N, 9, 3)
-    return a.reshape(a.shape[:-2] + (3, 9))
 
 
 @dataclass(eq=False)
@@ -80,6 +63,7 @@ class _Body:
 
     uid: int
     dyn_key: tuple = ()
+    frames: dict = field(default_factory=dict)  # inertia bytes -> _Frame (eigh + quaternion: ~1 ms)
 
 
 @dataclass(eq=False)
@@ -138,6 +122,9 @@ def _groups(bodies: BodyBatch) -> list[tuple[object, Dynamics, np.ndarray]]:
     """Samples of ``bodies`` grouped by object and parameters: (object, dynamics, row indices)."""
     mass, inertia, _, gravity = bodies.numpy_params()
     key = np.concatenate([mass[:, None], inertia.reshape(-1, 9), gravity], axis=1)
+    first = bodies.objects[0]
+    if all(o is first for o in bodies.objects) and (key == key[0]).all():  # the common case, fast
+        return [(first, bodies.dynamics(0), np.arange(len(bodies)))]
     obj_ids = np.array([id(o) for o in bodies.objects], dtype=np.int64)
     out = []
     for oid in dict.fromkeys(obj_ids.tolist()):
@@ -170,7 +157,10 @@ class PyBulletSimulator(ObjectCalls):
             body = _Body(uid)
             world.bodies[obj] = body
             weakref.finalize(obj, _remove_body, world, uid)
-        frame = _principal_frame(np.asarray(dyn.inertia, float))
+        inertia = np.asarray(dyn.inertia, float)
+        frame = body.frames.get(inertia.tobytes())
+        if frame is None:
+            frame = body.frames[inertia.tobytes()] = _principal_frame(inertia)
         key = (dyn.mass, tuple(frame.moments), dyn.damping)
         if body.dyn_key != key:
             pybullet.changeDynamics(body.uid, -1, mass=dyn.mass, localInertiaDiagonal=list(key[1]),
@@ -186,11 +176,13 @@ class PyBulletSimulator(ObjectCalls):
 
     # ------------------------------------------------------------------ core loop
     def _run(self, obj, dyn: Dynamics, states: np.ndarray, forces: np.ndarray, contacts: np.ndarray,
-             chain: bool, want_sub: bool = False):
+             chain: bool, want_sub: bool = False, lever32: bool = False, body_frame: bool = False):
         """Integrate frames. ``chain``: forces (T, K, 3), one rollout from states[0] -> (T+1, 13);
         else N independent single frames from states (N, 13), forces (N, K, 3) -> (N, 13).
         ``contacts`` (K, 3) or (N, K, 3) object frame. Also returns the substep states (T, n, 13)
-        (``want_sub``, chained only; else None) and the count of read states at the ±100 bound."""
+        (``want_sub``, chained only; else None) and the count of read states at the ±100 bound.
+        ``lever32``: each frame's torque from the authors' float32 lever arms at its start pose.
+        ``body_frame``: forces held in the body frame (LINK_FRAME), F_B = R₀ᵀF at the frame start."""
         cid, uid, frame = self._prepare(obj, dyn)
         n = forces.shape[0]
         c_body = contacts @ frame.axes  # object frame -> principal frame B (row vectors)
@@ -207,7 +199,7 @@ class PyBulletSimulator(ObjectCalls):
 
         get_pose, get_mat = pybullet.getBasePositionAndOrientation, pybullet.getMatrixFromQuaternion
         apply_f, apply_t = pybullet.applyExternalForce, pybullet.applyExternalTorque
-        step, world_frame = pybullet.stepSimulation, pybullet.WORLD_FRAME
+        step, world_frame, link_frame = pybullet.stepSimulation, pybullet.WORLD_FRAME, pybullet.LINK_FRAME
         reset_pose, reset_vel = pybullet.resetBasePositionAndOrientation, pybullet.resetBaseVelocity
         get_vel = pybullet.getBaseVelocity
 
@@ -223,6 +215,36 @@ class PyBulletSimulator(ObjectCalls):
                 reset_vel(uid, s_in[7:10], s_in[10:13], cid)
             # A[a, a, :] = 0 (ε_aad = 0), so row a of τ = A·vec(R) needs only the other two rows of
             # R: 18 products, on local names (scalar Python beats a numpy call ~3x at this size).
+            if lever32:
+                pos, quat = get_pose(uid, cid)
+                q_o = np.asarray(quat) @ frame.to_object if frame.to_object is not None else np.asarray(quat)
+                c_t = contacts if contacts.ndim == 2 else contacts[t]
+                with np.errstate(over="ignore", invalid="ignore"):
+                    c_eff = float32_lever_arms(np.asarray(pos), q_o, c_t) @ frame.axes
+                    amats[t] = torque_matrices(f[t][None], c_eff[None])[0].tolist()
+            if body_frame:  # net force at the COM and torque, both in the (principal) body frame
+                _, quat = get_pose(uid, cid)
+                f_b = f[t] @ np.asarray(get_mat(quat)).reshape(3, 3)  # rows (R₀ᵀF)ᵀ
+                c_t = c_body if c_body.ndim == 2 else c_body[t]
+                fnet_b, tau_b = f_b.sum(0).tolist(), np.cross(c_t, f_b).sum(0).tolist()
+                for _ in range(n_force):
+                    if want_sub:
+                        pos, quat = get_pose(uid, cid)
+                        lin, ang = get_vel(uid, cid)
+                        sub_rows.append(pos + quat + lin + ang)
+                    apply_f(uid, -1, fnet_b, (0.0, 0.0, 0.0), link_frame, cid)
+                    apply_t(uid, -1, tau_b, link_frame, cid)
+                    step(cid)
+                for _ in range(n_free):
+                    if want_sub:
+                        pos, quat = get_pose(uid, cid)
+                        lin, ang = get_vel(uid, cid)
+                        sub_rows.append(pos + quat + lin + ang)
+                    step(cid)
+                pos, quat = get_pose(uid, cid)
+                lin, ang = get_vel(uid, cid)
+                rows.append(pos + quat + lin + ang)
+                continue
             (a0, a1, a2), fnet = amats[t], fnets[t]
             _, _, _, x3, x4, x5, x6, x7, x8 = a0
             y0, y1, y2, _, _, _, y6, y7, y8 = a1
@@ -277,6 +299,8 @@ class PyBulletSimulator(ObjectCalls):
         ``info.clamp_hits`` counts the read states (frame ends; every substep with ``substeps``) at
         the ±100 bound — PyBullet does not expose the pre-clamp value."""
         s, f, c = _batch_inputs(bodies, state0, forces, contacts)
+        f, c = prepare_contacts(bodies, f, c)
+        lever32, body_frame = _lever32(bodies), bodies.force_frame == "body"
         b, n_frames = f.shape[0], f.shape[1]
         states = np.empty((b, n_frames + 1, STATE_DIM))
         sub = np.empty((b, n_frames, bodies.substeps, STATE_DIM)) if substeps else None
@@ -284,7 +308,8 @@ class PyBulletSimulator(ObjectCalls):
         for obj, dyn, rows in _groups(bodies):
             for i in rows:
                 states[i], sub_i, hits[i] = self._run(obj, dyn, s[i:i + 1], f[i], c[i], chain=True,
-                                                      want_sub=substeps)
+                                                      want_sub=substeps, lever32=lever32,
+                                                      body_frame=body_frame)
                 if substeps:
                     sub[i] = sub_i
         return Rollout(states, sub, RolloutInfo(hits, ~np.isfinite(states).all(axis=(1, 2))))
@@ -296,10 +321,20 @@ class PyBulletSimulator(ObjectCalls):
         f_in = _as_array("forces", forces)
         check_shape("forces", f_in, (None, None, 3))
         s, f, c = _batch_inputs(bodies, states, f_in[:, None], contacts, frames=True)
+        f, c = prepare_contacts(bodies, f, c)
+        lever32 = _lever32(bodies)
         out = np.empty_like(s)
         for obj, dyn, rows in _groups(bodies):
-            out[rows] = self._run(obj, dyn, s[rows], f[rows, 0], c[rows], chain=False)[0]
+            out[rows] = self._run(obj, dyn, s[rows], f[rows, 0], c[rows], chain=False, lever32=lever32,
+                                  body_frame=bodies.force_frame == "body")[0]
         return out
+
+    def frame_model(self, obj, config, steps=None):
+        """The fit's per-object frame model on PyBullet: central differences with ``steps``
+        (:class:`forceopt.sim.finite_diff.FDFrameModel`)."""
+        from forceopt.sim.finite_diff import FDFrameModel
+
+        return FDFrameModel(self, obj, config, steps)
 
     def frame_jacobians(self, bodies: BodyBatch, states, forces, contacts, steps=None):
         """Central-difference Jacobians of N frames (the paper's eq. 2, ``steps`` default FDSteps()),
@@ -309,12 +344,15 @@ class PyBulletSimulator(ObjectCalls):
         return fd_frame_jacobians(self, bodies, states, forces, contacts, steps or FDSteps())
 
 
+def _lever32(bodies: BodyBatch) -> bool:
+    compat = bodies.config.compat
+    return compat is not None and compat.float32
+
+
 def _batch_inputs(bodies: BodyBatch, state0, forces, contacts, frames: bool = False):
     """Validated float64 copies: states (B, 13) (q renormalised), forces (B, T, K, 3), contacts (B, K, 3)."""
     if not isinstance(bodies, BodyBatch):
         raise ForceoptError(f"bodies: expected a BodyBatch, got {type(bodies).__name__}")
-    if bodies.force_frame != "world":
-        raise ForceoptError(f"force_frame: {bodies.force_frame!r} is not supported by this backend")
     refuse_grad(state0=state0, forces=forces, contacts=contacts)
     name = "states" if frames else "state0"
     s = check_state(name, state0, batch_dims=1)
