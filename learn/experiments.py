@@ -277,7 +277,8 @@ class Runner:
         return self.root / "records" / f"{spec.key}.json"
 
     def command(self, spec: RunSpec) -> str:
-        """The ``learn.train`` command equivalent to the run."""
+        """The ``learn.train`` command equivalent to the run (the runner also sets eval_every = 1, which
+        the CLI leaves at the preset's value)."""
         cfg = self.config(spec)
         c = [f"python -m learn.train --mode {spec.mode} --preset {self.preset.learn_preset}",
              f"--seed {spec.seed} --epochs {cfg.train.epochs}"]
@@ -296,8 +297,8 @@ class Runner:
             c.append(f"--init-from {self.run_dir(spec.init_from) / 'ckpt_best.pt'}")
         if spec.labels:
             c.append(f"--pseudo-labels {self.labels(spec.labels, create=False)}")
-        c.append(f"--name {spec.key}")
-        return " ".join(c)
+        c.append(f"--out {self.root / 'runs'} --name {spec.key}")
+        return " ".join(c) + "  # and val every epoch (eval_every=1)"
 
     # -- pseudo-labels
     def labels(self, kind: str, create: bool = True) -> Path:
