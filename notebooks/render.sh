@@ -11,6 +11,6 @@ trap 'rm -rf "$tmp" .nbrender_*.ipynb' EXIT
 python -m learn.experiments --preset "$preset" --tables-only --results "$tmp/results" --no-progress > /dev/null
 for nb in generalization few_shot robustness; do
   jupytext --to ipynb --output ".nbrender_$nb.ipynb" "notebooks/$nb.py" > /dev/null
-  LEARN_PRESET=$preset LEARN_RESULTS=$tmp/results LEARN_TRAIN=0 MPLBACKEND=Agg \
+  LEARN_PRESET=$preset LEARN_RESULTS=$tmp/results LEARN_TRAIN=0 \
     jupyter nbconvert --execute --to html --output "$nb" --output-dir "$out" ".nbrender_$nb.ipynb"
 done

@@ -17,8 +17,10 @@ def tiny_results(tmp_path_factory):
     from learn.experiments import PRESETS, run_preset
 
     base = tmp_path_factory.mktemp("nb")
-    run_preset(PRESETS["tiny"], ("tab3", "fig7", "fig8"), out=base / "runs", results=base / "results", progress=False)
-    return base
+    # LEARN_TINY_RUNS: reuse a finished tiny sweep's runs (its records make run_preset skip training)
+    runs = Path(os.environ.get("LEARN_TINY_RUNS", base / "runs"))
+    run_preset(PRESETS["tiny"], ("tab3", "fig7", "fig8"), out=runs, results=base / "results", progress=False)
+    return base, runs
 
 
 @pytest.mark.slow
@@ -28,10 +30,10 @@ def test_notebook_executes(name, tiny_results, monkeypatch):
     from nbclient import NotebookClient
 
     monkeypatch.setenv("LEARN_PRESET", "tiny")
-    monkeypatch.setenv("LEARN_RESULTS", str(tiny_results / "results"))
-    monkeypatch.setenv("LEARN_RUNS", str(tiny_results / "runs"))
+    base, runs = tiny_results
+    monkeypatch.setenv("LEARN_RESULTS", str(base / "results"))
+    monkeypatch.setenv("LEARN_RUNS", str(runs))
     monkeypatch.setenv("PYTHONPATH", str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    monkeypatch.setenv("MPLBACKEND", "Agg")
     nb = jupytext.read(ROOT / "notebooks" / f"{name}.py")
     NotebookClient(nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(ROOT)}}).execute()
     outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])]
