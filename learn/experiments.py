@@ -436,6 +436,8 @@ def fmt(m: float, h: float) -> str:
 
     def f(x):
         return f"{x:.3g}" if abs(x) >= 1e-3 or x == 0 else f"{x:.2e}"
+    if np.isfinite(h) and h <= 1e-9 * max(1.0, abs(m)):  # identical over seeds (a baseline): rounding noise
+        return f"{f(m)} ± 0"
     return f(m) if not np.isfinite(h) else f"{f(m)} ± {f(h)}"
 
 
