@@ -188,8 +188,11 @@ class PyBulletSimulator(ObjectCalls):
         c_body = contacts @ frame.axes  # object frame -> principal frame B (row vectors)
         with np.errstate(over="ignore", invalid="ignore"):  # overflow is reported after the rollout
             f = forces * dyn.force_scale
-            amats = torque_matrices(f, c_body if c_body.ndim == 3 else c_body[None]).tolist()
-            fnets = f.sum(axis=-2).tolist()
+            # Per frame one flat row: the 18 non-zero torque coefficients, then the net force. One
+            # tolist of (N, 21) instead of nested (N, 3, 9) lists: the nested conversion and its
+            # per-frame unpacking cost more than a bare rollout's Python overhead (~8 µs a frame).
+            coefs = _torque_coefficients(torque_matrices(f, c_body if c_body.ndim == 3 else c_body[None]))
+            rows_in = np.concatenate([np.broadcast_to(coefs, (n, 18)), f.sum(axis=-2)], axis=1).tolist()
         n_force, n_free = dyn.force_substeps, dyn.substeps - dyn.force_substeps
         # Object frame O -> PyBullet's principal body frame B = O·A, vectorised before the loop.
         inputs = states
@@ -221,7 +224,7 @@ class PyBulletSimulator(ObjectCalls):
                 c_t = contacts if contacts.ndim == 2 else contacts[t]
                 with np.errstate(over="ignore", invalid="ignore"):
                     c_eff = float32_lever_arms(np.asarray(pos), q_o, c_t) @ frame.axes
-                    amats[t] = torque_matrices(f[t][None], c_eff[None])[0].tolist()
+                    rows_in[t][:18] = _torque_coefficients(torque_matrices(f[t][None], c_eff[None]))[0].tolist()
             if body_frame:  # net force at the COM and torque, both in the (principal) body frame
                 _, quat = get_pose(uid, cid)
                 f_b = f[t] @ np.asarray(get_mat(quat)).reshape(3, 3)  # rows (R₀ᵀF)ᵀ
@@ -245,10 +248,9 @@ class PyBulletSimulator(ObjectCalls):
                 lin, ang = get_vel(uid, cid)
                 rows.append(pos + quat + lin + ang)
                 continue
-            (a0, a1, a2), fnet = amats[t], fnets[t]
-            _, _, _, x3, x4, x5, x6, x7, x8 = a0
-            y0, y1, y2, _, _, _, y6, y7, y8 = a1
-            z0, z1, z2, z3, z4, z5, _, _, _ = a2
+            row = rows_in[t]
+            x3, x4, x5, x6, x7, x8, y0, y1, y2, y6, y7, y8, z0, z1, z2, z3, z4, z5 = row[:18]
+            fnet = row[18:]
             for _ in range(n_force):
                 pos, quat = get_pose(uid, cid)
                 if want_sub:
@@ -342,6 +344,17 @@ class PyBulletSimulator(ObjectCalls):
         from forceopt.sim.finite_diff import FDSteps, fd_frame_jacobians
 
         return fd_frame_jacobians(self, bodies, states, forces, contacts, steps or FDSteps())
+
+
+# A[a, a, :] = 0 (ε_aad = 0): row a of τ = A·vec(R) reads only the other two rows of R.
+_TORQUE_ROWS = np.repeat([0, 1, 2], 6)
+_TORQUE_COLS = np.array([3, 4, 5, 6, 7, 8, 0, 1, 2, 6, 7, 8, 0, 1, 2, 3, 4, 5])
+
+
+def _torque_coefficients(amats: np.ndarray) -> np.ndarray:
+    """(N, 3, 9) torque matrices -> (N, 18) their non-zero entries, row 0's R-rows 1-2, row 1's R-rows
+    0 and 2, row 2's R-rows 0-1 (the order the PyBullet loop unpacks)."""
+    return amats[:, _TORQUE_ROWS, _TORQUE_COLS]
 
 
 def _lever32(bodies: BodyBatch) -> bool:

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import threading
 
+import numpy as np
+
 import pybullet
 
 from forceopt.sim import SimConfig, make_simulator
@@ -67,3 +69,64 @@ def test_one_client_per_thread():
         t.join()
     main = pbb._world().cid
     assert len({cids["a"], cids["b"], main}) == 3
+
+
+class _NaivePyBullet:
+    """The textbook loop the backend's fast path must reproduce: every substep reads the pose, forms
+    τ = Σ (R c_i) × F_i with numpy and applies the net force at the COM plus τ (world frame). Its own
+    client; for an object whose inertia is diagonal (A = I, no principal-frame conversion)."""
+
+    name = "naive"
+
+    def __init__(self, obj, substeps: int, dt: float, gravity):
+        assert not np.any(obj.inertia - np.diag(np.diag(obj.inertia)))
+        self.cid = pybullet.connect(pybullet.DIRECT)
+        self.uid = pybullet.createMultiBody(baseMass=float(obj.mass), baseCollisionShapeIndex=-1,
+                                            physicsClientId=self.cid)
+        pybullet.changeDynamics(self.uid, -1, mass=float(obj.mass),
+                                localInertiaDiagonal=np.diag(obj.inertia).tolist(), linearDamping=0.0,
+                                angularDamping=0.0, physicsClientId=self.cid)
+        pybullet.setTimeStep(dt, physicsClientId=self.cid)
+        pybullet.setGravity(*(float(g) for g in gravity), physicsClientId=self.cid)
+        self.substeps = substeps
+
+    def step_frames(self, bodies, states, forces, contacts):
+        out = np.empty_like(states)
+        cid, uid = self.cid, self.uid
+        for i, (s, f, c) in enumerate(zip(states, forces, contacts)):
+            pybullet.resetBasePositionAndOrientation(uid, s[0:3].tolist(), s[3:7].tolist(), cid)
+            pybullet.resetBaseVelocity(uid, s[7:10].tolist(), s[10:13].tolist(), cid)
+            for _ in range(self.substeps):
+                pos, quat = pybullet.getBasePositionAndOrientation(uid, cid)
+                rot = np.reshape(pybullet.getMatrixFromQuaternion(quat), (3, 3))
+                tau = np.cross(c @ rot.T, f).sum(0)
+                pybullet.applyExternalForce(uid, -1, f.sum(0).tolist(), pos, pybullet.WORLD_FRAME, cid)
+                pybullet.applyExternalTorque(uid, -1, tau.tolist(), pybullet.WORLD_FRAME, cid)
+                pybullet.stepSimulation(cid)
+            pos, quat = pybullet.getBasePositionAndOrientation(uid, cid)
+            lin, ang = pybullet.getBaseVelocity(uid, cid)
+            out[i] = pos + quat + lin + ang
+        out[:, 3:7] *= np.where((out[:, 3:7] * states[:, 3:7]).sum(1) < 0, -1.0, 1.0)[:, None]
+        return out
+
+
+def test_batched_fd_jacobians_equal_the_naive_loop(box):
+    """The backend's precomputed per-frame torque coefficients (one flat row per frame) give the same
+    central-difference Jacobians, on many frames in one call, as the naive per-substep numpy loop."""
+    from forceopt.sim import BodyBatch
+    from forceopt.sim.finite_diff import fd_frame_jacobians
+
+    gen, cfg, n = rng(11), SimConfig(), 6
+    scs = [random_scenario(box, 1, gen) for _ in range(n)]
+    args = (np.stack([s.state0 for s in scs]), np.stack([s.forces[0] for s in scs]),
+            np.stack([s.contacts for s in scs]))
+    bodies = BodyBatch.from_objects([box] * n, cfg)
+    fast = fd_frame_jacobians(make_simulator("pybullet"), bodies, *args)
+    naive_sim = _NaivePyBullet(box, cfg.substeps, cfg.dt, cfg.effective_gravity())
+    try:
+        naive = fd_frame_jacobians(naive_sim, bodies, *args)
+    finally:
+        pybullet.disconnect(naive_sim.cid)
+    for block in ("next_state", "d_state", "d_force", "d_contact"):
+        diff = np.abs(getattr(fast, block) - getattr(naive, block)).max()
+        assert diff <= 1e-12, f"{block}: max |fast − naive| = {diff:.3g}"
