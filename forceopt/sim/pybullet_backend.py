@@ -206,6 +206,16 @@ class PyBulletSimulator(ObjectCalls):
         reset_pose, reset_vel = pybullet.resetBasePositionAndOrientation, pybullet.resetBaseVelocity
         get_vel = pybullet.getBaseVelocity
 
+        # Independent frames start from the reset pose, so their first substep's torque needs no
+        # read-back: Bullet's (position exact, q rebuilt from its matrix) is replayed vectorised over
+        # all N frames, bit for bit — one pose read, matrix call and 18-product torque fewer per
+        # frame (the bare loop's cost is almost all calls; this is what batching can save).
+        tau0 = None
+        if not (chain or lever32 or body_frame or want_sub):
+            with np.errstate(over="ignore", invalid="ignore"):
+                rot0 = _bullet_rotmat(_bullet_quat_readback(inputs[:, 3:7]))
+                tau0 = _torques(np.broadcast_to(coefs, (n, 18)), rot0).tolist()
+
         # Positional client ids and plain Python lists below: keyword parsing and numpy scalar
         # conversions each cost ~0.2-0.5 µs per call in this hot loop (~30 µs per frame in all).
         rows: list = []
@@ -251,7 +261,13 @@ class PyBulletSimulator(ObjectCalls):
             row = rows_in[t]
             x3, x4, x5, x6, x7, x8, y0, y1, y2, y6, y7, y8, z0, z1, z2, z3, z4, z5 = row[:18]
             fnet = row[18:]
-            for _ in range(n_force):
+            first = 0
+            if tau0 is not None:  # substep 0 from the precomputed torque at the reset pose
+                apply_f(uid, -1, fnet, s_in[0:3], world_frame, cid)
+                apply_t(uid, -1, tau0[t], world_frame, cid)
+                step(cid)
+                first = 1
+            for _ in range(first, n_force):
                 pos, quat = get_pose(uid, cid)
                 if want_sub:
                     lin, ang = get_vel(uid, cid)
@@ -355,6 +371,64 @@ def _torque_coefficients(amats: np.ndarray) -> np.ndarray:
     """(N, 3, 9) torque matrices -> (N, 18) their non-zero entries, row 0's R-rows 1-2, row 1's R-rows
     0 and 2, row 2's R-rows 0-1 (the order the PyBullet loop unpacks)."""
     return amats[:, _TORQUE_ROWS, _TORQUE_COLS]
+
+
+def _torques(coefs: np.ndarray, rot: np.ndarray) -> np.ndarray:
+    """τ = A·vec(R) (N, 3) from coefficients (N, 18) and row-major R (N, 9), with the loop's exact
+    operation order (so equal to its scalar Python arithmetic bit for bit)."""
+    c, r = coefs.T, rot.T
+    rows = ((3, 4, 5, 6, 7, 8), (0, 1, 2, 6, 7, 8), (0, 1, 2, 3, 4, 5))
+    out = np.empty((coefs.shape[0], 3))
+    for a, cols in enumerate(rows):
+        acc = c[6 * a] * r[cols[0]]
+        for i in range(1, 6):
+            acc = acc + c[6 * a + i] * r[cols[i]]
+        out[:, a] = acc
+    return out
+
+
+def _bullet_rotmat(q: np.ndarray) -> np.ndarray:
+    """(N, 4) XYZW -> (N, 9) row-major R exactly as Bullet's ``btMatrix3x3::setRotation`` (what
+    ``getMatrixFromQuaternion`` returns), bit for bit — hand-written because rotations.py's formula
+    rounds differently."""
+    x, y, z, w = q.T
+    s = 2.0 / (x * x + y * y + z * z + w * w)
+    xs, ys, zs = x * s, y * s, z * s
+    wx, wy, wz = w * xs, w * ys, w * zs
+    xx, xy, xz = x * xs, x * ys, x * zs
+    yy, yz, zz = y * ys, y * zs, z * zs
+    return np.stack([1.0 - (yy + zz), xy - wz, xz + wy, xy + wz, 1.0 - (xx + zz), yz - wx,
+                     xz - wy, yz + wx, 1.0 - (xx + yy)], axis=1)
+
+
+def _bullet_quat_readback(q: np.ndarray) -> np.ndarray:
+    """(N, 4) XYZW set by ``resetBasePositionAndOrientation`` -> the (N, 4) quaternion
+    ``getBasePositionAndOrientation`` then returns: Bullet rebuilds it from the rotation matrix
+    (``btMatrix3x3::getRotation``, Shepperd's branches), replayed here bit for bit."""
+    m = _bullet_rotmat(q).reshape(-1, 3, 3)
+    out = np.empty((m.shape[0], 4))
+    d = np.stack([m[:, 0, 0], m[:, 1, 1], m[:, 2, 2]], axis=1)
+    trace = d[:, 0] + d[:, 1] + d[:, 2]
+    pos = trace > 0
+    s = np.sqrt(trace[pos] + 1.0)
+    out[pos, 3] = s * 0.5
+    s = 0.5 / s
+    mp = m[pos]
+    out[pos, 0] = (mp[:, 2, 1] - mp[:, 1, 2]) * s
+    out[pos, 1] = (mp[:, 0, 2] - mp[:, 2, 0]) * s
+    out[pos, 2] = (mp[:, 1, 0] - mp[:, 0, 1]) * s
+    big = np.where(d[:, 0] < d[:, 1], np.where(d[:, 1] < d[:, 2], 2, 1), np.where(d[:, 0] < d[:, 2], 2, 0))
+    for i in range(3):
+        sel = ~pos & (big == i)
+        j, k = (i + 1) % 3, (i + 2) % 3
+        ms = m[sel]
+        s = np.sqrt(ms[:, i, i] - ms[:, j, j] - ms[:, k, k] + 1.0)
+        out[sel, i] = s * 0.5
+        s = 0.5 / s
+        out[sel, 3] = (ms[:, k, j] - ms[:, j, k]) * s
+        out[sel, j] = (ms[:, j, i] + ms[:, i, j]) * s
+        out[sel, k] = (ms[:, k, i] + ms[:, i, k]) * s
+    return out
 
 
 def _lever32(bodies: BodyBatch) -> bool:
