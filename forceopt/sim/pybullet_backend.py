@@ -33,9 +33,11 @@ What it does, and why:
 
 from __future__ import annotations
 
+import gc
 import os
 import threading
 import weakref
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -342,9 +344,10 @@ class PyBulletSimulator(ObjectCalls):
         f, c = prepare_contacts(bodies, f, c)
         lever32 = _lever32(bodies)
         out = np.empty_like(s)
-        for obj, dyn, rows in _groups(bodies):
-            out[rows] = self._run(obj, dyn, s[rows], f[rows, 0], c[rows], chain=False, lever32=lever32,
-                                  body_frame=bodies.force_frame == "body")[0]
+        with _cyclic_gc_paused():
+            for obj, dyn, rows in _groups(bodies):
+                out[rows] = self._run(obj, dyn, s[rows], f[rows, 0], c[rows], chain=False,
+                                      lever32=lever32, body_frame=bodies.force_frame == "body")[0]
         return out
 
     def frame_model(self, obj, config, steps=None):
@@ -371,6 +374,21 @@ def _torque_coefficients(amats: np.ndarray) -> np.ndarray:
     """(N, 3, 9) torque matrices -> (N, 18) their non-zero entries, row 0's R-rows 1-2, row 1's R-rows
     0 and 2, row 2's R-rows 0-1 (the order the PyBullet loop unpacks)."""
     return amats[:, _TORQUE_ROWS, _TORQUE_COLS]
+
+
+@contextmanager
+def _cyclic_gc_paused():
+    """Pause Python's cyclic garbage collector (restored on exit if it was on). The frame loop
+    creates no reference cycles, but its ~10⁵ live per-frame lists and result tuples make the
+    collector's full passes walk them repeatedly: ~7 % of a 640-frame FD call. Process-wide, so
+    with threads the collector may resume early — that costs time only, never results."""
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
 
 
 def _torques(coefs: np.ndarray, rot: np.ndarray) -> np.ndarray:

@@ -130,3 +130,29 @@ def test_batched_fd_jacobians_equal_the_naive_loop(box):
     for block in ("next_state", "d_state", "d_force", "d_contact"):
         diff = np.abs(getattr(fast, block) - getattr(naive, block)).max()
         assert diff <= 1e-12, f"{block}: max |fast − naive| = {diff:.3g}"
+
+
+def test_reset_readback_replay_is_bit_exact():
+    """The first substep's torque uses a numpy replay of Bullet's reset read-back (q -> matrix -> q)
+    and of getMatrixFromQuaternion; both must equal PyBullet bit for bit, in every branch of its
+    matrix-to-quaternion conversion (trace > 0 and each largest diagonal entry)."""
+    from forceopt.sim.pybullet_backend import _bullet_quat_readback, _bullet_rotmat
+
+    q = rng(12).normal(size=(400, 4))
+    q[:4] = [[0, 0, 0, 1], [1, 0, 0, 0], [0, 1, 0, 0], [0, 0.6, 0.8, 0]]
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    cid = pybullet.connect(pybullet.DIRECT)
+    try:
+        uid = pybullet.createMultiBody(baseMass=1.0, baseCollisionShapeIndex=-1, physicsClientId=cid)
+        read = []
+        for qi in q.tolist():
+            pybullet.resetBasePositionAndOrientation(uid, [0.0, 0.0, 0.0], qi, cid)
+            read.append(pybullet.getBasePositionAndOrientation(uid, cid)[1])
+    finally:
+        pybullet.disconnect(cid)
+    read = np.array(read)
+    mats = _bullet_rotmat(q).reshape(-1, 3, 3)
+    assert (np.trace(mats, axis1=1, axis2=2) <= 0).sum() > 50  # the non-trace branches are exercised
+    assert {int(i) for i in np.argmax(np.diagonal(mats, axis1=1, axis2=2), 1)[np.trace(mats, axis1=1, axis2=2) <= 0]} == {0, 1, 2}
+    assert np.array_equal(_bullet_quat_readback(q), read)
+    assert np.array_equal(_bullet_rotmat(read), np.array([pybullet.getMatrixFromQuaternion(x) for x in read.tolist()]))
