@@ -20,7 +20,12 @@ What it does, and why:
   frame's net force at the COM plus the torque ``τ = Σ (R c_i) × F_i`` with lever arms from the
   *current* pose. τ is linear in R, ``τ = A_F · vec(R)``, with the (3, 9) matrix A_F built once per
   frame from forces and contacts — this replaces 5 force calls plus per-substep Python vector math by
-  one small matmul and 2 calls, which is what makes an 87-rollout Jacobian take a few ms.
+  one small matmul and 2 calls, which is what makes an 87-rollout Jacobian take a few ms. Its 18
+  non-zero entries and the net force come as one flat row per frame; for independent frames the
+  first substep's torque is computed for all frames at once from a bit-exact replay of Bullet's
+  reset read-back (what remains per substep is the calls a bare loop makes plus one matrix call
+  and the 18 products; stepping many bodies in one world does not help: Bullet's step cost per
+  body grows with their number, 1.9 µs at 1 body, 7 µs at 64).
 - Quaternion sign: PyBullet rebuilds q from a rotation matrix, so its sign can flip between reads.
   Every returned quaternion is put in the hemisphere of the previous frame's (⟨q_t, q_{t-1}⟩ ≥ 0;
   for a single step, of the input state's q). The torch replica never flips sign within a rollout,
