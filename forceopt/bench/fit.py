@@ -37,23 +37,30 @@ import dataclasses
 import json
 import sys
 import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
 
 NOISE_PX = 3.0
 ORACLE = "oracle"
+DEFAULT = "default"
+LEGACY = "legacy"
 METRICS = ("kp_error_px", "kp_error_init_px", "net_force_rel_error", "net_torque_rel_error", "net_torque_rms_error_Nm",
-           "contact_force_rel_error", "rotation_error", "translation_error_m", "seconds")
+           "contact_force_rel_error", "rotation_error", "translation_error_m", "seconds", "sigma_px",
+           "residual_rms_px", "max_finger_force_ratio", "net_force_coverage_95")
 
 
-def _dataset(out: Path, preset: str, seed: int, noise_px: float) -> Path:
+def _dataset(out: Path, preset: str, seed: int, noise_px: float, drop_prob: float = 0.0,
+             outlier_prob: float = 0.0) -> Path:
     from forceopt.data.default import ensure_dataset
     from forceopt.data.synth import generate
 
-    target = out / f"{preset}-seed{seed}-noise{noise_px:g}"
+    tag = "" if drop_prob == 0 and outlier_prob == 0 else f"-drop{drop_prob:g}-out{outlier_prob:g}"
+    target = out / f"{preset}-seed{seed}-noise{noise_px:g}{tag}"
     return ensure_dataset(target, lambda tmp: generate(preset, seed, tmp, progress=False, noise_px=noise_px,
-                                                       drop_prob=0.0, outlier_prob=0.0, render=False))
+                                                       drop_prob=drop_prob, outlier_prob=outlier_prob,
+                                                       render=False))
 
 
 def subset(ids: list[str], n: int, seed: int) -> list[str]:
@@ -82,11 +89,29 @@ def fit_one(root: str, sid: str, prior: str, initial_state: str, caps: dict | No
         seq = dataclasses.replace(seq, state0=seq.gt_states[0].copy())
     name, _, w_smooth = prior.partition(":")
     reference = None
+    extra = dict(caps or {})
     if name == ORACLE:  # the minimum-norm prior pulled towards the *true* split (a diagnostic, not a method)
         name, reference = "minnorm", seq.gt_forces
-    r = fit_sequence(seq, FitConfig(prior=name, w_smooth=float(w_smooth) if w_smooth else None, **(caps or {})),
-                     force_reference=reference)
+    if name == DEFAULT:  # FitConfig() exactly: what `forceopt fit --sequence ID` runs
+        cfg = FitConfig(**extra)
+    elif name == LEGACY:  # the README's former batch setting for noisy data (px²/N² weight, early stops)
+        cfg = FitConfig(prior="smooth", w_smooth=float(w_smooth or 10.0), max_iter=15, warm_max_iter=5,
+                        robust_scale_px=5.0)
+    elif name == "lambda":  # the default with another dimensionless smoothness weight
+        cfg = FitConfig(lambda_smooth=float(w_smooth), **extra)
+    else:
+        cfg = FitConfig(prior=name, w_smooth=float(w_smooth) if w_smooth else None, **extra)
+    r = fit_sequence(seq, cfg, force_reference=reference)
     rec = r.summary_dict()
+    rec["object_class"] = "novel" if seq.object.name.startswith("novel") else "standin"
+    rec["max_finger_force_ratio"] = None
+    if seq.has_ground_truth and np.isfinite(r.forces).all():
+        true_max = float(np.linalg.norm(seq.gt_forces, axis=-1).max())
+        rec["max_finger_force_ratio"] = float(np.linalg.norm(r.forces, axis=-1).max() / max(true_max, 1e-9))
+        rec["few_visible"] = bool((seq.visible[1:].sum(axis=1) < 3).any())
+        if r.uncertainty is not None:
+            inside = r.uncertainty.force_inside_95(r.forces.sum(1), seq.gt_forces.sum(1))
+            rec["net_force_coverage_95"] = float(inside.mean())
     clean = state_to_keypoints_px(seq.gt_states, seq.object.keypoints, seq.camera)
     if np.isfinite(r.keypoints_px).all():
         rec["rms_to_clean_px"] = _rms(r.keypoints_px, clean, seq.visible)
@@ -104,9 +129,37 @@ def _stats(records: list[dict], keys) -> dict:
     return out
 
 
+def _entry(recs: list[dict], noisy: bool, noise_px: float) -> dict:
+    entry = {"n": len(recs), "status": dict(sorted(Counter(r["status"] for r in recs).items())),
+             "verdict": dict(sorted(Counter(r.get("verdict", "") for r in recs).items())),
+             **_stats(recs, METRICS)}
+    few = [r for r in recs if r.get("few_visible")]
+    entry["few_visible"] = {"n": len(few), "flagged_suspect": sum(r.get("verdict") == "suspect" for r in few)}
+    cov = [r["net_force_coverage_95"] for r in recs if r.get("net_force_coverage_95") is not None]
+    if cov:
+        entry["net_force_coverage_95_mean"] = float(np.mean(cov))
+    if noisy:
+        entry.update(_stats(recs, ("rms_to_clean_px", "rms_to_annotations_px", "annotations_rms_to_clean_px")))
+        thr = noise_px * np.sqrt(2)
+        if "rms_to_clean_px" in entry:
+            entry["denoises"] = bool(entry["rms_to_clean_px"]["median"] < thr)
+            entry["within_1.2x_of_annotations"] = bool(entry["rms_to_annotations_px"]["median"] <= 1.2 * thr)
+    by_class = {}
+    for cls in sorted({r.get("object_class", "standin") for r in recs}):
+        sub = [r for r in recs if r.get("object_class", "standin") == cls]
+        by_class[cls] = {"n": len(sub), **_stats(sub, ("net_force_rel_error", "net_torque_rel_error", "kp_error_px"))}
+    entry["by_class"] = by_class
+    return entry
+
+
 def run(preset: str = "paper", seed: int = 0, n_clips: int = 30, priors=("minnorm", "smooth"),
         initial_state: str = "truth", jobs: int = 1, out: str | Path = "runs/bench_fit",
-        datasets=("clean", "noisy"), max_iter: int | None = None, warm_max_iter: int | None = None) -> dict:
+        datasets=("clean", "noisy"), max_iter: int | None = None, warm_max_iter: int | None = None,
+        noise_levels: tuple[float, ...] | None = None, drop_prob: float = 0.0, outlier_prob: float = 0.0,
+        jsonl: str | Path | None = None) -> dict:
+    """The benchmark (module docstring). ``noise_levels`` replaces the clean/noisy pair by one dataset
+    per level (named ``noise<level>``), each with ``drop_prob`` / ``outlier_prob``; ``jsonl``: append
+    every clip's record to this file as it finishes (a long run's partial results)."""
     from joblib import Parallel, delayed
 
     from forceopt.data.datasetforce import DatasetForce
@@ -115,26 +168,26 @@ def run(preset: str = "paper", seed: int = 0, n_clips: int = 30, priors=("minnor
     t0 = time.perf_counter()
     caps = {k: v for k, v in (("max_iter", max_iter), ("warm_max_iter", warm_max_iter)) if v is not None}
     report = {"preset": preset, "seed": seed, "n_clips": n_clips, "initial_state": initial_state, "caps": caps,
-              "noise_px": NOISE_PX, "threshold_rms_px": float(NOISE_PX * np.sqrt(2)), "datasets": {}}
-    for name, noise in (("clean", 0.0), ("noisy", NOISE_PX)):
-        if name not in datasets:
-            continue
-        root = _dataset(out, preset, seed, noise)
+              "noise_px": NOISE_PX, "threshold_rms_px": float(NOISE_PX * np.sqrt(2)), "datasets": {},
+              "drop_prob": drop_prob, "outlier_prob": outlier_prob}
+    if noise_levels is None:
+        plan = [(n, lvl) for n, lvl in (("clean", 0.0), ("noisy", NOISE_PX)) if n in datasets]
+    else:
+        plan = [(f"noise{lvl:g}", float(lvl)) for lvl in noise_levels]
+    for name, noise in plan:
+        root = _dataset(out, preset, seed, noise, drop_prob, outlier_prob)
         ids = subset(DatasetForce(root).sequence_ids("test"), n_clips, seed)
         per_prior = {}
         for prior in priors:
-            recs = Parallel(n_jobs=jobs)(delayed(fit_one)(str(root), sid, prior, initial_state, caps) for sid in ids)
-            entry = {"n": len(recs), "status": {s: sum(r["status"] == s for r in recs)
-                                                for s in sorted({r["status"] for r in recs})},
-                     **_stats(recs, METRICS)}
-            if name == "noisy":
-                entry.update(_stats(recs, ("rms_to_clean_px", "rms_to_annotations_px", "annotations_rms_to_clean_px")))
-                thr = NOISE_PX * np.sqrt(2)
-                if "rms_to_clean_px" in entry:
-                    entry["denoises"] = bool(entry["rms_to_clean_px"]["median"] < thr)
-                    entry["within_1.2x_of_annotations"] = bool(entry["rms_to_annotations_px"]["median"] <= 1.2 * thr)
-            per_prior[prior] = entry
-        report["datasets"][name] = {"root": str(root), "ids": ids, "priors": per_prior}
+            recs = []
+            for rec in Parallel(n_jobs=jobs, return_as="generator")(
+                    delayed(fit_one)(str(root), sid, prior, initial_state, caps) for sid in ids):
+                recs.append(rec)
+                if jsonl is not None:
+                    with open(jsonl, "a") as f:
+                        f.write(json.dumps({"dataset": name, "prior": prior, **rec}, default=str) + "\n")
+            per_prior[prior] = _entry(recs, noise > 0, noise)
+        report["datasets"][name] = {"root": str(root), "ids": ids, "noise_px": noise, "priors": per_prior}
     report["seconds"] = time.perf_counter() - t0
     return report
 
@@ -144,16 +197,24 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--preset", default="paper", choices=("paper", "demo", "micro"))
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--n-clips", type=int, default=30)
-    p.add_argument("--priors", default="minnorm,smooth")
+    p.add_argument("--priors", default="minnorm,smooth",
+                   help="comma list: default (FitConfig()), legacy[:w] (the former README batch setting), "
+                        "lambda:L (default with lambda_smooth=L), a prior name[:w_smooth], oracle")
     p.add_argument("--initial-state", default="truth", choices=("truth", "data"))
     p.add_argument("--jobs", type=int, default=1)
     p.add_argument("--out", default="runs/bench_fit")
     p.add_argument("--datasets", default="clean,noisy", help="which of clean,noisy to run")
+    p.add_argument("--noise-levels", default=None, help="comma list of px (replaces --datasets), e.g. 0,3,5")
+    p.add_argument("--drop-prob", type=float, default=0.0)
+    p.add_argument("--outlier-prob", type=float, default=0.0)
+    p.add_argument("--jsonl", default=None, help="append each clip's record here as it finishes")
     p.add_argument("--max-iter", type=int, default=None, help="every fit's iteration cap (default: FitConfig's)")
     p.add_argument("--warm-max-iter", type=int, default=None, help="every fit's warm-start window cap")
     a = p.parse_args(argv)
+    levels = None if a.noise_levels is None else tuple(float(x) for x in a.noise_levels.split(","))
     report = run(a.preset, a.seed, a.n_clips, tuple(a.priors.split(",")), a.initial_state, a.jobs, a.out,
-                 tuple(a.datasets.split(",")), a.max_iter, a.warm_max_iter)
+                 tuple(a.datasets.split(",")), a.max_iter, a.warm_max_iter, levels, a.drop_prob, a.outlier_prob,
+                 a.jsonl)
     print(json.dumps(report, sort_keys=True))
     return 0
 

@@ -35,6 +35,19 @@ def _base_type(tp):
     return tp
 
 
+def finite_float(text: str) -> float:
+    """argparse type: a finite float (``inf``/``nan`` would pass ``float`` and fail only at the end)."""
+    import math
+
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
+    return value
+
+
 def add_dataclass_args(parser: argparse.ArgumentParser, cls) -> None:
     """Add one flag per field of dataclass ``cls`` to ``parser``."""
     hints = typing.get_type_hints(cls)
@@ -50,7 +63,7 @@ def add_dataclass_args(parser: argparse.ArgumentParser, cls) -> None:
         if base is bool:
             parser.add_argument(name, dest=f.name, action="store_true", default=default, help=help_)
             continue
-        conv = {int: int, float: float, Path: Path}.get(base, str)
+        conv = {int: int, float: finite_float, Path: Path}.get(base, str)
         kw = {"dest": f.name, "type": conv, "default": default, "choices": choices}
         if default is not None and default != "":
             help_ = f"{help_} (default: {default})"
@@ -68,3 +81,21 @@ def add_command(subparsers, name: str, cls, run: Callable, help: str) -> argpars
     add_dataclass_args(p, cls)
     p.set_defaults(_handler=lambda ns: run(dataclass_from_args(cls, ns)))
     return p
+
+
+def open_reader(root, *, clip_length: int = 10, fps: int | None = None, strict: bool = False):
+    """The DatasetForce reader every command uses; reports on stderr how many clip windows it dropped
+    for spanning two clip indices (``strict`` refuses them instead)."""
+    import sys
+
+    from forceopt.data.datasetforce import DatasetForce
+
+    ds = DatasetForce(root, clip_length=clip_length, fps=fps or None, strict=strict)
+    if ds.n_dropped_spanning:
+        print(f"forceopt: dropped {ds.n_dropped_spanning} clip window(s) spanning two clip indices "
+              "(--strict refuses them)", file=sys.stderr)
+    return ds
+
+
+FPS_HELP = "frame rate of the annotation files to read, when the dataset holds several"
+STRICT_HELP = "refuse clip windows spanning two clip indices (default: drop them, with a count)"

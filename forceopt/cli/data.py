@@ -13,8 +13,8 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from forceopt.cli.common import add_command, flag
-from forceopt.data.fileio import atomic_write_json
+from forceopt.cli.common import FPS_HELP, STRICT_HELP, add_command, flag, open_reader
+from forceopt.data.fileio import atomic_write_json, check_output_dir
 from forceopt.data.sequence import SPLITS
 from forceopt.errors import ForceoptError
 
@@ -26,6 +26,8 @@ class ListFlags:
     data: str = flag("", DATA_HELP)
     split: str | None = flag(None, "only the sequences of this split", choices=SPLITS)
     clip_length: int = flag(10, "frames per sequence")
+    fps: int | None = flag(None, FPS_HELP)
+    strict: bool = flag(False, STRICT_HELP)
 
 
 @dataclass(frozen=True)
@@ -35,13 +37,14 @@ class ShowFlags:
     out: str = flag("", "output directory (default: runs/show/<sequence>)")
     clip_length: int = flag(10, "frames per sequence")
     force_scale: float = flag(0.02, "force arrow length per newton, m/N")
+    fps: int | None = flag(None, FPS_HELP)
+    strict: bool = flag(False, STRICT_HELP)
 
 
 def run_list(f: ListFlags) -> int:
-    from forceopt.data.datasetforce import DatasetForce
     from forceopt.data.default import resolve_data_root
 
-    ds = DatasetForce(resolve_data_root(f.data or None), clip_length=f.clip_length)
+    ds = open_reader(resolve_data_root(f.data or None), clip_length=f.clip_length, fps=f.fps, strict=f.strict)
     lines = []
     for sid in ds.sequence_ids(f.split):
         w = ds.window(sid)
@@ -52,15 +55,14 @@ def run_list(f: ListFlags) -> int:
 
 
 def run_show(f: ShowFlags) -> int:
-    from forceopt.data.datasetforce import DatasetForce
     from forceopt.data.default import resolve_data_root
     from forceopt.data.show import ShowConfig, show_sequence
 
     if not f.sequence:
         raise ForceoptError("--sequence: required (ids: `forceopt data list`)")
     root = resolve_data_root(f.data or None)
-    ds = DatasetForce(root, clip_length=f.clip_length)
-    out = Path(f.out) if f.out else Path("runs") / "show" / f.sequence
+    ds = open_reader(root, clip_length=f.clip_length, fps=f.fps, strict=f.strict)
+    out = check_output_dir(Path(f.out) if f.out else Path("runs") / "show" / f.sequence)  # before any work
     res = show_sequence(ds, f.sequence, out, ShowConfig(force_scale=f.force_scale))
     atomic_write_json(out / "show_config.json", {**dataclasses.asdict(f), "data": str(root), "out": str(out)})
     print(res.sheet)

@@ -16,7 +16,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from forceopt.cli.common import add_command, flag
+from forceopt.cli.common import FPS_HELP, STRICT_HELP, add_command, flag, open_reader
 from forceopt.errors import ForceoptError
 from forceopt.fit.config import ConeMode, FitConfig, Prior, RobustLoss, SimModel, Solver
 
@@ -34,38 +34,51 @@ class FitFlags:
     fit_velocity: bool = flag(False, "also fit the initial velocity (v0, ω0); not observable with free "
                                      "per-frame forces, so the prior decides it (worse than the data's "
                                      "estimate on the benchmark: forceopt.fit.pipeline)")
-    prior: str = flag("minnorm", "prior that splits the net wrench between fingers",
+    prior: str = flag(FitConfig.prior, "prior that splits the net wrench between fingers",
                       choices=[p.value for p in Prior])
     mu: float = flag(0.8, "friction coefficient")
-    w_magnitude: float | None = flag(None, "weight of the minimum-norm prior, px²/N² (default: the prior's)")
-    w_smooth: float | None = flag(None, "weight of the smoothness prior, px²/N² (default: the prior's; "
-                                        "~10 suits noisy annotations)")
+    w_magnitude: float | None = flag(None, "override: weight of the minimum-norm prior, px²/N² (default: "
+                                           "--lambda-magnitude in the sequence's own scales)")
+    w_smooth: float | None = flag(None, "override: weight of the smoothness prior, px²/N² (default: "
+                                        "--lambda-smooth in the sequence's own scales)")
+    lambda_smooth: float = flag(FitConfig.lambda_smooth, "dimensionless smoothness weight: inverse variance "
+                                "of a finger's force change per frame in units of the object's weight")
+    lambda_magnitude: float = flag(FitConfig.lambda_magnitude, "dimensionless minimum-norm weight (units of "
+                                   "the object's weight)")
+    noise_px: float | None = flag(None, "annotation noise σ, px per coordinate (default: estimated per sequence)")
     cone: str = flag("penalty", "least_squares' friction-cone handling", choices=[c.value for c in ConeMode])
     robust_loss: str = flag("soft_l1", "robust loss of the keypoint errors", choices=[r.value for r in RobustLoss])
-    robust_scale_px: float = flag(5.0, "robust loss scale, px")
+    robust_scale_px: float | None = flag(None, "robust loss scale, px (default: max(3σ̂, 5 px))")
     max_iter: int = flag(50, "solver iteration cap")
-    warm_max_iter: int | None = flag(None, "iteration cap of each warm-start window (default: --max-iter; "
-                                           "5 with --max-iter 15 is the batch setting for noisy data)")
+    warm_max_iter: int | None = flag(None, "iteration cap of each warm-start window (default: --max-iter)")
     out: str = flag("", "output directory (default: runs/fit/<sequence>, or runs/fit/<split> for a batch)")
     json: bool = flag(False, "print one JSON object with the fit's summary on stdout")
     split: str = flag("", "batch: fit every sequence of this split (train|val|test)")
     jobs: int = flag(1, "batch: parallel workers")
     backend: str = flag("loky", "batch: joblib backend", choices=("loky", "ray", "dask"))
+    fps: int | None = flag(None, FPS_HELP)
+    strict: bool = flag(False, STRICT_HELP)
 
     def fit_config(self) -> FitConfig:
         return FitConfig(solver=self.solver, sim=self.sim, prior=self.prior, mu=self.mu,
                          w_magnitude=self.w_magnitude, w_smooth=self.w_smooth,
                          fit_contacts=self.fit_contacts, fit_velocity=self.fit_velocity, cone=self.cone,
                          robust_loss=self.robust_loss, robust_scale_px=self.robust_scale_px,
-                         max_iter=self.max_iter, warm_max_iter=self.warm_max_iter)
+                         max_iter=self.max_iter, warm_max_iter=self.warm_max_iter,
+                         lambda_smooth=self.lambda_smooth, lambda_magnitude=self.lambda_magnitude,
+                         noise_px=self.noise_px)
 
 
 def _run_split(f: FitFlags, cfg: FitConfig, root: Path) -> int:
     # The batch hook: the batch engineer's runner over this command's fit_sequence/write_fit_outputs.
     from forceopt.fit.batch import run_batch
 
-    out = Path(f.out) if f.out else Path("runs") / "fit" / f.split
-    summary = run_batch(root, f.split, cfg, out, jobs=f.jobs, backend=f.backend, progress=not f.json)
+    from forceopt.data.fileio import check_output_dir
+
+    out = check_output_dir(Path(f.out) if f.out else Path("runs") / "fit" / f.split)  # before any work
+    open_reader(root, fps=f.fps, strict=f.strict)  # reports dropped windows once; bad data stops here
+    summary = run_batch(root, f.split, cfg, out, jobs=f.jobs, backend=f.backend, progress=not f.json,
+                        fps=f.fps, strict=f.strict)
     if f.json:
         print(json.dumps(summary.to_json(), sort_keys=True, default=str))
     else:
@@ -82,9 +95,9 @@ def _clip_images(ds, seq) -> list | None:
 
 
 def run_fit(f: FitFlags) -> int:
-    from forceopt.data.datasetforce import DatasetForce
     from forceopt.data.default import resolve_data_root
     from forceopt.fit import fit_sequence, write_fit_outputs
+    from forceopt.fit.outputs import check_fit_output_dir
 
     cfg = f.fit_config()
     if f.split and f.sequence:
@@ -94,10 +107,10 @@ def run_fit(f: FitFlags) -> int:
         return _run_split(f, cfg, root)
     if not f.sequence:
         raise ForceoptError("--sequence: required (ids: `forceopt data list`), or --split for a batch")
-    ds = DatasetForce(root)  # opened once: it parses every annotation file
+    out = check_fit_output_dir(Path(f.out) if f.out else Path("runs") / "fit" / f.sequence)  # before any work
+    ds = open_reader(root, fps=f.fps, strict=f.strict)  # opened once: it parses every annotation file
     seq = ds.load(f.sequence)  # unknown ids: one line with close matches
     result = fit_sequence(seq, cfg)
-    out = Path(f.out) if f.out else Path("runs") / "fit" / f.sequence
     write_fit_outputs(result, out, images=_clip_images(ds, seq))
     if f.json:
         record = result.summary_dict()

@@ -1,13 +1,18 @@
 """``forceopt`` console entry point: subcommands registered by their own modules.
 
-Errors the user can fix (:class:`forceopt.errors.ForceoptError`, missing files) print one line on
-stderr and exit with status 2 — no traceback.
+Errors the user can fix (:class:`forceopt.errors.ForceoptError`, a bad flag, an OS error on a path:
+missing, not writable, a file where a folder should be, disk full) print one line on stderr and exit
+with status 2 — no traceback. A closed stdout (``forceopt data list | head``) ends quietly with the
+shell's SIGPIPE status, 141. From the console script, C libraries' own prints (PyBullet's
+``pybullet build time`` banner and ``argv[0]=`` line) go to stderr, so stdout carries only the
+command's output (``--json``).
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 from forceopt.errors import ForceoptError
@@ -19,15 +24,24 @@ COMMAND_MODULES = (
     "forceopt.cli.fit",
     "forceopt.cli.annotate",
 )
+EXIT_USER = 2
+EXIT_PIPE = 141  # 128 + SIGPIPE, what a shell reports for a tool whose reader went away
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (its default prints the whole usage block first)."""
+
+    def error(self, message):
+        self.exit(EXIT_USER, f"{self.prog}: error: {message} (see --help)\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="forceopt",
         description="Infer hand contact points and forces on a known rigid object from video, "
         "by making a physics simulation reproduce the observed motion.",
     )
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")  # subparsers inherit _Parser
     for mod in COMMAND_MODULES:
         try:
             module = importlib.import_module(mod)
@@ -39,20 +53,62 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    ns = parser.parse_args(argv)
-    if not getattr(ns, "_handler", None):
-        parser.print_help()
-        return 0 if ns.command is None else 2
+def _os_error_line(e: OSError) -> str:
+    what = e.strerror or str(e)
+    where = f": {e.filename}" if e.filename else ""
+    return f"{what}{where}"
+
+
+def _stdout_to_python_only() -> None:
+    """Point fd 1 at stderr and give Python's ``sys.stdout`` a private copy of the real stdout.
+
+    Compiled libraries print with C's printf on fd 1 (PyBullet: its build banner on import, argv[0]=
+    on connect); they cannot be told not to, and forceopt.sim owns those imports. After this only
+    Python's ``print`` reaches the real stdout. Child processes inherit fd 1 = stderr, which is right
+    for workers (they never write results to stdout)."""
     try:
-        return int(ns._handler(ns) or 0)
+        sys.stdout.flush()
+        real = os.dup(1)
+        os.dup2(2, 1)
+    except (OSError, AttributeError, ValueError):  # no real fd 1 (embedded, captured): nothing to guard
+        return
+    sys.stdout = os.fdopen(real, "w", buffering=1, encoding=sys.stdout.encoding or "utf-8",
+                           errors="backslashreplace")
+
+
+def _quiet_broken_pipe() -> int:
+    # Python would report the failed flush of sys.stdout at exit: point it at /dev/null first.
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, AttributeError, ValueError):
+        pass
+    return EXIT_PIPE
+
+
+def main(argv: list[str] | None = None) -> int:
+    if argv is None:  # the console script (not an in-process call, whose caller owns stdout)
+        _stdout_to_python_only()
+    try:
+        parser = build_parser()
+        ns = parser.parse_args(argv)
+        if not getattr(ns, "_handler", None):
+            parser.print_help()
+            return 0 if ns.command is None else EXIT_USER
+        code = int(ns._handler(ns) or 0)
+        sys.stdout.flush()  # a closed pipe shows here, inside the handler below
+        return code
+    except BrokenPipeError:
+        return _quiet_broken_pipe()
     except ForceoptError as e:
         print(f"forceopt: error: {e}", file=sys.stderr)
-        return 2
+        return EXIT_USER
     except FileNotFoundError as e:
         print(f"forceopt: error: file not found: {e.filename or e}", file=sys.stderr)
-        return 2
+        return EXIT_USER
+    except OSError as e:  # permissions, a file in place of a folder, disk full, ...
+        print(f"forceopt: error: {_os_error_line(e)}", file=sys.stderr)
+        return EXIT_USER
     except KeyboardInterrupt:
         print("forceopt: interrupted", file=sys.stderr)
         return 130

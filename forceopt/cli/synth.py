@@ -34,6 +34,32 @@ class SynthFlags:
     jobs: int = flag(1, "worker processes (the output does not depend on it)")
     no_render: bool = flag(False, "write no images (annotations and ground truth only)")
     quiet: bool = flag(False, "no progress bar")
+    overwrite: bool = flag(False, "replace a non-empty --out (the new dataset is built beside it and swapped in)")
+
+
+def _generate_into(out: Path, overwrite: bool, build) -> None:
+    """Build the dataset in a hidden sibling folder and move it into place: an interrupted run leaves
+    ``out`` as it was, and ``--overwrite`` never mixes old files (images) with new annotations."""
+    import os
+    import shutil
+    import tempfile
+
+    from forceopt.data.fileio import check_output_dir
+
+    check_output_dir(out)
+    if out.is_dir() and any(out.iterdir()) and not overwrite:
+        raise ForceoptError(f"--out {out}: the folder is not empty; pass --overwrite to replace it")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    work = Path(tempfile.mkdtemp(prefix=f".{out.name}.synth-", dir=out.parent))
+    try:
+        build(work / "dataset")
+        old = None
+        if out.exists():
+            old = work / "old"
+            os.rename(out, old)
+        os.rename(work / "dataset", out)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
 
 
 def run_synth(f: SynthFlags) -> int:
@@ -46,7 +72,9 @@ def run_synth(f: SynthFlags) -> int:
         overrides["render"] = False
     cfg = make_config(f.preset, f.seed, **overrides)  # validate before any work
     t0 = time.perf_counter()
-    generate(f.preset, f.seed, f.out, progress=not f.quiet, jobs=f.jobs, **overrides)
+    out = Path(f.out)
+    _generate_into(out, f.overwrite,
+                   lambda tmp: generate(f.preset, f.seed, tmp, progress=not f.quiet, jobs=f.jobs, **overrides))
     elapsed = time.perf_counter() - t0
     frames = sum(p.n_frames for p in cfg.plan)
     recordings = sum(p.n_recordings for p in cfg.plan)

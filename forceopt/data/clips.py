@@ -60,8 +60,11 @@ class ClipWindow:
 
 def cut_clips(object_name: str, split: str, timeline: list[TimelineEntry], start_keys: list[str],
               length: int, skip_spanning: bool = False, where: str = "",
-              posed: Container[str] | None = None) -> list[ClipWindow]:
+              posed: Container[str] | None = None, dropped: list[str] | None = None) -> list[ClipWindow]:
     """The clips of one object in one split, by the rule in the module docstring, in time order.
+
+    ``dropped``: with ``skip_spanning``, the start keys of the windows dropped for spanning two clip
+    indices are appended to it (the reader counts them).
 
     Args:
         timeline: the object's frames in this split, any order (sorted here).
@@ -90,6 +93,8 @@ def cut_clips(object_name: str, split: str, timeline: list[TimelineEntry], start
         other = next((e.clip_ind for e in window if e.clip_ind != window[0].clip_ind), None)
         if other is not None:
             if skip_spanning:
+                if dropped is not None:
+                    dropped.append(key)
                 continue
             raise ForceoptError(
                 f"{where}: the {length}-frame clip of {object_name} starting at {key} spans clip indices "

@@ -36,12 +36,15 @@ from forceopt.objects.rigid import N_KEYPOINTS, RigidObject
 from forceopt.sim.base import N_CONTACTS
 
 
+FPS_TOLERANCE = 0.25  # relative: a median frame spacing this far from 1/fps is a different rate
+
+
 @functools.lru_cache(maxsize=2)
-def open_dataset_cached(root: str) -> DatasetForce:
+def open_dataset_cached(root: str, fps: int | None = None, strict: bool = False) -> DatasetForce:
     """One reader per process and dataset root: opening parses every annotation file (~0.5 s at the
     paper's scale), so workers that load many sequences (batch pseudo-labelling, the fit benchmark;
     loky/ray/dask reuse their processes) open it once. The reader is read-only after construction."""
-    return DatasetForce(root)
+    return DatasetForce(root, fps=fps, strict=strict)
 
 
 class DatasetForce:
@@ -54,18 +57,23 @@ class DatasetForce:
             default ``<root>/objects_16k`` when present.
         fps: which ``*_fps_{FPS}.json`` files to read; None: the only one present.
         objects: objects by name, overriding every other source (tests, custom objects).
-        skip_spanning: drop clips spanning two clip indices instead of raising (the authors' loader).
-    All annotation JSON is parsed (and checked) here; objects and arrays are built on first use.
+        strict: refuse a dataset where a clip window spans two clip indices; by default such windows
+            are dropped, as the authors' loader did, and counted in ``n_dropped_spanning`` (the CLI
+            reports the count).
+    All annotation JSON is parsed (and checked) here, and every recording's timestamps are checked
+    against the frame rate (median spacing within 25 % of 1/fps); objects and arrays are built on
+    first use.
     """
 
     def __init__(self, root: str | Path, clip_length: int = 10, objects_root: str | Path | None = None,
                  *, fps: int | None = None, objects: Mapping[str, RigidObject] | None = None,
-                 skip_spanning: bool = False):
+                 strict: bool = False):
         self.root = Path(root)
         if not (self.root / lay.ANNOTATIONS).is_dir():
             raise ForceoptError(f"dataset: {self.root} has no {lay.ANNOTATIONS}/ directory")
         self.clip_length = int(clip_length)
-        self.skip_spanning = bool(skip_spanning)
+        self.strict = bool(strict)
+        self.dropped_spanning: list[tuple[str, str, str]] = []  # (split, object, start time)
         default_objects = self.root / "objects_16k"
         self.objects_root = Path(objects_root) if objects_root is not None else (
             default_objects if default_objects.is_dir() else None)
@@ -94,6 +102,11 @@ class DatasetForce:
             self._index_split(split)
         self._objects: dict[str, RigidObject] = {}
         self._recordings: dict[tuple[str, str, int], Recording] = {}
+
+    @property
+    def n_dropped_spanning(self) -> int:
+        """Clip windows dropped because they span two clip indices (none with ``strict``)."""
+        return len(self.dropped_spanning)
 
     # ------------------------------------------------------------------ public API
     def sequence_ids(self, split: str | None = None) -> list[str]:
@@ -168,12 +181,16 @@ class DatasetForce:
         found = sorted(int(p.stem.rsplit("_", 1)[1]) for p in (self.root / lay.ANNOTATIONS).glob(
             "time_to_obj_state_fps_*.json") if p.stem.rsplit("_", 1)[1].isdigit())
         if fps is not None:
-            return int(fps)  # a missing file is reported when it is read
+            if fps not in found:
+                raise ForceoptError(f"fps: no {lay.obj_state_file(fps).name} in {self.root / lay.ANNOTATIONS} "
+                                    f"(rates present: {', '.join(map(str, found)) or 'none'})")
+            return int(fps)
         if not found:
             raise ForceoptError(f"missing annotation file: {self.root / lay.obj_state_file(30)} "
                                 "(no time_to_obj_state_fps_*.json)")
         if len(found) > 1:
-            raise ForceoptError(f"dataset {self.root}: pose files for several fps {found}; choose one with fps=")
+            raise ForceoptError(f"dataset {self.root}: annotation files for several frame rates {found}; "
+                                "choose one with --fps")
         return found[0]
 
     def _index_split(self, split: str) -> None:
@@ -196,13 +213,28 @@ class DatasetForce:
                 images[key] = str(entry.get("image_adr", ""))
             timeline.sort(key=lambda e: e.time)
             for clip in sorted({e.clip_ind for e in timeline}):
-                keys = tuple(e.key for e in timeline if e.clip_ind == clip)
+                entries = [e for e in timeline if e.clip_ind == clip]
+                self._check_rate(entries, f"{cfile}: {obj} clip {clip}")
+                keys = tuple(e.key for e in entries)
                 self._rec_index[(split, obj, clip)] = (keys, tuple(images[k] for k in keys))
+            dropped: list[str] = []
             for w in cut_clips(obj, split, timeline, starts["timestamps"], self.clip_length,
-                               self.skip_spanning, where=cfile, posed=self._states.get(obj, {})):
+                               not self.strict, where=cfile, posed=self._states.get(obj, {}), dropped=dropped):
                 if w.id in self._clips:
                     raise ForceoptError(f"{cfile}: sequence {w.id} also in split {self._clips[w.id].split}")
                 self._clips[w.id] = w
+            self.dropped_spanning += [(split, obj, k) for k in dropped]
+
+    def _check_rate(self, entries: list[TimelineEntry], where: str) -> None:
+        """The recording's frames must be 1/fps apart (median spacing, so gaps are allowed)."""
+        if len(entries) < 2:
+            return
+        gaps = np.diff([e.time.timestamp() for e in entries])
+        spacing = float(np.median(gaps))
+        if not abs(spacing * self.fps - 1.0) <= FPS_TOLERANCE:
+            raise ForceoptError(f"{where}: frames are {spacing:.4g} s apart (median) but the annotation files "
+                                f"are for {self.fps} fps ({1.0 / self.fps:.4g} s); pass --fps to choose the "
+                                "right files, or fix the timestamps")
 
     def _recording(self, split: str, obj_name: str, clip: int) -> Recording:
         key = (split, obj_name, clip)
@@ -287,6 +319,8 @@ def _object_map(data, where: str) -> dict:
 
 def _floats(value, shape, where: str) -> np.ndarray:
     try:
+        if isinstance(value, str) or any(isinstance(v, (str, bool)) for v in np.ravel(np.asarray(value, object))):
+            raise TypeError
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
         raise ForceoptError(f"{where}: expected numbers, got {value!r}") from None
@@ -318,6 +352,10 @@ def _points(entry, count: int, where: str) -> tuple[np.ndarray, np.ndarray]:
             raise ForceoptError(f"{where}: point {k}: label {label!r} is not a number")
         if label > lay.USABLE_MAX_LABEL:
             continue
+        for c in ("x", "y"):
+            v = point.get(c)
+            if v is not None and (not isinstance(v, (int, float)) or isinstance(v, bool)):
+                raise ForceoptError(f"{where}: point {k}: {c} {v!r} is not a number")
         xy = np.array([np.nan if point.get(c) is None else point[c] for c in ("x", "y")], dtype=float)
         if not np.isfinite(xy).all():
             raise ForceoptError(f"{where}: point {k} has label {label} but NaN coordinates {xy.tolist()}")

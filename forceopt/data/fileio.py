@@ -99,3 +99,71 @@ def read_npz(path: str | Path, what: str = "array archive") -> dict[str, np.ndar
             return {k: np.asarray(z[k]) for k in z.files}
     except (ValueError, OSError, zipfile.BadZipFile) as e:
         raise ForceoptError(f"unreadable {what} {path}: {e}") from None
+
+
+def check_output_dir(path: str | Path, owned: frozenset[str] | None = None) -> Path:
+    """Check, before any work, that ``path`` can become an output folder; returns it.
+
+    It must be an existing folder or creatable (its nearest existing ancestor a writable folder), and,
+    with ``owned``, hold no file outside those names (a folder of earlier outputs is fine; a folder of
+    the user's own files is not replaced). Raises ForceoptError naming the path and the problem.
+    Nothing is created."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise ForceoptError(f"output folder {path}: exists and is not a folder")
+    probe = path
+    while not probe.exists():
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if not probe.is_dir():
+        raise ForceoptError(f"output folder {path}: {probe} is not a folder")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise ForceoptError(f"output folder {path}: {probe} is not writable")
+    if owned is not None and path.is_dir():
+        foreign = sorted(p.name for p in path.iterdir() if p.name not in owned and not p.name.startswith("."))
+        if foreign:
+            shown = ", ".join(foreign[:3]) + (", ..." if len(foreign) > 3 else "")
+            raise ForceoptError(f"output folder {path}: holds files this command did not write ({shown}); "
+                                "choose an empty folder or a previous output folder")
+    return path
+
+
+def write_dir_atomically(path: str | Path, files: Mapping[str, bytes], owned: frozenset[str]) -> Path:
+    """Publish ``files`` (name -> bytes) as the whole content of folder ``path``, as one set.
+
+    The set is written into a hidden sibling folder (fsynced), then swapped in by two renames; the
+    previous folder (only ``owned`` names allowed, :func:`check_output_dir`) is then deleted. A reader
+    sees the old set or the new one, never a mix (e.g. a new pseudo-label beside an old plot), and a
+    name absent from ``files`` (a failed refit's pseudo-label) disappears with the old set. A crash
+    between the two renames leaves the hidden folders, which the next call removes."""
+    import shutil
+
+    path = Path(path)
+    check_output_dir(path, owned)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    for stale in path.parent.glob(f".{path.name}.swap-*"):
+        shutil.rmtree(stale, ignore_errors=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.swap-new-", dir=path.parent))
+    old = None
+    try:
+        for name, data in files.items():
+            with open(tmp / name, "wb") as f:
+                f.write(data)
+                f.flush()
+                os.fsync(f.fileno())
+            os.chmod(tmp / name, 0o644)
+        os.chmod(tmp, 0o755)
+        if path.exists():
+            old = path.parent / f".{path.name}.swap-old-{os.getpid()}"
+            os.rename(path, old)
+        os.rename(tmp, path)
+    except BaseException:
+        if old is not None and not path.exists():
+            os.rename(old, path)  # put the previous set back
+            old = None
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
+    return path

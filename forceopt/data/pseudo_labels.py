@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from forceopt.data.fileio import atomic_write_json, read_json
+from forceopt.data.fileio import atomic_write_bytes, json_bytes, read_json
 from forceopt.errors import ForceoptError
 from forceopt.sim.base import N_CONTACTS
 
@@ -27,6 +27,11 @@ def write_pseudo_labels(path: str | Path, labels: Mapping[tuple[str, ...], np.nd
 
     Raises ForceoptError for a timestamp containing the separator, a wrong shape or non-finite forces.
     """
+    atomic_write_bytes(path, pseudo_label_bytes(labels, path))
+
+
+def pseudo_label_bytes(labels: Mapping[tuple[str, ...], np.ndarray], path: str | Path = "") -> bytes:
+    """The file :func:`write_pseudo_labels` writes, as bytes (``path`` only names it in errors)."""
     out = {}
     for times, forces in labels.items():
         times = tuple(times)
@@ -39,7 +44,7 @@ def write_pseudo_labels(path: str | Path, labels: Mapping[tuple[str, ...], np.nd
         if not np.isfinite(f).all():
             raise ForceoptError(f"{tag}: non-finite forces")
         out[SEPARATOR.join(times)] = f.tolist()
-    atomic_write_json(path, out)
+    return json_bytes(out)
 
 
 def read_pseudo_labels(path: str | Path) -> dict[tuple[str, ...], np.ndarray]:

@@ -127,8 +127,34 @@ class _Outcome:
     ok: bool
 
 
-def _run_one(task: TaskFn, store: BatchStore, item_id: str) -> _Outcome:
+WATCH_THREAD = "forceopt-parent-watch"
+WATCH_PERIOD_S = 0.5
+
+
+def _exit_with_parent(parent_pid: int | None) -> None:
+    """In a worker process forked by ``parent_pid`` (loky's are children of the batch process), start
+    once a daemon thread that ends the process as soon as that parent is gone: a killed batch must not
+    leave its workers fitting for minutes. Not for the batch process itself (jobs=1), nor for
+    ray/dask workers, whose parent is their own daemon."""
+    import os
+    import threading
+
+    if parent_pid is None or os.getpid() == parent_pid or os.getppid() != parent_pid:
+        return
+    if any(t.name == WATCH_THREAD for t in threading.enumerate()):
+        return
+
+    def watch():
+        while os.getppid() == parent_pid:
+            time.sleep(WATCH_PERIOD_S)
+        os._exit(1)  # the parent died (re-parented): no cleanup to do, records are atomic
+
+    threading.Thread(target=watch, name=WATCH_THREAD, daemon=True).start()
+
+
+def _run_one(task: TaskFn, store: BatchStore, item_id: str, parent_pid: int | None = None) -> _Outcome:
     """Run one item in a worker and record its result or failure atomically (never raises on task errors)."""
+    _exit_with_parent(parent_pid)
     try:
         result = task(item_id)
         if not isinstance(result, ItemResult) or result.item_id != item_id:
@@ -174,11 +200,8 @@ def run_items(
         retry_failed: also rerun items whose previous attempt failed.
         max_pool_restarts: fresh pools after a worker process dies, before pending items are failed.
         progress: show a tqdm bar on stderr.
+    Raises ForceoptError when another run holds the folder (:func:`_folder_lock`).
     """
-    from joblib import Parallel, delayed
-    from joblib.externals.loky.process_executor import TerminatedWorkerError
-    from tqdm import tqdm
-
     t0 = time.perf_counter()
     ids = list(item_ids)
     if len(set(ids)) != len(ids):
@@ -189,6 +212,48 @@ def run_items(
         raise ForceoptError(f"backend: unknown {backend!r}; choose one of {', '.join(BACKENDS)}")
     store = BatchStore(Path(out_dir), fingerprint)
     store.items_dir.mkdir(parents=True, exist_ok=True)
+    with _folder_lock(store.out_dir):
+        return _run_locked(ids, task, store, split, jobs, backend, address, retry_failed, max_pool_restarts,
+                           progress, t0)
+
+
+def _folder_lock(out_dir: Path):
+    """An exclusive, non-blocking lock on ``<out_dir>/.lock`` for the whole run (released by the OS
+    when the process dies, so a killed run never leaves it stuck); a second batch into the same folder
+    stops with a one-line error instead of redoing every item beside the first."""
+    import contextlib
+    import fcntl
+    import os
+
+    @contextlib.contextmanager
+    def lock():
+        path = out_dir / ".lock"
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "?"
+                raise ForceoptError(f"batch folder {out_dir}: another run is using it (pid {holder}); "
+                                    "wait for it to finish or choose another --out") from None
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+            yield
+        finally:
+            os.close(fd)  # releases the lock
+
+    return lock()
+
+
+def _run_locked(ids, task, store, split, jobs, backend, address, retry_failed, max_pool_restarts, progress,
+                t0) -> BatchSummary:
+    import os
+
+    from joblib import Parallel, delayed
+    from joblib.externals.loky.process_executor import TerminatedWorkerError
+    from tqdm import tqdm
+
+    parent_pid = os.getpid() if backend == "loky" else None
     store.clean_stale_temps()
 
     done = {i for i in ids if store.read_result(i) is not None}
@@ -212,7 +277,7 @@ def run_items(
                         size = len(pending) if return_as != "list" else max(1, 4 * abs(jobs))
                         for chunk in _chunks(pending, size):
                             outs = Parallel(n_jobs=jobs, batch_size=1, return_as=return_as)(
-                                delayed(_run_one)(task, store, i) for i in chunk)
+                                delayed(_run_one)(task, store, i, parent_pid) for i in chunk)
                             for out in outs:
                                 n_failed_now += not out.ok
                                 bar.update(1)
@@ -297,6 +362,8 @@ class FitTask:
     write_outputs: bool = True
     fit_fn: Callable | None = None
     write_fn: Callable | None = None
+    fps: int | None = None
+    strict: bool = False
 
     def __call__(self, sequence_id: str) -> ItemResult:
         fit_fn, write_fn = self.fit_fn, self.write_fn
@@ -304,7 +371,7 @@ class FitTask:
             from forceopt.fit import fit_sequence, write_fit_outputs
 
             fit_fn, write_fn = fit_fn or fit_sequence, write_fn or write_fit_outputs
-        seq = open_dataset_cached(self.data_root).load(sequence_id)
+        seq = open_dataset_cached(self.data_root, self.fps, self.strict).load(sequence_id)
         result = fit_fn(seq, self.cfg)
         status = str(getattr(result, "status", "unknown"))
         if self.write_outputs:  # a failed fit's files too: they say how it failed
@@ -331,6 +398,8 @@ def run_batch(
     progress: bool = True,
     fit_fn: Callable | None = None,
     write_fn: Callable | None = None,
+    fps: int | None = None,
+    strict: bool = False,
 ) -> BatchSummary:
     """Pseudo-label every sequence of ``split`` (``forceopt fit --split S --jobs N``), resumably.
 
@@ -345,9 +414,9 @@ def run_batch(
         fit_fn, write_fn: replace ``fit_sequence`` / ``write_fit_outputs`` (tests, custom fitters).
     """
     root = Path(data_root).resolve()
-    ids = open_dataset_cached(str(root)).sequence_ids(split)
+    ids = open_dataset_cached(str(root), fps, strict).sequence_ids(split)
     if not ids:
         raise ForceoptError(f"split: no sequences in {split!r} of {root}")
-    task = FitTask(str(root), cfg, str(Path(out_dir).resolve()), write_outputs, fit_fn, write_fn)
+    task = FitTask(str(root), cfg, str(Path(out_dir).resolve()), write_outputs, fit_fn, write_fn, fps, strict)
     return run_items(ids, task, out_dir, split=split, jobs=jobs, backend=backend, address=address,
                      fingerprint=config_fingerprint(cfg), retry_failed=retry_failed, progress=progress)

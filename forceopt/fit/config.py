@@ -38,7 +38,17 @@ import dataclasses
 import enum
 from dataclasses import dataclass
 
+import numpy as np
+
 from forceopt.errors import ForceoptError, check_positive
+from forceopt.fit.scales import ProblemScales
+
+# Dimensionless prior weights (forceopt.fit.scales): inverse prior variances in units of the object's
+# weight m|g| per finger and frame; measured on the benchmark (results/README.md).
+LAMBDA_SMOOTH = 500.0
+LAMBDA_MAGNITUDE = 1.0
+ROBUST_SIGMAS = 3.0  # the robust loss turns linear beyond this many σ̂ of keypoint error
+ROBUST_MIN_PX = 5.0  # ... but never below 5 px (noise-free data: the start is far off, keep Gauss-Newton quadratic)
 
 
 class _Choice(str, enum.Enum):
@@ -142,14 +152,17 @@ class FitConfig:
 
     solver: str = "scipy"
     sim: str = "replica"
-    prior: str = "minnorm"
+    prior: str = "smooth"
     mu: float = 0.8
     fit_contacts: bool = False
     fit_velocity: bool = False
     robust_loss: str = "soft_l1"
-    robust_scale_px: float = 5.0
+    robust_scale_px: float | None = None
     w_magnitude: float | None = None
     w_smooth: float | None = None
+    lambda_smooth: float = LAMBDA_SMOOTH
+    lambda_magnitude: float = LAMBDA_MAGNITUDE
+    noise_px: float | None = None
     w_contact: float = 1e3
     w_cone: float = 1e3
     cone_width: float = 0.0
@@ -172,16 +185,22 @@ class FitConfig:
         object.__setattr__(self, "prior", Prior.resolve(self.prior).value)
         object.__setattr__(self, "robust_loss", RobustLoss.resolve(self.robust_loss).value)
         object.__setattr__(self, "cone", ConeMode.resolve(self.cone).value)
-        if not (self.mu >= 0):
-            raise ForceoptError(f"mu: must be >= 0, got {self.mu}")
-        check_positive("robust_scale_px", self.robust_scale_px)
+        if not (self.mu >= 0 and np.isfinite(self.mu)):
+            raise ForceoptError(f"mu: must be a finite number >= 0, got {self.mu}")
+        if self.robust_scale_px is not None:
+            check_positive("robust_scale_px", self.robust_scale_px)
+        if self.noise_px is not None:
+            check_positive("noise_px", self.noise_px)
+        for name in ("lambda_smooth", "lambda_magnitude"):
+            if not (getattr(self, name) >= 0 and np.isfinite(getattr(self, name))):
+                raise ForceoptError(f"{name}: must be a finite number >= 0, got {getattr(self, name)}")
         for name in ("w_magnitude", "w_smooth"):
             w = getattr(self, name)
-            if w is not None and not (w >= 0):
-                raise ForceoptError(f"{name}: must be >= 0, got {w}")
+            if w is not None and not (w >= 0 and np.isfinite(w)):
+                raise ForceoptError(f"{name}: must be a finite number >= 0, got {w}")
         for name in ("w_contact", "w_cone", "w_warm_smooth"):
-            if not (getattr(self, name) >= 0):
-                raise ForceoptError(f"{name}: must be >= 0, got {getattr(self, name)}")
+            if not (getattr(self, name) >= 0 and np.isfinite(getattr(self, name))):
+                raise ForceoptError(f"{name}: must be a finite number >= 0, got {getattr(self, name)}")
         if int(self.pyramid_sides) < 3:
             raise ForceoptError(f"pyramid_sides: must be >= 3, got {self.pyramid_sides}")
         if int(self.warm_window) < 1:
@@ -194,20 +213,35 @@ class FitConfig:
         for name in ("fd_force_step", "fd_state_step", "fd_contact_step"):
             check_positive(name, getattr(self, name))
 
-    def weights(self) -> tuple[float, float]:
-        """(w_magnitude, w_smooth) in px²/N² after applying the prior's defaults (module docstring;
-        IPOPT keeps the older, stronger ones: it reached its iteration cap at the weak ones)."""
+    def weights(self, scales: ProblemScales | None = None) -> tuple[float, float]:
+        """(w_magnitude, w_smooth) in the solvers' px²/N².
+
+        An explicit ``w_magnitude`` / ``w_smooth`` is used as given. Otherwise the prior's
+        dimensionless weights λ are converted with the sequence's scales, ``w = λ·σ̂²/(m|g|)²``
+        (:mod:`forceopt.fit.scales`); without scales (a caller that has none), the legacy px²/N²
+        defaults of the module docstring."""
         prior = Prior(self.prior)
-        if Solver(self.solver) is Solver.CASADI:
+        on = {Prior.MINNORM: (True, False), Prior.SMOOTH: (True, True), Prior.MINNORM_SMOOTH: (True, True)}[prior]
+        if scales is not None:
+            default = (scales.weight_px2_per_N2(self.lambda_magnitude) if on[0] else 0.0,
+                       scales.weight_px2_per_N2(self.lambda_smooth) if on[1] else 0.0)
+        elif Solver(self.solver) is Solver.CASADI:
             table = {Prior.MINNORM: (1e-5, 0.0), Prior.SMOOTH: (1e-7, 1e-4), Prior.MINNORM_SMOOTH: (1e-5, 1e-4)}
+            default = table[prior]
         else:
             table = {Prior.MINNORM: (1e-8, 0.0), Prior.SMOOTH: (1e-7, 1e-6), Prior.MINNORM_SMOOTH: (1e-8, 1e-6)}
-        default = table[prior]
+            default = table[prior]
         wm = default[0] if self.w_magnitude is None else float(self.w_magnitude)
         ws = default[1] if self.w_smooth is None else float(self.w_smooth)
         if wm == 0.0:
             raise ForceoptError("w_magnitude: must be > 0 (without it the internal squeeze is undetermined)")
         return wm, ws
+
+    def robust_scale(self, sigma_px: float) -> float:
+        """px: the robust loss's scale, ``robust_scale_px`` or max(ROBUST_SIGMAS·σ̂, ROBUST_MIN_PX)."""
+        if self.robust_scale_px is not None:
+            return float(self.robust_scale_px)
+        return max(ROBUST_SIGMAS * float(sigma_px), ROBUST_MIN_PX)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)

@@ -3,10 +3,14 @@
 Layout of ``out_dir``:
     pseudo_label.json  the authors' format {"t0__t1__…__t9": [T−1][5][3]} (N, world frame);
                        not written for a failed fit.
+    pseudo_label.meta.json  its sidecar: verdict and reasons, σ̂, prior weights, per-frame net
+                       force/torque covariances (N², (N·m)²) and standard deviations.
     result.json        summary (the ``--json`` object), resolved config, prior weights, per-term
                        costs, timings, per-frame keypoint errors, solver history, forces and contacts.
     result.npz         arrays: forces, contacts, velocity0, states, keypoints_px, observed_px,
-                       kp_errors_px, init_forces, init_states (and force_reference, when one was given).
+                       kp_errors_px, init_forces, init_states, net_force_cov, net_torque_cov (and
+                       force_reference, when one was given).
+The folder is written as one set (:func:`write_fit_outputs`).
     fit.png            per-frame keypoint error of the fit and per-finger (and net) force magnitudes.
     fit.gif            annotated (yellow) and simulated (cyan) keypoints with force arrows per frame,
                        drawn on the clip's video frames when the caller passes them (the CLI does),
@@ -21,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from forceopt.data.fileio import atomic_write_bytes, atomic_write_json, npz_bytes
-from forceopt.data.pseudo_labels import write_pseudo_labels
+from forceopt.data.fileio import check_output_dir, json_bytes, npz_bytes, write_dir_atomically
+from forceopt.data.pseudo_labels import pseudo_label_bytes
 from forceopt.fit.result import FitResult
 from forceopt.geometry.camera import DATASETFORCE_CAMERA
 from forceopt.metrics import per_frame_kp_error_px
@@ -59,6 +63,33 @@ def result_record(result: FitResult) -> dict:
         "forces_N": _finite_or_none(result.forces),
         "contacts_m": _finite_or_none(result.contacts),
         "velocity0": _finite_or_none(result.velocity0),
+        "trust": _trust(result),
+    }
+
+
+def _trust(result: FitResult) -> dict:
+    """Verdict, noise scale and net-wrench uncertainty: what a user of the pseudo-label filters on."""
+    u = result.uncertainty
+    return {
+        "verdict": None if result.verdict is None else result.verdict.label,
+        "reasons": [] if result.verdict is None else list(result.verdict.reasons),
+        "sigma_px": None if result.noise is None else result.noise.sigma_px,
+        "sigma_at_floor": None if result.noise is None else result.noise.at_floor,
+        "residual_rms_px": _finite_or_none(float(result.residual_rms_px)),
+        "weight_N": _finite_or_none(float(result.weight_N)),
+        "net_force_cov_N2": None if u is None else _finite_or_none(u.net_force_cov),
+        "net_torque_cov_Nm2": None if u is None else _finite_or_none(u.net_torque_cov),
+        "net_force_std_N": None if u is None else _finite_or_none(u.net_force_std()),
+        "net_torque_std_Nm": None if u is None else _finite_or_none(u.net_torque_std()),
+    }
+
+
+def sidecar_record(result: FitResult) -> dict:
+    """``pseudo_label.meta.json``: how the pseudo-label beside it was made and how far to trust it."""
+    return {
+        "sequence": result.sequence, "timestamps": list(result.timestamps), "status": result.status,
+        "prior": {"name": result.config.prior, "w_magnitude": result.weights[0], "w_smooth": result.weights[1]},
+        "kp_error_px": _finite_or_none(float(result.kp_error_px)), **_trust(result),
     }
 
 
@@ -120,24 +151,42 @@ def gif_frames(result: FitResult, images: list[np.ndarray] | None = None) -> lis
     return frames
 
 
+OUTPUT_NAMES = frozenset({"pseudo_label.json", "pseudo_label.meta.json", "result.json", "result.npz",
+                          "fit.png", "fit.gif"})
+
+
+def check_fit_output_dir(out_dir: str | Path) -> Path:
+    """Before a fit: ``out_dir`` can be created or replaced (only earlier fit outputs in it), or a
+    one-line ForceoptError. The CLI calls it before any work starts."""
+    return check_output_dir(out_dir, OUTPUT_NAMES)
+
+
 def write_fit_outputs(result: FitResult, out_dir: str | Path, images: list[np.ndarray] | None = None) -> Path:
-    """Write the files of the module docstring into ``out_dir`` (created); returns it.
+    """Write the files of the module docstring into ``out_dir`` as one set; returns it.
+
+    Everything is rendered in memory first, then published together
+    (:func:`forceopt.data.fileio.write_dir_atomically`): a kill or a full disk leaves the previous set
+    whole, and a failed refit leaves no stale pseudo-label behind.
 
     ``images``: the clip's video frames T × (H, W, 3) uint8 for the GIF, or None (blank frames)."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = check_fit_output_dir(out_dir)
+    files: dict[str, bytes] = {}
     if result.status != "failed" and np.isfinite(result.forces).all():
-        write_pseudo_labels(out / "pseudo_label.json", {tuple(result.timestamps): result.forces})
-    atomic_write_json(out / "result.json", result_record(result))
-    atomic_write_bytes(out / "result.npz", npz_bytes({
+        files["pseudo_label.json"] = pseudo_label_bytes({tuple(result.timestamps): result.forces},
+                                                        out / "pseudo_label.json")
+        files["pseudo_label.meta.json"] = json_bytes(sidecar_record(result))
+    files["result.json"] = json_bytes(result_record(result))
+    files["result.npz"] = npz_bytes({
         "forces": result.forces, "contacts": result.contacts, "velocity0": result.velocity0,
         "states": result.states, "keypoints_px": result.keypoints_px, "observed_px": result.observed_px,
         "kp_errors_px": result.kp_errors_px, "init_forces": result.init_forces,
         "init_states": result.init_states,
-        **({} if result.force_reference is None else {"force_reference": result.force_reference})}))
-    atomic_write_bytes(out / "fit.png", plot_png(result))
+        **({} if result.force_reference is None else {"force_reference": result.force_reference}),
+        **({} if result.uncertainty is None else {"net_force_cov": result.uncertainty.net_force_cov,
+                                                   "net_torque_cov": result.uncertainty.net_torque_cov})})
+    files["fit.png"] = plot_png(result)
     if np.isfinite(result.states).all():
         from forceopt.viz import gif_bytes
 
-        atomic_write_bytes(out / "fit.gif", gif_bytes(gif_frames(result, images), fps=5))
-    return out
+        files["fit.gif"] = gif_bytes(gif_frames(result, images), fps=5)
+    return write_dir_atomically(out, files, OUTPUT_NAMES)

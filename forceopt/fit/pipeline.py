@@ -50,6 +50,9 @@ from forceopt.fit.init import initialise
 from forceopt.fit.objective import Objective
 from forceopt.fit.replica_casadi import CasadiReplicaModel
 from forceopt.fit.result import FitResult, Timings
+from forceopt.fit.scales import NoiseEstimate, ProblemScales, estimate_noise_px
+from forceopt.fit.uncertainty import wrench_uncertainty
+from forceopt.fit.verdict import judge
 from forceopt.fit.solvers import solve_casadi, solve_scipy
 from forceopt.fit.solvers.result import CONVERGED, FAILED, SolverResult
 from forceopt.fit.trajectory import simulate
@@ -84,10 +87,13 @@ def _check_sequence(seq: Sequence) -> None:
 class _Problem:
     """The pieces of one sequence's objective, rebuilt for each window, layout or contact set."""
 
-    def __init__(self, seq: Sequence, cfg: FitConfig, model, force_reference: np.ndarray | None = None):
+    def __init__(self, seq: Sequence, cfg: FitConfig, model, force_reference: np.ndarray | None = None,
+                 scales: ProblemScales | None = None):
         self.seq, self.cfg, self.model = seq, cfg, model
         self.force_reference = force_reference
-        self.w_mag, self.w_smooth = cfg.weights()
+        self.scales = scales
+        self.w_mag, self.w_smooth = cfg.weights(scales)
+        self.robust_scale_px = cfg.robust_scale(scales.noise.sigma_px if scales is not None else 0.0)
         # CasADi functions shared by every window's terms (building them costs ~10 ms each).
         self.projection = build_projection(seq.camera, seq.object.keypoints)
         self.cone_fn = build_cone_penalty(cfg.mu, cfg.cone_width)
@@ -96,7 +102,7 @@ class _Problem:
         """Cost terms over frames t0..t1 (keypoints of t0+1..t1 are fitted)."""
         seq, cfg = self.seq, self.cfg
         terms = [ReprojectionTerm(seq.camera, seq.object.keypoints, seq.keypoints_px[t0:t1 + 1],
-                                  seq.visible[t0:t1 + 1], cfg.robust_loss, cfg.robust_scale_px,
+                                  seq.visible[t0:t1 + 1], cfg.robust_loss, self.robust_scale_px,
                                   projection=self.projection),
                  MagnitudePrior(self.w_mag, None if self.force_reference is None else self.force_reference[t0:t1])]
         if self.w_smooth > 0 and t1 - t0 >= 2:
@@ -238,15 +244,22 @@ def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | N
                                 f"got shape {force_reference.shape}")
     config = SimConfig(fps=int(seq.fps), gravity=tuple(float(g) for g in seq.gravity))
     model = make_frame_model(cfg, seq.object, config)
-    problem = _Problem(seq, cfg, model, force_reference)
     normals_obj = closest_surface_points(seq.object, seq.contacts).normals
     velocity0 = seq.state0[7:13].copy()
 
     init = initialise(seq, normals_obj, cfg.mu, config)
+    noise = (NoiseEstimate(float(cfg.noise_px), False, 0) if cfg.noise_px is not None else
+             estimate_noise_px(seq.keypoints_px, seq.visible, init.poses, init.pose_solved,
+                               seq.object.keypoints, seq.camera))
+    weight_N = float(seq.object.mass * np.linalg.norm(seq.gravity))
+    scales = ProblemScales(noise, weight_N)
+    problem = _Problem(seq, cfg, model, force_reference, scales)
     reproj = problem.terms(0, seq.n_frames - 1, seq.contacts, normals_obj, False)[0]
 
-    def kp_of(forces):
-        states = simulate(model, seq.state0, PhysicalParams(forces, seq.contacts, velocity0)).states
+    def kp_of(forces, v0=velocity0):
+        if not np.isfinite(forces).all():
+            return None, float("inf")
+        states = simulate(model, seq.state0, PhysicalParams(forces, seq.contacts, v0)).states
         if not np.isfinite(states).all():
             return states, float("inf")
         return states, kp_error_px(reproj.project(states), seq.keypoints_px, seq.visible)
@@ -258,6 +271,7 @@ def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | N
         init_forces, init_states, kp_init = init.static_forces, static_states, kp_static
     kp_init = kp_init if np.isfinite(kp_init) else float("nan")
     t_init = time.perf_counter()
+    notes: list[str] = []
 
     forces, warm_evals, iterations = init_forces, 0, 0
     if cfg.fit_velocity:
@@ -269,17 +283,30 @@ def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | N
                                              constrained=False)
         if res0.status != FAILED:
             value = objective.evaluate(res0.x, jacobian=False)
-            forces, velocity0 = value.params.forces, value.params.velocity0
+            if np.isfinite(kp_of(value.params.forces, value.params.velocity0)[1]):
+                forces, velocity0 = value.params.forces, value.params.velocity0
     if cfg.warm_start:
-        forces, evals = _warm_start(problem, forces, seq.contacts, normals_obj, velocity0, penalty=WARM_PENALTY)
+        warm, evals = _warm_start(problem, forces, seq.contacts, normals_obj, velocity0, penalty=WARM_PENALTY)
         warm_evals += evals
+        if np.isfinite(kp_of(warm, velocity0)[1]):
+            forces = warm
+        else:  # a diverged warm start: the full solve starts from the finite start instead
+            notes.append("warm start diverged; the full solve started from the initialisation")
     t_warm = time.perf_counter()
 
+    start_forces = forces
     res, objective, it = _solve(problem, forces, seq.contacts, normals_obj, velocity0)
     iterations += it
+    value = objective.evaluate(res.x, jacobian=False)
+    finite_end = bool(np.isfinite(value.trajectory.states).all() and np.isfinite(value.params.forces).all())
+    if (res.status == FAILED or not finite_end) and not np.array_equal(start_forces, init_forces):
+        # a diverged stage: solve again from the initialisation (finite by construction)
+        notes.append(f"the solve from the warm start failed ({res.message}); solved again from the initialisation")
+        res, objective, it = _solve(problem, init_forces, seq.contacts, normals_obj, velocity0)
+        iterations += it
+        value = objective.evaluate(res.x, jacobian=False)
     t_solve = time.perf_counter()
 
-    value = objective.evaluate(res.x, jacobian=False)
     params, states = value.params, value.trajectory.states
     finite = bool(np.isfinite(states).all() and np.isfinite(params.forces).all())
     status = res.status if finite else FAILED
@@ -288,6 +315,23 @@ def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | N
     errors = np.where(seq.visible, np.linalg.norm(sim_px - seq.keypoints_px, axis=-1), np.nan)
     contacts_final = params.contacts
     normals_final = closest_surface_points(seq.object, contacts_final).normals
+    kp_final = kp_error_px(sim_px, seq.keypoints_px, seq.visible) if finite else float("nan")
+    cone_v = (cone_violation(params.forces, normals_final, states[:-1, 3:7], cfg.mu) if finite else float("nan"))
+    vis1 = seq.visible.copy()
+    vis1[0] = False
+    resid = (sim_px - seq.keypoints_px)[vis1] if finite else np.full((1, 2), np.nan)
+    residual_rms = float(np.sqrt(np.mean(resid ** 2))) if resid.size else float("nan")
+    uncertainty = None
+    if finite:
+        full = objective.evaluate(res.x, jacobian=True)
+        uncertainty = wrench_uncertainty(full.jacobian, objective.layout.d_params(res.x), seq.n_frames - 1,
+                                         contacts_final, states[:-1, 3:7], noise.sigma_px)
+    verdict = judge(solver_failed=status == FAILED, message=message, finite=finite, kp_error_px=kp_final,
+                    kp_error_init_px=kp_init, residual_rms_px=residual_rms, sigma_px=noise.sigma_px,
+                    sigma_at_floor=noise.at_floor, visible=seq.visible, forces=params.forces,
+                    weight_N=weight_N, cone_violation_N=cone_v)
+    if notes:
+        message = f"{message} ({'; '.join(notes)})"
     gt = None
     if seq.has_ground_truth and finite:
         # Substep rotations for the torque metric, from the exact replica (the same physics as either model).
@@ -301,15 +345,15 @@ def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | N
         sequence=seq.id, timestamps=tuple(seq.timestamps) or tuple(seq.frames), status=status, message=message,
         config=cfg, weights=(problem.w_mag, problem.w_smooth), forces=params.forces, contacts=contacts_final,
         velocity0=params.velocity0, states=states, keypoints_px=sim_px, observed_px=seq.keypoints_px, kp_errors_px=errors,
-        init_forces=init_forces, init_states=init_states,
-        kp_error_px=kp_error_px(sim_px, seq.keypoints_px, seq.visible) if finite else float("nan"),
-        kp_error_init_px=kp_init, iterations=int(iterations),
+        init_forces=init_forces, init_states=init_states if init_states is not None else np.full_like(states, np.nan),
+        kp_error_px=kp_final, kp_error_init_px=kp_init, iterations=int(iterations),
         n_evaluations=int(warm_evals + objective.n_evaluations), history=res.history,
         term_costs=tuple(value.term_costs().items()) if finite else (),
-        cone_violation_N=cone_violation(params.forces, normals_final, states[:-1, 3:7], cfg.mu) if finite
-        else float("nan"),
+        cone_violation_N=cone_v,
         timings=Timings(t_init - t_start, t_warm - t_init, t_solve - t_warm, t_end - t_start),
         ground_truth=gt, force_reference=force_reference,
+        noise=noise, weight_N=weight_N, residual_rms_px=residual_rms, robust_scale_px=problem.robust_scale_px,
+        verdict=verdict, uncertainty=uncertainty,
     )
 
 

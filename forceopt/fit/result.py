@@ -8,6 +8,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from forceopt.fit.config import FitConfig
+from forceopt.fit.scales import NoiseEstimate
+from forceopt.fit.uncertainty import WrenchUncertainty
+from forceopt.fit.verdict import Verdict
 from forceopt.metrics import GroundTruthMetrics
 
 
@@ -31,6 +34,8 @@ class FitSummary:
         kp_error_init_px: the same for the initialisation's forces simulated alone.
         seconds: total wall time of the fit, s. iterations: solver iterations (all solves summed).
         cone_violation_N: max distance of a force outside its friction cone, N.
+        verdict: "ok" | "suspect" | "failed" (reasons in the result files); sigma_px: the estimated
+            annotation noise σ̂, px per coordinate; residual_rms_px: the fit's residual RMS per coordinate.
         net_force_rel_error ... translation_error_m: see :mod:`forceopt.metrics`.
     """
 
@@ -44,6 +49,9 @@ class FitSummary:
     seconds: float
     iterations: int
     cone_violation_N: float
+    verdict: str = ""
+    sigma_px: float = float("nan")
+    residual_rms_px: float = float("nan")
     net_force_rel_error: float = float("nan")
     net_torque_rel_error: float = float("nan")
     net_torque_rms_error_Nm: float = float("nan")
@@ -77,6 +85,13 @@ class FitResult:
         ground_truth: errors against the truth, or None.
         force_reference: (T−1, K, 3) world N, the split the minimum-norm prior pulled towards, or None
             for zero (the default; see ``fit_sequence``).
+        noise: the sequence's annotation-noise estimate σ̂ (:mod:`forceopt.fit.scales`).
+        weight_N: m|g| of the object, N (the force scale).
+        residual_rms_px: RMS per coordinate of the fit's keypoint residuals (frames 1..T−1), px.
+        robust_scale_px: the robust loss's scale used, px.
+        verdict: ok / suspect / failed with reasons (:mod:`forceopt.fit.verdict`).
+        uncertainty: per-frame covariances of the net force and torque (:mod:`forceopt.fit.uncertainty`),
+            None for a failed fit.
     """
 
     sequence: str
@@ -104,13 +119,20 @@ class FitResult:
     timings: Timings
     ground_truth: GroundTruthMetrics | None = None
     force_reference: np.ndarray | None = None
+    noise: NoiseEstimate | None = None
+    weight_N: float = float("nan")
+    residual_rms_px: float = float("nan")
+    robust_scale_px: float = float("nan")
+    verdict: Verdict | None = None
+    uncertainty: WrenchUncertainty | None = None
 
     @property
     def metrics(self) -> FitSummary:
         gt = dataclasses.asdict(self.ground_truth) if self.ground_truth is not None else {}
         return FitSummary(self.sequence, self.status, self.config.solver, self.config.sim, self.config.prior,
                           self.kp_error_px, self.kp_error_init_px, self.timings.total, self.iterations,
-                          self.cone_violation_N, **gt)
+                          self.cone_violation_N, "" if self.verdict is None else self.verdict.label,
+                          float("nan") if self.noise is None else self.noise.sigma_px, self.residual_rms_px, **gt)
 
     def summary_dict(self) -> dict:
         """The ``--json`` object: the summary's fields (NaN → None, so the JSON is strict)."""
@@ -122,4 +144,5 @@ class FitResult:
                       "rotation_error", "translation_error_m"):
                 out.pop(k)
         out["message"] = self.message
+        out["verdict_reasons"] = [] if self.verdict is None else list(self.verdict.reasons)
         return out

@@ -73,9 +73,43 @@ def test_clip_spanning_two_clip_indices(tmp_path):
     hm.write(tmp_path, extra_clip=True)
     start = hm.times()[3]
     _raises(f"train_time_to_clip_ind.json: the 10-frame clip of 048_hammer starting at {start} spans "
-            "clip indices 7 and 8", _open, tmp_path)
-    ds = _open(tmp_path, skip_spanning=True)  # the authors' loader dropped such clips silently
+            "clip indices 7 and 8", _open, tmp_path, strict=True)
+    ds = _open(tmp_path)  # the default, as the authors' loader: dropped, and counted
     assert ds.sequence_ids() == ["048_hammer-c007-t0000", "048_hammer-c007-t0002"]
+    assert ds.n_dropped_spanning == 1 and ds.dropped_spanning[0][2] == start
+
+
+def test_timestamps_checked_against_the_frame_rate(tmp_path):
+    hm.write(tmp_path)
+    ann = tmp_path / ANN
+    for name in ("time_to_obj_state_fps_30.json", "time_to_keypoint_fps_30.json"):
+        (ann / name).rename(ann / name.replace("_30", "_60"))  # files claim 60 fps, times are 1/30 s apart
+    _raises(r"048_hammer clip 7: frames are 0.03333 s apart \(median\) but the annotation files are for 60 fps",
+            _open, tmp_path)
+
+
+def test_several_frame_rates_need_fps(tmp_path):
+    import shutil
+
+    hm.write(tmp_path)
+    ann = tmp_path / ANN
+    for name in ("time_to_obj_state_fps_30.json", "time_to_keypoint_fps_30.json"):
+        shutil.copy(ann / name, ann / name.replace("_30", "_15"))
+    _raises("several frame rates \\[15, 30\\]; choose one with --fps", _open, tmp_path)
+    assert _open(tmp_path, fps=30).fps == 30
+    _raises("fps: no time_to_obj_state_fps_24.json", _open, tmp_path, fps=24)
+
+
+def test_non_numeric_keypoint_coordinate(tmp_path):
+    hm.write(tmp_path)
+    t = hm.times()[1]
+
+    def bad_x(d):
+        d[hm.OBJECT][t]["3"] = {"x": "12.5px", "y": 3.0, "label": 1}
+
+    _edit(tmp_path / ANN / "time_to_keypoint_fps_30.json", bad_x)
+    _raises(f"time_to_keypoint_fps_30.json: 048_hammer at {t}: point 3: x '12.5px' is not a number",
+            _open(tmp_path).load, "048_hammer-c007-t0000")
 
 
 def test_nan_coordinates(tmp_path):

@@ -32,7 +32,10 @@ def test_fit_json_and_files(micro_dataset, tmp_path, capsys):
     (key, forces), = labels.items()
     assert len(key.split("__")) == 10 and np.asarray(forces).shape == (9, 5, 3)
     saved = json.loads((out / "result.json").read_text())
-    assert saved["config"]["prior"] == "minnorm" and saved["prior"]["w_magnitude"] > 0
+    assert saved["config"]["prior"] == "smooth" and saved["prior"]["w_magnitude"] > 0  # the default prior
+    assert saved["trust"]["verdict"] in ("ok", "suspect") and saved["trust"]["sigma_px"] > 0
+    meta = json.loads((out / "pseudo_label.meta.json").read_text())
+    assert np.asarray(meta["net_force_cov_N2"]).shape == (9, 3, 3)
 
 
 def test_unknown_sequence_is_one_line(micro_dataset, capsys):

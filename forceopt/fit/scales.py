@@ -1,0 +1,119 @@
+"""The problem's own scales, so that one prior weight means the same on every object and noise level.
+
+The objective is written dimensionless (:mod:`forceopt.fit.config`):
+
+    Σ_coords (e / σ)²  +  λ_smooth · Σ (ΔF_tk / (m|g|))²  +  λ_magnitude · Σ (F_tk / (m|g|))²
+
+with e the keypoint residual (px per coordinate), σ the sequence's annotation noise (px per
+coordinate), ΔF a finger's force change between consecutive video frames (time in frames) and m|g|
+the object's weight. In those units λ is the inverse variance of the prior: λ_smooth = 100 says a
+finger's force changes by about 0.1 m|g| per frame. The solvers keep seeing a cost in px² — the
+same problem multiplied by σ² — so the weights handed to them are ``w = λ·σ²/(m|g|)²`` px²/N².
+
+σ comes from the data, per sequence (:func:`estimate_noise_px`): the per-frame PnP fits of the
+initialisation leave residuals whose spread, corrected for the 6 pose parameters each frame fits, is
+the annotation noise; a median absolute deviation keeps outliers out. On noise-free data σ̂ drops to
+``SIGMA_FLOOR_PX``, so every prior weight becomes tiny and the fit exact; on noisy data the prior
+scales with the noise without any flag.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+SIGMA_FLOOR_PX = 1e-3  # px: below this the annotations are as good as exact (and PnP's residual is solver noise)
+MIN_POINTS = 4  # 2n − 6 ≥ 2 residual degrees of freedom per frame
+MAD_TO_SIGMA = 1.482602218505602  # σ of a normal distribution per unit of median absolute deviation
+MIN_RESIDUALS = 8  # fewer coordinate residuals say nothing about σ
+OUTLIER_SIGMAS = 4.0  # a point error beyond this many σ (2D norm) is an outlier
+
+
+@dataclass(frozen=True)
+class NoiseEstimate:
+    """σ̂ of the annotations, px per coordinate at 1920×1080.
+
+    Attributes:
+        sigma_px: the estimate, ≥ SIGMA_FLOOR_PX (the floor when the data carries no measurable noise
+            or too few points to say).
+        at_floor: σ̂ is the floor (noise-free data, or not estimable).
+        n_residuals: coordinate residuals the estimate rests on.
+    """
+
+    sigma_px: float
+    at_floor: bool
+    n_residuals: int
+
+
+@dataclass(frozen=True)
+class ProblemScales:
+    """sigma: the noise estimate; force_N: m|g|, N."""
+
+    noise: NoiseEstimate
+    force_N: float
+
+    def weight_px2_per_N2(self, lam: float) -> float:
+        """A dimensionless prior weight λ in the solvers' px²/N² (module docstring)."""
+        return float(lam) * self.noise.sigma_px ** 2 / self.force_N ** 2
+
+
+def estimate_noise_px(observed_px: np.ndarray, visible: np.ndarray, poses: np.ndarray, solved: np.ndarray,
+                      points_obj: np.ndarray, camera) -> NoiseEstimate:
+    """σ̂ from per-frame pose fits (module docstring).
+
+    Args:
+        observed_px: (T, N, 2) annotations, px (NaN where invisible).
+        visible: (T, N) bool.
+        poses: (T, 7) each frame's own robust PnP pose [p, q xyzw] (the initialisation's).
+        solved: (T,) bool, frames whose pose is their own (frame 0's pose is given, not fitted).
+        points_obj: (N, 3) keypoints, object frame, m; camera: the sequence's camera.
+
+    Two stages, because a robust (soft-L1) pose leaves residuals whose spread underestimates σ (it
+    leans towards some points: −18 % measured at 2 px) while a plain least-squares pose is pulled by
+    outliers: (1) at the robust pose, points beyond ``OUTLIER_SIGMAS`` × the pooled MAD scale are
+    outliers; (2) every usable frame (solved, ≥ MIN_POINTS inliers) is refitted by plain least squares
+    on its inliers, and σ̂² = Σ e² / Σ (2n − 6), the unbiased residual variance of a 6-parameter fit.
+    """
+    from forceopt.geometry.pnp import PnPConfig, keypoints_px_to_pose
+    from forceopt.geometry.projection import state_to_keypoints_px
+
+    states = np.zeros((poses.shape[0], 13))
+    states[:, :7] = poses
+    projected = np.asarray(state_to_keypoints_px(states, points_obj, camera), float)
+    e_all = np.where(visible[..., None], projected - observed_px, np.nan)
+    usable = solved & (visible.sum(axis=1) >= MIN_POINTS) & np.isfinite(poses).all(axis=1)
+    pooled = e_all[usable][visible[usable]].ravel()
+    if pooled.size < MIN_RESIDUALS:
+        return _from_tracks(observed_px, visible)
+    mad_sigma = MAD_TO_SIGMA * float(np.median(np.abs(pooled)))
+    if not mad_sigma > SIGMA_FLOOR_PX:
+        return NoiseEstimate(SIGMA_FLOOR_PX, True, int(pooled.size))
+    linear = PnPConfig(loss="linear")
+    ss, dof = 0.0, 0
+    for t in np.flatnonzero(usable):
+        inlier = visible[t] & (np.linalg.norm(np.nan_to_num(e_all[t]), axis=-1) <= OUTLIER_SIGMAS * mad_sigma)
+        n = int(inlier.sum())
+        if n < MIN_POINTS:
+            continue
+        fit = keypoints_px_to_pose(observed_px[t], inlier, points_obj, camera,
+                                   init=(poses[t, :3], poses[t, 3:7]), config=linear)
+        ss += fit.rms_px ** 2 * 2 * n  # rms_px is per coordinate
+        dof += 2 * n - 6
+    if dof == 0:
+        return NoiseEstimate(max(mad_sigma, SIGMA_FLOOR_PX), False, int(pooled.size))
+    sigma = float(np.sqrt(ss / dof))
+    return NoiseEstimate(max(sigma, SIGMA_FLOOR_PX), not sigma > SIGMA_FLOOR_PX, int(pooled.size))
+
+
+def _from_tracks(observed_px: np.ndarray, visible: np.ndarray) -> NoiseEstimate:
+    """Fallback when no frame has enough points for a pose fit: third differences of each keypoint's
+    track over 4 consecutive visible frames, Δ³x = x₃ − 3x₂ + 3x₁ − x₀, whose noise part has variance
+    20σ² while a hand's smooth motion contributes little (an upper bound otherwise), MAD-scaled."""
+    v = visible[3:] & visible[2:-1] & visible[1:-2] & visible[:-3]
+    x = observed_px
+    d3 = (x[3:] - 3 * x[2:-1] + 3 * x[1:-2] - x[:-3])[v].ravel()
+    if d3.size < MIN_RESIDUALS:
+        return NoiseEstimate(SIGMA_FLOOR_PX, True, int(d3.size))
+    sigma = MAD_TO_SIGMA * float(np.median(np.abs(d3))) / np.sqrt(20.0)
+    return NoiseEstimate(max(sigma, SIGMA_FLOOR_PX), not sigma > SIGMA_FLOOR_PX, int(d3.size))

@@ -1,0 +1,74 @@
+"""A fit's verdict: ``ok``, ``suspect`` or ``failed``, with the reasons, from checks any user would make.
+
+Checks (each adds a reason; thresholds are in the problem's own scales, see
+:mod:`forceopt.fit.scales`):
+- the solver failed or the trajectory is not finite → ``failed``;
+- the final keypoint error is not below the initialisation's → ``suspect`` (nothing was gained);
+- the residual RMS per coordinate is below ``LOW_RESIDUAL`` × σ̂ (the fit follows the noise — too
+  few keypoints to pin the pose, or too weak a prior) or above ``HIGH_RESIDUAL`` × σ̂ (it does not
+  explain the annotations) → ``suspect``; σ̂ is the sequence's estimated annotation noise, and the
+  low check is skipped on noise-free data (σ̂ at its floor: there the residual *should* vanish);
+- a simulated frame with fewer than 3 visible keypoints (its pose is not pinned by its own
+  annotations; only the dynamics tie it to its neighbours) → ``suspect``;
+- a finger force above ``MAX_FORCE_MG`` × m|g| (far beyond what holds a hand-held object) → ``suspect``;
+- a friction-cone violation above ``CONE_TOL_MG`` × m|g| → ``suspect``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+OK, SUSPECT, FAILED = "ok", "suspect", "failed"
+LOW_RESIDUAL = 0.5
+HIGH_RESIDUAL = 3.0
+MAX_FORCE_MG = 20.0
+CONE_TOL_MG = 1e-2
+MIN_VISIBLE = 3
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """label: "ok" | "suspect" | "failed"; reasons: one short sentence per failed check."""
+
+    label: str
+    reasons: tuple[str, ...] = ()
+
+    def to_dict(self) -> dict:
+        return {"verdict": self.label, "reasons": list(self.reasons)}
+
+
+def judge(*, solver_failed: bool, message: str, finite: bool, kp_error_px: float, kp_error_init_px: float,
+          residual_rms_px: float, sigma_px: float, sigma_at_floor: bool, visible: np.ndarray,
+          forces: np.ndarray, weight_N: float, cone_violation_N: float) -> Verdict:
+    """The verdict of the module docstring.
+
+    Args:
+        residual_rms_px: RMS of the per-coordinate keypoint residuals over visible points of frames 1..T−1.
+        sigma_px: estimated annotation noise σ̂ (px per coordinate); sigma_at_floor: σ̂ is the floor.
+        visible: (T, N) bool; forces: (T−1, K, 3) N; weight_N: m|g|.
+    """
+    if solver_failed or not finite:
+        return Verdict(FAILED, (f"solver failed: {message}" if solver_failed else "non-finite trajectory",))
+    reasons = []
+    if np.isfinite(kp_error_init_px) and not kp_error_px < kp_error_init_px:
+        reasons.append(f"keypoint error {kp_error_px:.3g} px is not below the initialisation's "
+                       f"{kp_error_init_px:.3g} px")
+    if not sigma_at_floor and residual_rms_px < LOW_RESIDUAL * sigma_px:
+        reasons.append(f"residual {residual_rms_px:.3g} px is below {LOW_RESIDUAL:g}× the estimated noise "
+                       f"{sigma_px:.3g} px (fitting the noise)")
+    if residual_rms_px > HIGH_RESIDUAL * max(sigma_px, 1.0):
+        reasons.append(f"residual {residual_rms_px:.3g} px is above {HIGH_RESIDUAL:g}× the estimated noise "
+                       f"{sigma_px:.3g} px")
+    few = np.flatnonzero(visible[1:].sum(axis=1) < MIN_VISIBLE) + 1
+    if few.size:
+        reasons.append(f"{few.size} frame(s) with fewer than {MIN_VISIBLE} visible keypoints "
+                       f"(first: frame {int(few[0])})")
+    fmax = float(np.linalg.norm(forces, axis=-1).max()) if forces.size else 0.0
+    if fmax > MAX_FORCE_MG * weight_N:
+        reasons.append(f"finger force {fmax:.3g} N is above {MAX_FORCE_MG:g}× the object's weight "
+                       f"({weight_N:.3g} N)")
+    if cone_violation_N > CONE_TOL_MG * weight_N:
+        reasons.append(f"friction-cone violation {cone_violation_N:.3g} N")
+    return Verdict(SUSPECT if reasons else OK, tuple(reasons))
