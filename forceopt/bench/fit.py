@@ -78,13 +78,18 @@ def _rms(a: np.ndarray, b: np.ndarray, vis: np.ndarray) -> float:
     return float(np.sqrt((np.linalg.norm(a[v] - b[v], axis=-1) ** 2).mean()))
 
 
-def fit_one(root: str, sid: str, prior: str, initial_state: str, caps: dict | None = None) -> dict:
+def fit_one(root: str, sid: str, prior: str, initial_state: str, caps: dict | None = None,
+            noise_px: float = 0.0) -> dict:
     """Fit one clip; its summary plus the denoising distances (picklable for joblib)."""
     from forceopt.data.datasetforce import open_dataset_cached
     from forceopt.fit import FitConfig, fit_sequence
     from forceopt.geometry.projection import state_to_keypoints_px
 
     seq = open_dataset_cached(root).load(sid)
+    if prior == FLOOR:
+        rec = floor_one(seq, float(noise_px))
+        rec["object_class"] = "novel" if seq.object.name.startswith("novel") else "standin"
+        return rec
     if initial_state == "truth":
         seq = dataclasses.replace(seq, state0=seq.gt_states[0].copy())
     name, _, w_smooth = prior.partition(":")
@@ -118,6 +123,70 @@ def fit_one(root: str, sid: str, prior: str, initial_state: str, caps: dict | No
         rec["rms_to_annotations_px"] = _rms(r.keypoints_px, seq.keypoints_px, seq.visible)
         rec["annotations_rms_to_clean_px"] = _rms(seq.keypoints_px, clean, seq.visible)
     return rec
+
+
+FLOOR = "floor"
+FLOOR_LAMBDAS = tuple(10.0 ** np.arange(0.0, 5.01, 0.5))  # dimensionless smoothness weights searched
+
+
+def floor_one(seq, noise_px: float) -> dict:
+    """The floor row: a linear smoother at the *true* trajectory, tuned with knowledge of the truth.
+
+    The keypoints are linearised around the true forces and true initial state (y ≈ y* + J·δ), the
+    annotations' outliers (> 4σ√2 from the true keypoints) are dropped, and δ minimises
+    ‖(y − y* − J·δ)/σ‖² + λ·‖D·F/(m|g|)‖² + 10⁻³·‖F/(m|g|)‖² with F = F* + δ (D: frame-to-frame differences of each
+    finger's force) for every λ of FLOOR_LAMBDAS; the λ with the smallest net-force error *against the
+    truth* is kept. No estimator that does not know the truth does better on average with this prior
+    family, so the fit is reported as a ratio to it."""
+    from forceopt.fit import FitConfig
+    from forceopt.fit.cone import ComponentForces, world_normals
+    from forceopt.fit.costs import ReprojectionTerm
+    from forceopt.fit.objective import Objective
+    from forceopt.fit.pipeline import make_frame_model
+    from forceopt.fit.variables import VariableLayout
+    from forceopt.metrics import ground_truth_metrics
+    from forceopt.objects.surface import closest_surface_points
+    from forceopt.sim.base import SimConfig
+
+    config = SimConfig(fps=int(seq.fps), gravity=tuple(float(g) for g in seq.gravity))
+    model = make_frame_model(FitConfig(), seq.object, config)
+    normals = closest_surface_points(seq.object, seq.contacts).normals
+    gt = seq.gt_states
+    sigma = max(float(noise_px), 1e-3)
+    from forceopt.geometry.projection import state_to_keypoints_px
+
+    clean = np.asarray(state_to_keypoints_px(gt, seq.object.keypoints, seq.camera))
+    vis = seq.visible & (np.linalg.norm(np.nan_to_num(seq.keypoints_px - clean), axis=-1) <= 4 * sigma * np.sqrt(2))
+    if not vis[1:].any():
+        return {}
+    layout = VariableLayout(ComponentForces(world_normals(gt[:-1, 3:7], normals), 0.8), seq.contacts, None,
+                            gt[0, 7:13].copy(), False)
+    term = ReprojectionTerm(seq.camera, seq.object.keypoints, np.where(vis[..., None], seq.keypoints_px, np.nan),
+                            vis, "l2", 1.0)
+    obj = Objective(model, gt[0], layout, [term])
+    x = layout.x_from(seq.gt_forces)
+    val = obj.evaluate(x, jacobian=True)
+    J, r = val.jacobian / sigma, val.residuals / sigma
+    mg = float(seq.object.mass * np.linalg.norm(seq.gravity))
+    T1 = seq.n_frames - 1
+    n = J.shape[1]
+    D = np.kron(np.eye(T1, k=1)[:-1] - np.eye(T1)[:-1], np.eye(n // T1)) / mg
+    ridge = 1e-3 / mg ** 2
+    H0, g = J.T @ J + ridge * np.eye(n), J.T @ r + ridge * x  # the priors act on F = x + δ, not on δ
+    best = None
+    for lam in FLOOR_LAMBDAS:
+        DtD = lam * D.T @ D
+        delta = -np.linalg.solve(H0 + DtD, g + DtD @ x)
+        forces = layout.params(x + delta).forces
+        err = float(np.linalg.norm(forces.sum(1) - seq.gt_forces.sum(1)) / np.linalg.norm(seq.gt_forces.sum(1)))
+        if best is None or err < best[0]:
+            best = (err, lam, forces)
+    err, lam, forces = best
+    sub = model.substep_states(gt, forces, seq.contacts)[..., 3:7]
+    gt_sub = model.substep_states(gt, seq.gt_forces, seq.contacts)[..., 3:7]
+    m = ground_truth_metrics(forces, seq.contacts, gt, seq.gt_forces, seq.contacts, gt, sub, gt_sub)
+    return {"net_force_rel_error": m.net_force_rel_error, "net_torque_rel_error": m.net_torque_rel_error,
+            "floor_lambda": float(lam), "status": "floor", "verdict": ""}
 
 
 def _stats(records: list[dict], keys) -> dict:
@@ -181,7 +250,7 @@ def run(preset: str = "paper", seed: int = 0, n_clips: int = 30, priors=("minnor
         for prior in priors:
             recs = []
             for rec in Parallel(n_jobs=jobs, return_as="generator")(
-                    delayed(fit_one)(str(root), sid, prior, initial_state, caps) for sid in ids):
+                    delayed(fit_one)(str(root), sid, prior, initial_state, caps, noise) for sid in ids):
                 recs.append(rec)
                 if jsonl is not None:
                     with open(jsonl, "a") as f:

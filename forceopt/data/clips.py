@@ -103,20 +103,40 @@ def cut_clips(object_name: str, split: str, timeline: list[TimelineEntry], start
     return clips
 
 
+OMEGA_MAX = 50.0  # rad/s: no hand spins a held object faster (8 rev/s); beyond, the estimate is noise
+SPEED_MAX = 5.0  # m/s: likewise for the COM
+
+
+def _velocity(d: np.ndarray, order: int, n: int, fps: int) -> np.ndarray:
+    """v0 (3,) from per-frame displacements d (M, 3) under the integrator (module docs of
+    :func:`state0_from_poses`): order 0 constant velocity, 1 constant force, 2 linearly varying force."""
+    delta = 1.0 / fps
+    c = (n + 1) / (2 * n)
+    rows = []
+    for j in range(d.shape[0]):
+        # d_j = Δ·v0 + Δ²·(Σ_{i<j} a_i + c·a_j) with a_i = a + i·b
+        rows.append([delta, delta ** 2 * (j + c), delta ** 2 * (j * (j - 1) / 2 + c * j)][:order + 1])
+    A = np.asarray(rows)
+    sol, *_ = np.linalg.lstsq(A, d, rcond=None)
+    return sol[0]
+
+
 def state0_from_poses(poses: np.ndarray, fps: int, substeps: int | None = None) -> np.ndarray:
     """Initial state (13,) [p, q xyzw, v, ω] from the first annotated poses (2+, 7), world frame.
 
-    With three or more poses the velocities are second-order differences that are *exact for the
-    integrator* (DESIGN.md §4) under a constant force: with n substeps of dt per frame (Δ = n·dt),
-    semi-implicit Euler gives p_k = p0 + k·v0·Δ + a·dt²·kn(kn+1)/2, so from frames 0, 1, 2
+    The velocities are *exact for the integrator* (DESIGN.md §4) under a per-frame force that varies
+    linearly over the first frames: with n substeps of dt per frame (Δ = n·dt) and acceleration a_j
+    held over frame j, semi-implicit Euler moves frame j by d_j = Δ·v_j + c·Δ²·a_j with
+    v_j = v0 + Δ·Σ_{i<j} a_i and c = (n + 1)/(2n). With a_j = a + j·b, four poses (three
+    displacements) determine v0, a, b; three poses give the constant-force solution
+    v0 = [(p1 − p0) − (p2 − 2·p1 + p0)·c] / Δ; two, the first-order difference (off by about a·Δ/2).
+    More poses: least squares over the linear-force model.
 
-        v0 = [(p1 − p0) − (p2 − 2·p1 + p0)·(n + 1)/(2n)] / Δ.
-
-    The same formula is applied to the world-frame rotation vectors r_k = rotvec(q_k ⊗ q0⁻¹) (r0 = 0),
-    exact for a constant angular acceleration about a fixed axis and a good estimate otherwise. A
-    first-order difference of two poses leaves an error of about a·Δ/2 (≈ 0.05 m/s for a hand's
-    accelerations), which a force fit then absorbs as an oscillation. With only two poses the estimate
-    falls back to that first-order difference.
+    The same is applied to the world-frame rotation vectors r_k = rotvec(q_k ⊗ q0⁻¹) (exact for an
+    angular acceleration about a fixed axis, a good estimate otherwise). Robustness: higher orders
+    amplify pose noise, so an estimate faster than OMEGA_MAX rad/s or SPEED_MAX m/s (no hand moves a
+    held object so) falls back to the next lower order, down to first order, and is then clipped to
+    that bound — an absurd initial spin would otherwise send the simulated object off.
 
     Args:
         poses: (N ≥ 2, 7) [p COM, q xyzw], world frame.
@@ -124,15 +144,20 @@ def state0_from_poses(poses: np.ndarray, fps: int, substeps: int | None = None) 
         substeps: simulation substeps per frame (default: the simulator's, 240 Hz / fps).
     """
     n = SimConfig(fps=fps).substeps if substeps is None else int(substeps)
+    poses = np.asarray(poses, float)
     p0, q0 = poses[0, :3], poses[0, 3:7]
-    r = [np.asarray(unitquat_to_rotvec(quat_multiply(q, quat_conjugate(q0))), float) for q in poses[1:3, 3:7]]
-    if len(poses) >= 3:
-        c = (n + 1) / (2 * n)
-        v = ((poses[1, :3] - p0) - c * (poses[2, :3] - 2 * poses[1, :3] + p0)) * fps
-        w = (r[0] - c * (r[1] - 2 * r[0])) * fps
-    else:
-        v = (poses[1, :3] - p0) * fps
-        w = r[0] * fps
+    r = np.array([np.zeros(3)] + [np.asarray(unitquat_to_rotvec(quat_multiply(q, quat_conjugate(q0))), float)
+                                  for q in poses[1:, 3:7]])
+    dp = np.diff(poses[:, :3], axis=0)
+    dr = np.diff(r, axis=0)
+    v = w = None
+    for order in range(min(2, dp.shape[0] - 1), -1, -1):
+        v = _velocity(dp[:order + 1] if order < 2 else dp, order, n, fps)
+        w = _velocity(dr[:order + 1] if order < 2 else dr, order, n, fps)
+        if np.linalg.norm(v) <= SPEED_MAX and np.linalg.norm(w) <= OMEGA_MAX:
+            break
+    v = v * min(1.0, SPEED_MAX / max(np.linalg.norm(v), 1e-300))
+    w = w * min(1.0, OMEGA_MAX / max(np.linalg.norm(w), 1e-300))
     state = np.concatenate([p0, q0, v, w])
     assert state.shape == (STATE_DIM,)
     return state

@@ -36,6 +36,8 @@ from forceopt.objects.rigid import N_KEYPOINTS, RigidObject
 from forceopt.sim.base import N_CONTACTS
 
 
+STATE0_POSES = 4  # the initial velocity from 4 poses: exact under a linearly varying force (clips.py);
+# measured on the demo data's true poses: median |v0 error| 0.0007 m/s vs 0.0034 from 3 poses
 FPS_TOLERANCE = 0.25  # relative: a median frame spacing this far from 1/fps is a different rate
 
 
@@ -126,8 +128,7 @@ class DatasetForce:
     def load(self, sequence_id: str) -> Sequence:
         """The Sequence ``sequence_id`` (see :class:`~forceopt.data.sequence.Sequence` for shapes).
 
-        state0 is the first frame's annotated pose with finite-difference velocities of the first three
-        poses (:func:`~forceopt.data.clips.state0_from_poses`); ground truth, when the dataset has it,
+        state0 is the first frame's annotated pose with the velocities of the first four poses (:func:`~forceopt.data.clips.state0_from_poses`); ground truth, when the dataset has it,
         is the recording's ground truth over the clip's frames.
         """
         w = self.window(sequence_id)
@@ -137,7 +138,7 @@ class DatasetForce:
             id=sequence_id, object=self.object(w.object_name), camera=self.config.camera,
             gravity=np.asarray(self.config.gravity, float), fps=self.fps, frames=rec.image_paths[s:e],
             keypoints_px=rec.keypoints_px[s:e].copy(), visible=rec.visible[s:e].copy(),
-            state0=state0_from_poses(rec.poses[s:min(s + 3, e)], self.fps), contacts=rec.contacts.copy(),
+            state0=state0_from_poses(rec.poses[s:min(s + STATE0_POSES, e)], self.fps), contacts=rec.contacts.copy(),
             split=w.split, timestamps=rec.timestamps[s:e], poses=rec.poses[s:e].copy(),
             gt_states=None if rec.gt_states is None else rec.gt_states[s:e].copy(),
             gt_forces=None if rec.gt_forces is None else rec.gt_forces[s:e - 1].copy(),

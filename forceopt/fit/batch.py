@@ -28,6 +28,7 @@ Policy:
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import statistics
 import sys
@@ -84,6 +85,7 @@ class BatchSummary:
     metric_medians: dict[str, float]
     status_counts: dict[str, int]
     item_seconds_total: float = 0.0
+    verdict_counts: dict[str, int] = dataclasses.field(default_factory=dict)
 
     @property
     def n_failed(self) -> int:
@@ -103,6 +105,7 @@ class BatchSummary:
             "merged_path": None if self.merged_path is None else str(self.merged_path),
             "seconds": self.seconds, "metric_medians": self.metric_medians,
             "status_counts": self.status_counts, "item_seconds_total": self.item_seconds_total,
+            "verdict_counts": self.verdict_counts,
         }
 
     def format(self) -> str:
@@ -112,6 +115,8 @@ class BatchSummary:
                  + (f"; {self.n_stale} redone: made with another configuration" if self.n_stale else "")
                  + (f" (finished: {', '.join(f'{n} {k}' for k, n in self.status_counts.items())})"
                     if self.status_counts else "")
+                 + (f"; verdicts: {', '.join(f'{n} {k}' for k, n in self.verdict_counts.items())}"
+                    if self.verdict_counts else "")
                  + (f"; merged pseudo-labels: {self.merged_path}" if self.merged_path else "")
                  + (f"; the finished items' own time sums to {self.item_seconds_total:.0f} s"
                     if self.item_seconds_total else "")]
@@ -304,7 +309,8 @@ def _run_locked(ids, task, store, split, jobs, backend, address, retry_failed, m
     summary = BatchSummary(split, store.out_dir, len(ids), computed, n_skipped, n_stale, tuple(failures), merged,
                            time.perf_counter() - t0, _metric_medians(results),
                            dict(sorted(Counter(r.status for r in results).items())),
-                           float(sum(r.metrics.get("seconds", 0.0) for r in results)))
+                           float(sum(r.metrics.get("seconds", 0.0) for r in results)),
+                           dict(sorted(Counter(r.verdict for r in results if r.verdict).items())))
     atomic_write_json(store.out_dir / "summary.json", summary.to_json())
     return summary
 
@@ -381,7 +387,8 @@ class FitTask:
         forces = np.asarray(result.forces, dtype=float)           # (T-1, 5, 3) N, world frame
         times = tuple(getattr(result, "timestamps", ()) or seq.timestamps)
         labels = {PSEUDO_LABEL_SEPARATOR.join(times): forces.tolist()}
-        return ItemResult(sequence_id, status, labels, _scalar_metrics(result))
+        verdict = getattr(getattr(result, "verdict", None), "label", "")
+        return ItemResult(sequence_id, status, labels, _scalar_metrics(result), verdict)
 
 
 def run_batch(

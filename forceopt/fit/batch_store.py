@@ -57,6 +57,7 @@ class ItemResult:
     status: str
     pseudo_labels: dict[str, list] = field(default_factory=dict)
     metrics: dict[str, float] = field(default_factory=dict)
+    verdict: str = ""  # the fit's ok / suspect / failed ("" for tasks without one)
 
 
 @dataclass(frozen=True)
@@ -133,7 +134,7 @@ class BatchStore:
         atomic_write_json(self.result_path(result.item_id), {
             "format": ITEM_FORMAT, "item_id": result.item_id, "fingerprint": self.fingerprint,
             "status": result.status, "metrics": {k: float(v) for k, v in result.metrics.items()},
-            "pseudo_labels": result.pseudo_labels,
+            "pseudo_labels": result.pseudo_labels, "verdict": result.verdict,
         })
         self.error_path(result.item_id).unlink(missing_ok=True)
 
@@ -146,7 +147,7 @@ class BatchStore:
                 return None
             check_pseudo_labels(item_id, d["pseudo_labels"])
             metrics = {str(k): float(v) for k, v in d["metrics"].items()}
-            return ItemResult(item_id, str(d["status"]), d["pseudo_labels"], metrics)
+            return ItemResult(item_id, str(d["status"]), d["pseudo_labels"], metrics, str(d.get("verdict", "")))
         except (OSError, ValueError, KeyError, TypeError, AttributeError):
             return None  # ForceoptError is a ValueError: an invalid record is redone like a torn one
 

@@ -209,6 +209,14 @@ class FitConfig:
             raise ForceoptError(f"max_iter: must be >= 1, got {self.max_iter}")
         if self.warm_max_iter is not None and int(self.warm_max_iter) < 1:
             raise ForceoptError(f"warm_max_iter: must be >= 1, got {self.warm_max_iter}")
+        if Solver(self.solver) is Solver.CASADI and (self.w_magnitude is None or
+                                                      (Prior(self.prior) is not Prior.MINNORM and self.w_smooth is None)):
+            # At the data-driven weights (tiny on clean data) IPOPT stops at its iteration cap far from
+            # least_squares' answer (measured: 10–66 px off, once worse than its start): refuse rather
+            # than return that with exit 0.
+            raise ForceoptError("solver casadi: needs explicit prior weights (--w-magnitude, and --w-smooth for "
+                                "a smooth prior; e.g. --prior minnorm --w-magnitude 1e-5); at the data-driven "
+                                "defaults it does not match the scipy solver, which is the default")
         check_positive("tol", self.tol)
         for name in ("fd_force_step", "fd_state_step", "fd_contact_step"):
             check_positive(name, getattr(self, name))

@@ -46,3 +46,32 @@ def test_constant_angular_acceleration_about_a_fixed_axis_is_exact():
 def test_two_poses_fall_back_to_first_order_difference():
     poses = np.array([[0, 0, 0.8, 0, 0, 0, 1], [0.01, 0, 0.8, 0, 0, 0, 1]], float)
     assert_close(state0_from_poses(poses, fps=30)[7:10], [0.3, 0.0, 0.0], atol=1e-12)
+
+
+def test_linearly_varying_force_velocity_is_exact_from_four_poses():
+    """Displacements built with the integrator's own per-frame rule (d_j = Δ·v_j + c·Δ²·a_j,
+    a_j = a + j·b): four poses recover v0 to rounding, three (constant force) do not."""
+    n, fps = 8, 30
+    delta, c = 1.0 / fps, (n + 1) / (2 * n)
+    v0, a, b = np.array([0.2, -0.1, 0.05]), np.array([1.0, 3.0, -2.0]), np.array([4.0, -6.0, 1.0])
+    p = [np.array([0.0, 0.0, 0.7])]
+    v = v0.copy()
+    for j in range(3):
+        aj = a + j * b
+        p.append(p[-1] + delta * v + c * delta ** 2 * aj)
+        v = v + delta * aj
+    q = np.tile([0.0, 0.0, 0.0, 1.0], (4, 1))
+    poses = np.hstack([np.array(p), q])
+    assert_close(state0_from_poses(poses, fps=fps, substeps=n)[7:10], v0, atol=1e-10)
+    assert np.abs(state0_from_poses(poses[:3], fps=fps, substeps=n)[7:10] - v0).max() > 1e-3
+
+
+def test_an_absurd_spin_from_noisy_poses_is_bounded():
+    """Pose noise of a few degrees per frame looks like ~100 rad/s to a higher-order difference: the
+    estimate falls back to lower orders and is clipped to a hand's range."""
+    from forceopt.data.clips import OMEGA_MAX
+
+    rots = Rotation.from_rotvec([[0, 0, 0], [0.9, 0, 0], [-0.9, 0.1, 0], [1.2, 0, 0.3]])
+    poses = np.hstack([np.tile([0.0, 0.0, 0.7], (4, 1)), rots.as_quat()])
+    w = state0_from_poses(poses, fps=30)[10:13]
+    assert np.isfinite(w).all() and np.linalg.norm(w) <= OMEGA_MAX + 1e-9

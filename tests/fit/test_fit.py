@@ -56,10 +56,14 @@ def test_replica_and_fd_pybullet_reach_the_same_forces():
 def test_casadi_and_scipy_agree(seq3, fit3):
     """Both solve the same objective (IPOPT with the exact cone as constraints, least_squares with
     the penalty); they agree to their (loose, 1e-8 on the cost) tolerances."""
-    r = fit_sequence(seq3, FitConfig(solver="casadi"))
+    same = dict(prior="minnorm", w_magnitude=1e-5)
+    r = fit_sequence(seq3, FitConfig(solver="casadi", **same))
+    ref = fit_sequence(seq3, FitConfig(**same))
     assert r.status == "converged", r.message
-    assert _rel(r.forces, fit3.forces) <= 0.05
-    assert abs(r.ground_truth.net_force_rel_error - fit3.ground_truth.net_force_rel_error) <= 0.01
+    assert _rel(r.forces, ref.forces) <= 0.05
+    assert abs(r.ground_truth.net_force_rel_error - ref.ground_truth.net_force_rel_error) <= 0.01
+    with pytest.raises(ForceoptError, match="solver casadi: needs explicit prior weights"):
+        FitConfig(solver="casadi")  # at the data-driven defaults it would not match: refused
     normals = inward_normals(seq3.object, seq3.contacts)
     assert cone_violation(r.forces, normals, r.states[:-1, 3:7], 0.8) < 1e-3
 
@@ -115,7 +119,7 @@ def test_fit_contacts_ends_on_the_surface_and_reproduces_the_motion():
 def test_a_reference_split_steers_the_unobservable_part_only(seq3, fit3):
     """With the true forces as the minimum-norm prior's reference the per-finger split follows them;
     the net wrench (observable) is reproduced either way. A reference of the wrong shape is an error."""
-    r = fit_sequence(seq3, FitConfig(), force_reference=seq3.gt_forces)
+    r = fit_sequence(seq3, FitConfig(prior="minnorm"), force_reference=seq3.gt_forces)  # only it pulls
     assert r.kp_error_px <= 0.5
     assert r.ground_truth.net_force_rel_error <= 0.02
     assert r.ground_truth.contact_force_rel_error < 0.1 * fit3.ground_truth.contact_force_rel_error
