@@ -43,8 +43,13 @@ def load_closed_mesh(path: str | Path, how: Literal["weld", "union"] = "weld", s
         # the pieces are closed already; rounding their vertices could break thin ones, so no weld
         mesh = trimesh.boolean.union(raw.split(only_watertight=False), engine="manifold")
     else:
-        mesh = trimesh.Trimesh(np.asarray(raw.vertices), np.asarray(raw.faces), process=True)
-        mesh.merge_vertices(digits_vertex=6)
+        # As written first (no merging at all): a mesh written with full precision (the generator's)
+        # is closed as it is, and merging would fuse its distinct vertices closer than 1e-8 (the
+        # teddy has some: welded, it read back open, with convex-hull mass properties 11 % off).
+        mesh = trimesh.Trimesh(np.asarray(raw.vertices), np.asarray(raw.faces), process=False)
+        if not mesh.is_watertight:  # seams duplicated per texture coordinate (YCB): weld by position
+            mesh = trimesh.Trimesh(np.asarray(raw.vertices), np.asarray(raw.faces), process=True)
+            mesh.merge_vertices(digits_vertex=6)
         trimesh.repair.fix_normals(mesh)
     mesh.apply_scale(float(scale))
     return mesh

@@ -75,21 +75,18 @@ def test_sequences_cut_as_documented(written):
             assert s.gt_states is None and s.gt_forces is None and not s.has_ground_truth
 
 
-def test_state0_is_first_pose_with_finite_difference_velocities(written):
+def test_state0_is_first_pose_with_velocities_from_the_first_poses(written):
     root, recs, objs, _ = written
     ds = DatasetForce(root, clip_length=L, objects=objs)
     r = recs[1]
     s = ds.load(f"{r.object_name}-c{r.clip_ind:03d}-t0003")
-    p0, p1, p2 = r.poses[3, :3], r.poses[4, :3], r.poses[5, :3]
-    R0, R1, R2 = (Rotation.from_quat(r.poses[k, 3:]) for k in (3, 4, 5))
+    p0, R0 = r.poses[3, :3], Rotation.from_quat(r.poses[3, 3:])
     assert_close(s.state0[:3], p0, atol=1e-12, what="p")
     assert_close(Rotation.from_quat(s.state0[3:7]).as_matrix(), R0.as_matrix(), atol=1e-12, what="q")
-    # Second-order differences of the next two poses, exact for the integrator (8 substeps a frame).
-    c = 9 / 16
-    assert_close(s.state0[7:10], ((p1 - p0) - c * (p2 - 2 * p1 + p0)) * 30, atol=1e-9, what="v")
-    # ω is world-frame: rotation vectors of R_k·R0⁻¹ (left multiplication), differenced the same way.
-    r1, r2 = (R1 * R0.inv()).as_rotvec(), (R2 * R0.inv()).as_rotvec()
-    assert_close(s.state0[10:13], (r1 - c * (r2 - 2 * r1)) * 30, atol=1e-9, what="ω")
+    # Velocities from the first four poses (forceopt.data.clips.state0_from_poses, tested there).
+    from forceopt.data.clips import state0_from_poses
+
+    assert_close(s.state0, state0_from_poses(r.poses[3:7], 30), atol=1e-12, what="state0")
 
 
 def test_objects_written_in_mesh_coordinates(written):
@@ -173,3 +170,21 @@ def test_object_keypoints_json_with_the_wrong_count(written):
     ds = DatasetForce(root, clip_length=L)
     with pytest.raises(ForceoptError, match=r"box_a_keypoints.json: expected keys '0'..'9' \(10 keypoints\), got 11"):
         ds.load("box_a-c000-t0000")
+
+
+@pytest.mark.parametrize("name", ["novel_teddy", "novel_duck", "novel_mug"])
+def test_generator_meshes_read_back_identical(tmp_path, name):
+    """A novel object written by the generator's writer reads back closed, with the same mass
+    properties (the teddy has vertices closer than the loader's 1e-6 weld: it used to read back open)."""
+    from forceopt.data.datasetforce_read import _urdf_mass
+    from forceopt.data.datasetforce_write import write_object
+    from forceopt.objects.catalogue import get_object
+    from forceopt.objects.ycb import load_ycb_object
+
+    obj = get_object(name)
+    write_object(tmp_path, obj)
+    back = load_ycb_object(tmp_path / "objects_16k", name, mass=_urdf_mass(tmp_path / "objects_16k" / name))
+    assert back.mesh.is_watertight
+    assert abs(back.mass - obj.mass) <= 1e-9 * obj.mass
+    np.testing.assert_allclose(back.com_in_mesh, obj.com_in_mesh, atol=1e-9)
+    np.testing.assert_allclose(back.inertia, obj.inertia, atol=1e-9 * np.abs(obj.inertia).max())
