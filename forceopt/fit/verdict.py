@@ -24,7 +24,7 @@ OK, SUSPECT, FAILED = "ok", "suspect", "failed"
 LOW_RESIDUAL = 0.5
 HIGH_RESIDUAL = 3.0
 MAX_FORCE_MG = 20.0
-CONE_TOL_MG = 1e-2
+CONE_TOL_MG = 5e-2  # a penalty leaves small violations (measured ~2 % of m|g| at 2 px noise); these are not a trust problem
 MIN_VISIBLE = 3
 
 
