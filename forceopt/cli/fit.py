@@ -58,6 +58,8 @@ class FitFlags:
     backend: str = flag("loky", "batch: joblib backend", choices=("loky", "ray", "dask"))
     fps: int | None = flag(None, FPS_HELP)
     strict: bool = flag(False, STRICT_HELP)
+    limit: int | None = flag(None, "batch: fit only the first N sequences of the split")
+    ids: str = flag("", "batch: fit only the sequence ids listed in this file (one per line)")
 
     def fit_config(self) -> FitConfig:
         return FitConfig(solver=self.solver, sim=self.sim, prior=self.prior, mu=self.mu,
@@ -77,8 +79,13 @@ def _run_split(f: FitFlags, cfg: FitConfig, root: Path) -> int:
 
     out = check_output_dir(Path(f.out) if f.out else Path("runs") / "fit" / f.split)  # before any work
     open_reader(root, fps=f.fps, strict=f.strict)  # reports dropped windows once; bad data stops here
+    only = None
+    if f.ids:
+        only = [line.strip() for line in Path(f.ids).read_text(encoding="utf-8").splitlines() if line.strip()]
+        if not only:
+            raise ForceoptError(f"--ids {f.ids}: the file lists no sequence id")
     summary = run_batch(root, f.split, cfg, out, jobs=f.jobs, backend=f.backend, progress=not f.json,
-                        fps=f.fps, strict=f.strict)
+                        fps=f.fps, strict=f.strict, only=only, limit=f.limit)
     if f.json:
         print(json.dumps(summary.to_json(), sort_keys=True, default=str))
     else:

@@ -407,6 +407,8 @@ def run_batch(
     write_fn: Callable | None = None,
     fps: int | None = None,
     strict: bool = False,
+    only: Iterable[str] | None = None,
+    limit: int | None = None,
 ) -> BatchSummary:
     """Pseudo-label every sequence of ``split`` (``forceopt fit --split S --jobs N``), resumably.
 
@@ -419,11 +421,23 @@ def run_batch(
         jobs, backend, address, retry_failed, progress: as in :func:`run_items`.
         write_outputs: write each sequence's fit files, not only its record.
         fit_fn, write_fn: replace ``fit_sequence`` / ``write_fit_outputs`` (tests, custom fitters).
+        fps, strict: the reader's (:class:`~forceopt.data.datasetforce.DatasetForce`).
+        only: fit only these ids (in this order; each must be in the split); limit: the first N ids.
     """
     root = Path(data_root).resolve()
     ids = open_dataset_cached(str(root), fps, strict).sequence_ids(split)
     if not ids:
         raise ForceoptError(f"split: no sequences in {split!r} of {root}")
+    if only is not None:
+        wanted = list(dict.fromkeys(only))
+        unknown = [i for i in wanted if i not in set(ids)]
+        if unknown:
+            raise ForceoptError(f"ids: {len(unknown)} not in split {split!r} of {root} (first: {unknown[0]!r})")
+        ids = wanted
+    if limit is not None:
+        if limit < 1:
+            raise ForceoptError(f"limit: must be >= 1, got {limit}")
+        ids = ids[:limit]
     task = FitTask(str(root), cfg, str(Path(out_dir).resolve()), write_outputs, fit_fn, write_fn, fps, strict)
     return run_items(ids, task, out_dir, split=split, jobs=jobs, backend=backend, address=address,
                      fingerprint=config_fingerprint(cfg), retry_failed=retry_failed, progress=progress)

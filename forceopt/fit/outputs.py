@@ -109,10 +109,19 @@ def plot_png(result: FitResult) -> bytes:
     a.set_ylabel("keypoint error (px, 1920×1080)")
     a.set_title(f"{result.sequence}: {result.status}", fontsize=8)
     a.legend()
+    from forceopt.viz import FINGER_COLOURS
+
     t = np.arange(result.forces.shape[0])
-    for k, name in enumerate(FINGERS):
-        b.plot(t, np.linalg.norm(result.forces[:, k], axis=-1), "o-", label=name)
-    b.plot(t, np.linalg.norm(result.forces.sum(1), axis=-1), "k--", label="net")
+    for k, name in enumerate(FINGERS):  # the GIF's finger colours, so one legend reads both
+        b.plot(t, np.linalg.norm(result.forces[:, k], axis=-1), "o-", label=name,
+               color=np.asarray(FINGER_COLOURS[k % 5]) / 255.0)
+    net = np.linalg.norm(result.forces.sum(1), axis=-1)
+    b.plot(t, net, "k--", label="net")
+    if result.uncertainty is not None and np.isfinite(net).all():
+        # ±2σ of |net force| along the net force's direction (the covariance's projection)
+        u = result.forces.sum(1) / np.maximum(net, 1e-12)[:, None]
+        sd = np.sqrt(np.maximum(np.einsum("ti,tij,tj->t", u, result.uncertainty.net_force_cov, u), 0.0))
+        b.fill_between(t, net - 2 * sd, net + 2 * sd, color="k", alpha=0.15, label="net ±2σ")
     b.set_xlabel("frame")
     b.set_ylabel("|force| (N)")
     b.set_title(f"prior: {result.config.prior}", fontsize=8)

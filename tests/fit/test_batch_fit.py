@@ -100,3 +100,26 @@ def test_sigkill_of_forceopt_fit_split_then_rerun(tmp_path):
     assert summary["n_skipped"] == len(records) and summary["n_computed"] == len(ids) - len(records)
     assert {p.name: p.stat().st_mtime_ns for p in records} == mtimes  # finished ones untouched
     assert len(read_pseudo_labels(out / "pseudo_labels_train.json")) == len(ids)
+
+
+def test_batch_limit_ids_and_verdict_counts(tmp_path, capsys):
+    """--limit N fits the first N ids, --ids FILE exactly those listed (unknown ids: one line, exit 2);
+    the summary counts the fits' verdicts."""
+    from forceopt.cli.main import main
+
+    root, out = tmp_path / "data", tmp_path / "out"
+    write_box_dataset(root, seed=6, n_frames=12)  # 3 train sequences
+    ids = DatasetForce(root).sequence_ids("train")
+    base = ["fit", "--split", "train", "--data", str(root), "--max-iter", "2", "--warm-max-iter", "1", "--json"]
+    assert main(base + ["--out", str(out / "a"), "--limit", "1"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert s["n_items"] == 1 and sum(s["verdict_counts"].values()) == 1
+    assert set(s["verdict_counts"]) <= {"ok", "suspect"}
+    listing = tmp_path / "ids.txt"
+    listing.write_text(f"{ids[2]}\n\n{ids[0]}\n")
+    assert main(base + ["--out", str(out / "b"), "--ids", str(listing)]) == 0
+    assert json.loads(capsys.readouterr().out)["n_items"] == 2
+    listing.write_text("no_such_sequence\n")
+    assert main(base + ["--out", str(out / "c"), "--ids", str(listing)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "ids: 1 not in split 'train'" in err[0]
