@@ -254,7 +254,7 @@ def run(preset: str = "paper", seed: int = 0, n_clips: int = 30, priors=("minnor
                 recs.append(rec)
                 if jsonl is not None:
                     with open(jsonl, "a") as f:
-                        f.write(json.dumps({"dataset": name, "prior": prior, **rec}, default=str) + "\n")
+                        f.write(json.dumps({**rec, "dataset": name, "setting": prior}, default=str) + "\n")
             per_prior[prior] = _entry(recs, noise > 0, noise)
         report["datasets"][name] = {"root": str(root), "ids": ids, "noise_px": noise, "priors": per_prior}
     report["seconds"] = time.perf_counter() - t0

@@ -45,7 +45,7 @@ from forceopt.fit.scales import ProblemScales
 
 # Dimensionless prior weights (forceopt.fit.scales): inverse prior variances in units of the object's
 # weight m|g| per finger and frame; measured on the benchmark (results/README.md).
-LAMBDA_SMOOTH = 500.0
+LAMBDA_SMOOTH = 2000.0
 LAMBDA_MAGNITUDE = 1e-3
 ROBUST_SIGMAS = 3.0  # the robust loss turns linear beyond this many σ̂ of keypoint error
 ROBUST_MIN_PX = 5.0  # ... but never below 5 px (noise-free data: the start is far off, keep Gauss-Newton quadratic)

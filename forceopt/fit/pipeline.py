@@ -35,6 +35,7 @@ only the net wrench is observable (DESIGN.md §7).
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import time
 
 import numpy as np
@@ -251,6 +252,11 @@ def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | N
     noise = (NoiseEstimate(float(cfg.noise_px), False, 0) if cfg.noise_px is not None else
              estimate_noise_px(seq.keypoints_px, seq.visible, init.poses, init.pose_solved,
                                seq.object.keypoints, seq.camera))
+    n_annotated = int(seq.visible.sum())
+    if noise.n_outliers:  # clicks far off their frame's own pose: set aside (forceopt.fit.scales)
+        keep = seq.visible & ~noise.outliers
+        seq = dataclasses.replace(seq, visible=keep, keypoints_px=np.where(keep[..., None], seq.keypoints_px, np.nan))
+        _check_sequence(seq)
     weight_N = float(seq.object.mass * np.linalg.norm(seq.gravity))
     scales = ProblemScales(noise, weight_N)
     problem = _Problem(seq, cfg, model, force_reference, scales)
@@ -329,7 +335,10 @@ def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | N
     verdict = judge(solver_failed=status == FAILED, message=message, finite=finite, kp_error_px=kp_final,
                     kp_error_init_px=kp_init, residual_rms_px=residual_rms, sigma_px=noise.sigma_px,
                     sigma_at_floor=noise.at_floor, visible=seq.visible, forces=params.forces,
-                    weight_N=weight_N, cone_violation_N=cone_v)
+                    weight_N=weight_N, cone_violation_N=cone_v, n_outliers=noise.n_outliers,
+                    n_annotations=n_annotated)
+    if noise.n_outliers:
+        notes.append(f"{noise.n_outliers} outlier annotation(s) set aside")
     if notes:
         message = f"{message} ({'; '.join(notes)})"
     gt = None

@@ -6,8 +6,8 @@ The objective is written dimensionless (:mod:`forceopt.fit.config`):
 
 with e the keypoint residual (px per coordinate), σ the sequence's annotation noise (px per
 coordinate), ΔF a finger's force change between consecutive video frames (time in frames) and m|g|
-the object's weight. In those units λ is the inverse variance of the prior: λ_smooth = 100 says a
-finger's force changes by about 0.1 m|g| per frame. The solvers keep seeing a cost in px² — the
+the object's weight. In those units λ is the inverse variance of the prior: λ_smooth = 2000 says a
+finger's force changes by about 0.02 m|g| per frame. The solvers keep seeing a cost in px² — the
 same problem multiplied by σ² — so the weights handed to them are ``w = λ·σ²/(m|g|)²`` px²/N².
 
 σ comes from the data, per sequence (:func:`estimate_noise_px`): the per-frame PnP fits of the
@@ -23,11 +23,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from forceopt.geometry.projection import state_to_keypoints_px
+
+SIGMA_PRIOR_MIN_PX = 0.5  # px: the σ the prior weights are scaled with never drops below this
 SIGMA_FLOOR_PX = 1e-3  # px: below this the annotations are as good as exact (and PnP's residual is solver noise)
 MIN_POINTS = 4  # 2n − 6 ≥ 2 residual degrees of freedom per frame
 MAD_TO_SIGMA = 1.482602218505602  # σ of a normal distribution per unit of median absolute deviation
 MIN_RESIDUALS = 8  # fewer coordinate residuals say nothing about σ
 OUTLIER_SIGMAS = 4.0  # a point error beyond this many σ (2D norm) is an outlier
+OUTLIER_MIN_PX = 3.0  # ... and beyond 3 px in any case (noise-free data: σ̂ is at its floor)
 
 
 @dataclass(frozen=True)
@@ -44,6 +48,11 @@ class NoiseEstimate:
     sigma_px: float
     at_floor: bool
     n_residuals: int
+    outliers: np.ndarray | None = None  # (T, N) bool: annotations set aside (see estimate_noise_px)
+
+    @property
+    def n_outliers(self) -> int:
+        return 0 if self.outliers is None else int(self.outliers.sum())
 
 
 @dataclass(frozen=True)
@@ -54,8 +63,12 @@ class ProblemScales:
     force_N: float
 
     def weight_px2_per_N2(self, lam: float) -> float:
-        """A dimensionless prior weight λ in the solvers' px²/N² (module docstring)."""
-        return float(lam) * self.noise.sigma_px ** 2 / self.force_N ** 2
+        """A dimensionless prior weight λ in the solvers' px²/N² (module docstring), with σ at least
+        SIGMA_PRIOR_MIN_PX: on noise-free data a frame with 2 visible points leaves directions only the
+        prior decides, and at σ̂'s floor its curvature is too small for the solver to settle them
+        (measured: finger forces of 230 N on a 0.9 kg drill)."""
+        sigma = max(self.noise.sigma_px, SIGMA_PRIOR_MIN_PX)
+        return float(lam) * sigma ** 2 / self.force_N ** 2
 
 
 def estimate_noise_px(observed_px: np.ndarray, visible: np.ndarray, poses: np.ndarray, solved: np.ndarray,
@@ -74,9 +87,13 @@ def estimate_noise_px(observed_px: np.ndarray, visible: np.ndarray, poses: np.nd
     outliers: (1) at the robust pose, points beyond ``OUTLIER_SIGMAS`` × the pooled MAD scale are
     outliers; (2) every usable frame (solved, ≥ MIN_POINTS inliers) is refitted by plain least squares
     on its inliers, and σ̂² = Σ e² / Σ (2n − 6), the unbiased residual variance of a 6-parameter fit.
+    Finally every annotation of a usable frame farther than max(OUTLIER_SIGMAS·√2·σ̂, OUTLIER_MIN_PX)
+    from its frame's robust pose is marked an outlier (``outliers``): the fit sets them aside. With a
+    tiny noise (the prior then fades) a single 40 px click would otherwise move its frame's pose by a
+    pixel, i.e. the force by ~σ/Δt² — measured: a median net-force error of 149 % on noise-free clips
+    with 2 % outliers.
     """
     from forceopt.geometry.pnp import PnPConfig, keypoints_px_to_pose
-    from forceopt.geometry.projection import state_to_keypoints_px
 
     states = np.zeros((poses.shape[0], 13))
     states[:, :7] = poses
@@ -88,7 +105,8 @@ def estimate_noise_px(observed_px: np.ndarray, visible: np.ndarray, poses: np.nd
         return _from_tracks(observed_px, visible)
     mad_sigma = MAD_TO_SIGMA * float(np.median(np.abs(pooled)))
     if not mad_sigma > SIGMA_FLOOR_PX:
-        return NoiseEstimate(SIGMA_FLOOR_PX, True, int(pooled.size))
+        return NoiseEstimate(SIGMA_FLOOR_PX, True, int(pooled.size),
+                             _outliers(observed_px, visible, poses, usable, points_obj, camera, SIGMA_FLOOR_PX))
     linear = PnPConfig(loss="linear")
     ss, dof = 0.0, 0
     for t in np.flatnonzero(usable):
@@ -100,10 +118,39 @@ def estimate_noise_px(observed_px: np.ndarray, visible: np.ndarray, poses: np.nd
                                    init=(poses[t, :3], poses[t, 3:7]), config=linear)
         ss += fit.rms_px ** 2 * 2 * n  # rms_px is per coordinate
         dof += 2 * n - 6
-    if dof == 0:
-        return NoiseEstimate(max(mad_sigma, SIGMA_FLOOR_PX), False, int(pooled.size))
-    sigma = float(np.sqrt(ss / dof))
-    return NoiseEstimate(max(sigma, SIGMA_FLOOR_PX), not sigma > SIGMA_FLOOR_PX, int(pooled.size))
+    sigma = mad_sigma if dof == 0 else float(np.sqrt(ss / dof))
+    sigma = max(sigma, SIGMA_FLOOR_PX)
+    return NoiseEstimate(sigma, not sigma > SIGMA_FLOOR_PX, int(pooled.size),
+                         _outliers(observed_px, visible, poses, usable, points_obj, camera, sigma))
+
+
+def _outliers(observed_px, visible, poses, usable, points_obj, camera, sigma: float) -> np.ndarray:
+    """(T, N) bool: per usable frame, the worst annotation is set aside while it lies farther than the
+    threshold from the least-squares pose of the points still kept (re-fitted after each removal), as
+    long as ≥ MIN_POINTS + 1 points remain to judge by: one far click pulls a pose fitted to all points,
+    so judging every point at that pose would also discard good ones."""
+    from forceopt.geometry.pnp import PnPConfig, keypoints_px_to_pose
+
+    thr = max(OUTLIER_SIGMAS * np.sqrt(2.0) * sigma, OUTLIER_MIN_PX)
+    linear = PnPConfig(loss="linear")
+    out = np.zeros(visible.shape, dtype=bool)
+    for t in np.flatnonzero(usable):
+        keep = visible[t].copy()
+        pose = (poses[t, :3], poses[t, 3:7])
+        while keep.sum() > MIN_POINTS:
+            fit = keypoints_px_to_pose(observed_px[t], keep, points_obj, camera, init=pose, config=linear)
+            pose = (fit.p, fit.q)
+            st = np.zeros((1, 13))
+            st[0, :3], st[0, 3:7] = fit.p, fit.q
+            err = np.linalg.norm(np.asarray(state_to_keypoints_px(st, points_obj, camera), float)[0] - observed_px[t],
+                                 axis=-1)
+            err = np.where(keep, err, -1.0)
+            worst = int(np.argmax(err))
+            if err[worst] <= thr:
+                break
+            keep[worst] = False
+            out[t, worst] = True
+    return out
 
 
 def _from_tracks(observed_px: np.ndarray, visible: np.ndarray) -> NoiseEstimate:

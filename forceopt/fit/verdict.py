@@ -11,7 +11,8 @@ Checks (each adds a reason; thresholds are in the problem's own scales, see
 - a simulated frame with fewer than 3 visible keypoints (its pose is not pinned by its own
   annotations; only the dynamics tie it to its neighbours) → ``suspect``;
 - a finger force above ``MAX_FORCE_MG`` × m|g| (far beyond what holds a hand-held object) → ``suspect``;
-- a friction-cone violation above ``CONE_TOL_MG`` × m|g| → ``suspect``.
+- a friction-cone violation above ``CONE_TOL_MG`` × m|g| → ``suspect``;
+- more than ``MAX_OUTLIER_FRACTION`` of the annotations set aside as outliers → ``suspect``.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ HIGH_RESIDUAL = 3.0
 MAX_FORCE_MG = 20.0
 CONE_TOL_MG = 5e-2  # a penalty leaves small violations (measured ~2 % of m|g| at 2 px noise); these are not a trust problem
 MIN_VISIBLE = 3
+MAX_OUTLIER_FRACTION = 0.1  # more outliers than this: the annotations themselves are doubtful
 
 
 @dataclass(frozen=True)
@@ -41,7 +43,8 @@ class Verdict:
 
 def judge(*, solver_failed: bool, message: str, finite: bool, kp_error_px: float, kp_error_init_px: float,
           residual_rms_px: float, sigma_px: float, sigma_at_floor: bool, visible: np.ndarray,
-          forces: np.ndarray, weight_N: float, cone_violation_N: float) -> Verdict:
+          forces: np.ndarray, weight_N: float, cone_violation_N: float, n_outliers: int = 0,
+          n_annotations: int = 0) -> Verdict:
     """The verdict of the module docstring.
 
     Args:
@@ -69,6 +72,8 @@ def judge(*, solver_failed: bool, message: str, finite: bool, kp_error_px: float
     if fmax > MAX_FORCE_MG * weight_N:
         reasons.append(f"finger force {fmax:.3g} N is above {MAX_FORCE_MG:g}× the object's weight "
                        f"({weight_N:.3g} N)")
+    if n_annotations and n_outliers > MAX_OUTLIER_FRACTION * n_annotations:
+        reasons.append(f"{n_outliers} of {n_annotations} annotations set aside as outliers")
     if cone_violation_N > CONE_TOL_MG * weight_N:
         reasons.append(f"friction-cone violation {cone_violation_N:.3g} N")
     return Verdict(SUSPECT if reasons else OK, tuple(reasons))

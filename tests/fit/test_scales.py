@@ -1,0 +1,52 @@
+"""The sequence's own scales: σ̂ from per-frame pose fits, outliers set aside, weights in px²/N²."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from forceopt.fit.scales import SIGMA_FLOOR_PX, SIGMA_PRIOR_MIN_PX, NoiseEstimate, ProblemScales, estimate_noise_px
+from forceopt.geometry.camera import DATASETFORCE_CAMERA
+from forceopt.geometry.projection import state_to_keypoints_px
+
+
+def _scene(seed: int, n_frames: int = 40):
+    gen = np.random.default_rng(seed)
+    pts = gen.uniform(-0.06, 0.06, (10, 3))
+    states = np.zeros((n_frames, 13))
+    states[:, :3] = [0.02, -0.01, 0.7]
+    states[:, 3:7] = Rotation.random(n_frames, random_state=seed).as_quat()
+    clean = np.asarray(state_to_keypoints_px(states, pts, DATASETFORCE_CAMERA), float)
+    return gen, pts, states, clean
+
+
+def _estimate(obs, vis, states, pts):
+    solved = np.ones(len(states), bool)
+    return estimate_noise_px(obs, vis, states[:, :7], solved, pts, DATASETFORCE_CAMERA)
+
+
+def test_sigma_is_recovered_and_outliers_set_aside():
+    gen, pts, states, clean = _scene(0)
+    vis = np.ones(clean.shape[:2], bool)
+    obs = clean + gen.normal(0, 3.0, clean.shape)
+    obs[5, 2] += [60.0, -40.0]  # two far clicks
+    obs[17, 7] += [-50.0, 0.0]
+    # poses as the initialisation would give them: each frame's own (here: the true pose, close enough)
+    est = _estimate(obs, vis, states, pts)
+    assert 2.6 < est.sigma_px < 3.4 and not est.at_floor
+    assert est.outliers[5, 2] and est.outliers[17, 7] and est.n_outliers <= 4
+
+
+def test_noise_free_annotations_sit_at_the_floor():
+    _, pts, states, clean = _scene(1)
+    vis = np.ones(clean.shape[:2], bool)
+    est = _estimate(clean, vis, states, pts)
+    assert est.at_floor and est.sigma_px == SIGMA_FLOOR_PX and est.n_outliers == 0
+
+
+def test_weights_follow_noise_and_weight():
+    light = ProblemScales(NoiseEstimate(3.0, False, 100), force_N=0.6)
+    heavy = ProblemScales(NoiseEstimate(3.0, False, 100), force_N=6.0)
+    assert np.isclose(light.weight_px2_per_N2(100.0) / heavy.weight_px2_per_N2(100.0), 100.0)
+    clean = ProblemScales(NoiseEstimate(SIGMA_FLOOR_PX, True, 100), force_N=6.0)
+    assert np.isclose(clean.weight_px2_per_N2(1.0), SIGMA_PRIOR_MIN_PX ** 2 / 36.0)
