@@ -31,6 +31,8 @@ MIN_POINTS = 4  # 2n − 6 ≥ 2 residual degrees of freedom per frame
 MAD_TO_SIGMA = 1.482602218505602  # σ of a normal distribution per unit of median absolute deviation
 MIN_RESIDUALS = 8  # fewer coordinate residuals say nothing about σ
 OUTLIER_SIGMAS = 4.0  # a point error beyond this many σ (2D norm) is an outlier
+TRIM_SIGMAS = 8.0  # stage 1's cut, in units of the robust pose's MAD scale, which runs low (the pose leans
+# towards points): at 4 it trimmed good points and σ̂ came out 20–35 % low at 3 px
 OUTLIER_MIN_PX = 3.0  # ... and beyond 3 px in any case (noise-free data: σ̂ is at its floor)
 
 
@@ -84,7 +86,7 @@ def estimate_noise_px(observed_px: np.ndarray, visible: np.ndarray, poses: np.nd
 
     Two stages, because a robust (soft-L1) pose leaves residuals whose spread underestimates σ (it
     leans towards some points: −18 % measured at 2 px) while a plain least-squares pose is pulled by
-    outliers: (1) at the robust pose, points beyond ``OUTLIER_SIGMAS`` × the pooled MAD scale are
+    outliers: (1) at the robust pose, points beyond ``TRIM_SIGMAS`` × the pooled MAD scale are
     outliers; (2) every usable frame (solved, ≥ MIN_POINTS inliers) is refitted by plain least squares
     on its inliers, and σ̂² = Σ e² / Σ (2n − 6), the unbiased residual variance of a 6-parameter fit.
     Finally every annotation of a usable frame farther than max(OUTLIER_SIGMAS·√2·σ̂, OUTLIER_MIN_PX)
@@ -110,7 +112,7 @@ def estimate_noise_px(observed_px: np.ndarray, visible: np.ndarray, poses: np.nd
     linear = PnPConfig(loss="linear")
     ss, dof = 0.0, 0
     for t in np.flatnonzero(usable):
-        inlier = visible[t] & (np.linalg.norm(np.nan_to_num(e_all[t]), axis=-1) <= OUTLIER_SIGMAS * mad_sigma)
+        inlier = visible[t] & (np.linalg.norm(np.nan_to_num(e_all[t]), axis=-1) <= TRIM_SIGMAS * mad_sigma)
         n = int(inlier.sum())
         if n < MIN_POINTS:
             continue
