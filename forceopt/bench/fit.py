@@ -52,15 +52,16 @@ METRICS = ("kp_error_px", "kp_error_init_px", "net_force_rel_error", "net_torque
 
 
 def _dataset(out: Path, preset: str, seed: int, noise_px: float, drop_prob: float = 0.0,
-             outlier_prob: float = 0.0) -> Path:
+             outlier_prob: float = 0.0, force_frame: str = "world") -> Path:
     from forceopt.data.default import ensure_dataset
     from forceopt.data.synth import generate
 
     tag = "" if drop_prob == 0 and outlier_prob == 0 else f"-drop{drop_prob:g}-out{outlier_prob:g}"
+    tag += "" if force_frame == "world" else f"-{force_frame}"
     target = out / f"{preset}-seed{seed}-noise{noise_px:g}{tag}"
     return ensure_dataset(target, lambda tmp: generate(preset, seed, tmp, progress=False, noise_px=noise_px,
                                                        drop_prob=drop_prob, outlier_prob=outlier_prob,
-                                                       render=False))
+                                                       render=False, force_frame=force_frame))
 
 
 def subset(ids: list[str], n: int, seed: int) -> list[str]:
@@ -79,7 +80,7 @@ def _rms(a: np.ndarray, b: np.ndarray, vis: np.ndarray) -> float:
 
 
 def fit_one(root: str, sid: str, prior: str, initial_state: str, caps: dict | None = None,
-            noise_px: float = 0.0) -> dict:
+            noise_px: float = 0.0, force_frame: str = "world") -> dict:
     """Fit one clip; its summary plus the denoising distances (picklable for joblib)."""
     from forceopt.data.datasetforce import open_dataset_cached
     from forceopt.fit import FitConfig, fit_sequence
@@ -106,7 +107,7 @@ def fit_one(root: str, sid: str, prior: str, initial_state: str, caps: dict | No
         cfg = FitConfig(lambda_smooth=float(w_smooth), **extra)
     else:
         cfg = FitConfig(prior=name, w_smooth=float(w_smooth) if w_smooth else None, **extra)
-    r = fit_sequence(seq, cfg, force_reference=reference)
+    r = fit_sequence(seq, cfg, force_reference=reference, force_frame=force_frame)
     rec = r.summary_dict()
     rec["object_class"] = "novel" if seq.object.name.startswith("novel") else "standin"
     rec["max_finger_force_ratio"] = None
@@ -182,8 +183,11 @@ def floor_one(seq, noise_px: float) -> dict:
         if best is None or err < best[0]:
             best = (err, lam, forces)
     err, lam, forces = best
-    sub = model.substep_states(gt, forces, seq.contacts)[..., 3:7]
-    gt_sub = model.substep_states(gt, seq.gt_forces, seq.contacts)[..., 3:7]
+    from forceopt.sim import make_simulator
+
+    sim = make_simulator("torch")  # substep rotations for the torque metric, as the fit's own metrics
+    sub = sim.substep_states_object(seq.object, gt, forces, seq.contacts, config)[..., 3:7]
+    gt_sub = sim.substep_states_object(seq.object, gt, seq.gt_forces, seq.contacts, config)[..., 3:7]
     m = ground_truth_metrics(forces, seq.contacts, gt, seq.gt_forces, seq.contacts, gt, sub, gt_sub)
     return {"net_force_rel_error": m.net_force_rel_error, "net_torque_rel_error": m.net_torque_rel_error,
             "floor_lambda": float(lam), "status": "floor", "verdict": ""}
@@ -225,7 +229,7 @@ def run(preset: str = "paper", seed: int = 0, n_clips: int = 30, priors=("minnor
         initial_state: str = "truth", jobs: int = 1, out: str | Path = "runs/bench_fit",
         datasets=("clean", "noisy"), max_iter: int | None = None, warm_max_iter: int | None = None,
         noise_levels: tuple[float, ...] | None = None, drop_prob: float = 0.0, outlier_prob: float = 0.0,
-        jsonl: str | Path | None = None) -> dict:
+        jsonl: str | Path | None = None, force_frame: str = "world") -> dict:
     """The benchmark (module docstring). ``noise_levels`` replaces the clean/noisy pair by one dataset
     per level (named ``noise<level>``), each with ``drop_prob`` / ``outlier_prob``; ``jsonl``: append
     every clip's record to this file as it finishes (a long run's partial results)."""
@@ -238,19 +242,21 @@ def run(preset: str = "paper", seed: int = 0, n_clips: int = 30, priors=("minnor
     caps = {k: v for k, v in (("max_iter", max_iter), ("warm_max_iter", warm_max_iter)) if v is not None}
     report = {"preset": preset, "seed": seed, "n_clips": n_clips, "initial_state": initial_state, "caps": caps,
               "noise_px": NOISE_PX, "threshold_rms_px": float(NOISE_PX * np.sqrt(2)), "datasets": {},
-              "drop_prob": drop_prob, "outlier_prob": outlier_prob}
+              "drop_prob": drop_prob, "outlier_prob": outlier_prob,
+              "force_frame": force_frame}
     if noise_levels is None:
         plan = [(n, lvl) for n, lvl in (("clean", 0.0), ("noisy", NOISE_PX)) if n in datasets]
     else:
         plan = [(f"noise{lvl:g}", float(lvl)) for lvl in noise_levels]
     for name, noise in plan:
-        root = _dataset(out, preset, seed, noise, drop_prob, outlier_prob)
+        root = _dataset(out, preset, seed, noise, drop_prob, outlier_prob, force_frame)
         ids = subset(DatasetForce(root).sequence_ids("test"), n_clips, seed)
         per_prior = {}
         for prior in priors:
             recs = []
             for rec in Parallel(n_jobs=jobs, return_as="generator")(
-                    delayed(fit_one)(str(root), sid, prior, initial_state, caps, noise) for sid in ids):
+                    delayed(fit_one)(str(root), sid, prior, initial_state, caps, noise, force_frame)
+                    for sid in ids):
                 recs.append(rec)
                 if jsonl is not None:
                     with open(jsonl, "a") as f:
@@ -279,11 +285,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--jsonl", default=None, help="append each clip's record here as it finishes")
     p.add_argument("--max-iter", type=int, default=None, help="every fit's iteration cap (default: FitConfig's)")
     p.add_argument("--warm-max-iter", type=int, default=None, help="every fit's warm-start window cap")
+    p.add_argument("--force-frame", default="world", choices=("world", "body"),
+                   help="simulator force frame of both the generated data and the fit")
     a = p.parse_args(argv)
     levels = None if a.noise_levels is None else tuple(float(x) for x in a.noise_levels.split(","))
     report = run(a.preset, a.seed, a.n_clips, tuple(a.priors.split(",")), a.initial_state, a.jobs, a.out,
                  tuple(a.datasets.split(",")), a.max_iter, a.warm_max_iter, levels, a.drop_prob, a.outlier_prob,
-                 a.jsonl)
+                 a.jsonl, a.force_frame)
     print(json.dumps(report, sort_keys=True))
     return 0
 

@@ -22,6 +22,14 @@ Keys:
   max_abs_state_diff_vs_pybullet   30-frame random rollouts (box, bunny), quaternions up to sign
   grad_max_rel_err_vs_fd        replica autograd vs PyBullet central differences (h = 1e-5)
   paper_h_rel_err               the paper's steps (0.01/0.01/0.05) vs the exact Jacobian, per block
+  fd_jacobians_ms_per_frame     central-difference Jacobians of N = 640 frames (bunny) in ONE batched
+                                PyBullet call (87·640 one-frame steps), per frame
+  fd_batched_over_raw           that per-frame time over the bare 87-rollout loop (raw_rollouts_ms)
+  fd_batched_over_single        ... and over one frame's fd_jacobian_ms (what batching saves)
+  exact_vjp_ms_per_frame_b64    torch backend (adjoint), a 10-frame clip forward + backward at B = 64
+                                mixed objects (box, bunny alternating), per sample-frame
+  mixed_batch_overhead          the same clip: mixed-object batch of 64 over a single-object (bunny) batch
+  casadi_frame_jacobian_us      one frame and its exact Jacobians through the CasADi frame model
 """
 
 from __future__ import annotations
@@ -38,13 +46,14 @@ import pybullet_data
 import torch
 
 from forceopt.objects.rigid import RigidObject
-from forceopt.sim import SimConfig, make_simulator
-from forceopt.sim.finite_diff import FDSteps, fd_frame_jacobian, replica_frame_jacobian
-from forceopt.sim.replica import ReplicaSimulator
+from forceopt.sim import BodyBatch, SimConfig, make_simulator
+from forceopt.sim.finite_diff import FDSteps, FrameJacobian, fd_frame_jacobian, fd_frame_jacobians
 from forceopt.sim.scenarios import random_scenario
 
 N_FD_ROLLOUTS = 1 + 2 * (13 + 15 + 15)
 CLIP_FRAMES = 10
+FD_BATCH_FRAMES = 640
+CASADI_CALLS = 200  # linearise calls per timed run (one call is ~tens of µs)
 
 
 def _median_s(fn, repeats: int) -> float:
@@ -119,13 +128,16 @@ def _raw_rollouts(n: int, five_forces: bool):
 
 
 def _replica_clip(rep, obj, scenarios, cfg):
-    """A function running forward + backward of the replica on the batch of ``scenarios``."""
+    """A function running forward + backward of the replica on the batch of ``scenarios``; ``obj`` one
+    object or a list of one per scenario (a mixed batch)."""
     s = torch.tensor(np.stack([x.state0 for x in scenarios]), requires_grad=True)
     f = torch.tensor(np.stack([x.forces for x in scenarios]), requires_grad=True)
     c = torch.tensor(np.stack([x.contacts for x in scenarios]), requires_grad=True)
+    objs = obj if isinstance(obj, list) else [obj] * len(scenarios)
+    bodies = BodyBatch.from_objects(objs, cfg)
 
     def run():
-        rep.rollout_torch(obj, s, f, c, cfg).square().sum().backward()
+        rep.rollout(bodies, s, f, c).states.square().sum().backward()
 
     return run
 
@@ -134,6 +146,10 @@ def _state_diff(a: np.ndarray, b: np.ndarray) -> float:
     d = np.abs(a - b)
     dq = np.minimum(np.abs(a[:, 3:7] - b[:, 3:7]), np.abs(a[:, 3:7] + b[:, 3:7]))
     return float(max(np.delete(d, np.s_[3:7], axis=1).max(), dq.max()))
+
+
+def _first(j: FrameJacobian) -> FrameJacobian:
+    return FrameJacobian(j.next_state[0], j.d_state[0], j.d_force[0], j.d_contact[0])
 
 
 def _rel(a: np.ndarray, b: np.ndarray) -> float:
@@ -145,7 +161,7 @@ def run(repeats: int = 7, seed: int = 0) -> dict:
     torch.set_num_threads(1)
     gen = np.random.default_rng(seed)
     cfg = SimConfig()
-    pb, rep = make_simulator("pybullet"), make_simulator("replica")
+    pb, rep = make_simulator("pybullet"), make_simulator("torch")
     box, bunny = bench_objects()
 
     # --- PyBullet: one frame, the FD Jacobian and its raw-call limit
@@ -155,15 +171,15 @@ def run(repeats: int = 7, seed: int = 0) -> dict:
     with _raw_rollouts(N_FD_ROLLOUTS, False) as raw, _raw_rollouts(N_FD_ROLLOUTS, True) as raw5:
         wall: dict = {}
         rollout_s, call_s, fd_s, raw_s, raw5_s = _interleaved_medians_s([
-            lambda: pb.step_frames(bunny, states, forces, sc.contacts, cfg),
-            lambda: pb.step_frame(bunny, sc.state0, sc.forces[0], sc.contacts, cfg),
+            lambda: pb.step_frames_object(bunny, states, forces, sc.contacts, cfg),
+            lambda: pb.step_frame_object(bunny, sc.state0, sc.forces[0], sc.contacts, cfg),
             lambda: fd_frame_jacobian(pb, bunny, sc.state0, sc.forces[0], sc.contacts, cfg),
             raw, raw5], repeats, wall, ("pybullet_87_rollouts_s", "pybullet_step_frame_call_s",
                                         "fd_jacobian_s", "raw_rollouts_s", "raw_rollouts_5forces_s"))
 
     # --- a 10-frame clip: FD on PyBullet vs replica forward + backward
     clip = random_scenario(bunny, CLIP_FRAMES, gen)
-    clip_states = pb.rollout(bunny, clip.state0, clip.forces, clip.contacts, cfg)
+    clip_states = pb.rollout_object(bunny, clip.state0, clip.forces, clip.contacts, cfg)
 
     def fd_clip():
         for t in range(CLIP_FRAMES):
@@ -172,20 +188,42 @@ def run(repeats: int = 7, seed: int = 0) -> dict:
     clip1 = _replica_clip(rep, bunny, [clip], cfg)
     batch64 = [random_scenario(bunny, CLIP_FRAMES, gen) for _ in range(64)]
     clip64 = _replica_clip(rep, bunny, batch64, cfg)
-    clip64_autograd = _replica_clip(ReplicaSimulator(backward="autograd"), bunny, batch64, cfg)
+    clip64_autograd = _replica_clip(make_simulator("torch", backward="autograd"), bunny, batch64, cfg)
     fd_clip_s, b1_s, b64_s, b64a_s = _interleaved_medians_s(
         [fd_clip, clip1, clip64, clip64_autograd], repeats, wall,
         ("fd_pybullet_clip_s", "replica_clip_b1_s", "replica_clip_b64_batch_s",
          "replica_autograd_b64_batch_s"))
     fd_clip_ms, b1, b64 = fd_clip_s * 1e3, b1_s * 1e3, b64_s * 1e3 / 64
 
+    # --- the batched layer: FD of 640 frames in one call, mixed batches, CasADi's frame Jacobian
+    fd_scs = [random_scenario(bunny, 1, gen) for _ in range(FD_BATCH_FRAMES)]
+    fd_bodies = BodyBatch.from_objects([bunny] * FD_BATCH_FRAMES, cfg)
+    fd_in = tuple(np.stack([getattr(x, k)[0] if k == "forces" else getattr(x, k) for x in fd_scs])
+                  for k in ("state0", "forces", "contacts"))
+    mixed_objs = [box, bunny] * 32
+    mixed_scs = [random_scenario(o, CLIP_FRAMES, gen) for o in mixed_objs]
+    clip64_mixed = _replica_clip(rep, mixed_objs, mixed_scs, cfg)
+    clip64_single = _replica_clip(rep, bunny, mixed_scs, cfg)  # same inputs, one object
+    model = make_simulator("casadi").frame_model(bunny, cfg)
+
+    def casadi_jac():
+        for _ in range(CASADI_CALLS):
+            model.linearise(sc.state0, sc.forces[0], sc.contacts)
+
+    fd640_s, mixed_s, single_s, casadi_s = _interleaved_medians_s(
+        [lambda: fd_frame_jacobians(pb, fd_bodies, *fd_in), clip64_mixed, clip64_single, casadi_jac],
+        max(1, min(repeats, 3)), wall, ("fd_jacobians_640_s", "exact_b64_mixed_s", "exact_b64_single_s",
+                                        "casadi_200_jacobians_s"))
+    fd_frame_ms = fd640_s * 1e3 / FD_BATCH_FRAMES
+
     # --- accuracy
     diffs = []
     for obj in (box, bunny):
         s30 = random_scenario(obj, 30, gen)
-        diffs.append(_state_diff(pb.rollout(obj, s30.state0, s30.forces, s30.contacts, cfg),
-                                 rep.rollout(obj, s30.state0, s30.forces, s30.contacts, cfg)))
-    exact = replica_frame_jacobian(rep, bunny, sc.state0, sc.forces[0], sc.contacts, cfg)
+        diffs.append(_state_diff(pb.rollout_object(obj, s30.state0, s30.forces, s30.contacts, cfg),
+                                 rep.rollout_object(obj, s30.state0, s30.forces, s30.contacts, cfg)))
+    exact = _first(rep.frame_jacobians(BodyBatch.from_objects([bunny], cfg), sc.state0[None], sc.forces[:1],
+                                       sc.contacts))
     small = fd_frame_jacobian(pb, bunny, sc.state0, sc.forces[0], sc.contacts, cfg, FDSteps(1e-5, 1e-5, 1e-5))
     paper = fd_frame_jacobian(pb, bunny, sc.state0, sc.forces[0], sc.contacts, cfg, FDSteps())
     blocks = ("d_state", "d_force", "d_contact")
@@ -205,7 +243,16 @@ def run(repeats: int = 7, seed: int = 0) -> dict:
         "max_abs_state_diff_vs_pybullet": max(diffs),
         "grad_max_rel_err_vs_fd": max(_rel(getattr(small, b), getattr(exact, b)) for b in blocks),
         "paper_h_rel_err": {b: _rel(getattr(paper, b), getattr(exact, b)) for b in blocks},
+        "fd_jacobians_ms_per_frame": fd_frame_ms,
+        "fd_batched_over_raw": fd_frame_ms / (raw_s * 1e3),
+        "fd_batched_over_single": fd_frame_ms / (fd_s * 1e3),
+        "exact_vjp_ms_per_frame_b64": mixed_s * 1e3 / (64 * CLIP_FRAMES),
+        "mixed_batch_overhead": mixed_s / single_s,
+        "casadi_frame_jacobian_us": casadi_s * 1e6 / CASADI_CALLS,
         "targets": {
+            "fd_batched<=1.0x_raw": fd_frame_ms <= raw_s * 1e3,
+            "mixed_batch_overhead<=1.2": mixed_s / single_s <= 1.2,
+            "exact_vjp_b64_ms_per_frame<=0.1": mixed_s * 1e3 / (64 * CLIP_FRAMES) <= 0.1,
             "fd_jacobian_ms<=3": fd_s * 1e3 <= 3.0,
             "fd_jacobian<=1.5x_raw": fd_s <= 1.5 * raw_s,
             "replica_b64_per_clip_ms<=1": b64 <= 1.0,

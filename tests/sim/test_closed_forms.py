@@ -34,7 +34,7 @@ def test_uniform_motion_without_forces_or_gravity(sim, box):
     r0 = Rotation.from_quat(s0[3:7])
     omega = r0.apply([0.0, 0.0, 2.5])  # the box's z axis (a principal axis), world frame
     s0[10:13] = omega
-    out = sim.rollout(box, s0, _zero_forces(), _contacts(box), NO_GRAVITY)
+    out = sim.rollout_object(box, s0, _zero_forces(), _contacts(box), NO_GRAVITY)
     t = np.arange(T + 1) / NO_GRAVITY.fps
     expected = np.tile(s0, (T + 1, 1))
     expected[:, 0:3] = s0[0:3] + t[:, None] * s0[7:10]
@@ -48,7 +48,7 @@ def test_gravity_only_is_the_discrete_parabola(sim, cylinder):
     cfg = SimConfig()
     s0 = random_state(rng(1))
     s0[10:13] = 0.0
-    out = sim.rollout(cylinder, s0, _zero_forces(), _contacts(cylinder), cfg)
+    out = sim.rollout_object(cylinder, s0, _zero_forces(), _contacts(cylinder), cfg)
     g, dt = np.asarray(cfg.gravity), cfg.dt
     t = np.arange(T + 1)[:, None] / cfg.fps
     assert_close(out[:, 7:10], s0[7:10] + g * t, atol=1e-12, what="velocity")
@@ -82,7 +82,7 @@ def test_torque_free_spin_conserves_momentum_to_integrator_accuracy(sim, asymmet
     drifts, edrifts = [], []
     for hz in (240, 480):
         cfg = SimConfig(sim_hz=hz, gravity=(0.0, 0.0, 0.0))
-        out = sim.rollout(asymmetric_box, s0, _zero_forces(), _contacts(asymmetric_box), cfg)
+        out = sim.rollout_object(asymmetric_box, s0, _zero_forces(), _contacts(asymmetric_box), cfg)
         lw, energy = _momentum_energy(asymmetric_box, out)
         drifts.append(np.linalg.norm(lw - lw[0], axis=1).max() / np.linalg.norm(lw[0]))
         edrifts.append(np.abs(energy - energy[0]).max() / energy[0])
@@ -115,8 +115,8 @@ def test_internal_squeeze_turns_with_the_body_and_changes_the_motion(sim, box):
         s[10:13] = omega
         forces = np.zeros((1, 5, 3))
         forces[0, 0], forces[0, 1] = -f * a_hat, f * a_hat  # both push inwards
-        squeezed = sim.rollout(box, s, forces, contacts, cfg)[-1]
-        free = sim.rollout(box, s, np.zeros((1, 5, 3)), contacts, cfg)[-1]
+        squeezed = sim.rollout_object(box, s, forces, contacts, cfg)[-1]
+        free = sim.rollout_object(box, s, np.zeros((1, 5, 3)), contacts, cfg)[-1]
         assert_close(squeezed[7:10], free[7:10], atol=1e-12, what="net force of the squeeze")
         return squeezed[10:13] - free[10:13]
 
@@ -129,3 +129,27 @@ def test_internal_squeeze_turns_with_the_body_and_changes_the_motion(sim, box):
     assert_close(d, np.linalg.solve(I_w, dL), rtol=0.05, atol=0.0, what="squeeze-induced Δω")
     assert_close(omega_change(2 * omega, 5.0), 2 * d, rtol=0.05, atol=0.0, what="linear in ω")
     assert_close(omega_change(omega, 10.0), 2 * d, rtol=0.05, atol=0.0, what="linear in f")
+
+
+def test_body_frame_squeeze_is_an_exact_null_space(sim, box):
+    """Held in the body frame (force_frame="body", PyBullet's LINK_FRAME), the same squeeze turns with
+    the body: zero net force and zero torque on every substep, so the motion is exactly the free one
+    — the frame-start wrench is all the motion can reveal, and all it needs."""
+    cfg = SimConfig(gravity=(0.0, 0.0, 0.0), force_frame="body")
+    s0 = random_state(rng(5))
+    R = Rotation.from_quat(s0[3:7])
+    s0[10:13] = R.apply([0.0, 1.5, 0.0])
+    contacts = np.zeros((5, 3))
+    contacts[0], contacts[1] = [0.06, 0.0, 0.0], [-0.06, 0.0, 0.0]
+    a_hat = R.apply([1.0, 0.0, 0.0])
+    forces = np.zeros((3, 5, 3))
+    forces[:, 0], forces[:, 1] = -5.0 * a_hat, 5.0 * a_hat  # world vectors at the first frame's start
+    squeezed = sim.rollout_object(box, s0, forces[:1], contacts, cfg)
+    free = sim.rollout_object(box, s0, np.zeros((1, 5, 3)), contacts, cfg)
+    assert_states_close(squeezed, free, atol=1e-12, what="body-frame squeeze")
+    # a net force held in the body frame turns with it: after a frame its world direction has moved
+    push = np.zeros((1, 5, 3))
+    push[0, 0] = [0.0, 0.0, 1.0]
+    v_world = sim.rollout_object(box, s0, push, contacts, SimConfig(gravity=(0.0, 0.0, 0.0)))[1, 7:10]
+    v_body = sim.rollout_object(box, s0, push, contacts, cfg)[1, 7:10]
+    assert np.abs(v_world - v_body).max() > 1e-5

@@ -1,17 +1,16 @@
-"""Replica autograd Jacobians of one frame against PyBullet's central differences, and how far the
-paper's finite-difference steps are from the exact Jacobian."""
+"""Frame Jacobians beyond the conformance suite: the exact Jacobian's structure, batched = single, and
+how far the paper's finite-difference steps are from the exact Jacobian."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from forceopt.sim import CompatConfig, SimConfig, make_simulator
+from forceopt.sim import BodyBatch, CompatConfig, SimConfig, make_simulator
 from forceopt.sim.finite_diff import (
     FDSteps,
     fd_frame_jacobian,
-    replica_frame_jacobian,
-    replica_frame_jacobians,
+    frame_jacobian,
 )
 from forceopt.sim.scenarios import random_scenario
 from tests.common import assert_close, rng
@@ -27,39 +26,13 @@ def rel_err(approx: np.ndarray, exact: np.ndarray) -> float:
     return float(np.abs(approx - exact).max() / np.abs(exact).max())
 
 
-@pytest.mark.parametrize("compat", [None, CompatConfig()], ids=["si", "compat"])
-def test_replica_gradients_equal_pybullet_central_differences(any_object, compat):
-    cfg = SimConfig(compat=compat)
-    sc = random_scenario(any_object, 1, rng(21), force_scale=0.1 if compat else 1.0)
-    exact = replica_frame_jacobian(make_simulator("replica"), any_object, sc.state0, sc.forces[0],
-                                   sc.contacts, cfg)
-    fd = fd_frame_jacobian(make_simulator("pybullet"), any_object, sc.state0, sc.forces[0], sc.contacts,
-                           cfg, SMALL)
-    assert_close(fd.next_state, exact.next_state, atol=1e-12, what="next state")
-    for block in ("d_state", "d_force", "d_contact"):
-        err = rel_err(getattr(fd, block), getattr(exact, block))
-        assert err <= 1e-6, f"{any_object.name} {block}: rel. err {err:.2e} vs PyBullet FD"
-
-
-def test_fd_jacobian_is_backend_independent(sim, cylinder):
-    """The central-difference Jacobian on every backend (PyBullet's tight loop, the replica's batch)
-    approaches the exact one: the shared-suite form of the gradient test."""
-    cfg = SimConfig()
-    sc = random_scenario(cylinder, 1, rng(4))
-    exact = replica_frame_jacobian(make_simulator("replica"), cylinder, sc.state0, sc.forces[0], sc.contacts,
-                                   cfg)
-    fd = fd_frame_jacobian(sim, cylinder, sc.state0, sc.forces[0], sc.contacts, cfg, SMALL)
-    for block in ("d_state", "d_force", "d_contact"):
-        assert rel_err(getattr(fd, block), getattr(exact, block)) <= 1e-6, block
-
-
 def test_jacobian_structure(box):
     """Sanity of the exact Jacobian: ∂v'/∂F_i = (substeps·dt/m) I for every contact (zero-order hold,
     the force acts on all substeps), ∂p'/∂p = I, and a unit quaternion's radial perturbation does
     nothing (renormalisation): d_state @ q-direction = 0."""
     cfg = SimConfig()
     sc = random_scenario(box, 1, rng(3))
-    j = replica_frame_jacobian(make_simulator("replica"), box, sc.state0, sc.forces[0], sc.contacts, cfg)
+    j = frame_jacobian(make_simulator("torch"), box, sc.state0, sc.forces[0], sc.contacts, cfg)
     t_frame = cfg.substeps * cfg.dt
     for i in range(5):
         assert_close(j.d_force[7:10, 3 * i:3 * i + 3], np.eye(3) * t_frame / box.mass, atol=1e-12)
@@ -70,12 +43,11 @@ def test_jacobian_structure(box):
 def test_batched_jacobians_equal_single(bunny):
     gen = rng(8)
     scs = [random_scenario(bunny, 1, gen) for _ in range(3)]
-    rep, cfg = make_simulator("replica"), SimConfig()
-    batch = replica_frame_jacobians(rep, bunny, np.stack([s.state0 for s in scs]),
-                                    np.stack([s.forces[0] for s in scs]), np.stack([s.contacts for s in scs]),
-                                    cfg)
+    rep, cfg = make_simulator("torch"), SimConfig()
+    batch = rep.frame_jacobians(BodyBatch.from_objects([bunny] * 3, cfg), np.stack([s.state0 for s in scs]),
+                                np.stack([s.forces[0] for s in scs]), np.stack([s.contacts for s in scs]))
     for i, s in enumerate(scs):
-        one = replica_frame_jacobian(rep, bunny, s.state0, s.forces[0], s.contacts, cfg)
+        one = frame_jacobian(rep, bunny, s.state0, s.forces[0], s.contacts, cfg)
         for block in ("next_state", "d_state", "d_force", "d_contact"):
             assert_close(getattr(batch, block)[i], getattr(one, block), atol=1e-12, what=block)
 
@@ -87,7 +59,7 @@ def test_paper_steps_distance_from_exact_gradient(bunny, record_property):
     cfg = SimConfig()
     sc = random_scenario(bunny, 1, rng(21))
     pb = make_simulator("pybullet")
-    exact = replica_frame_jacobian(make_simulator("replica"), bunny, sc.state0, sc.forces[0], sc.contacts,
+    exact = frame_jacobian(make_simulator("torch"), bunny, sc.state0, sc.forces[0], sc.contacts,
                                    cfg)
     paper = fd_frame_jacobian(pb, bunny, sc.state0, sc.forces[0], sc.contacts, cfg, FDSteps())
     half = fd_frame_jacobian(pb, bunny, sc.state0, sc.forces[0], sc.contacts, cfg,
