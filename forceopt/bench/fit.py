@@ -105,8 +105,10 @@ def fit_one(root: str, sid: str, prior: str, initial_state: str, caps: dict | No
                         robust_scale_px=5.0)
     elif name == "lambda":  # the default with another dimensionless smoothness weight
         cfg = FitConfig(lambda_smooth=float(w_smooth), **extra)
-    else:
-        cfg = FitConfig(prior=name, w_smooth=float(w_smooth) if w_smooth else None, **extra)
+    else:  # a prior by name: its fixed px²/N² weights (FitConfig.weights without scales), as in the
+        # older rows of results/README.md; ``name:w`` overrides the smoothness weight
+        wm, ws = FitConfig(prior=name).weights(None)
+        cfg = FitConfig(prior=name, w_magnitude=wm, w_smooth=float(w_smooth) if w_smooth else ws, **extra)
     r = fit_sequence(seq, cfg, force_reference=reference, force_frame=force_frame)
     rec = r.summary_dict()
     rec["object_class"] = "novel" if seq.object.name.startswith("novel") else "standin"
