@@ -35,6 +35,7 @@ only the net wrench is observable (DESIGN.md §7).
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import time
 
 import numpy as np
@@ -48,15 +49,18 @@ from forceopt.fit.costs.cone_penalty import build_cone_penalty
 from forceopt.fit.costs.reprojection import build_projection
 from forceopt.fit.init import initialise
 from forceopt.fit.objective import Objective
-from forceopt.fit.replica_casadi import CasadiReplicaModel
 from forceopt.fit.result import FitResult, Timings
+from forceopt.fit.scales import NoiseEstimate, ProblemScales, estimate_noise_px
+from forceopt.fit.uncertainty import wrench_uncertainty
+from forceopt.fit.verdict import judge
 from forceopt.fit.solvers import solve_casadi, solve_scipy
 from forceopt.fit.solvers.result import CONVERGED, FAILED, SolverResult
 from forceopt.fit.trajectory import simulate
 from forceopt.fit.variables import PhysicalParams, VariableLayout
 from forceopt.metrics import cone_violation, ground_truth_metrics, kp_error_px
 from forceopt.objects.surface import closest_surface_points
-from forceopt.sim.base import SimConfig
+from forceopt.sim import SimConfig, make_simulator
+from forceopt.sim.finite_diff import FDSteps
 
 MAX_ROUNDS = 3
 WARM_TOL = 1e-6  # per-frame problems: a start for the full solve, not the answer
@@ -65,13 +69,12 @@ ROTATION_TOL = 1e-10  # quaternion distance below which a re-linearisation chang
 
 
 def make_frame_model(cfg: FitConfig, obj, config: SimConfig):
-    """The frame model ``cfg.sim`` names (the one place it is chosen)."""
+    """The frame model ``cfg.sim`` names, from :func:`forceopt.sim.make_simulator`: "replica" is the
+    CasADi backend's exact model, "pybullet" PyBullet with the paper's central differences."""
     if SimModel(cfg.sim) is SimModel.REPLICA:
-        return CasadiReplicaModel(obj, config)
-    from forceopt.fit.fd_pybullet import FDPyBulletModel
-    from forceopt.sim.finite_diff import FDSteps
-
-    return FDPyBulletModel(obj, config, FDSteps(cfg.fd_state_step, cfg.fd_force_step, cfg.fd_contact_step))
+        return make_simulator("casadi").frame_model(obj, config)
+    return make_simulator("pybullet").frame_model(
+        obj, config, FDSteps(cfg.fd_state_step, cfg.fd_force_step, cfg.fd_contact_step))
 
 
 def _check_sequence(seq: Sequence) -> None:
@@ -84,10 +87,13 @@ def _check_sequence(seq: Sequence) -> None:
 class _Problem:
     """The pieces of one sequence's objective, rebuilt for each window, layout or contact set."""
 
-    def __init__(self, seq: Sequence, cfg: FitConfig, model, force_reference: np.ndarray | None = None):
+    def __init__(self, seq: Sequence, cfg: FitConfig, model, force_reference: np.ndarray | None = None,
+                 scales: ProblemScales | None = None):
         self.seq, self.cfg, self.model = seq, cfg, model
         self.force_reference = force_reference
-        self.w_mag, self.w_smooth = cfg.weights()
+        self.scales = scales
+        self.w_mag, self.w_smooth = cfg.weights(scales)
+        self.robust_scale_px = cfg.robust_scale(scales.noise.sigma_px if scales is not None else 0.0)
         # CasADi functions shared by every window's terms (building them costs ~10 ms each).
         self.projection = build_projection(seq.camera, seq.object.keypoints)
         self.cone_fn = build_cone_penalty(cfg.mu, cfg.cone_width)
@@ -96,7 +102,7 @@ class _Problem:
         """Cost terms over frames t0..t1 (keypoints of t0+1..t1 are fitted)."""
         seq, cfg = self.seq, self.cfg
         terms = [ReprojectionTerm(seq.camera, seq.object.keypoints, seq.keypoints_px[t0:t1 + 1],
-                                  seq.visible[t0:t1 + 1], cfg.robust_loss, cfg.robust_scale_px,
+                                  seq.visible[t0:t1 + 1], cfg.robust_loss, self.robust_scale_px,
                                   projection=self.projection),
                  MagnitudePrior(self.w_mag, None if self.force_reference is None else self.force_reference[t0:t1])]
         if self.w_smooth > 0 and t1 - t0 >= 2:
@@ -138,7 +144,7 @@ def _warm_start(problem: _Problem, forces0: np.ndarray, contacts: np.ndarray, no
         if t > 0 and problem.cfg.w_warm_smooth > 0:  # damp frame-to-frame jumps (noise, see config)
             terms.append(MagnitudePrior(problem.cfg.w_warm_smooth, np.repeat(forces[t - 1:t], w, 0),
                                         name="warm_smooth"))
-        objective = Objective(model, state, layout, terms, eager_jacobian=model.name == "replica")
+        objective = Objective(model, state, layout, terms, eager_jacobian=model.name == "casadi")
         cap = problem.cfg.warm_max_iter or problem.cfg.max_iter
         res = solve_scipy(objective, layout.x_from(forces[t:t + w]), max_iter=cap, tol=WARM_TOL)
         evals += res.n_evaluations
@@ -170,7 +176,7 @@ def _solve(problem: _Problem, forces: np.ndarray, contacts: np.ndarray, normals_
         layout = VariableLayout(fparam, contacts, tangents, velocity0, cfg.fit_velocity)
         objective = Objective(model, seq.state0, layout,
                               problem.terms(0, seq.n_frames - 1, contacts, normals_obj, penalty),
-                              eager_jacobian=model.name == "replica")
+                              eager_jacobian=model.name == "casadi")
         x0 = layout.x_from(forces, velocity0)
         if use_casadi:
             res = solve_casadi(objective, x0, nw.reshape(-1, 3), cfg.mu, max_iter=cfg.max_iter, tol=cfg.tol)
@@ -212,22 +218,26 @@ def _single_threaded_blas():
     return threadpool_limits(limits=1, user_api="blas")
 
 
-def fit_sequence(seq: Sequence, cfg: FitConfig | None = None, force_reference: np.ndarray | None = None) -> FitResult:
+def fit_sequence(seq: Sequence, cfg: FitConfig | None = None, force_reference: np.ndarray | None = None,
+                 force_frame: str = "world") -> FitResult:
     """Fit the forces of one sequence (module docstring). Pure: same input, same output.
 
     ``force_reference``: (T−1, K, 3) world-frame N, an optional split the minimum-norm prior pulls
     towards instead of zero (a previous pseudo-label, a grasp model's prediction; the fit benchmark's
     *oracle* row uses the true forces to show what the split alone costs the net torque).
+    ``force_frame``: the simulator's :attr:`SimConfig.force_frame` — must be the one the motion was
+    made with ("world", or "body": each frame's forces held in the body frame).
 
     Raises:
         ForceoptError: nothing to fit (no keypoint visible after the first frame), bad config.
     A solver failure is *not* raised: it is the result's ``status == "failed"``.
     """
     with _single_threaded_blas():
-        return _fit_sequence(seq, cfg or FitConfig(), force_reference)
+        return _fit_sequence(seq, cfg or FitConfig(), force_reference, force_frame)
 
 
-def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | None) -> FitResult:
+def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | None,
+                  force_frame: str = "world") -> FitResult:
     t_start = time.perf_counter()
     _check_sequence(seq)
     if force_reference is not None:
@@ -236,17 +246,29 @@ def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | N
         if force_reference.shape != expected or not np.isfinite(force_reference).all():
             raise ForceoptError(f"force_reference: expected a finite array of shape {expected}, "
                                 f"got shape {force_reference.shape}")
-    config = SimConfig(fps=int(seq.fps), gravity=tuple(float(g) for g in seq.gravity))
+    config = SimConfig(fps=int(seq.fps), gravity=tuple(float(g) for g in seq.gravity), force_frame=force_frame)
     model = make_frame_model(cfg, seq.object, config)
-    problem = _Problem(seq, cfg, model, force_reference)
     normals_obj = closest_surface_points(seq.object, seq.contacts).normals
     velocity0 = seq.state0[7:13].copy()
 
     init = initialise(seq, normals_obj, cfg.mu, config)
+    noise = (NoiseEstimate(float(cfg.noise_px), False, 0) if cfg.noise_px is not None else
+             estimate_noise_px(seq.keypoints_px, seq.visible, init.poses, init.pose_solved,
+                               seq.object.keypoints, seq.camera))
+    n_annotated = int(seq.visible.sum())
+    if noise.n_outliers:  # clicks far off their frame's own pose: set aside (forceopt.fit.scales)
+        keep = seq.visible & ~noise.outliers
+        seq = dataclasses.replace(seq, visible=keep, keypoints_px=np.where(keep[..., None], seq.keypoints_px, np.nan))
+        _check_sequence(seq)
+    weight_N = float(seq.object.mass * np.linalg.norm(seq.gravity))
+    scales = ProblemScales(noise, weight_N)
+    problem = _Problem(seq, cfg, model, force_reference, scales)
     reproj = problem.terms(0, seq.n_frames - 1, seq.contacts, normals_obj, False)[0]
 
-    def kp_of(forces):
-        states = simulate(model, seq.state0, PhysicalParams(forces, seq.contacts, velocity0)).states
+    def kp_of(forces, v0=velocity0):
+        if not np.isfinite(forces).all():
+            return None, float("inf")
+        states = simulate(model, seq.state0, PhysicalParams(forces, seq.contacts, v0)).states
         if not np.isfinite(states).all():
             return states, float("inf")
         return states, kp_error_px(reproj.project(states), seq.keypoints_px, seq.visible)
@@ -258,6 +280,7 @@ def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | N
         init_forces, init_states, kp_init = init.static_forces, static_states, kp_static
     kp_init = kp_init if np.isfinite(kp_init) else float("nan")
     t_init = time.perf_counter()
+    notes: list[str] = []
 
     forces, warm_evals, iterations = init_forces, 0, 0
     if cfg.fit_velocity:
@@ -269,17 +292,30 @@ def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | N
                                              constrained=False)
         if res0.status != FAILED:
             value = objective.evaluate(res0.x, jacobian=False)
-            forces, velocity0 = value.params.forces, value.params.velocity0
+            if np.isfinite(kp_of(value.params.forces, value.params.velocity0)[1]):
+                forces, velocity0 = value.params.forces, value.params.velocity0
     if cfg.warm_start:
-        forces, evals = _warm_start(problem, forces, seq.contacts, normals_obj, velocity0, penalty=WARM_PENALTY)
+        warm, evals = _warm_start(problem, forces, seq.contacts, normals_obj, velocity0, penalty=WARM_PENALTY)
         warm_evals += evals
+        if np.isfinite(kp_of(warm, velocity0)[1]):
+            forces = warm
+        else:  # a diverged warm start: the full solve starts from the finite start instead
+            notes.append("warm start diverged; the full solve started from the initialisation")
     t_warm = time.perf_counter()
 
+    start_forces = forces
     res, objective, it = _solve(problem, forces, seq.contacts, normals_obj, velocity0)
     iterations += it
+    value = objective.evaluate(res.x, jacobian=False)
+    finite_end = bool(np.isfinite(value.trajectory.states).all() and np.isfinite(value.params.forces).all())
+    if (res.status == FAILED or not finite_end) and not np.array_equal(start_forces, init_forces):
+        # a diverged stage: solve again from the initialisation (finite by construction)
+        notes.append(f"the solve from the warm start failed ({res.message}); solved again from the initialisation")
+        res, objective, it = _solve(problem, init_forces, seq.contacts, normals_obj, velocity0)
+        iterations += it
+        value = objective.evaluate(res.x, jacobian=False)
     t_solve = time.perf_counter()
 
-    value = objective.evaluate(res.x, jacobian=False)
     params, states = value.params, value.trajectory.states
     finite = bool(np.isfinite(states).all() and np.isfinite(params.forces).all())
     status = res.status if finite else FAILED
@@ -288,12 +324,38 @@ def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | N
     errors = np.where(seq.visible, np.linalg.norm(sim_px - seq.keypoints_px, axis=-1), np.nan)
     contacts_final = params.contacts
     normals_final = closest_surface_points(seq.object, contacts_final).normals
+    kp_final = kp_error_px(sim_px, seq.keypoints_px, seq.visible) if finite else float("nan")
+    cone_v = (cone_violation(params.forces, normals_final, states[:-1, 3:7], cfg.mu) if finite else float("nan"))
+    vis1 = seq.visible.copy()
+    vis1[0] = False
+    resid = (sim_px - seq.keypoints_px)[vis1] if finite else np.full((1, 2), np.nan)
+    residual_rms = float(np.sqrt(np.mean(resid ** 2))) if resid.size else float("nan")
+    uncertainty = None
+    if finite:
+        full = objective.evaluate(res.x, jacobian=True)
+        uncertainty = wrench_uncertainty(full.jacobian, objective.layout.d_params(res.x), seq.n_frames - 1,
+                                         contacts_final, states[:-1, 3:7], noise.sigma_px)
+    verdict = judge(solver_failed=status == FAILED, message=message, finite=finite, kp_error_px=kp_final,
+                    kp_error_init_px=kp_init, residual_rms_px=residual_rms, sigma_px=noise.sigma_px,
+                    sigma_at_floor=noise.at_floor, visible=seq.visible, forces=params.forces,
+                    weight_N=weight_N, cone_violation_N=cone_v, n_outliers=noise.n_outliers,
+                    n_annotations=n_annotated)
+    if noise.n_outliers:
+        notes.append(f"{noise.n_outliers} outlier annotation(s) set aside")
+    if notes:
+        message = f"{message} ({'; '.join(notes)})"
     gt = None
     if seq.has_ground_truth and finite:
-        # Substep rotations for the torque metric, from the exact replica (the same physics as either model).
-        replica = model if isinstance(model, CasadiReplicaModel) else CasadiReplicaModel(seq.object, config)
-        sub = replica.substep_states(states, params.forces, contacts_final)[..., 3:7]
-        gt_sub = replica.substep_states(seq.gt_states, seq.gt_forces, seq.contacts)[..., 3:7]
+        # The torque the motion reveals: world-frame forces — averaged over the frame's substep
+        # rotations (from the simulator, the same physics as either model); body-frame forces turn
+        # with the body, so the frame-start torque is exact (forceopt.metrics).
+        if config.force_frame == "body":
+            sub, gt_sub = states[:-1, None, 3:7], seq.gt_states[:-1, None, 3:7]
+        else:
+            sim = make_simulator("torch")
+            sub = sim.substep_states_object(seq.object, states, params.forces, contacts_final, config)[..., 3:7]
+            gt_sub = sim.substep_states_object(seq.object, seq.gt_states, seq.gt_forces, seq.contacts,
+                                               config)[..., 3:7]
         gt = ground_truth_metrics(params.forces, contacts_final, states, seq.gt_forces, seq.contacts, seq.gt_states,
                                   sub, gt_sub)
     t_end = time.perf_counter()
@@ -301,15 +363,15 @@ def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | N
         sequence=seq.id, timestamps=tuple(seq.timestamps) or tuple(seq.frames), status=status, message=message,
         config=cfg, weights=(problem.w_mag, problem.w_smooth), forces=params.forces, contacts=contacts_final,
         velocity0=params.velocity0, states=states, keypoints_px=sim_px, observed_px=seq.keypoints_px, kp_errors_px=errors,
-        init_forces=init_forces, init_states=init_states,
-        kp_error_px=kp_error_px(sim_px, seq.keypoints_px, seq.visible) if finite else float("nan"),
-        kp_error_init_px=kp_init, iterations=int(iterations),
+        init_forces=init_forces, init_states=init_states if init_states is not None else np.full_like(states, np.nan),
+        kp_error_px=kp_final, kp_error_init_px=kp_init, iterations=int(iterations),
         n_evaluations=int(warm_evals + objective.n_evaluations), history=res.history,
         term_costs=tuple(value.term_costs().items()) if finite else (),
-        cone_violation_N=cone_violation(params.forces, normals_final, states[:-1, 3:7], cfg.mu) if finite
-        else float("nan"),
+        cone_violation_N=cone_v,
         timings=Timings(t_init - t_start, t_warm - t_init, t_solve - t_warm, t_end - t_start),
         ground_truth=gt, force_reference=force_reference,
+        noise=noise, weight_N=weight_N, residual_rms_px=residual_rms, robust_scale_px=problem.robust_scale_px,
+        verdict=verdict, uncertainty=uncertainty,
     )
 
 

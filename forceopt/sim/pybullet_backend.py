@@ -20,7 +20,12 @@ What it does, and why:
   frame's net force at the COM plus the torque ``τ = Σ (R c_i) × F_i`` with lever arms from the
   *current* pose. τ is linear in R, ``τ = A_F · vec(R)``, with the (3, 9) matrix A_F built once per
   frame from forces and contacts — this replaces 5 force calls plus per-substep Python vector math by
-  one small matmul and 2 calls, which is what makes an 87-rollout Jacobian take a few ms.
+  one small matmul and 2 calls, which is what makes an 87-rollout Jacobian take a few ms. Its 18
+  non-zero entries and the net force come as one flat row per frame; for independent frames the
+  first substep's torque is computed for all frames at once from a bit-exact replay of Bullet's
+  reset read-back (what remains per substep is the calls a bare loop makes plus one matrix call
+  and the 18 products; stepping many bodies in one world does not help: Bullet's step cost per
+  body grows with their number, 1.9 µs at 1 body, 7 µs at 64).
 - Quaternion sign: PyBullet rebuilds q from a rotation matrix, so its sign can flip between reads.
   Every returned quaternion is put in the hemisphere of the previous frame's (⟨q_t, q_{t-1}⟩ ≥ 0;
   for a single step, of the input state's q). The torch replica never flips sign within a rollout,
@@ -33,40 +38,25 @@ What it does, and why:
 
 from __future__ import annotations
 
+import gc
 import os
 import threading
 import weakref
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
 import pybullet
 
+from forceopt.errors import ForceoptError, check_shape
+from forceopt.geometry.kinematics import torque_matrices
 from forceopt.geometry.rotations import quat_conjugate, quat_multiply, rotmat_to_unitquat
-from forceopt.errors import ForceoptError
 from forceopt.sim.base import STATE_DIM, Rollout, RolloutInfo
 from forceopt.sim.bodies import BodyBatch, ObjectCalls, refuse_grad
+from forceopt.sim.compat import float32_lever_arms, prepare_contacts
 from forceopt.sim.params import VELOCITY_CLAMP, Dynamics
-from forceopt.errors import check_shape
 from forceopt.sim.validate import _as_array, check_contacts, check_forces, check_state
 
-# Levi-Civita symbol: (a × b)_i = ε_ijk a_j b_k.
-_EPS = np.zeros((3, 3, 3))
-_EPS[0, 1, 2] = _EPS[1, 2, 0] = _EPS[2, 0, 1] = 1.0
-_EPS[0, 2, 1] = _EPS[2, 1, 0] = _EPS[1, 0, 2] = -1.0
-
-
-def torque_matrices(forces: np.ndarray, contacts: np.ndarray) -> np.ndarray:
-    """(N, 3, 9) matrices A with ``Σ_i (R c_i) × F_i = A @ R.reshape(9)`` (R row-major).
-
-    Args:
-        forces: (N, K, 3) world frame, N.
-        contacts: (N, K, 3) or (1, K, 3) body frame, m.
-    From (R c) × F = ε_abd (R_bc c_c) F_d: A[a, b, c] = Σ_i ε_abd F_id c_ic — two matmuls
-    (E_iab = Σ_d ε_abd F_id, then Σ_i E_iab c_ic), much faster than a 3-operand einsum.
-    """
-    e = forces @ _EPS.reshape(9, 3).T  # (N, K, 9): Σ_d ε_abd F_id
-    a = np.swapaxes(e, -1, -2) @ contacts  # (N, 9, 3)
-    return a.reshape(a.shape[:-2] + (3, 9))
 
 
 @dataclass(eq=False)
@@ -80,6 +70,7 @@ class _Body:
 
     uid: int
     dyn_key: tuple = ()
+    frames: dict = field(default_factory=dict)  # inertia bytes -> _Frame (eigh + quaternion: ~1 ms)
 
 
 @dataclass(eq=False)
@@ -138,6 +129,9 @@ def _groups(bodies: BodyBatch) -> list[tuple[object, Dynamics, np.ndarray]]:
     """Samples of ``bodies`` grouped by object and parameters: (object, dynamics, row indices)."""
     mass, inertia, _, gravity = bodies.numpy_params()
     key = np.concatenate([mass[:, None], inertia.reshape(-1, 9), gravity], axis=1)
+    first = bodies.objects[0]
+    if all(o is first for o in bodies.objects) and (key == key[0]).all():  # the common case, fast
+        return [(first, bodies.dynamics(0), np.arange(len(bodies)))]
     obj_ids = np.array([id(o) for o in bodies.objects], dtype=np.int64)
     out = []
     for oid in dict.fromkeys(obj_ids.tolist()):
@@ -170,7 +164,10 @@ class PyBulletSimulator(ObjectCalls):
             body = _Body(uid)
             world.bodies[obj] = body
             weakref.finalize(obj, _remove_body, world, uid)
-        frame = _principal_frame(np.asarray(dyn.inertia, float))
+        inertia = np.asarray(dyn.inertia, float)
+        frame = body.frames.get(inertia.tobytes())
+        if frame is None:
+            frame = body.frames[inertia.tobytes()] = _principal_frame(inertia)
         key = (dyn.mass, tuple(frame.moments), dyn.damping)
         if body.dyn_key != key:
             pybullet.changeDynamics(body.uid, -1, mass=dyn.mass, localInertiaDiagonal=list(key[1]),
@@ -186,18 +183,23 @@ class PyBulletSimulator(ObjectCalls):
 
     # ------------------------------------------------------------------ core loop
     def _run(self, obj, dyn: Dynamics, states: np.ndarray, forces: np.ndarray, contacts: np.ndarray,
-             chain: bool, want_sub: bool = False):
+             chain: bool, want_sub: bool = False, lever32: bool = False, body_frame: bool = False):
         """Integrate frames. ``chain``: forces (T, K, 3), one rollout from states[0] -> (T+1, 13);
         else N independent single frames from states (N, 13), forces (N, K, 3) -> (N, 13).
         ``contacts`` (K, 3) or (N, K, 3) object frame. Also returns the substep states (T, n, 13)
-        (``want_sub``, chained only; else None) and the count of read states at the ±100 bound."""
+        (``want_sub``, chained only; else None) and the count of read states at the ±100 bound.
+        ``lever32``: each frame's torque from the authors' float32 lever arms at its start pose.
+        ``body_frame``: forces held in the body frame (LINK_FRAME), F_B = R₀ᵀF at the frame start."""
         cid, uid, frame = self._prepare(obj, dyn)
         n = forces.shape[0]
         c_body = contacts @ frame.axes  # object frame -> principal frame B (row vectors)
         with np.errstate(over="ignore", invalid="ignore"):  # overflow is reported after the rollout
             f = forces * dyn.force_scale
-            amats = torque_matrices(f, c_body if c_body.ndim == 3 else c_body[None]).tolist()
-            fnets = f.sum(axis=-2).tolist()
+            # Per frame one flat row: the 18 non-zero torque coefficients, then the net force. One
+            # tolist of (N, 21) instead of nested (N, 3, 9) lists: the nested conversion and its
+            # per-frame unpacking cost more than a bare rollout's Python overhead (~8 µs a frame).
+            coefs = _torque_coefficients(torque_matrices(f, c_body if c_body.ndim == 3 else c_body[None]))
+            rows_in = np.concatenate([np.broadcast_to(coefs, (n, 18)), f.sum(axis=-2)], axis=1).tolist()
         n_force, n_free = dyn.force_substeps, dyn.substeps - dyn.force_substeps
         # Object frame O -> PyBullet's principal body frame B = O·A, vectorised before the loop.
         inputs = states
@@ -207,9 +209,19 @@ class PyBulletSimulator(ObjectCalls):
 
         get_pose, get_mat = pybullet.getBasePositionAndOrientation, pybullet.getMatrixFromQuaternion
         apply_f, apply_t = pybullet.applyExternalForce, pybullet.applyExternalTorque
-        step, world_frame = pybullet.stepSimulation, pybullet.WORLD_FRAME
+        step, world_frame, link_frame = pybullet.stepSimulation, pybullet.WORLD_FRAME, pybullet.LINK_FRAME
         reset_pose, reset_vel = pybullet.resetBasePositionAndOrientation, pybullet.resetBaseVelocity
         get_vel = pybullet.getBaseVelocity
+
+        # Independent frames start from the reset pose, so their first substep's torque needs no
+        # read-back: Bullet's (position exact, q rebuilt from its matrix) is replayed vectorised over
+        # all N frames, bit for bit — one pose read, matrix call and 18-product torque fewer per
+        # frame (the bare loop's cost is almost all calls; this is what batching can save).
+        tau0 = None
+        if not (chain or lever32 or body_frame or want_sub):
+            with np.errstate(over="ignore", invalid="ignore"):
+                rot0 = _bullet_rotmat(_bullet_quat_readback(inputs[:, 3:7]))
+                tau0 = _torques(np.broadcast_to(coefs, (n, 18)), rot0).tolist()
 
         # Positional client ids and plain Python lists below: keyword parsing and numpy scalar
         # conversions each cost ~0.2-0.5 µs per call in this hot loop (~30 µs per frame in all).
@@ -223,11 +235,46 @@ class PyBulletSimulator(ObjectCalls):
                 reset_vel(uid, s_in[7:10], s_in[10:13], cid)
             # A[a, a, :] = 0 (ε_aad = 0), so row a of τ = A·vec(R) needs only the other two rows of
             # R: 18 products, on local names (scalar Python beats a numpy call ~3x at this size).
-            (a0, a1, a2), fnet = amats[t], fnets[t]
-            _, _, _, x3, x4, x5, x6, x7, x8 = a0
-            y0, y1, y2, _, _, _, y6, y7, y8 = a1
-            z0, z1, z2, z3, z4, z5, _, _, _ = a2
-            for _ in range(n_force):
+            if lever32:
+                pos, quat = get_pose(uid, cid)
+                q_o = np.asarray(quat) @ frame.to_object if frame.to_object is not None else np.asarray(quat)
+                c_t = contacts if contacts.ndim == 2 else contacts[t]
+                with np.errstate(over="ignore", invalid="ignore"):
+                    c_eff = float32_lever_arms(np.asarray(pos), q_o, c_t) @ frame.axes
+                    rows_in[t][:18] = _torque_coefficients(torque_matrices(f[t][None], c_eff[None]))[0].tolist()
+            if body_frame:  # net force at the COM and torque, both in the (principal) body frame
+                _, quat = get_pose(uid, cid)
+                f_b = f[t] @ np.asarray(get_mat(quat)).reshape(3, 3)  # rows (R₀ᵀF)ᵀ
+                c_t = c_body if c_body.ndim == 2 else c_body[t]
+                fnet_b, tau_b = f_b.sum(0).tolist(), np.cross(c_t, f_b).sum(0).tolist()
+                for _ in range(n_force):
+                    if want_sub:
+                        pos, quat = get_pose(uid, cid)
+                        lin, ang = get_vel(uid, cid)
+                        sub_rows.append(pos + quat + lin + ang)
+                    apply_f(uid, -1, fnet_b, (0.0, 0.0, 0.0), link_frame, cid)
+                    apply_t(uid, -1, tau_b, link_frame, cid)
+                    step(cid)
+                for _ in range(n_free):
+                    if want_sub:
+                        pos, quat = get_pose(uid, cid)
+                        lin, ang = get_vel(uid, cid)
+                        sub_rows.append(pos + quat + lin + ang)
+                    step(cid)
+                pos, quat = get_pose(uid, cid)
+                lin, ang = get_vel(uid, cid)
+                rows.append(pos + quat + lin + ang)
+                continue
+            row = rows_in[t]
+            x3, x4, x5, x6, x7, x8, y0, y1, y2, y6, y7, y8, z0, z1, z2, z3, z4, z5 = row[:18]
+            fnet = row[18:]
+            first = 0
+            if tau0 is not None:  # substep 0 from the precomputed torque at the reset pose
+                apply_f(uid, -1, fnet, s_in[0:3], world_frame, cid)
+                apply_t(uid, -1, tau0[t], world_frame, cid)
+                step(cid)
+                first = 1
+            for _ in range(first, n_force):
                 pos, quat = get_pose(uid, cid)
                 if want_sub:
                     lin, ang = get_vel(uid, cid)
@@ -277,6 +324,8 @@ class PyBulletSimulator(ObjectCalls):
         ``info.clamp_hits`` counts the read states (frame ends; every substep with ``substeps``) at
         the ±100 bound — PyBullet does not expose the pre-clamp value."""
         s, f, c = _batch_inputs(bodies, state0, forces, contacts)
+        f, c = prepare_contacts(bodies, f, c)
+        lever32, body_frame = _lever32(bodies), bodies.force_frame == "body"
         b, n_frames = f.shape[0], f.shape[1]
         states = np.empty((b, n_frames + 1, STATE_DIM))
         sub = np.empty((b, n_frames, bodies.substeps, STATE_DIM)) if substeps else None
@@ -284,7 +333,8 @@ class PyBulletSimulator(ObjectCalls):
         for obj, dyn, rows in _groups(bodies):
             for i in rows:
                 states[i], sub_i, hits[i] = self._run(obj, dyn, s[i:i + 1], f[i], c[i], chain=True,
-                                                      want_sub=substeps)
+                                                      want_sub=substeps, lever32=lever32,
+                                                      body_frame=body_frame)
                 if substeps:
                     sub[i] = sub_i
         return Rollout(states, sub, RolloutInfo(hits, ~np.isfinite(states).all(axis=(1, 2))))
@@ -296,10 +346,21 @@ class PyBulletSimulator(ObjectCalls):
         f_in = _as_array("forces", forces)
         check_shape("forces", f_in, (None, None, 3))
         s, f, c = _batch_inputs(bodies, states, f_in[:, None], contacts, frames=True)
+        f, c = prepare_contacts(bodies, f, c)
+        lever32 = _lever32(bodies)
         out = np.empty_like(s)
-        for obj, dyn, rows in _groups(bodies):
-            out[rows] = self._run(obj, dyn, s[rows], f[rows, 0], c[rows], chain=False)[0]
+        with _cyclic_gc_paused():
+            for obj, dyn, rows in _groups(bodies):
+                out[rows] = self._run(obj, dyn, s[rows], f[rows, 0], c[rows], chain=False,
+                                      lever32=lever32, body_frame=bodies.force_frame == "body")[0]
         return out
+
+    def frame_model(self, obj, config, steps=None):
+        """The fit's per-object frame model on PyBullet: central differences with ``steps``
+        (:class:`forceopt.sim.finite_diff.FDFrameModel`)."""
+        from forceopt.sim.finite_diff import FDFrameModel
+
+        return FDFrameModel(self, obj, config, steps)
 
     def frame_jacobians(self, bodies: BodyBatch, states, forces, contacts, steps=None):
         """Central-difference Jacobians of N frames (the paper's eq. 2, ``steps`` default FDSteps()),
@@ -309,12 +370,99 @@ class PyBulletSimulator(ObjectCalls):
         return fd_frame_jacobians(self, bodies, states, forces, contacts, steps or FDSteps())
 
 
+# A[a, a, :] = 0 (ε_aad = 0): row a of τ = A·vec(R) reads only the other two rows of R.
+_TORQUE_ROWS = np.repeat([0, 1, 2], 6)
+_TORQUE_COLS = np.array([3, 4, 5, 6, 7, 8, 0, 1, 2, 6, 7, 8, 0, 1, 2, 3, 4, 5])
+
+
+def _torque_coefficients(amats: np.ndarray) -> np.ndarray:
+    """(N, 3, 9) torque matrices -> (N, 18) their non-zero entries, row 0's R-rows 1-2, row 1's R-rows
+    0 and 2, row 2's R-rows 0-1 (the order the PyBullet loop unpacks)."""
+    return amats[:, _TORQUE_ROWS, _TORQUE_COLS]
+
+
+@contextmanager
+def _cyclic_gc_paused():
+    """Pause Python's cyclic garbage collector (restored on exit if it was on). The frame loop
+    creates no reference cycles, but its ~10⁵ live per-frame lists and result tuples make the
+    collector's full passes walk them repeatedly: ~7 % of a 640-frame FD call. Process-wide, so
+    with threads the collector may resume early — that costs time only, never results."""
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
+
+
+def _torques(coefs: np.ndarray, rot: np.ndarray) -> np.ndarray:
+    """τ = A·vec(R) (N, 3) from coefficients (N, 18) and row-major R (N, 9), with the loop's exact
+    operation order (so equal to its scalar Python arithmetic bit for bit)."""
+    c, r = coefs.T, rot.T
+    rows = ((3, 4, 5, 6, 7, 8), (0, 1, 2, 6, 7, 8), (0, 1, 2, 3, 4, 5))
+    out = np.empty((coefs.shape[0], 3))
+    for a, cols in enumerate(rows):
+        acc = c[6 * a] * r[cols[0]]
+        for i in range(1, 6):
+            acc = acc + c[6 * a + i] * r[cols[i]]
+        out[:, a] = acc
+    return out
+
+
+def _bullet_rotmat(q: np.ndarray) -> np.ndarray:
+    """(N, 4) XYZW -> (N, 9) row-major R exactly as Bullet's ``btMatrix3x3::setRotation`` (what
+    ``getMatrixFromQuaternion`` returns), bit for bit — hand-written because rotations.py's formula
+    rounds differently."""
+    x, y, z, w = q.T
+    s = 2.0 / (x * x + y * y + z * z + w * w)
+    xs, ys, zs = x * s, y * s, z * s
+    wx, wy, wz = w * xs, w * ys, w * zs
+    xx, xy, xz = x * xs, x * ys, x * zs
+    yy, yz, zz = y * ys, y * zs, z * zs
+    return np.stack([1.0 - (yy + zz), xy - wz, xz + wy, xy + wz, 1.0 - (xx + zz), yz - wx,
+                     xz - wy, yz + wx, 1.0 - (xx + yy)], axis=1)
+
+
+def _bullet_quat_readback(q: np.ndarray) -> np.ndarray:
+    """(N, 4) XYZW set by ``resetBasePositionAndOrientation`` -> the (N, 4) quaternion
+    ``getBasePositionAndOrientation`` then returns: Bullet rebuilds it from the rotation matrix
+    (``btMatrix3x3::getRotation``, Shepperd's branches), replayed here bit for bit."""
+    m = _bullet_rotmat(q).reshape(-1, 3, 3)
+    out = np.empty((m.shape[0], 4))
+    d = np.stack([m[:, 0, 0], m[:, 1, 1], m[:, 2, 2]], axis=1)
+    trace = d[:, 0] + d[:, 1] + d[:, 2]
+    pos = trace > 0
+    s = np.sqrt(trace[pos] + 1.0)
+    out[pos, 3] = s * 0.5
+    s = 0.5 / s
+    mp = m[pos]
+    out[pos, 0] = (mp[:, 2, 1] - mp[:, 1, 2]) * s
+    out[pos, 1] = (mp[:, 0, 2] - mp[:, 2, 0]) * s
+    out[pos, 2] = (mp[:, 1, 0] - mp[:, 0, 1]) * s
+    big = np.where(d[:, 0] < d[:, 1], np.where(d[:, 1] < d[:, 2], 2, 1), np.where(d[:, 0] < d[:, 2], 2, 0))
+    for i in range(3):
+        sel = ~pos & (big == i)
+        j, k = (i + 1) % 3, (i + 2) % 3
+        ms = m[sel]
+        s = np.sqrt(ms[:, i, i] - ms[:, j, j] - ms[:, k, k] + 1.0)
+        out[sel, i] = s * 0.5
+        s = 0.5 / s
+        out[sel, 3] = (ms[:, k, j] - ms[:, j, k]) * s
+        out[sel, j] = (ms[:, j, i] + ms[:, i, j]) * s
+        out[sel, k] = (ms[:, k, i] + ms[:, i, k]) * s
+    return out
+
+
+def _lever32(bodies: BodyBatch) -> bool:
+    compat = bodies.config.compat
+    return compat is not None and compat.float32
+
+
 def _batch_inputs(bodies: BodyBatch, state0, forces, contacts, frames: bool = False):
     """Validated float64 copies: states (B, 13) (q renormalised), forces (B, T, K, 3), contacts (B, K, 3)."""
     if not isinstance(bodies, BodyBatch):
         raise ForceoptError(f"bodies: expected a BodyBatch, got {type(bodies).__name__}")
-    if bodies.force_frame != "world":
-        raise ForceoptError(f"force_frame: {bodies.force_frame!r} is not supported by this backend")
     refuse_grad(state0=state0, forces=forces, contacts=contacts)
     name = "states" if frames else "state0"
     s = check_state(name, state0, batch_dims=1)

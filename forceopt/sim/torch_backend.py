@@ -23,8 +23,14 @@ hand-written backward (:mod:`forceopt.sim.torch_adjoint`, ~2.5x faster at B = 64
 backward, no vmap); ``"autograd"`` records every op of :meth:`TorchSimulator._substep` (higher-order
 derivatives, any device). Tests hold the two equal and gradcheck the adjoint.
 
-Quaternions are XYZW; the integrated path is continuous (q never flips sign), which is the sign
-convention the PyBullet backend restores on its output.
+Quaternions are XYZW; the integrated path is continuous (q never flips sign within a rollout). The
+PyBullet backend instead puts each frame's q in the hemisphere of the previous frame's; the two agree
+while a frame turns the body by less than π and differ by sign beyond (compare up to sign).
+
+Device and dtype: everything is computed on the inputs' device and in their dtype (constants are
+built there); the adjoint computes in float64 numpy on the CPU and returns on the inputs' device.
+Body-frame forces and the authors' float32 lever arms depend on each frame's start pose, so they run
+the plain-autograd path whatever ``backward`` says.
 """
 
 from __future__ import annotations
@@ -33,9 +39,10 @@ import numpy as np
 import torch
 
 from forceopt.errors import ForceoptError, check_shape
-from forceopt.sim.base import STATE_DIM, SimConfig
-from forceopt.sim.base import Rollout, RolloutInfo
+from forceopt.geometry.kinematics import QUATMUL_MAP, ROTMAT_MAP, body_torque_matrices
+from forceopt.sim.base import STATE_DIM, Rollout, RolloutInfo
 from forceopt.sim.bodies import BodyBatch, ObjectCalls
+from forceopt.sim.compat import float32_lever_arms_torch, prepare_contacts
 from forceopt.sim.params import VELOCITY_CLAMP
 from forceopt.sim.torch_adjoint import _SMALL_ANGLE, _TAYLOR_C, AdjointConsts, ReplicaRollout
 from forceopt.sim.validate import QUAT_NORM_TOL, check_frame_batch
@@ -44,62 +51,7 @@ BACKWARDS = ("adjoint", "autograd")
 
 
 
-def _levi_civita() -> np.ndarray:
-    eps = np.zeros((3, 3, 3))
-    eps[0, 1, 2] = eps[1, 2, 0] = eps[2, 0, 1] = 1.0
-    eps[0, 2, 1] = eps[2, 1, 0] = eps[1, 0, 2] = -1.0
-    return eps
-
-
-def _rotmat_map() -> np.ndarray:
-    """(16, 9) M with vec(R(q)) = vec(q qᵀ) @ M for unit XYZW q (homogeneous quadratic form)."""
-    m = np.zeros((4, 4, 3, 3))
-    x, y, z, w = range(4)
-
-    def put(i, j, terms):
-        for (a, b), coef in terms:
-            m[a, b, i, j] += coef
-
-    put(0, 0, [((w, w), 1), ((x, x), 1), ((y, y), -1), ((z, z), -1)])
-    put(1, 1, [((w, w), 1), ((x, x), -1), ((y, y), 1), ((z, z), -1)])
-    put(2, 2, [((w, w), 1), ((x, x), -1), ((y, y), -1), ((z, z), 1)])
-    put(0, 1, [((x, y), 2), ((z, w), -2)])
-    put(1, 0, [((x, y), 2), ((z, w), 2)])
-    put(0, 2, [((x, z), 2), ((y, w), 2)])
-    put(2, 0, [((x, z), 2), ((y, w), -2)])
-    put(1, 2, [((y, z), 2), ((x, w), -2)])
-    put(2, 1, [((y, z), 2), ((x, w), 2)])
-    return m.reshape(16, 9)
-
-
-def _quatmul_map() -> np.ndarray:
-    """(16, 4) T with a ⊗ b = vec(a bᵀ) @ T for XYZW quaternions (Hamilton product)."""
-    t = np.zeros((4, 4, 4))
-    x, y, z, w = range(4)
-    for (i, j, k, s) in [
-        (w, x, x, 1), (x, w, x, 1), (y, z, x, 1), (z, y, x, -1),
-        (w, y, y, 1), (x, z, y, -1), (y, w, y, 1), (z, x, y, 1),
-        (w, z, z, 1), (x, y, z, 1), (y, x, z, -1), (z, w, z, 1),
-        (w, w, w, 1), (x, x, w, -1), (y, y, w, -1), (z, z, w, -1),
-    ]:
-        t[i, j, k] = s
-    return t.reshape(16, 4)
-
-
-_EPS_NP, _ROT_NP, _QMUL_NP = _levi_civita(), _rotmat_map(), _quatmul_map()
-
-
-def body_torque_matrices(forces: torch.Tensor, contacts: torch.Tensor) -> torch.Tensor:
-    """(..., 3, 9) A with body-frame torque ``Rᵀ Σ_i (R c_i) × F_i = c_i × (Rᵀ F_i) = A @ vec(R)``.
-
-    Args:
-        forces: (..., K, 3) world frame, N.
-        contacts: (..., K, 3) object frame, m (same leading dims as ``forces``).
-    (c × RᵀF)_a = ε_abd c_b R_ed F_e, so A[a, e, d] = Σ_i ε_abd c_ib F_ie (vec(R) row-major: e·3+d).
-    """
-    eps = torch.as_tensor(_EPS_NP, dtype=forces.dtype, device=forces.device)
-    a = torch.einsum("abd,...ib,...ie->...aed", eps, contacts, forces)
-    return a.reshape(a.shape[:-3] + (3, 9))
+_ROT_NP, _QMUL_NP = ROTMAT_MAP, QUATMUL_MAP
 
 
 def _tensor_inputs(bodies: BodyBatch, named: dict) -> tuple[list[torch.Tensor], torch.dtype, torch.device]:
@@ -166,9 +118,6 @@ class TorchSimulator(ObjectCalls):
         """
         if not isinstance(bodies, BodyBatch):
             raise ForceoptError(f"bodies: expected a BodyBatch, got {type(bodies).__name__}")
-        if bodies.force_frame != "world":
-            raise ForceoptError(f"force_frame: the torch backend integrates world-frame forces only, "
-                                f"got {bodies.force_frame!r}")
         (state0, forces, contacts), dtype, device = _tensor_inputs(
             bodies, {"state0": state0, "forces": forces, "contacts": contacts})
         check_shape("forces", forces, (None, None, None, 3))
@@ -180,6 +129,12 @@ class TorchSimulator(ObjectCalls):
         if contacts.dim() == 2:
             contacts = contacts.expand(b, k, 3)
         bodies = bodies.to(device=device, dtype=dtype)
+        forces, contacts = prepare_contacts(bodies, forces, contacts)
+        compat = bodies.config.compat
+        lever32 = compat is not None and compat.float32
+        body_frame = bodies.force_frame == "body"
+        if body_frame and compat is not None and compat.float32:
+            raise ForceoptError("force_frame: 'body' is not the authors' convention; use compat float32=False")
         q0 = state0[:, 3:7]
         qn = torch.linalg.vector_norm(q0, dim=-1, keepdim=True)
         if normalize_q0:
@@ -190,14 +145,19 @@ class TorchSimulator(ObjectCalls):
         f = forces * bodies.force_scale if bodies.force_scale != 1.0 else forces
         lin = f.sum(dim=2) / bodies.mass[:, None, None] + bodies.gravity[:, None, :]  # (B, T, 3)
         amats = body_torque_matrices(f, contacts.unsqueeze(1).expand(b, n_frames, k, 3))  # (B, T, 3, 9)
-        if self.backward == "adjoint":
+        if self.backward == "adjoint" and not (lever32 or body_frame):
+            if device.type == "meta":
+                raise ForceoptError("device: backward='adjoint' computes from values on the CPU and meta "
+                                    "tensors have none; use backward='autograd'")
             _, inertia, inertia_inv, gravity = bodies.numpy_params()
             consts = AdjointConsts(inertia, inertia_inv, _ROT_NP, _QMUL_NP, gravity, bodies.dt,
                                    bodies.substeps, bodies.force_substeps, bodies.damping)
             states, sub, hits = ReplicaRollout.apply(state0, lin, amats, consts)
             sub = sub if substeps else None
-        else:
-            states, sub, hits = self._autograd_rollout(bodies, state0, lin, amats, substeps)
+        else:  # (float32 lever arms and body-frame forces depend on each frame's start pose: autograd)
+            states, sub, hits = self._autograd_rollout(bodies, state0, lin, amats, substeps,
+                                                       (f, contacts) if lever32 else None,
+                                                       (f, contacts) if body_frame else None)
         with torch.no_grad():  # flags stay tensors on the device: no host sync in the hot path
             nonfinite = ~torch.isfinite(states).all(dim=2).all(dim=1)
         return Rollout(states, sub, RolloutInfo(hits, nonfinite))
@@ -228,13 +188,19 @@ class TorchSimulator(ObjectCalls):
         bodies_rep = bodies.to(device="cpu", dtype=dtype).repeat_interleave(rep)
         nxt = self.rollout(bodies_rep, s_t, f_t[:, None], c_t).states[:, 1]  # (13N, 13)
         select = torch.eye(rep, dtype=dtype).repeat(n, 1)  # copy r of a frame differentiates output r
-        gs, gf, gc = torch.autograd.grad((nxt * select).sum(), (s_t, f_t, c_t))
+        grads = torch.autograd.grad((nxt * select).sum(), (s_t, f_t, c_t), allow_unused=True)
+        gs, gf, gc = (torch.zeros_like(x) if g is None else g for g, x in zip(grads, (s_t, f_t, c_t)))
         value = nxt.detach().reshape(n, rep, rep)[:, 0].numpy()
         return FrameJacobian(value, gs.reshape(n, rep, rep).numpy(), gf.reshape(n, rep, 3 * k).numpy(),
                              gc.reshape(n, rep, 3 * k).numpy())
 
     # ------------------------------------------------------------------ plain-autograd path
-    def _autograd_rollout(self, bodies: BodyBatch, state0, lin, amats, want_sub: bool):
+    def _autograd_rollout(self, bodies: BodyBatch, state0, lin, amats, want_sub: bool, lever32=None,
+                          body=None):
+        """``lever32``: (scaled forces (B, T, K, 3), contacts (B, K, 3)) to rebuild each frame's torque
+        matrix from the authors' float32 lever arms at the frame-start pose; None: use ``amats``.
+        ``body``: the same pair for body-frame forces — F_B = R₀ᵀF at the frame start, then held in
+        the body frame: net force R·ΣF_B per substep, body torque Σ c × F_B constant."""
         b, n_frames = lin.shape[0], lin.shape[1]
         dtype, device = state0.dtype, state0.device
         # Constants on the inputs' device (a CPU constant would fail on any other device).
@@ -252,13 +218,25 @@ class TorchSimulator(ObjectCalls):
         hits = torch.zeros(b, dtype=torch.int64, device=device)
         out, subs = [torch.cat([p, q, v, w], dim=-1)], []
         for t in range(n_frames):
+            amat_t = amats_t[t]
+            if lever32 is not None:
+                f_all, c_obj = lever32
+                c_eff = float32_lever_arms_torch(p[:, 0], q[:, 0], c_obj)
+                amat_t = body_torque_matrices(f_all[:, t], c_eff).transpose(-1, -2)
+            held = None
+            if body is not None:
+                f_all, c_obj = body
+                rot0 = ((q.transpose(1, 2) * q).reshape(-1, 16) @ consts[2]).reshape(-1, 3, 3)
+                f_b = torch.bmm(f_all[:, t], rot0)  # rows: (R₀ᵀF)ᵀ = Fᵀ R₀
+                held = (f_b.sum(dim=1, keepdim=True) / bodies.mass[:, None, None],
+                        torch.linalg.cross(c_obj, f_b, dim=-1).sum(dim=1, keepdim=True), gravity_b)
             for s in range(bodies.substeps):
                 if want_sub:
                     subs.append(torch.cat([p, q, v, w], dim=-1).detach())
                 forced = s < bodies.force_substeps
                 p, q, v, w, hit = self._substep(p, q, v, w, lin_acc[t] if forced else gravity_b,
-                                                amats_t[t] if forced else None, bodies.damping, bodies.dt,
-                                                *consts)
+                                                amat_t if forced else None, bodies.damping, bodies.dt,
+                                                *consts, held=held if forced else None)
                 hits += hit
             out.append(torch.cat([p, q, v, w], dim=-1))
         sub = (torch.cat(subs, dim=1).reshape(b, n_frames, bodies.substeps, STATE_DIM)
@@ -266,15 +244,20 @@ class TorchSimulator(ObjectCalls):
         return torch.cat(out, dim=1), sub, hits
 
     @staticmethod
-    def _substep(p, q, v, w, lin_acc, amat_t, damping, dt, inertia_t, inertia_inv_t, rot_map, qmul_map):
+    def _substep(p, q, v, w, lin_acc, amat_t, damping, dt, inertia_t, inertia_inv_t, rot_map, qmul_map,
+                 held=None):
         """One Bullet substep for (B, 1, n) row tensors; ``amat_t`` (B, 9, 3) or None (no force);
-        ``inertia_t``/``inertia_inv_t`` (B, 3, 3) transposed (row vector @ Mᵀ = (M x)ᵀ)."""
+        ``inertia_t``/``inertia_inv_t`` (B, 3, 3) transposed (row vector @ Mᵀ = (M x)ᵀ); ``held``:
+        body-frame forces (ΣF_B/m, τ_B, g) rows instead of ``lin_acc``/``amat_t``."""
         bsz = q.shape[0]
         rot_flat = (q.transpose(1, 2) * q).reshape(bsz, 1, 16) @ rot_map  # (B, 1, 9) = vec(R)
         rot = rot_flat.reshape(bsz, 3, 3)
         w_b = torch.bmm(w, rot)  # (Rᵀω)ᵀ = ωᵀR
         gyro = torch.linalg.cross(w_b, torch.bmm(w_b, inertia_t), dim=-1)
-        if amat_t is not None:
+        if held is not None:
+            lin_acc = torch.bmm(held[0], rot.transpose(1, 2)) + held[2]
+            alpha_b = torch.bmm(held[1] - gyro, inertia_inv_t)
+        elif amat_t is not None:
             alpha_b = torch.bmm(torch.bmm(rot_flat, amat_t) - gyro, inertia_inv_t)
         else:
             alpha_b = -torch.bmm(gyro, inertia_inv_t)
