@@ -23,6 +23,9 @@ class SynthFlags:
     preset: str = flag("demo", "what to generate: paper mirrors the paper's dataset table (~13k frames), "
                        "demo is small, micro is for tests", choices=sorted(PRESETS))
     out: Path | None = flag(None, "output dataset root (created)")  # noqa: RUF009 (flag() builds a field)
+    objects: str | None = flag(None, "comma-separated object names replacing the preset's (stand-ins and "
+                               "novel objects; an unknown name lists the valid ones); each takes the preset's "
+                               "recording sizes and splits")
     seed: int = flag(0, "root seed; the same seed gives byte-identical files")
     noise_px: float | None = flag(None, "σ of the annotation noise, px at 1920x1080 (default: the preset's)")
     drop_prob: float | None = flag(None, "probability a visible point is left unannotated (default: preset's)")
@@ -70,6 +73,8 @@ def run_synth(f: SynthFlags) -> int:
     overrides = {k: getattr(f, k) for k in OPTIONAL if getattr(f, k) is not None}
     if f.no_render:
         overrides["render"] = False
+    if f.objects is not None:
+        overrides["objects"] = tuple(n.strip() for n in f.objects.split(",") if n.strip())
     cfg = make_config(f.preset, f.seed, **overrides)  # validate before any work
     t0 = time.perf_counter()
     out = Path(f.out)

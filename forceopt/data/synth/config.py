@@ -182,8 +182,40 @@ PRESETS = {
 }
 
 
-def make_config(preset: str = "demo", seed: int = 0, **overrides) -> SynthConfig:
-    """The preset's configuration with ``seed`` and ``overrides`` (SynthConfig field names) applied."""
+def plan_for_objects(plan: tuple[SplitPlan, ...], names: tuple[str, ...]) -> tuple[SplitPlan, ...]:
+    """The preset's ``plan`` made for the objects ``names`` (stand-ins or novel objects, by catalogue name).
+
+    A name the preset already holds keeps its own rows; every other name takes the rows (splits,
+    recordings, frames) of the preset's objects in turn, cycling, so the preset's per-object sizes and
+    split mix carry over to any object. Raises ForceoptError on an unknown or repeated name.
+    """
+    from forceopt.objects.catalogue import list_objects
+
+    valid = list_objects("all")
+    if not names:
+        raise ForceoptError(f"objects: expected at least one name; valid: {', '.join(valid)}")
+    unknown = [n for n in names if n not in valid]
+    if unknown:
+        raise ForceoptError(f"objects: unknown {', '.join(repr(n) for n in unknown)}; valid: {', '.join(valid)}")
+    repeated = sorted({n for n in names if names.count(n) > 1})
+    if repeated:
+        raise ForceoptError(f"objects: {', '.join(repr(n) for n in repeated)} given more than once")
+    preset_objects = list(dict.fromkeys(p.object_name for p in plan))
+    donors = [o for o in preset_objects if o not in names] or preset_objects
+    out, k = [], 0
+    for name in names:
+        if name in preset_objects:
+            donor = name
+        else:
+            donor, k = donors[k % len(donors)], k + 1
+        out += [dataclasses.replace(p, object_name=name) for p in plan if p.object_name == donor]
+    return tuple(out)
+
+
+def make_config(preset: str = "demo", seed: int = 0, objects: tuple[str, ...] | None = None,
+                **overrides) -> SynthConfig:
+    """The preset's configuration with ``seed`` and ``overrides`` (SynthConfig field names) applied;
+    ``objects`` (catalogue names) replaces the preset's objects (:func:`plan_for_objects`)."""
     if preset not in PRESETS:
         raise ForceoptError(f"preset: unknown {preset!r}; choose from {sorted(PRESETS)}")
     fields = {f.name for f in dataclasses.fields(SynthConfig)}
@@ -194,4 +226,6 @@ def make_config(preset: str = "demo", seed: int = 0, **overrides) -> SynthConfig
     cfg = dataclasses.replace(base, seed=int(seed), **overrides)
     if isinstance(cfg.plan, list):
         cfg = dataclasses.replace(cfg, plan=tuple(cfg.plan))
+    if objects is not None:
+        cfg = dataclasses.replace(cfg, plan=plan_for_objects(cfg.plan, tuple(objects)))
     return cfg

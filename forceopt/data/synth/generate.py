@@ -232,7 +232,8 @@ def generate(preset: str = "demo", seed: int = 0, out: Path | str = Path("synth_
         seed: root seed (same seed and overrides -> byte-identical files).
         out: dataset root (created; files this generator owns are replaced).
         jobs: worker processes (the files do not depend on it).
-        overrides: :class:`SynthConfig` fields, e.g. ``noise_px=0.0``.
+        overrides: :class:`SynthConfig` fields, e.g. ``noise_px=0.0``, and ``objects`` (catalogue names
+            replacing the preset's objects, see :func:`forceopt.data.synth.config.plan_for_objects`).
     Writes the DatasetForce layout, ``synthetic/ground_truth.npz`` (true states and forces per
     recording) and ``synthetic/config.json`` (camera, gravity, simulation settings and this generator's
     resolved configuration plus a per-recording summary).
