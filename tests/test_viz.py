@@ -8,6 +8,7 @@ from forceopt.geometry.camera import DATASETFORCE_CAMERA as CAM
 from forceopt.geometry.projection import pose_to_keypoints_px
 from forceopt.geometry.rotations import random_unitquat
 from forceopt.viz import (
+    BLANK_GREY,
     FINGER_COLOURS,
     KEYPOINT_COLOUR,
     FrameOverlay,
@@ -92,3 +93,50 @@ def test_crop_moves_points_with_the_pixels():
     assert_close(moved.keypoints_px[0], [(32 - 20) * 5, (62 - 40) * 5], atol=1e-12)
     x, y = moved.keypoints_px[0].astype(int)
     assert tuple(out[y, x]) == (255, 0, 0)  # the point still sits on the red block
+
+
+def _clip(gen, n=4):
+    poses, contacts = _poses(gen, n), gen.normal(0.0, 0.03, (5, 3))
+    kp = np.asarray(pose_to_keypoints_px(poses[:, :3], poses[:, 3:], gen.normal(0.0, 0.05, (10, 3)), CAM))
+    return poses, contacts, kp
+
+
+def test_auto_force_scale_keeps_the_longest_arrow_at_a_fixed_fraction_of_the_object():
+    from forceopt.viz import ARROW_FRACTION, auto_force_scale, overlay_bounds
+
+    gen = rng(3)
+    poses, contacts, kp = _clip(gen)
+    forces = gen.normal(0.0, 1.0, (3, 5, 3))
+    lengths = []
+    for mult in (0.01, 1.0, 300.0):  # 10 mN .. 300 N: the drawn arrows stay the same size
+        scale = auto_force_scale(kp, poses, CAM, (224, 224), [(mult * forces, contacts)])
+        ov = overlays_for_sequence(kp, poses, contacts, CAM, (224, 224), forces=mult * forces, force_scale=scale)
+        longest = max(np.nanmax(np.linalg.norm(o.force_tips_px - o.contacts_px, axis=-1)) for o in ov[:3])
+        lengths.append(longest)
+    no_arrows = overlay_bounds(overlays_for_sequence(kp, poses, contacts, CAM, (224, 224)))
+    side = max(no_arrows[2] - no_arrows[0], no_arrows[3] - no_arrows[1])
+    assert_close(np.array(lengths), np.full(3, ARROW_FRACTION * side), rtol=0.02)
+
+
+def test_ground_truth_arrows_are_dashed_with_hollow_heads_in_the_finger_colour():
+    frame = blank_frame(120, 40)
+    nan = [[np.nan, np.nan]] * 4
+    ov = FrameOverlay(keypoints_px=np.full((10, 2), np.nan), true_contacts_px=np.array([[10.0, 20.0]] + nan),
+                      true_tips_px=np.array([[110.0, 20.0]] + nan))
+    out = draw_overlay(frame, ov, radius=4)
+    shaft = [tuple(out[20, x]) == FINGER_COLOURS[0] for x in range(10, 85)]
+    assert any(shaft) and not all(shaft)  # dashes and gaps
+    assert tuple(out[20, 108]) == FINGER_COLOURS[0]  # the head's outline at the tip
+    assert tuple(out[20, 103]) == (BLANK_GREY,) * 3  # ... hollow inside
+    solid = draw_overlay(frame, FrameOverlay(np.full((10, 2), np.nan), ov.true_contacts_px, ov.true_tips_px), 4)
+    assert all(tuple(solid[20, x]) == FINGER_COLOURS[0] for x in range(16, 110))  # the fit's: solid, filled
+
+
+def test_legend_shows_every_finger_colour():
+    from forceopt.viz import draw_legend
+
+    out = draw_legend(blank_frame(448, 448))
+    strip = out[-12:].reshape(-1, 3)
+    for colour in FINGER_COLOURS:
+        assert (strip == colour).all(axis=1).sum() > 20
+    assert (out[:-12] == BLANK_GREY).all()

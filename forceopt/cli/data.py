@@ -36,7 +36,8 @@ class ShowFlags:
     data: str = flag("", DATA_HELP)
     out: str = flag("", "output directory (default: runs/show/<sequence>)")
     clip_length: int = flag(10, "frames per sequence")
-    force_scale: float = flag(0.02, "force arrow length per newton, m/N")
+    force_scale: float | None = flag(None, "force arrow length per newton, m/N (default: the clip's "
+                                            "longest arrow spans 0.6 of the object's size in the frame)")
     fps: int | None = flag(None, FPS_HELP)
     strict: bool = flag(False, STRICT_HELP)
 

@@ -93,14 +93,6 @@ def _run_split(f: FitFlags, cfg: FitConfig, root: Path) -> int:
     return 0 if not summary.failures else 1
 
 
-def _clip_images(ds, seq) -> list | None:
-    """The clip's video frames for the result GIF, or None when the dataset has none of them."""
-    from forceopt.data.show import load_frames
-
-    frames, found = load_frames(ds, seq, (224, 224))
-    return frames if found else None
-
-
 def run_fit(f: FitFlags) -> int:
     from forceopt.data.default import resolve_data_root
     from forceopt.fit import fit_sequence, write_fit_outputs
@@ -118,7 +110,9 @@ def run_fit(f: FitFlags) -> int:
     ds = open_reader(root, fps=f.fps, strict=f.strict)  # opened once: it parses every annotation file
     seq = ds.load(f.sequence)  # unknown ids: one line with close matches
     result = fit_sequence(seq, cfg)
-    write_fit_outputs(result, out, images=_clip_images(ds, seq))
+    from forceopt.data.show import clip_media
+
+    write_fit_outputs(result, out, media=clip_media(ds, seq))
     if f.json:
         record = result.summary_dict()
         record["out_dir"] = str(out)

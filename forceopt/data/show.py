@@ -21,9 +21,11 @@ from forceopt.data.fileio import atomic_write_bytes
 from forceopt.data.sequence import Sequence
 from forceopt.errors import ForceoptError
 from forceopt.viz import (
+    auto_force_scale,
     blank_frame,
     contact_sheet_png,
     crop_frame,
+    draw_legend,
     draw_overlay,
     gif_bytes,
     overlay_bounds,
@@ -35,21 +37,22 @@ from forceopt.viz import (
 @dataclass(frozen=True)
 class ShowConfig:
     """Attributes:
-    force_scale: arrow length per newton, m/N.
+    force_scale: arrow length per newton, m/N; None: the clip's longest arrow spans
+        :data:`forceopt.viz.ARROW_FRACTION` of the object's pixel box (:func:`forceopt.viz.auto_force_scale`).
     zoom: crop every frame to the square around all drawn points of the clip (plus a margin).
     size: side of the drawn frames, px (crisper marks than on the 224 px source frames).
     blank_size: (W, H) of the grey frames used when images are missing.
     cols: columns of the contact sheet.
     """
 
-    force_scale: float = 0.02
+    force_scale: float | None = None
     zoom: bool = True
     size: int = 448
     blank_size: tuple[int, int] = (224, 224)
     cols: int = 5
 
     def __post_init__(self):
-        if not (self.force_scale > 0 and np.isfinite(self.force_scale)):
+        if self.force_scale is not None and not (self.force_scale > 0 and np.isfinite(self.force_scale)):
             raise ForceoptError(f"force_scale: must be a positive number, got {self.force_scale}")
         if self.size < 16 or self.cols < 1:
             raise ForceoptError(f"size must be >= 16 and cols >= 1, got {self.size}, {self.cols}")
@@ -77,6 +80,29 @@ def load_frames(ds: DatasetForce, seq: Sequence, blank_size: tuple[int, int]) ->
     return [blank_frame(*size) if f is None or (f.shape[1], f.shape[0]) != size else f for f in frames], found
 
 
+@dataclass(frozen=True)
+class ClipMedia:
+    """What a sequence offers a drawing beyond its annotations.
+
+    Attributes:
+        images: the clip's video frames T × (H, W, 3) uint8 RGB, or None when the dataset has none.
+        true_forces: (T-1, 5, 3) ground-truth world-frame forces, N, or None.
+        true_contacts: (5, 3) object-frame contact points of the ground truth, m, or None.
+    """
+
+    images: list[np.ndarray] | None = None
+    true_forces: np.ndarray | None = None
+    true_contacts: np.ndarray | None = None
+
+
+def clip_media(ds: DatasetForce, seq: Sequence) -> ClipMedia:
+    """The frames (None when not one image exists) and the ground truth (when the data has it) of
+    ``seq``: one path for the single fit and the batch."""
+    frames, found = load_frames(ds, seq, (224, 224))
+    return ClipMedia(images=frames if found else None, true_forces=seq.gt_forces,
+                     true_contacts=None if seq.gt_forces is None else seq.contacts)
+
+
 def show_sequence(ds: DatasetForce, sequence_id: str, out_dir: str | Path, cfg: ShowConfig = ShowConfig()
                   ) -> ShowResult:
     """Write ``<out_dir>/<id>_sheet.png`` and ``<out_dir>/<id>.gif`` for one sequence."""
@@ -84,14 +110,20 @@ def show_sequence(ds: DatasetForce, sequence_id: str, out_dir: str | Path, cfg: 
     frames, found = load_frames(ds, seq, cfg.blank_size)
     size = (frames[0].shape[1], frames[0].shape[0])
     poses = seq.poses if seq.poses is not None else seq.state0[None, :7].repeat(seq.n_frames, 0)
+    scale = cfg.force_scale
+    if scale is None:
+        arrows = [] if seq.gt_forces is None else [(seq.gt_forces, seq.contacts)]
+        scale = auto_force_scale(seq.keypoints_px, poses, seq.camera, size, arrows)
+    # the data's forces are ground truth: drawn in the truth style (dashed) the fit GIFs use
     overlays = overlays_for_sequence(seq.keypoints_px, poses, seq.contacts, seq.camera, size,
-                                     forces=seq.gt_forces, force_scale=cfg.force_scale)
+                                     force_scale=scale, true_forces=seq.gt_forces)
     box = zoom_box(overlay_bounds(overlays), size) if cfg.zoom else (0, 0, size[0], size[1])
-    drawn = [draw_overlay(*crop_frame(f, o, box, cfg.size)) for f, o in zip(frames, overlays)]
+    truth = seq.gt_forces is not None
+    drawn = [draw_legend(draw_overlay(*crop_frame(f, o, box, cfg.size)), truth) for f, o in zip(frames, overlays)]
     out = Path(out_dir)
     sheet, gif = out / f"{sequence_id}_sheet.png", out / f"{sequence_id}.gif"
     forces = "ground-truth forces" if seq.gt_forces is not None else "no ground-truth forces"
-    title = f"{sequence_id} ({seq.object.name}, {seq.split}, {forces}, {cfg.force_scale} m/N)"
+    title = f"{sequence_id} ({seq.object.name}, {seq.split}, {forces}, {scale:.3g} m/N)"
     atomic_write_bytes(sheet, contact_sheet_png(drawn, [f"t={i}" for i in range(len(drawn))], cfg.cols, title))
     atomic_write_bytes(gif, gif_bytes(drawn, seq.fps / 3))  # a third of real time: 10 frames last 1 s
     return ShowResult(sheet, gif, found)

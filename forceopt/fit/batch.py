@@ -359,7 +359,9 @@ class FitTask:
         out_dir: batch folder; each sequence's files go to ``<out_dir>/sequences/<sequence>/``.
         write_outputs: also write the per-sequence files (``write_fit_outputs``), not only the record.
         fit_fn, write_fn: ``fit_sequence`` and ``write_fit_outputs`` (None: forceopt.fit's own);
-            module-level functions, so that the task stays picklable.
+            module-level functions, so that the task stays picklable. ``write_fn(result, dir, media=)``
+            gets the clip's frames and ground truth (:func:`forceopt.data.show.clip_media`), the same
+            drawing path as the single fit's.
     """
 
     data_root: str
@@ -377,11 +379,14 @@ class FitTask:
             from forceopt.fit import fit_sequence, write_fit_outputs
 
             fit_fn, write_fn = fit_fn or fit_sequence, write_fn or write_fit_outputs
-        seq = open_dataset_cached(self.data_root, self.fps, self.strict).load(sequence_id)
+        ds = open_dataset_cached(self.data_root, self.fps, self.strict)
+        seq = ds.load(sequence_id)
         result = fit_fn(seq, self.cfg)
         status = str(getattr(result, "status", "unknown"))
         if self.write_outputs:  # a failed fit's files too: they say how it failed
-            write_fn(result, Path(self.out_dir) / "sequences" / safe_name(sequence_id))
+            from forceopt.data.show import clip_media
+
+            write_fn(result, Path(self.out_dir) / "sequences" / safe_name(sequence_id), media=clip_media(ds, seq))
         if status == "failed":
             raise FitFailed(f"solver failed: {getattr(result, 'message', '') or 'no message'}")
         forces = np.asarray(result.forces, dtype=float)           # (T-1, 5, 3) N, world frame

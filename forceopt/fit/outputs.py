@@ -11,10 +11,13 @@ Layout of ``out_dir``:
                        kp_errors_px, init_forces, init_states, net_force_cov, net_torque_cov (and
                        force_reference, when one was given).
 The folder is written as one set (:func:`write_fit_outputs`).
-    fit.png            per-frame keypoint error of the fit and per-finger (and net) force magnitudes.
-    fit.gif            annotated (yellow) and simulated (cyan) keypoints with force arrows per frame,
-                       drawn on the clip's video frames when the caller passes them (the CLI does),
-                       else on blank frames.
+    fit.png            per-frame keypoint error of the fit and per-finger (and net) force magnitudes,
+                       the ground truth dashed when the caller passes it.
+    fit.gif            annotated (yellow) and simulated (cyan) keypoints with force arrows per frame
+                       (fit solid, ground truth dashed, one scale chosen so the clip's longest arrow
+                       stays readable), the finger legend along the bottom; drawn on the clip's video
+                       frames when the caller passes them (the single fit and the batch do), else on
+                       blank frames.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from forceopt.data.show import ClipMedia
 from forceopt.data.fileio import check_output_dir, json_bytes, npz_bytes, write_dir_atomically
 from forceopt.data.pseudo_labels import pseudo_label_bytes
 from forceopt.fit.result import FitResult
@@ -33,8 +37,6 @@ from forceopt.metrics import per_frame_kp_error_px
 
 GIF_SIZE = (1920, 1080)  # drawing resolution (the annotations'), then zoomed and resized
 GIF_SIDE = 448  # px, side of the square GIF frames
-FORCE_SCALE = 0.02  # arrow length per newton, m/N (as `forceopt data show`)
-FINGERS = ("thumb", "index", "middle", "ring", "pinky")
 
 
 def _finite_or_none(x):
@@ -94,8 +96,9 @@ def sidecar_record(result: FitResult) -> dict:
     }
 
 
-def plot_png(result: FitResult) -> bytes:
-    """PNG: per-frame keypoint error (px) and per-finger and net force magnitudes (N)."""
+def plot_png(result: FitResult, media: ClipMedia | None = None) -> bytes:
+    """PNG: per-frame keypoint error (px) and per-finger and net force magnitudes (N); the ground truth's
+    (``media.true_forces``) dashed in the same colours when given."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -110,14 +113,19 @@ def plot_png(result: FitResult) -> bytes:
     a.set_ylabel("keypoint error (px, 1920×1080)")
     a.set_title(f"{result.sequence}: {result.status}", fontsize=8)
     a.legend()
-    from forceopt.viz import FINGER_COLOURS
+    from forceopt.viz import FINGER_COLOURS, FINGER_NAMES
 
     t = np.arange(result.forces.shape[0])
-    for k, name in enumerate(FINGERS):  # the GIF's finger colours, so one legend reads both
-        b.plot(t, np.linalg.norm(result.forces[:, k], axis=-1), "o-", label=name,
-               color=np.asarray(FINGER_COLOURS[k % 5]) / 255.0)
+    truth = None if media is None else media.true_forces
+    for k, name in enumerate(FINGER_NAMES):  # the GIF's finger colours and names: one legend reads both
+        colour = np.asarray(FINGER_COLOURS[k % 5]) / 255.0
+        b.plot(t, np.linalg.norm(result.forces[:, k], axis=-1), "o-", label=name, color=colour)
+        if truth is not None:
+            b.plot(t, np.linalg.norm(truth[:, k], axis=-1), "--", color=colour)
     net = np.linalg.norm(result.forces.sum(1), axis=-1)
-    b.plot(t, net, "k--", label="net")
+    b.plot(t, net, "k-", label="net")
+    if truth is not None:
+        b.plot(t, np.linalg.norm(truth.sum(1), axis=-1), "k--", label="true (dashed)")
     if result.uncertainty is not None and np.isfinite(net).all():
         # ±2σ of |net force| along the net force's direction (the covariance's projection)
         u = result.forces.sum(1) / np.maximum(net, 1e-12)[:, None]
@@ -134,30 +142,43 @@ def plot_png(result: FitResult) -> bytes:
     return buf.getvalue()
 
 
-def gif_frames(result: FitResult, images: list[np.ndarray] | None = None) -> list[np.ndarray]:
+def gif_frames(result: FitResult, images: list[np.ndarray] | None = None, media: ClipMedia | None = None
+               ) -> list[np.ndarray]:
     """(GIF_SIDE, GIF_SIDE, 3) frames with annotated/simulated keypoints and force arrows, zoomed on
-    the clip's drawn points (forceopt.viz helpers; arrows at FORCE_SCALE m/N).
+    the clip's drawn points, with the finger legend (forceopt.viz helpers; one arrow scale for the fit
+    and the truth, :func:`forceopt.viz.auto_force_scale`).
 
     ``images``: the clip's video frames, T × (H, W, 3) uint8 (any resolution: the overlay is drawn
-    with the camera scaled to it), or None to draw on blank frames."""
+    with the camera scaled to it), or None to draw on blank frames; ``media``: its images (used when
+    ``images`` is None) and ground truth (drawn dashed)."""
     from forceopt.viz import (
+        auto_force_scale,
         blank_frame,
         crop_frame,
+        draw_legend,
         draw_overlay,
         overlay_bounds,
         overlays_for_sequence,
         zoom_box,
     )
 
+    media = media or ClipMedia()
+    images = images if images is not None else media.images
     size = GIF_SIZE if images is None else (images[0].shape[1], images[0].shape[0])
-    overlays = overlays_for_sequence(result.observed_px, result.states[:, :7], result.contacts,
+    poses = result.states[:, :7]
+    arrows = [(result.forces, result.contacts)]
+    if media.true_forces is not None:
+        arrows.append((media.true_forces, media.true_contacts))
+    scale = auto_force_scale(result.observed_px, poses, DATASETFORCE_CAMERA, size, arrows)
+    overlays = overlays_for_sequence(result.observed_px, poses, result.contacts,
                                      DATASETFORCE_CAMERA, size, forces=result.forces,
-                                     force_scale=FORCE_SCALE, predicted_px=result.keypoints_px)
+                                     force_scale=scale, predicted_px=result.keypoints_px,
+                                     true_forces=media.true_forces, true_contacts=media.true_contacts)
     box = zoom_box(overlay_bounds(overlays), size)
     frames = []
     for t, o in enumerate(overlays):
         frame, moved = crop_frame(blank_frame(*size) if images is None else images[t], o, box, GIF_SIDE)
-        frames.append(draw_overlay(frame, moved))
+        frames.append(draw_legend(draw_overlay(frame, moved), truth=media.true_forces is not None))
     return frames
 
 
@@ -171,14 +192,17 @@ def check_fit_output_dir(out_dir: str | Path) -> Path:
     return check_output_dir(out_dir, OUTPUT_NAMES)
 
 
-def write_fit_outputs(result: FitResult, out_dir: str | Path, images: list[np.ndarray] | None = None) -> Path:
+def write_fit_outputs(result: FitResult, out_dir: str | Path, images: list[np.ndarray] | None = None,
+                      media: ClipMedia | None = None) -> Path:
     """Write the files of the module docstring into ``out_dir`` as one set; returns it.
 
     Everything is rendered in memory first, then published together
     (:func:`forceopt.data.fileio.write_dir_atomically`): a kill or a full disk leaves the previous set
     whole, and a failed refit leaves no stale pseudo-label behind.
 
-    ``images``: the clip's video frames T × (H, W, 3) uint8 for the GIF, or None (blank frames)."""
+    ``images``: the clip's video frames T × (H, W, 3) uint8 for the GIF, or None (blank frames);
+    ``media``: the clip's frames and ground truth (:func:`forceopt.data.show.clip_media`), for the GIF
+    and the plot."""
     out = check_fit_output_dir(out_dir)
     files: dict[str, bytes] = {}
     if result.status != "failed" and np.isfinite(result.forces).all():
@@ -194,9 +218,9 @@ def write_fit_outputs(result: FitResult, out_dir: str | Path, images: list[np.nd
         **({} if result.force_reference is None else {"force_reference": result.force_reference}),
         **({} if result.uncertainty is None else {"net_force_cov": result.uncertainty.net_force_cov,
                                                    "net_torque_cov": result.uncertainty.net_torque_cov})})
-    files["fit.png"] = plot_png(result)
+    files["fit.png"] = plot_png(result, media)
     if np.isfinite(result.states).all():
         from forceopt.viz import gif_bytes
 
-        files["fit.gif"] = gif_bytes(gif_frames(result, images), fps=5)
+        files["fit.gif"] = gif_bytes(gif_frames(result, images, media), fps=5)
     return write_dir_atomically(out, files, OUTPUT_NAMES)

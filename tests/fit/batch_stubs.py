@@ -99,12 +99,17 @@ def stub_fit(seq, cfg: StubFitConfig) -> StubFitResult:
     return StubFitResult(seq.id, status, stub_forces(seq, cfg.scale), 0.25, 7)
 
 
-def stub_write(result: StubFitResult, out_dir) -> None:
+def stub_write(result: StubFitResult, out_dir, media=None) -> None:
+    """Writes ``result.txt`` and, in ``media.txt``, what the batch handed over for drawing (the number
+    of video frames, or 0, and whether ground truth came with them)."""
     from pathlib import Path
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     (out / "result.txt").write_text(f"{result.sequence_id} {result.status}\n")
+    frames = 0 if media is None or media.images is None else len(media.images)
+    truth = media is not None and media.true_forces is not None
+    (out / "media.txt").write_text(f"{frames} {truth}\n")
 
 
 def _main(argv: list[str]) -> None:

@@ -123,3 +123,20 @@ def test_batch_limit_ids_and_verdict_counts(tmp_path, capsys):
     assert main(base + ["--out", str(out / "c"), "--ids", str(listing)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "ids: 1 not in split 'train'" in err[0]
+
+
+def test_batch_hands_each_fit_its_video_frames_and_ground_truth(micro_dataset, tmp_path):
+    """The batch draws on the clip's video frames with the ground truth, as the single fit does
+    (the same clip_media path); a dataset without images hands over none."""
+    ds = DatasetForce(micro_dataset)
+    sid = ds.sequence_ids("train")[0]
+    out = tmp_path / "out"
+    run_batch(micro_dataset, "train", StubFitConfig(), out, progress=False, fit_fn=stub_fit, write_fn=stub_write)
+    n = ds.load(sid).n_frames
+    assert (out / "sequences" / safe_name(sid) / "media.txt").read_text() == f"{n} True\n"
+
+    root = tmp_path / "box"  # annotations only: no images, no ground truth
+    write_box_dataset(root, seed=4)
+    run_batch(root, "train", StubFitConfig(), tmp_path / "out2", progress=False, fit_fn=stub_fit, write_fn=stub_write)
+    sid2 = DatasetForce(root).sequence_ids("train")[0]
+    assert (tmp_path / "out2" / "sequences" / safe_name(sid2) / "media.txt").read_text() == "0 False\n"

@@ -80,3 +80,12 @@ def test_fit_gif_is_drawn_on_the_clip_frames(micro_dataset, tmp_path):
     on_images, blank = gif_frames(result, images), gif_frames(result, None)
     assert len(on_images) == seq.n_frames and on_images[0].shape == blank[0].shape
     assert np.abs(on_images[0].astype(int) - blank[0].astype(int)).mean() > 1.0
+    # with the clip's media (the path the CLI and the batch take): its frames, and the truth drawn on top
+    from forceopt.data.show import clip_media
+    from forceopt.viz import draw_legend
+
+    media = clip_media(ds, seq)
+    assert media.images is not None and len(media.images) == seq.n_frames and media.true_forces is not None
+    with_truth, frames_only = gif_frames(result, media=media), gif_frames(result, media.images)
+    assert np.abs(with_truth[0].astype(int) - frames_only[0].astype(int)).mean() > 0.05
+    assert (with_truth[0][-12:] == draw_legend(with_truth[0], truth=True)[-12:]).all()  # the legend is drawn
