@@ -20,7 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from forceopt.cli.common import add_command, flag
+from forceopt.cli.common import OUT_HELP, add_command, flag, out_dir
+from forceopt.data.fileio import check_output_dir
 from forceopt.conventions import N_CONTACTS
 from forceopt.errors import ForceoptError
 
@@ -33,7 +34,7 @@ class PosesFlags:
     sequence: str = flag("", "one sequence id (`forceopt data list` shows them)")
     split: str = flag("", "every sequence of this split instead", choices=("train", "val", "test"))
     data: str = flag("", "DatasetForce dataset root (default: the embedded demo data)")
-    out: str = flag("out/poses", "output directory")
+    out: str = flag("", OUT_HELP.format("runs/poses; one <sequence>.json/.npz pair per sequence"))
     min_visible: int = flag(4, "frames with fewer visible keypoints are left unsolved")
     json: bool = flag(False, "print one JSON object per sequence on stdout")
 
@@ -42,7 +43,7 @@ class PosesFlags:
 class ContactsFlags:
     sequence: str = flag("", "sequence id; its recording's fingertip annotations are used")
     data: str = flag("", "DatasetForce dataset root (default: the embedded demo data)")
-    out: str = flag("out/contacts", "output directory")
+    out: str = flag("", OUT_HELP.format("runs/contacts; one <sequence>.json per sequence"))
     poses: str = flag("annotated", "poses under which the fingertips are seen", choices=POSE_SOURCES)
     frames: str = flag("recording", "fit over the whole recording or the sequence's frames only",
                        choices=FRAME_SETS)
@@ -88,11 +89,11 @@ def run_poses(f: PosesFlags) -> int:
 
     if bool(f.sequence) == bool(f.split):
         raise ForceoptError("poses: give exactly one of --sequence ID or --split S")
+    out = check_output_dir(out_dir(f.out, "poses"))  # before any work
     ds = _dataset(f.data)
     ids = [f.sequence] if f.sequence else ds.sequence_ids(f.split)
     if not ids:
         raise ForceoptError(f"--split: no sequences in {f.split!r}")
-    out = Path(f.out)
     cache: dict = {}
     for sid in ids:
         seq = ds.load(sid)
@@ -153,6 +154,7 @@ def run_contacts(f: ContactsFlags) -> int:
 
     if not f.sequence:
         raise ForceoptError("contacts: --sequence ID is required")
+    out = check_output_dir(out_dir(f.out, "contacts"))  # before any work
     ds = _dataset(f.data)
     rec, w = _recording_of(ds, f.sequence)
     if rec.fingertips_px is None:
@@ -173,14 +175,15 @@ def run_contacts(f: ContactsFlags) -> int:
         "n_annotated_frames": fit.n_frames.astype(int).tolist(),
         "error_m": _nan_to_none(err), "mean_error_m": _nan_to_none(np.nanmean(err) if fit.solved.any() else np.nan),
     }
-    path = Path(f.out) / f"{safe_name(f.sequence)}.json"
+    path = out / f"{safe_name(f.sequence)}.json"
     _write_json(path, result)
     if f.json:
         print(json.dumps({**result, "file": str(path)}))
     else:
-        names = ("thumb", "index", "middle", "ring", "pinky")
+        from forceopt.viz import FINGER_NAMES
+
         for k in range(N_CONTACTS):
-            print(f"{names[k]:>6}: {fit.n_frames[k]:3d} frames, rms {fit.rms_px[k]:7.2f} px, "
+            print(f"{FINGER_NAMES[k]:>6}: {fit.n_frames[k]:3d} frames, rms {fit.rms_px[k]:7.2f} px, "
                   f"error vs dataset {1e3 * err[k]:7.2f} mm")
         print(f"written to {path}")
     return 0

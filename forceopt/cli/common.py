@@ -97,5 +97,22 @@ def open_reader(root, *, clip_length: int = 10, fps: int | None = None, strict: 
     return ds
 
 
+RUNS_ROOT = Path("runs")  # every command's outputs default under ./runs/<command>/
+
+
+def out_dir(given: str | Path | None, command: str, *parts: str) -> Path:
+    """The output folder of a command: ``--out`` when given, else ``runs/<command>/<parts...>`` under the
+    working directory (parts such as a sequence id or split made file-name safe). The one place the
+    default layout is decided; callers still check it (``check_output_dir``) before any work."""
+    if given:
+        return Path(given)
+    from forceopt.fit.batch_store import safe_name
+
+    return RUNS_ROOT.joinpath(command, *(safe_name(p) for p in parts))
+
+
+OUT_HELP = "output directory (default: {})"
+
+
 FPS_HELP = "frame rate of the annotation files to read, when the dataset holds several"
 STRICT_HELP = "refuse clip windows spanning two clip indices (default: drop them, with a count)"

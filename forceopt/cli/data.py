@@ -13,7 +13,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from forceopt.cli.common import FPS_HELP, STRICT_HELP, add_command, flag, open_reader
+from forceopt.cli.common import FPS_HELP, OUT_HELP, STRICT_HELP, add_command, flag, open_reader, out_dir
 from forceopt.data.fileio import atomic_write_json, check_output_dir
 from forceopt.data.sequence import SPLITS
 from forceopt.errors import ForceoptError
@@ -34,7 +34,7 @@ class ListFlags:
 class ShowFlags:
     sequence: str = flag("", "sequence id (see `forceopt data list`)")
     data: str = flag("", DATA_HELP)
-    out: str = flag("", "output directory (default: runs/show/<sequence>)")
+    out: str = flag("", OUT_HELP.format("runs/show/<sequence>"))
     clip_length: int = flag(10, "frames per sequence")
     force_scale: float | None = flag(None, "force arrow length per newton, m/N (default: the clip's "
                                             "longest arrow spans 0.6 of the object's size in the frame)")
@@ -63,7 +63,7 @@ def run_show(f: ShowFlags) -> int:
         raise ForceoptError("--sequence: required (ids: `forceopt data list`)")
     root = resolve_data_root(f.data or None)
     ds = open_reader(root, clip_length=f.clip_length, fps=f.fps, strict=f.strict)
-    out = check_output_dir(Path(f.out) if f.out else Path("runs") / "show" / f.sequence)  # before any work
+    out = check_output_dir(out_dir(f.out, "show", f.sequence))  # before any work
     res = show_sequence(ds, f.sequence, out, ShowConfig(force_scale=f.force_scale))
     atomic_write_json(out / "show_config.json", {**dataclasses.asdict(f), "data": str(root), "out": str(out)})
     print(res.sheet)

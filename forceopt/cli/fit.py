@@ -16,7 +16,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from forceopt.cli.common import FPS_HELP, STRICT_HELP, add_command, flag, open_reader
+from forceopt.cli.common import FPS_HELP, OUT_HELP, STRICT_HELP, add_command, flag, open_reader, out_dir
 from forceopt.errors import ForceoptError
 from forceopt.fit.config import ConeMode, FitConfig, Prior, RobustLoss, SimModel, Solver
 
@@ -51,7 +51,7 @@ class FitFlags:
     robust_scale_px: float | None = flag(None, "robust loss scale, px (default: max(3σ̂, 5 px))")
     max_iter: int = flag(50, "solver iteration cap")
     warm_max_iter: int | None = flag(None, "iteration cap of each warm-start window (default: --max-iter)")
-    out: str = flag("", "output directory (default: runs/fit/<sequence>, or runs/fit/<split> for a batch)")
+    out: str = flag("", OUT_HELP.format("runs/fit/<sequence>, or runs/fit/<split> for a batch"))
     json: bool = flag(False, "print one JSON object with the fit's summary on stdout")
     split: str = flag("", "batch: fit every sequence of this split (train|val|test)")
     jobs: int = flag(1, "batch: parallel workers")
@@ -77,7 +77,7 @@ def _run_split(f: FitFlags, cfg: FitConfig, root: Path) -> int:
 
     from forceopt.data.fileio import check_output_dir
 
-    out = check_output_dir(Path(f.out) if f.out else Path("runs") / "fit" / f.split)  # before any work
+    out = check_output_dir(out_dir(f.out, "fit", f.split))  # before any work
     open_reader(root, fps=f.fps, strict=f.strict)  # reports dropped windows once; bad data stops here
     only = None
     if f.ids:
@@ -106,7 +106,7 @@ def run_fit(f: FitFlags) -> int:
         return _run_split(f, cfg, root)
     if not f.sequence:
         raise ForceoptError("--sequence: required (ids: `forceopt data list`), or --split for a batch")
-    out = check_fit_output_dir(Path(f.out) if f.out else Path("runs") / "fit" / f.sequence)  # before any work
+    out = check_fit_output_dir(out_dir(f.out, "fit", f.sequence))  # before any work
     ds = open_reader(root, fps=f.fps, strict=f.strict)  # opened once: it parses every annotation file
     seq = ds.load(f.sequence)  # unknown ids: one line with close matches
     result = fit_sequence(seq, cfg)

@@ -11,7 +11,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from forceopt.cli.common import add_command, flag
+from forceopt.cli.common import add_command, flag, out_dir
 from forceopt.data.synth.config import PRESETS
 from forceopt.errors import ForceoptError
 
@@ -22,7 +22,7 @@ OPTIONAL = ("noise_px", "drop_prob", "outlier_prob", "outlier_px", "pose_noise_m
 class SynthFlags:
     preset: str = flag("demo", "what to generate: paper mirrors the paper's dataset table (~13k frames), "
                        "demo is small, micro is for tests", choices=sorted(PRESETS))
-    out: Path | None = flag(None, "output dataset root (created)")  # noqa: RUF009 (flag() builds a field)
+    out: Path | None = flag(None, "output dataset root, created (default: runs/synth/<preset>-seed<seed>)")  # noqa: RUF009
     objects: str | None = flag(None, "comma-separated object names replacing the preset's (stand-ins and "
                                "novel objects; an unknown name lists the valid ones); each takes the preset's "
                                "recording sizes and splits")
@@ -68,8 +68,7 @@ def _generate_into(out: Path, overwrite: bool, build) -> None:
 def run_synth(f: SynthFlags) -> int:
     from forceopt.data.synth import generate, make_config
 
-    if f.out is None:
-        raise ForceoptError("--out: the output directory is required")
+    out = out_dir(f.out, "synth", f"{f.preset}-seed{f.seed}")
     overrides = {k: getattr(f, k) for k in OPTIONAL if getattr(f, k) is not None}
     if f.no_render:
         overrides["render"] = False
@@ -77,13 +76,12 @@ def run_synth(f: SynthFlags) -> int:
         overrides["objects"] = tuple(n.strip() for n in f.objects.split(",") if n.strip())
     cfg = make_config(f.preset, f.seed, **overrides)  # validate before any work
     t0 = time.perf_counter()
-    out = Path(f.out)
     _generate_into(out, f.overwrite,
                    lambda tmp: generate(f.preset, f.seed, tmp, progress=not f.quiet, jobs=f.jobs, **overrides))
     elapsed = time.perf_counter() - t0
     frames = sum(p.n_frames for p in cfg.plan)
     recordings = sum(p.n_recordings for p in cfg.plan)
-    print(f"{f.out}\t{recordings} recordings\t{frames} frames\t{elapsed:.1f} s\t{frames / elapsed:.1f} frames/s",
+    print(f"{out}\t{recordings} recordings\t{frames} frames\t{elapsed:.1f} s\t{frames / elapsed:.1f} frames/s",
           file=sys.stdout)
     return 0
 

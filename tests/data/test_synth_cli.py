@@ -16,8 +16,6 @@ def test_synth_cli_micro(tmp_path, capsys):
 
 
 def test_synth_cli_errors(tmp_path, capsys):
-    assert main(["data", "synth", "--preset", "micro"]) == 2
-    assert "--out" in capsys.readouterr().err
     assert main(["data", "synth", "--preset", "micro", "--out", str(tmp_path), "--drop-prob", "2"]) == 2
     err = capsys.readouterr().err
     assert "drop_prob" in err and len(err.strip().splitlines()) == 1
