@@ -16,7 +16,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from forceopt.cli.common import FPS_HELP, STRICT_HELP, add_command, flag, open_reader
+from forceopt.cli.common import FPS_HELP, OUT_HELP, STRICT_HELP, add_command, flag, open_reader, out_dir
 from forceopt.errors import ForceoptError
 from forceopt.fit.config import ConeMode, FitConfig, Prior, RobustLoss, SimModel, Solver
 
@@ -51,7 +51,7 @@ class FitFlags:
     robust_scale_px: float | None = flag(None, "robust loss scale, px (default: max(3σ̂, 5 px))")
     max_iter: int = flag(50, "solver iteration cap")
     warm_max_iter: int | None = flag(None, "iteration cap of each warm-start window (default: --max-iter)")
-    out: str = flag("", "output directory (default: runs/fit/<sequence>, or runs/fit/<split> for a batch)")
+    out: str = flag("", OUT_HELP.format("runs/fit/<sequence>, or runs/fit/<split> for a batch"))
     json: bool = flag(False, "print one JSON object with the fit's summary on stdout")
     split: str = flag("", "batch: fit every sequence of this split (train|val|test)")
     jobs: int = flag(1, "batch: parallel workers")
@@ -77,7 +77,7 @@ def _run_split(f: FitFlags, cfg: FitConfig, root: Path) -> int:
 
     from forceopt.data.fileio import check_output_dir
 
-    out = check_output_dir(Path(f.out) if f.out else Path("runs") / "fit" / f.split)  # before any work
+    out = check_output_dir(out_dir(f.out, "fit", f.split))  # before any work
     open_reader(root, fps=f.fps, strict=f.strict)  # reports dropped windows once; bad data stops here
     only = None
     if f.ids:
@@ -93,14 +93,6 @@ def _run_split(f: FitFlags, cfg: FitConfig, root: Path) -> int:
     return 0 if not summary.failures else 1
 
 
-def _clip_images(ds, seq) -> list | None:
-    """The clip's video frames for the result GIF, or None when the dataset has none of them."""
-    from forceopt.data.show import load_frames
-
-    frames, found = load_frames(ds, seq, (224, 224))
-    return frames if found else None
-
-
 def run_fit(f: FitFlags) -> int:
     from forceopt.data.default import resolve_data_root
     from forceopt.fit import fit_sequence, write_fit_outputs
@@ -114,11 +106,13 @@ def run_fit(f: FitFlags) -> int:
         return _run_split(f, cfg, root)
     if not f.sequence:
         raise ForceoptError("--sequence: required (ids: `forceopt data list`), or --split for a batch")
-    out = check_fit_output_dir(Path(f.out) if f.out else Path("runs") / "fit" / f.sequence)  # before any work
+    out = check_fit_output_dir(out_dir(f.out, "fit", f.sequence))  # before any work
     ds = open_reader(root, fps=f.fps, strict=f.strict)  # opened once: it parses every annotation file
     seq = ds.load(f.sequence)  # unknown ids: one line with close matches
     result = fit_sequence(seq, cfg)
-    write_fit_outputs(result, out, images=_clip_images(ds, seq))
+    from forceopt.data.show import clip_media
+
+    write_fit_outputs(result, out, media=clip_media(ds, seq))
     if f.json:
         record = result.summary_dict()
         record["out_dir"] = str(out)
