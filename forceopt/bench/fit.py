@@ -14,7 +14,7 @@ Protocol (documented, reproducible):
 - Initial state: ``truth`` (default; the paper's protocol — the clip's true initial state is given)
   or ``data`` (the reader's estimate from the annotated poses, whose velocity is a finite difference;
   forces then also absorb its error, see :mod:`forceopt.fit.pipeline`).
-- Every clip is fitted once per prior (default config otherwise: SciPy + replica, μ = 0.8); a prior
+- Every clip is fitted once per prior (default config otherwise: SciPy + the exact CasADi model, μ = 0.8); a prior
   may carry a smoothness weight, ``smooth:10`` = the smooth prior with w_smooth = 10 px²/N² (the
   setting that suits noisy annotations). ``oracle`` is a diagnostic, not a method: the minimum-norm
   prior pulled towards the *true* forces instead of zero, i.e. the split the motion cannot tell is

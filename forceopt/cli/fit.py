@@ -1,6 +1,6 @@
 """``forceopt fit``: fit one sequence's fingertip forces through the simulator (or a whole split).
 
-    forceopt fit --sequence ID [--data DIR] [--solver casadi|scipy] [--sim pybullet|replica]
+    forceopt fit --sequence ID [--data DIR] [--solver casadi|scipy] [--sim casadi|pybullet]
                  [--fit-contacts] [--fit-velocity] [--prior minnorm|smooth|minnorm+smooth] [--mu 0.8]
                  [--out DIR] [--json]
     forceopt fit --split S [--jobs N] [--backend loky|ray|dask] ...   (batch pseudo-labelling)
@@ -28,7 +28,7 @@ class FitFlags:
     sequence: str = flag("", "sequence id (see `forceopt data list`)")
     data: str = flag("", DATA_HELP)
     solver: str = flag("scipy", "optimiser", choices=[s.value for s in Solver])
-    sim: str = flag("replica", "dynamics model: exact replica or FD-PyBullet (the paper's)",
+    sim: str = flag("casadi", "dynamics model: the exact CasADi model or FD-PyBullet (the paper's)",
                     choices=[s.value for s in SimModel])
     fit_contacts: bool = flag(False, "also fit the contact points (kept on the mesh surface)")
     fit_velocity: bool = flag(False, "also fit the initial velocity (v0, ω0); not observable with free "

@@ -87,11 +87,19 @@ class Solver(_Choice):
 
 
 class SimModel(_Choice):
-    """REPLICA: the exact replica integrator written in CasADi symbols (exact Jacobians).
-    PYBULLET: PyBullet rollouts with the paper's central-difference Jacobians (FD-PyBullet)."""
+    """The frame model, named as its :func:`forceopt.sim.make_simulator` backend.
 
-    REPLICA = "replica"
+    CASADI: the exact integrator written in CasADi symbols (exact Jacobians).
+    PYBULLET: PyBullet rollouts with the paper's central-difference Jacobians (FD-PyBullet).
+    The former name "replica" still resolves to CASADI (results written before the rename say it).
+    """
+
+    CASADI = "casadi"
     PYBULLET = "pybullet"
+
+    @classmethod
+    def _missing_(cls, value):
+        return cls.CASADI if value == "replica" else None
 
 
 class ConeMode(_Choice):
@@ -117,7 +125,7 @@ class FitConfig:
     Attributes:
         solver: "scipy" (least_squares, friction pyramid as bounds) or "casadi" (IPOPT, cone as
             constraints).
-        sim: "replica" (exact derivatives) or "pybullet" (FD-PyBullet, the paper's way).
+        sim: "casadi" (the exact model, exact derivatives) or "pybullet" (FD-PyBullet, the paper's way).
         prior: which prior splits the net wrench (see :class:`Prior`).
         mu: friction coefficient of every finger (≥ 0).
         fit_contacts: also fit the contact points (tangent offsets, re-projected onto the surface).
@@ -151,7 +159,7 @@ class FitConfig:
     """
 
     solver: str = "scipy"
-    sim: str = "replica"
+    sim: str = "casadi"
     prior: str = "smooth"
     mu: float = 0.8
     fit_contacts: bool = False

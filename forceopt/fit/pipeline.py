@@ -12,7 +12,7 @@ Stages:
    the whole clip is strongly nonlinear in the torque — a wrong early torque spins the object and
    every later frame with it — and this puts the full problem in its basin.
 3. **Full solve**: all frames at once with the chosen solver (SciPy least_squares or CasADi/IPOPT)
-   through the chosen frame model (exact replica or FD-PyBullet). The friction cone moves with the
+   through the chosen frame model (the exact CasADi model or FD-PyBullet). The friction cone moves with the
    object: least_squares' penalty uses the simulated rotations directly; IPOPT's (and the
    pyramid's / smooth map's) normals are taken at a reference trajectory, re-linearised at the
    solution until the rotations change by < 1e-10 (≤ 3 rounds).
@@ -69,9 +69,9 @@ ROTATION_TOL = 1e-10  # quaternion distance below which a re-linearisation chang
 
 
 def make_frame_model(cfg: FitConfig, obj, config: SimConfig):
-    """The frame model ``cfg.sim`` names, from :func:`forceopt.sim.make_simulator`: "replica" is the
+    """The frame model ``cfg.sim`` names, from :func:`forceopt.sim.make_simulator`: "casadi" is the
     CasADi backend's exact model, "pybullet" PyBullet with the paper's central differences."""
-    if SimModel(cfg.sim) is SimModel.REPLICA:
+    if SimModel(cfg.sim) is SimModel.CASADI:
         return make_simulator("casadi").frame_model(obj, config)
     return make_simulator("pybullet").frame_model(
         obj, config, FDSteps(cfg.fd_state_step, cfg.fd_force_step, cfg.fd_contact_step))

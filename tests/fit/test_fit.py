@@ -43,13 +43,13 @@ def test_noise_free_fit_reproduces_keypoints_and_net_force(seed, seq3, fit3):
     assert r.forces.shape == (seq.n_frames - 1, 5, 3)
 
 
-def test_replica_and_fd_pybullet_reach_the_same_forces():
+def test_casadi_model_and_fd_pybullet_reach_the_same_forces():
     """Same residuals (the physics agree to 1e-12), Jacobians exact vs central differences: the same
     optimum, once both converge tightly (tol 1e-12; at the default 1e-8 they stop ~1e-3 apart along
     the prior-only directions). A 6-frame clip keeps the FD-PyBullet solve short."""
     seq = make_sequence(3, n_frames=6)
     cfg = {"tol": 1e-12, "max_iter": 200, "prior": "minnorm", "w_magnitude": 1e-8}  # a well-conditioned split
-    r_rep = fit_sequence(seq, FitConfig(sim="replica", **cfg))
+    r_rep = fit_sequence(seq, FitConfig(sim="casadi", **cfg))
     r_pb = fit_sequence(seq, FitConfig(sim="pybullet", **cfg))
     assert r_rep.status == r_pb.status == "converged"
     assert _rel(r_pb.forces, r_rep.forces) <= 1e-3
@@ -94,6 +94,16 @@ def test_unknown_config_values_are_one_line_errors():
         FitConfig(solver="adam")
     with pytest.raises(ForceoptError, match="unknown keys"):
         FitConfig.from_dict({"solver": "scipy", "learning_rate": 1.0})
+    with pytest.raises(ForceoptError, match="choose one of casadi, pybullet"):
+        FitConfig(sim="torch")
+
+
+def test_the_frame_model_is_named_as_its_sim_backend():
+    """One name per model: the fit's exact model is forceopt.sim's "casadi" backend; configs written
+    before the rename ("replica") still read back as it."""
+    assert FitConfig().sim == "casadi"
+    assert FitConfig(sim="replica").sim == "casadi"
+    assert FitConfig.from_dict({**FitConfig().to_dict(), "sim": "replica"}).sim == "casadi"
 
 
 def test_fit_contacts_ends_on_the_surface_and_reproduces_the_motion():

@@ -1,6 +1,6 @@
 """CasADi/IPOPT on an :class:`~forceopt.fit.objective.Objective`, friction cones as constraints.
 
-The cost ½‖r(x)‖² enters IPOPT through CasADi callbacks (any frame model works, exact replica or
+The cost ½‖r(x)‖² enters IPOPT through CasADi callbacks (any frame model works, the exact CasADi model or
 FD-PyBullet): value ½‖r‖², gradient Jᵀr, and as its Hessian the Gauss-Newton matrix JᵀJ (positive
 semi-definite; the residuals' curvature, which IPOPT's exact Hessian would need from second
 derivatives of the simulator, is dropped — the same model least_squares uses). The cones are
