@@ -2,7 +2,9 @@
 overall; plus, on synthetic data (which the paper could not do), force errors against the true forces.
 
 Per clip (frames 1..T-1 are simulated; frame 0 is the given initial state):
-    kp_px:          mean Euclidean px error at 1920×1080 over visible keypoints (forceopt.metrics.kp_error_px).
+    kp_px:          mean Euclidean px error at 1920×1080 over visible keypoints (forceopt.metrics.kp_error_px),
+                    predictions clamped to ±5000 px per coordinate first, as the authors' metric does
+                    (LEARN.md §3.2): one diverging clip would otherwise decide a mean over clips.
     cp_m:           mean over the 5 fingers of ‖ĉ − c‖, object frame, m (NaN when contacts are not predicted).
     rotation:       mean of 1 − ⟨q̂, q⟩² against the annotated poses.
     translation_m:  mean ‖p̂ − p‖ against the annotated poses, m.
@@ -23,6 +25,7 @@ from forceopt.geometry.rotations import quat_distance, unitquat_to_rotmat
 from forceopt.metrics import kp_error_px
 
 NAN = float("nan")
+KP_CLAMP_PX = 5000.0  # the authors' clamp on predicted pixels before the KP error (solvers/metrics.py)
 
 
 @dataclass(frozen=True)
@@ -52,7 +55,7 @@ def clip_metrics(clip_id: str, obj: str, sim_px=None, annotated_px=None, visible
     poses (T, 7), contacts/gt_contacts (K, 3) m, forces/gt_forces (T-1, K, 3) N, gt_states (T, 13)."""
     m = {}
     if states is not None:
-        m["kp_px"] = kp_error_px(sim_px, np.where(visible[..., None], annotated_px, np.nan), visible)
+        m["kp_px"] = kp_error_px(np.clip(sim_px, -KP_CLAMP_PX, KP_CLAMP_PX), np.where(visible[..., None], annotated_px, np.nan), visible)
         m["rotation"] = float(quat_distance(states[1:, 3:7], poses[1:, 3:7]).mean())
         m["translation_m"] = float(np.linalg.norm(states[1:, :3] - poses[1:, :3], axis=-1).mean())
     if contacts is not None and gt_contacts is not None:
