@@ -386,9 +386,14 @@ class Runner:
             ev = json.loads((run_dir / "separate" / "eval_test.json").read_text())
             return {"model": ev["model"]["overall"], "baselines": {k: v["overall"] for k, v in ev["baselines"].items()}}
         if view == "train":
+            from learn.evaluate import evaluate_baselines
+
             ctx = load_for_evaluation(run_dir, self.data(), "train")
             summary, dropped = evaluate_model(ctx.model, ctx.dataset, ctx.table, ctx.backbone, ctx.sim, ctx.camera)
-            return {"model": summary["overall"], "dropped_nonfinite": dropped}
+            # the train clips are the only ones with pseudo-labels: the replay baseline lives here
+            base = evaluate_baselines(ctx.dataset, ctx.sim, ctx.camera, ctx.train_contacts)
+            return {"model": summary["overall"], "dropped_nonfinite": dropped,
+                    "baselines": {k: v["overall"] for k, v in base.items()}}
         if view.startswith("noise:"):
             deg, met = (float(x) for x in view.removeprefix("noise:").split(","))
             ctx = load_for_evaluation(run_dir, self.data(), "test")
@@ -452,20 +457,33 @@ def summarize_rows(exp: Experiment, records: dict[str, dict], seeds: int) -> lis
         out.append({"label": row.label, "group": row.group, "kind": "model", "x": row.x, "n": len(vals),
                     "metrics": {k: mean_ci([v.get(k) for v in vals]) for k in METRICS},
                     "seconds": mean_ci([r["seconds"] for r in recs])})
+
+    def baseline_row(label: str, group: str, vals: list[dict]) -> dict:
+        return {"label": label, "group": group, "kind": "baseline", "x": None, "n": len(vals),
+                "metrics": {k: mean_ci([v.get(k) for v in vals]) for k in METRICS}}
+
+    def first_per_seed(rows: list[Row], pick) -> list[dict]:
+        """One baseline value per seed (baselines do not depend on it): from the first run that has it."""
+        vals = []
+        for s in range(seeds):
+            for r in rows:
+                rec = records.get(r.spec.with_seed(s).key)
+                v = pick(rec["views"]) if rec else None
+                if v is not None:
+                    vals.append(v)
+                    break
+        return vals
+
     for group in dict.fromkeys(r.group for r in exp.rows):
         rows = [r for r in exp.rows if r.group == group]
         for b in SHOWN_BASELINES:
-            vals = []
-            for s in range(seeds):  # baselines do not depend on the seed; any test-view run of the group has them
-                for r in rows:
-                    rec = records.get(r.spec.with_seed(s).key)
-                    if rec and b in rec["views"]["test"]["baselines"]:
-                        vals.append(rec["views"]["test"]["baselines"][b])
-                        break
+            vals = first_per_seed(rows, lambda views, b=b: views["test"]["baselines"].get(b))
             if vals:
-                out.append({"label": f"baseline: {b.replace('_', ' ')}", "group": group, "kind": "baseline",
-                            "x": None, "n": len(vals), "metrics": {k: mean_ci([v.get(k) for v in vals])
-                                                                   for k in METRICS}})
+                out.append(baseline_row(f"baseline: {b.replace('_', ' ')}", group, vals))
+            else:  # pseudo-label replay: labels exist for the train clips only, so its row is the train view's
+                vals = first_per_seed(rows, lambda views, b=b: views.get("train", {}).get("baselines", {}).get(b))
+                if vals:
+                    out.append(baseline_row(f"baseline: {b.replace('_', ' ')}, train", group, vals))
     return out
 
 

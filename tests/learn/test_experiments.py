@@ -10,7 +10,6 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from learn import experiments as E
 from tests.common import sigkill_once_records_exist
@@ -85,9 +84,8 @@ def test_bad_arguments_are_one_line_errors(tmp_path):
     assert r.returncode == 2 and "huge" in r.stderr and "Traceback" not in r.stderr
 
 
-@pytest.mark.slow
 def test_tiny_preset_writes_every_file(tmp_path):
-    """The whole tiny preset (CI-sized; several minutes on 2 loaded cores)."""
+    """The whole tiny preset, as CI runs it (~1.5 min on 2 idle cores; several on loaded ones)."""
     out, results = tmp_path / "runs", tmp_path / "results"
     r = subprocess.run([sys.executable, "-m", "learn.experiments", "--preset", "tiny", "--out", str(out),
                         "--results", str(results), "--no-progress"], cwd=ROOT, env=_env(), capture_output=True,
@@ -100,4 +98,4 @@ def test_tiny_preset_writes_every_file(tmp_path):
     fig8 = json.loads((results / "fig8.json").read_text())
     assert [row["x"] for row in fig8["rows"] if row["kind"] == "model"] == [0.0, 10.0]
     tab3 = json.loads((results / "tab3.json").read_text())
-    assert any(row["label"] == "baseline: pseudo label" for row in tab3["rows"])
+    assert any(row["label"] == "baseline: pseudo label, train" for row in tab3["rows"])  # labels: train clips only

@@ -23,7 +23,6 @@ def tiny_results(tmp_path_factory):
     return base, runs
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("name", NOTEBOOKS)
 def test_notebook_executes(name, tiny_results, monkeypatch):
     import jupytext
