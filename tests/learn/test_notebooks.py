@@ -29,6 +29,8 @@ def test_notebook_executes(name, tiny_results, monkeypatch):
     from nbclient import NotebookClient
 
     monkeypatch.setenv("LEARN_PRESET", "tiny")
+    # the kernel inherits the environment: CI's MPLBACKEND=Agg would keep every figure out of the outputs
+    monkeypatch.setenv("MPLBACKEND", "module://matplotlib_inline.backend_inline")
     base, runs = tiny_results
     monkeypatch.setenv("LEARN_RESULTS", str(base / "results"))
     monkeypatch.setenv("LEARN_RUNS", str(runs))
