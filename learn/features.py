@@ -11,8 +11,7 @@ and atomic (each file is written to a temporary name and renamed); files are rea
 from __future__ import annotations
 
 import hashlib
-import os
-import tempfile
+import io
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +19,7 @@ import torch
 from tqdm import tqdm
 
 from forceopt.data.default import cache_dir
+from forceopt.data.fileio import atomic_write_bytes
 from learn.backbone import Backbone
 from learn.data import load_frame
 
@@ -69,14 +69,10 @@ class FeatureCache:
 
 
 def _atomic_save(path: Path, arr: np.ndarray) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.save(f, arr)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """``np.save`` through forceopt's atomic file write (a feature is ~50 kB: buffering it is free)."""
+    buf = io.BytesIO()
+    np.save(buf, arr)
+    atomic_write_bytes(path, buf.getvalue())
 
 
 def batch_features(backbone: Backbone, table: torch.Tensor | None, batch, jitter: float = 0.0) -> torch.Tensor:
