@@ -11,8 +11,9 @@ Keys:
   pybullet_step_frame_call_us   one public ``step_frame`` call (validation included)
   fd_jacobian_ms                one frame's central-difference Jacobian, all 43 inputs, PyBullet
   raw_rollouts_ms               the same 87 rollouts as bare pybullet calls with constant arguments
-                                (the call sequence the backend issues: per substep pose read, net
-                                force, torque, step), nothing else — the limit for fd_jacobian_ms
+                                (a textbook rollout: per substep pose read, net force, torque, step),
+                                nothing else — what batched FD must beat (the backend's independent
+                                frames skip the per-substep pose read and force call)
   raw_rollouts_5forces_ms       87 rollouts of the naive sequence (5 applyExternalForce per substep)
   replica_fwd_bwd_ms_per_clip_b1 / _b64   10-frame clip, forward + backward, per clip (the default
                                 hand-written adjoint backward)

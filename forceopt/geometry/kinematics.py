@@ -6,7 +6,8 @@
 - torque matrices: the torque of forces at body-fixed contacts is linear in the rotation matrix, so
   it is one small matmul per substep once a (3, 9) matrix is built per frame:
   world ``Σ (R c_i) × F_i = A_w · vec(R)`` (:func:`torque_matrices`, numpy) and body frame
-  ``Rᵀ Σ (R c_i) × F_i = Σ c_i × (Rᵀ F_i) = A_b · vec(R)`` (:func:`body_torque_matrices`, torch);
+  ``Rᵀ Σ (R c_i) × F_i = Σ c_i × (Rᵀ F_i) = A_b · vec(R)`` (:func:`body_torque_matrices`, torch or
+  numpy);
 - CasADi symbols (``*_ca``): quaternion product, rotation matrix, skew — what the CasADi backend
   and the fit's symbolic costs build on.
 
@@ -87,15 +88,22 @@ def torque_matrices(forces: np.ndarray, contacts: np.ndarray) -> np.ndarray:
     return a.reshape(a.shape[:-2] + (3, 9))
 
 
-# ------------------------------------------------------------------ torch
+# ------------------------------------------------------------------ torch (and numpy)
 def body_torque_matrices(forces, contacts):
-    """(..., 3, 9) A with body-frame torque ``Rᵀ Σ_i (R c_i) × F_i = c_i × (Rᵀ F_i) = A @ vec(R)`` (torch).
+    """(..., 3, 9) A with body-frame torque ``Rᵀ Σ_i (R c_i) × F_i = c_i × (Rᵀ F_i) = A @ vec(R)``
+    (torch tensors, or numpy arrays in -> numpy out).
 
     Args:
         forces: (..., K, 3) world frame, N.
         contacts: (..., K, 3) object frame, m (same leading dims as ``forces``).
     (c × RᵀF)_a = ε_abd c_b R_ed F_e, so A[a, e, d] = Σ_i ε_abd c_ib F_ie (vec(R) row-major: e·3+d).
+    numpy: two matmuls (E_iad = Σ_b ε_abd c_ib, then Σ_i E_iad F_ie), as :func:`torque_matrices`.
     """
+    if isinstance(forces, np.ndarray):
+        e = contacts @ LEVI_CIVITA.transpose(1, 0, 2).reshape(3, 9)  # (..., K, 9): index a·3+d
+        a = np.swapaxes(e, -1, -2) @ forces  # (..., 9, 3): [a·3+d, e]
+        a = np.swapaxes(a.reshape(a.shape[:-2] + (3, 3, 3)), -1, -2)  # [a, e, d]
+        return a.reshape(a.shape[:-3] + (3, 9))
     import torch
 
     eps = torch.as_tensor(LEVI_CIVITA, dtype=forces.dtype, device=forces.device)

@@ -118,6 +118,27 @@ def _forward_substep(p, q, v, w, acc, amat, k: AdjointConsts):
     return (p1, q1, v1, w1), saved
 
 
+def frame_orientations(state0: np.ndarray, acc: np.ndarray, amat: np.ndarray, k: AdjointConsts) -> np.ndarray:
+    """The replica's orientation at the start of every substep of one frame and at its end, with no
+    tape (what the PyBullet backend aims its per-substep torques with).
+
+    Args:
+        state0: (B, 13) frame-start states, unit q.  acc: (B, 3) the frame's linear acceleration
+            ΣF/m + g.  amat: (B, 3, 9) its body-torque matrix.  k: the constants (B-row arrays).
+    Returns:
+        (n + 1, B, 4) XYZW quaternions, n = ``k.substeps`` (row 0 is state0's q).
+    """
+    p, q, v, w = state0[:, 0:3], state0[:, 3:7], state0[:, 7:10], state0[:, 10:13]
+    out = np.empty((k.substeps + 1,) + q.shape)
+    out[0] = q
+    for s in range(k.substeps):
+        forced = s < k.force_substeps
+        (p, q, v, w), _ = _forward_substep(p, q, v, w, acc if forced else k.gravity,
+                                           amat if forced else None, k)
+        out[s + 1] = q
+    return out
+
+
 def _backward_substep(gp, gq1, gv1, gw1, saved, k: AdjointConsts):
     """Vector-Jacobian product of one substep: grads of (p', q', v', ω') -> grads of (p, q, v, ω),
     of the frame's acceleration a (B, 3) and of its torque matrix A (B, 3, 9) (None if unforced)."""

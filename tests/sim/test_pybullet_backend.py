@@ -156,3 +156,83 @@ def test_reset_readback_replay_is_bit_exact():
     assert {int(i) for i in np.argmax(np.diagonal(mats, axis1=1, axis2=2), 1)[np.trace(mats, axis1=1, axis2=2) <= 0]} == {0, 1, 2}
     assert np.array_equal(_bullet_quat_readback(q), read)
     assert np.array_equal(_bullet_rotmat(read), np.array([pybullet.getMatrixFromQuaternion(x) for x in read.tolist()]))
+
+
+def _read_back_loop(sim, bodies, s, f, c):
+    """The same independent frames through the loop that reads Bullet's pose before every substep."""
+    from forceopt.sim.compat import prepare_contacts
+    from forceopt.sim.pybullet_backend import PyBulletSimulator
+    from forceopt.sim.validate import check_state
+
+    ff, cc = prepare_contacts(bodies, f[:, None], np.broadcast_to(c, f.shape))
+    return PyBulletSimulator._run(sim, bodies.objects[0], bodies.dynamics(0), check_state("s", s, 1),
+                                  ff[:, 0], cc, chain=False)[0]
+
+
+def _hard_frames(obj, gen, n=120):
+    """Independent frames with ordinary motion, fast spins, states beyond the ±100 clamp and rest."""
+    scs = [random_scenario(obj, 1, gen) for _ in range(n)]
+    s = np.stack([x.state0 for x in scs])
+    f = np.stack([x.forces[0] for x in scs])
+    c = np.stack([x.contacts for x in scs])
+    s[:30, 10:13] = gen.normal(size=(30, 3)) * 60.0
+    s[30:40, 7:13] = gen.normal(size=(10, 6)) * 150.0
+    s[40:45, 7:13] = 0.0
+    f[40:45] = 0.0
+    return s, f, c
+
+
+def test_independent_frames_with_predicted_torques_match_the_read_back_loop(box, bunny, monkeypatch):
+    """step_frames aims each substep's torque with the replica's predicted rotation instead of a pose
+    read: its frames stay within 1e-13 of the read-back loop (SI, compat without float32 lever arms,
+    impulse), and no frame needed the rerun (so the benchmark measures the fast path)."""
+    from forceopt.sim import BodyBatch, CompatConfig
+    from forceopt.sim import pybullet_backend as pbb
+
+    reruns = []
+    real_run = pbb.PyBulletSimulator._run
+
+    def spy(self, *args, **kw):
+        reruns.append(len(args[2]))
+        return real_run(self, *args, **kw)
+
+    sim, gen = make_simulator("pybullet"), rng(13)
+    damping = CompatConfig(impulse=False, mass_override=None, gravity=None, force_multiplier=1.0,
+                           float32=False, snap_to_vertices=False, bullet_inertia=False)
+    for cfg in (SimConfig(), SimConfig(compat=damping), SimConfig(compat=CompatConfig(float32=False))):
+        for obj in (box, bunny):
+            s, f, c = _hard_frames(obj, gen)
+            bodies = BodyBatch.from_objects([obj] * len(s), cfg)
+            monkeypatch.setattr(pbb.PyBulletSimulator, "_run", spy)
+            fast = sim.step_frames(bodies, s, f, c)
+            monkeypatch.undo()
+            assert reruns == [], f"{obj.name}: {sum(reruns)} frames rerun"
+            assert np.abs(fast[30:40, 7:13]).max() <= 100.0  # the clamp acted
+            assert_states_close(fast, _read_back_loop(sim, bodies, s, f, c), atol=1e-13)
+
+
+def test_frames_off_the_prediction_are_rerun_with_pose_reads(bunny, monkeypatch):
+    """A frame whose predicted end orientation misses Bullet's by more than the tolerance is rerun by
+    the read-back loop: with a negative tolerance every frame is, and the result is that loop's."""
+    from forceopt.sim import BodyBatch
+    from forceopt.sim import pybullet_backend as pbb
+
+    sim = make_simulator("pybullet")
+    s, f, c = _hard_frames(bunny, rng(14), n=50)
+    bodies = BodyBatch.from_objects([bunny] * len(s), SimConfig())
+    monkeypatch.setattr(pbb, "_PREDICTION_TOL", -1.0)
+    assert_states_close(sim.step_frames(bodies, s, f, c), _read_back_loop(sim, bodies, s, f, c), atol=0.0)
+
+
+def test_independent_frames_leave_the_world_gravity_as_it_was(box):
+    """The net force is folded into the client's gravity frame by frame; afterwards the world's gravity
+    is the configured one again (other bodies of the client and later rollouts rely on it)."""
+    from forceopt.sim import BodyBatch
+    from forceopt.sim import pybullet_backend as pbb
+
+    sim, cfg = make_simulator("pybullet"), SimConfig()
+    s, f, c = _hard_frames(box, rng(15), n=50)
+    sim.step_frames(BodyBatch.from_objects([box] * len(s), cfg), s, f, c)
+    params = pybullet.getPhysicsEngineParameters(physicsClientId=pbb._world().cid)
+    got = [params[f"gravityAcceleration{a}"] for a in "XYZ"]
+    assert got == [float(g) for g in cfg.effective_gravity()]
