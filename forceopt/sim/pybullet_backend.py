@@ -22,8 +22,8 @@ What it does, and why:
   frame from forces and contacts — this replaces 5 force calls plus per-substep Python vector math by
   one small matmul and 2 calls. Rollouts (and body-frame or float32-lever-arm frames) read the pose
   before every substep for it; its 18 non-zero entries and the net force come as one flat row per frame.
-- Independent frames (``step_frames``: finite differences, 87 per Jacobian) issue fewer calls than a
-  bare rollout (:meth:`PyBulletSimulator._run_frames`): the net force is folded into the world's
+- Independent frames (``step_frames``: finite differences, 87 per Jacobian), at least 128 of an object
+  in a call, issue fewer calls than a bare rollout (:meth:`PyBulletSimulator._run_frames`): the net force is folded into the world's
   gravity (one call per frame, not one per substep), and every substep's torque is precomputed for
   all frames at once — substep 0's at a bit-exact replay of Bullet's reset read-back, later ones at
   the rotation the replica's numpy integrator predicts, checked at the frame's end against where
@@ -406,7 +406,9 @@ class PyBulletSimulator(ObjectCalls):
         lever32, body_frame = _lever32(bodies), bodies.force_frame == "body"
         out = np.empty_like(s)
         for obj, dyn, rows in _groups(bodies):
-            if lever32 or body_frame:  # each frame's torque depends on its start pose: read it
+            # Body-frame forces and float32 lever arms depend on each frame's start pose: read it. Few
+            # frames: the prediction's fixed numpy cost (~1.4 ms) outweighs the calls it saves.
+            if lever32 or body_frame or len(rows) < _FAST_MIN_FRAMES:
                 with _cyclic_gc_paused():
                     out[rows] = self._run(obj, dyn, s[rows], f[rows, 0], c[rows], chain=False,
                                           lever32=lever32, body_frame=body_frame)[0]
@@ -436,6 +438,8 @@ _PREDICTION_TOL = 1e-12
 # Frames per vectorised block in _run_frames: small enough for the cache and below OpenBLAS's
 # threading threshold (threads at 4096+ rows made the prediction 3x slower on a loaded 2-core box).
 _CHUNK = 2048
+# Fewest frames of one object for _run_frames: it breaks even with the read-back loop at ~90 (bunny).
+_FAST_MIN_FRAMES = 128
 
 
 def _frame_schedule(frame: _Frame, dyn: Dynamics, states: np.ndarray, forces: np.ndarray,

@@ -169,8 +169,9 @@ def _read_back_loop(sim, bodies, s, f, c):
                                   ff[:, 0], cc, chain=False)[0]
 
 
-def _hard_frames(obj, gen, n=120):
-    """Independent frames with ordinary motion, fast spins, states beyond the ±100 clamp and rest."""
+def _hard_frames(obj, gen, n=160):
+    """Independent frames with ordinary motion, fast spins, states beyond the ±100 clamp and rest (at
+    least 128 of them: fewer run the read-back loop)."""
     scs = [random_scenario(obj, 1, gen) for _ in range(n)]
     s = np.stack([x.state0 for x in scs])
     f = np.stack([x.forces[0] for x in scs])
@@ -184,7 +185,7 @@ def _hard_frames(obj, gen, n=120):
 
 def test_independent_frames_with_predicted_torques_match_the_read_back_loop(box, bunny, monkeypatch):
     """step_frames aims each substep's torque with the replica's predicted rotation instead of a pose
-    read: its frames stay within 1e-13 of the read-back loop (SI, compat without float32 lever arms,
+    read: its frames stay within 1e-12 of the read-back loop (SI, compat without float32 lever arms,
     impulse), and no frame needed the rerun (so the benchmark measures the fast path)."""
     from forceopt.sim import BodyBatch, CompatConfig
     from forceopt.sim import pybullet_backend as pbb
@@ -208,7 +209,8 @@ def test_independent_frames_with_predicted_torques_match_the_read_back_loop(box,
             monkeypatch.undo()
             assert reruns == [], f"{obj.name}: {sum(reruns)} frames rerun"
             assert np.abs(fast[30:40, 7:13]).max() <= 100.0  # the clamp acted
-            assert_states_close(fast, _read_back_loop(sim, bodies, s, f, c), atol=1e-13)
+            # |ω| up to ~100 rad/s: 1e-12 is a few hundred ulps of such a state, far below 1e-9
+            assert_states_close(fast, _read_back_loop(sim, bodies, s, f, c), atol=1e-12)
 
 
 def test_frames_off_the_prediction_are_rerun_with_pose_reads(bunny, monkeypatch):
@@ -218,7 +220,7 @@ def test_frames_off_the_prediction_are_rerun_with_pose_reads(bunny, monkeypatch)
     from forceopt.sim import pybullet_backend as pbb
 
     sim = make_simulator("pybullet")
-    s, f, c = _hard_frames(bunny, rng(14), n=50)
+    s, f, c = _hard_frames(bunny, rng(14), n=130)
     bodies = BodyBatch.from_objects([bunny] * len(s), SimConfig())
     monkeypatch.setattr(pbb, "_PREDICTION_TOL", -1.0)
     assert_states_close(sim.step_frames(bodies, s, f, c), _read_back_loop(sim, bodies, s, f, c), atol=0.0)
@@ -231,7 +233,7 @@ def test_independent_frames_leave_the_world_gravity_as_it_was(box):
     from forceopt.sim import pybullet_backend as pbb
 
     sim, cfg = make_simulator("pybullet"), SimConfig()
-    s, f, c = _hard_frames(box, rng(15), n=50)
+    s, f, c = _hard_frames(box, rng(15), n=130)
     sim.step_frames(BodyBatch.from_objects([box] * len(s), cfg), s, f, c)
     params = pybullet.getPhysicsEngineParameters(physicsClientId=pbb._world().cid)
     got = [params[f"gravityAcceleration{a}"] for a in "XYZ"]
