@@ -25,8 +25,14 @@ Keys:
   paper_h_rel_err               the paper's steps (0.01/0.01/0.05) vs the exact Jacobian, per block
   fd_jacobians_ms_per_frame     central-difference Jacobians of N = 640 frames (bunny) in ONE batched
                                 PyBullet call (87·640 one-frame steps), per frame
-  fd_batched_over_raw           that per-frame time over the bare 87-rollout loop (raw_rollouts_ms)
-  fd_batched_over_single        ... and over one frame's fd_jacobian_ms (what batching saves)
+  fd_batched_over_raw           that per-frame time over the bare 87-rollout loop (raw_rollouts_ms;
+                                the target, <= 1.0)
+  raw_rollouts_ms_beside_fd_batch  the bare loop timed again, 64 frames, in turn with the batched call
+                                (it reads slower there, ~3.5 -> ~4.2 ms: the target uses the faster
+                                raw_rollouts_ms)
+  fd_batched_over_raw_beside    fd_jacobians_ms_per_frame over raw_rollouts_ms_beside_fd_batch
+  fd_batched_over_single        fd_jacobians_ms_per_frame over one frame's fd_jacobian_ms (what
+                                batching saves)
   exact_vjp_ms_per_frame_b64    torch backend (adjoint), a 10-frame clip forward + backward at B = 64
                                 mixed objects (box, bunny alternating), per sample-frame
   mixed_batch_overhead          the same clip: mixed-object batch of 64 over a single-object (bunny) batch
@@ -54,6 +60,7 @@ from forceopt.sim.scenarios import random_scenario
 N_FD_ROLLOUTS = 1 + 2 * (13 + 15 + 15)
 CLIP_FRAMES = 10
 FD_BATCH_FRAMES = 640
+RAW_BESIDE_FRAMES = 64  # bare-loop frames timed in turn with the batched call (~10 % of its time)
 CASADI_CALLS = 200  # linearise calls per timed run (one call is ~tens of µs)
 
 
@@ -211,11 +218,18 @@ def run(repeats: int = 7, seed: int = 0) -> dict:
         for _ in range(CASADI_CALLS):
             model.linearise(sc.state0, sc.forces[0], sc.contacts)
 
-    fd640_s, mixed_s, single_s, casadi_s = _interleaved_medians_s(
-        [lambda: fd_frame_jacobians(pb, fd_bodies, *fd_in), clip64_mixed, clip64_single, casadi_jac],
-        max(1, min(repeats, 3)), wall, ("fd_jacobians_640_s", "exact_b64_mixed_s", "exact_b64_single_s",
-                                        "casadi_200_jacobians_s"))
+    with _raw_rollouts(N_FD_ROLLOUTS, False) as raw:
+        def raw_frames():  # the bare loop again, beside the batched call (same load)
+            for _ in range(RAW_BESIDE_FRAMES):
+                raw()
+
+        fd640_s, raw_beside_s, mixed_s, single_s, casadi_s = _interleaved_medians_s(
+            [lambda: fd_frame_jacobians(pb, fd_bodies, *fd_in), raw_frames, clip64_mixed, clip64_single,
+             casadi_jac], max(1, min(repeats, 3)), wall,
+            ("fd_jacobians_640_s", "raw_rollouts_64_frames_s", "exact_b64_mixed_s", "exact_b64_single_s",
+             "casadi_200_jacobians_s"))
     fd_frame_ms = fd640_s * 1e3 / FD_BATCH_FRAMES
+    raw_beside_ms = raw_beside_s * 1e3 / RAW_BESIDE_FRAMES
 
     # --- accuracy
     diffs = []
@@ -246,6 +260,8 @@ def run(repeats: int = 7, seed: int = 0) -> dict:
         "paper_h_rel_err": {b: _rel(getattr(paper, b), getattr(exact, b)) for b in blocks},
         "fd_jacobians_ms_per_frame": fd_frame_ms,
         "fd_batched_over_raw": fd_frame_ms / (raw_s * 1e3),
+        "raw_rollouts_ms_beside_fd_batch": raw_beside_ms,
+        "fd_batched_over_raw_beside": fd_frame_ms / raw_beside_ms,
         "fd_batched_over_single": fd_frame_ms / (fd_s * 1e3),
         "exact_vjp_ms_per_frame_b64": mixed_s * 1e3 / (64 * CLIP_FRAMES),
         "mixed_batch_overhead": mixed_s / single_s,
