@@ -1,7 +1,9 @@
 """Deterministic, atomic file output and checked JSON input, shared by the dataset writer and readers.
 
 Every file is written to a temporary file in its destination directory and then ``os.replace``-d into
-place, so a reader never sees a half-written file and a crash leaves the old file intact. Output is
+place, so a reader never sees a half-written file and a crash leaves the old file intact. The temporary
+file is hidden and named after the writer's host and process (``.<name>.tmp-<host>-<pid>-<random>``), so
+a later run can delete what killed writers left behind, and only that (:func:`clean_stale_temps`). Output is
 byte-deterministic for the same input: JSON with sorted keys and ``repr`` floats (shortest exact
 round-trip form), NPZ archives with a fixed member date, no "now" anywhere.
 """
@@ -11,7 +13,9 @@ from __future__ import annotations
 import io
 import json
 import os
+import socket
 import tempfile
+import uuid
 import zipfile
 from collections.abc import Mapping
 from pathlib import Path
@@ -22,23 +26,64 @@ from forceopt.errors import ForceoptError
 
 # zipfile's smallest representable date; np.savez stamps members with the current time instead.
 _ZIP_EPOCH = (1980, 1, 1, 0, 0, 0)
+TMP_MARK = ".tmp-"  # in every temporary file's name: .<name>.tmp-<host>-<pid>-<random>
+
+
+def temp_path(path: str | Path) -> Path:
+    """A fresh hidden temporary sibling of ``path``, named after this host and process (see
+    :func:`clean_stale_temps`)."""
+    path = Path(path)
+    return path.with_name(f".{path.name}{TMP_MARK}{socket.gethostname()}-{os.getpid()}-{uuid.uuid4().hex[:8]}")
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
     """Write ``data`` to ``path`` atomically (temp file in the same directory, fsync, ``os.replace``)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    tmp = temp_path(path)
     try:
-        with os.fdopen(fd, "wb") as f:
+        with open(tmp, "xb") as f:  # exclusive: never another writer's file
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)  # mkstemp creates 0600; dataset files are meant to be shared
+        os.chmod(tmp, 0o644)  # whatever the umask: dataset files are meant to be shared
         os.replace(tmp, path)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
+
+
+def atomic_write_text(path: str | Path, text: str) -> None:
+    """Write ``text`` to ``path`` as UTF-8, atomically (:func:`atomic_write_bytes`)."""
+    atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def clean_stale_temps(folder: str | Path) -> int:
+    """Delete the temporary files in ``folder`` (not below it) that writers on this host left when
+    they died (killed mid-write); returns how many. Files of live processes, of other hosts (a shared
+    folder) or not named by :func:`temp_path` are kept."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        return 0
+    host = socket.gethostname()
+    removed = 0
+    for p in folder.glob(f".*{TMP_MARK}*"):
+        writer = p.name.split(TMP_MARK, 1)[1].rpartition("-")[0]  # <host>-<pid> (a host may hold "-")
+        h, _, pid = writer.rpartition("-")
+        if h == host and pid.isdigit() and not _pid_alive(int(pid)):
+            p.unlink(missing_ok=True)
+            removed += 1
+    return removed
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # alive, someone else's
+        return True
+    return True
 
 
 def json_bytes(obj) -> bytes:

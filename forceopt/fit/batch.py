@@ -42,10 +42,11 @@ from pathlib import Path
 import numpy as np
 
 from forceopt.data.datasetforce import open_dataset_cached
+from forceopt.data.fileio import atomic_write_json
 from forceopt.data.pseudo_labels import SEPARATOR as PSEUDO_LABEL_SEPARATOR
 from forceopt.errors import ForceoptError
 from forceopt.fit.batch_backends import BACKENDS, backend_context
-from forceopt.fit.batch_store import BatchStore, ItemFailure, ItemResult, atomic_write_json, safe_name
+from forceopt.fit.batch_store import BatchStore, ItemFailure, ItemResult, safe_name
 
 TaskFn = Callable[[str], ItemResult]
 """A per-item function: item id -> ItemResult; raises to fail the item. Must be picklable for

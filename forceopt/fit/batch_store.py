@@ -11,10 +11,10 @@ Layout under the batch's ``out_dir``::
                               forceopt.data.pseudo_labels.write_pseudo_labels (atomic too)
     summary.json              counts and timings of the last run
 
-Every file is written to a hidden temporary file in the same folder and moved into place with
-``os.replace`` (the temp name carries host and pid, unlike forceopt.data.fileio's, so that a later
-run can delete the leftovers of killed writers and only those), so a reader sees the old file or the new one, never half of one — even after a
-SIGKILL. A record that does not parse, does not validate, or was made with another configuration
+Every file is written through :mod:`forceopt.data.fileio` (canonical JSON, a hidden temporary file in
+the same folder moved into place with ``os.replace``), so a reader sees the old file or the new one,
+never half of one — even after a SIGKILL; the temp name carries host and pid, so a later run deletes
+the leftovers of killed writers, and only those (:meth:`BatchStore.clean_stale_temps`). A record that does not parse, does not validate, or was made with another configuration
 fingerprint counts as absent and its item is redone.
 
 ``<item>`` is the item id made safe for a file name (reversible: unsafe characters become ``~XX``).
@@ -23,21 +23,18 @@ fingerprint counts as absent and its item is redone.
 from __future__ import annotations
 
 import json
-import os
 import re
-import socket
-import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from forceopt.data.fileio import atomic_write_json, clean_stale_temps
 from forceopt.data.pseudo_labels import SEPARATOR, write_pseudo_labels
 from forceopt.errors import ForceoptError
 
 ITEM_FORMAT = "forceopt.batch.item/1"
 FAILURE_FORMAT = "forceopt.batch.failure/1"
-_TMP_MARK = ".tmp-"
 _SAFE = re.compile(r"[A-Za-z0-9._-]")
 
 
@@ -76,27 +73,6 @@ def safe_name(item_id: str) -> str:
         raise ForceoptError("item id: must be a non-empty string")
     return "".join(c if _SAFE.fullmatch(c) and c != "~" else "".join(f"~{b:02x}" for b in c.encode())
                    for c in item_id)
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` atomically (temp file in the same folder, fsync, ``os.replace``)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    # host and pid in the name let a later run remove temp files of dead writers only (clean_stale_temps)
-    tmp = path.with_name(f".{path.name}{_TMP_MARK}{socket.gethostname()}-{os.getpid()}-{uuid.uuid4().hex[:8]}")
-    try:
-        with open(tmp, "w", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
-def atomic_write_json(path: Path, value) -> None:
-    atomic_write_text(path, json.dumps(value, indent=1, allow_nan=False) + "\n")
 
 
 def check_pseudo_labels(name: str, labels) -> None:
@@ -175,23 +151,11 @@ class BatchStore:
             return None
 
     def clean_stale_temps(self) -> int:
-        """Remove temp files left by writers on this host that no longer run; returns how many."""
+        """Remove the temp files that writers on this host left in the batch's folders when they died
+        (:func:`forceopt.data.fileio.clean_stale_temps`); returns how many."""
         if not self.items_dir.exists():
             return 0
-        host = socket.gethostname()
-        removed = 0
-        for d in (self.items_dir, self.out_dir):
-            for p in d.glob(f".*{_TMP_MARK}*"):
-                tail = p.name.split(_TMP_MARK, 1)[1]
-                h, _, rest = tail.rpartition("-")[0].rpartition("-")
-                try:
-                    pid = int(rest)
-                except ValueError:
-                    continue
-                if h == host and not _pid_alive(pid):
-                    p.unlink(missing_ok=True)
-                    removed += 1
-        return removed
+        return clean_stale_temps(self.items_dir) + clean_stale_temps(self.out_dir)
 
     # ------------------------------------------------------------------ split-level files
     def merged_path(self, split: str) -> Path:
@@ -219,13 +183,3 @@ class BatchStore:
         atomic_write_json(path, [{"item_id": f.item_id, "error_type": f.error_type, "reason": f.reason}
                                  for f in failures])
         return path
-
-
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True

@@ -8,6 +8,7 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 from forceopt.data.datasetforce import DatasetConfig, DatasetForce, write_dataset
+from forceopt.data.fileio import TMP_MARK
 from forceopt.geometry.camera import Camera
 from forceopt.sim.base import SimConfig
 from tests.common import assert_close, rng
@@ -114,7 +115,7 @@ def test_same_input_gives_byte_identical_files(tmp_path):
     assert len(trees[0]) > 50  # annotations, objects, ground truth, config and every frame
     for rel in trees[0]:
         assert trees[0][rel] == trees[1][rel], f"{rel} differs between two writes of the same input"
-    assert not [p for p in tmp_path.rglob("*.tmp")], "temporary files left behind"
+    assert not [p for p in tmp_path.rglob(f"*{TMP_MARK}*")], "temporary files left behind"
 
 
 def test_rewrite_into_same_root_is_stable(written):

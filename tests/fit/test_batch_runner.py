@@ -9,9 +9,10 @@ from pathlib import Path
 
 import pytest
 
+from forceopt.data.fileio import atomic_write_json
 from forceopt.errors import ForceoptError
 from forceopt.fit.batch import config_fingerprint, run_items
-from forceopt.fit.batch_store import BatchStore, ItemResult, atomic_write_json, safe_name
+from forceopt.fit.batch_store import BatchStore, ItemResult, safe_name
 from tests.common import sigkill_once_records_exist
 from tests.fit.batch_stubs import STUB_SECONDS, StubTask, expected_labels, item_ids, read_calls
 
