@@ -55,6 +55,8 @@ class DataConfig:
         objects: restrict to these object names (empty = all).
         zero_initial_velocity: give the simulator v0 = ω0 = 0 as the authors did (default: the
             velocities estimated from the first three annotated poses, the paper's 13-D state).
+        pseudo_verdicts: keep only pseudo-labels whose fit verdict is one of these (``forceopt fit``'s
+            ``ok`` / ``suspect``, read from the ``.verdicts.json`` beside the label file); empty = all.
     """
 
     clip_length: int = 10
@@ -63,8 +65,13 @@ class DataConfig:
     reverse: bool = False
     objects: tuple[str, ...] = ()
     zero_initial_velocity: bool = False
+    pseudo_verdicts: tuple[str, ...] = ()
 
     def __post_init__(self):
+        bad = [v for v in self.pseudo_verdicts if v not in ("ok", "suspect")]
+        if bad:
+            raise ForceoptError(f"pseudo_verdicts: unknown verdict(s) {', '.join(map(repr, bad))}; "
+                                "choose from ok, suspect")
         if self.clip_length < 3:
             raise ForceoptError(f"clip_length: must be at least 3, got {self.clip_length}")
         if self.image_size < 32:

@@ -28,7 +28,7 @@ from PIL import Image
 from forceopt.data.clips import state0_from_poses
 from forceopt.data.datasetforce_read import DatasetForce
 from forceopt.data.default import resolve_data_root
-from forceopt.data.pseudo_labels import read_pseudo_labels
+from forceopt.data.pseudo_labels import read_pseudo_label_verdicts, read_pseudo_labels, verdicts_path
 from forceopt.errors import ForceoptError
 from learn.config import DataConfig
 
@@ -186,6 +186,8 @@ class ClipDataset(torch.utils.data.Dataset):
                 raise ForceoptError(f"--pseudo-labels: {path} does not exist; make it with "
                                     f"`forceopt fit --split train --data {self.root} --out DIR`")
             self.pseudo = read_pseudo_labels(path)
+            if config.pseudo_verdicts:
+                self.pseudo = _trusted(self.pseudo, path, config.pseudo_verdicts)
         # The frame table: every distinct image of the split, in first-use order.
         self.frame_paths: list[Path] = []
         index: dict[str, int] = {}
@@ -289,3 +291,16 @@ def color_jitter(frames: torch.Tensor, strength: float) -> torch.Tensor:
     aug = K.ColorJitter(brightness=strength, saturation=strength, hue=strength, p=1.0, same_on_batch=False)
     b, t = frames.shape[:2]
     return aug(frames.reshape(b * t, *frames.shape[2:])).reshape(frames.shape)
+
+
+def _trusted(labels: dict, path: Path, keep: tuple[str, ...]) -> dict:
+    """The labels whose fit verdict is in ``keep`` (``forceopt fit``'s verdicts beside ``path``)."""
+    verdicts = read_pseudo_label_verdicts(path)
+    if verdicts is None:
+        raise ForceoptError(f"--pseudo-verdicts: {path} has no verdicts beside it ({verdicts_path(path).name}); "
+                            "it was not written by `forceopt fit --split`, so there is nothing to filter on")
+    kept = {k: v for k, v in labels.items() if verdicts.get(k) in keep}
+    if not kept:
+        raise ForceoptError(f"--pseudo-verdicts {','.join(keep)}: none of the {len(labels)} pseudo-labels in "
+                            f"{path} has that verdict")
+    return kept

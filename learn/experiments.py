@@ -39,7 +39,7 @@ METRICS = ("cp_m", "kp_px", "rotation", "translation_m", "net_force_N", "net_tor
 HEADERS = {"cp_m": "CP (m)", "kp_px": "KP (px)", "rotation": "rot (1-<q,q>²)", "translation_m": "trans (m)",
            "net_force_N": "net F (N)", "net_torque_Nm": "net τ (N·m)", "finger_force_N": "finger F (N)"}
 SHOWN_BASELINES = ("zero_force", "static_hold", "pseudo_label")
-EXPERIMENTS = ("tab1", "tab2", "tab3", "tab4", "fig7", "fig8", "grads", "heads", "features")
+EXPERIMENTS = ("tab1", "tab2", "tab3", "tab4", "fig7", "fig8", "grads", "heads", "features", "reverse")
 
 STANDIN = "standin_"
 PLANE, SKILLET, PITCHER, DRILL = (STANDIN + n for n in ("072-a_toy_airplane", "027_skillet", "019_pitcher_base",
@@ -66,13 +66,14 @@ class RunSpec:
     shots: int = 0
     lr: float | None = None
     epochs: int | None = None
+    reverse: bool = False
 
     @property
     def key(self) -> str:
         """A readable, unique directory name."""
         parts = [self.mode, "+".join(o.removeprefix(STANDIN) for o in self.objects) or "all"]
         for name, default in (("grad", "exact"), ("force_head", "raw"), ("backbone", "resnet18"), ("labels", None),
-                              ("shots", 0), ("lr", None), ("epochs", None)):
+                              ("shots", 0), ("lr", None), ("epochs", None), ("reverse", False)):
             v = getattr(self, name)
             if v != default:
                 parts.append(f"{name}={v}")
@@ -205,7 +206,12 @@ def experiments(p: ExperimentPreset) -> dict[str, Experiment]:
     heads = [Row("free force head", gt), Row("friction-cone head", RunSpec("gt-cp", force_head="cone"))]
     feats = [Row("random frozen ResNet18", gt),
              Row("pretrained EfficientNet-Lite0", RunSpec("gt-cp", backbone="efficientnet_lite0"))]
+    rev = [Row("forward clips (GT-CP model)", gt), Row("+ time-reversed clips (the authors')",
+                                                         RunSpec("gt-cp", reverse=True))]
     return {
+        "reverse": Experiment("reverse", "Beyond: time-reversed training clips (the authors' augmentation)",
+                              "not in the paper (the authors' release adds them; the paper does not say)",
+                              tuple(rev)),
         "tab1": Experiment("tab1", "Tab. 1: contact points and keypoints, separate vs joint", "Plane 8.79e-2 | "
                            "109.73 → 7.97e-2 | 99.89; All 6.83e-2 | 104.57 px → 6.71e-2 | 99.38 px (CP | KP)",
                            tuple(tab1), "(a) joint < separate on CP and KP"),
@@ -265,7 +271,7 @@ class Runner:
                                     separate_epochs=self.preset.separate_epochs, lr=spec.lr or cfg.train.lr,
                                     eval_every=1)
         return cfg.replace(
-            data=dataclasses.replace(cfg.data, objects=spec.objects),
+            data=dataclasses.replace(cfg.data, objects=spec.objects, reverse=spec.reverse),
             model=dataclasses.replace(cfg.model, force_head=spec.force_head),
             backbone=dataclasses.replace(cfg.backbone, name=spec.backbone),
             sim=dataclasses.replace(cfg.sim, grad=spec.grad), train=train)
@@ -288,6 +294,8 @@ class Runner:
             c.append(f"--data {self.preset.data}")
         if spec.objects:
             c.append("--objects " + ",".join(spec.objects))
+        if spec.reverse:
+            c.append("--reverse")
         for flag, v, d in (("--grad", spec.grad, "exact"), ("--force-head", spec.force_head, "raw"),
                            ("--backbone", spec.backbone, "resnet18"), ("--shots", spec.shots, 0),
                            ("--lr", spec.lr, None)):

@@ -107,7 +107,7 @@ def build(cfg: C.LearnConfig, data, pseudo_labels=None, shots: int = 0, eval_spl
     if cfg.mode == "regress" and not any(train[i]["has_pseudo"] for i in range(len(train))):
         raise ForceoptError(f"--pseudo-labels {pseudo_labels}: no label matches a train clip of {train.root} "
                             "(make them with `forceopt fit --split train ...` on this dataset)")
-    ev_cfg = dataclasses.replace(cfg.data, reverse=cfg.data.reverse)
+    ev_cfg = dataclasses.replace(cfg.data, reverse=False)  # reversal augments training; val/test are the task
     dataset = ClipDataset(train.root, eval_split, ev_cfg, objects=train.objects, pseudo_labels=pseudo_labels,
                           load_frames=load)
     backbone = Backbone(cfg.backbone)
@@ -346,7 +346,8 @@ def make_config(args) -> C.LearnConfig:
     cfg = C.preset(args.preset, args.mode)
     data = dataclasses.replace(cfg.data, objects=tuple(o for o in (args.objects or "").split(",") if o),
                                reverse=args.reverse or cfg.data.reverse,
-                               jitter=cfg.data.jitter if args.jitter is None else args.jitter)
+                               jitter=cfg.data.jitter if args.jitter is None else args.jitter,
+                               pseudo_verdicts=tuple(v for v in (args.pseudo_verdicts or "").split(",") if v))
     model = dataclasses.replace(cfg.model, force_head=args.force_head or cfg.model.force_head,
                                 surface=args.surface or cfg.model.surface)
     train = dataclasses.replace(cfg.train, seed=args.seed, lr=args.lr or cfg.train.lr,
@@ -426,7 +427,7 @@ def run(cfg: C.LearnConfig, data, run_dir: Path, pseudo_labels=None, resume=Fals
 
 def evaluate_split(ctx: Context, split: str) -> dict:
     """The model and the baselines on ``split`` (same objects table and backbone as training)."""
-    ds = ClipDataset(ctx.train.root, split, ctx.config.data, objects=ctx.train.objects,
+    ds = ClipDataset(ctx.train.root, split, dataclasses.replace(ctx.config.data, reverse=False), objects=ctx.train.objects,
                      load_frames=not ctx.config.backbone.cache)
     ds.pseudo = ctx.train.pseudo  # the same labels, already read (pseudo-label replay baseline)
     table = _features(ctx.backbone, ctx.config, ds, progress=False)
@@ -473,6 +474,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--batch-size", type=int, default=None)
     p.add_argument("--grad", default="exact", help=f"one of {', '.join(C.GRADS)}")
     p.add_argument("--pseudo-labels", default=None, help="pseudo-label file (regress)")
+    p.add_argument("--pseudo-verdicts", default=None,
+                   help="keep only pseudo-labels whose forceopt-fit verdict is one of these, e.g. ok")
     p.add_argument("--backbone", default=None, help=f"one of {', '.join(C.BACKBONES)}")
     p.add_argument("--backbone-weights", default=None, help="torchvision resnet18 state dict")
     p.add_argument("--reverse", action="store_true", help="add time-reversed clips (the authors')")

@@ -6,7 +6,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 readme = ROOT / "results" / "README.md"
 head = (ROOT / "results" / "learn" / "README_head.md").read_text()
-order = ("tab3", "fig8", "tab1", "tab2", "tab4", "fig7", "grads", "heads", "features")
+order = ("tab3", "fig8", "tab1", "tab2", "tab4", "fig7", "grads", "heads", "features", "reverse")
 parts = [head]
 for name in order:
     md = ROOT / "results" / "learn" / f"{name}.md"

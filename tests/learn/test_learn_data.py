@@ -61,6 +61,29 @@ def test_pseudo_labels_join_by_timestamps(tmp_path, train_ds):
         ClipDataset(None, "train", pseudo_labels=tmp_path / "missing.json", load_frames=False)
 
 
+def test_pseudo_labels_filtered_by_their_fit_verdict(tmp_path, train_ds):
+    from forceopt.data.pseudo_labels import write_pseudo_label_verdicts
+    from forceopt.data.pseudo_labels import SEPARATOR
+    from learn.config import DataConfig
+
+    a, b = train_ds.sequences[3], train_ds.sequences[4]
+    f = np.random.default_rng(0).normal(size=(9, 5, 3))
+    path = tmp_path / "pl.json"
+    write_pseudo_labels(path, {tuple(a.timestamps): f, tuple(b.timestamps): f})
+    with pytest.raises(ForceoptError, match="no verdicts beside it"):
+        ClipDataset(None, "train", DataConfig(pseudo_verdicts=("ok",)), objects=train_ds.objects,
+                    pseudo_labels=path, load_frames=False)
+    write_pseudo_label_verdicts(path, {SEPARATOR.join(a.timestamps): "ok", SEPARATOR.join(b.timestamps): "suspect"})
+    ok = ClipDataset(None, "train", DataConfig(pseudo_verdicts=("ok",)), objects=train_ds.objects,
+                     pseudo_labels=path, load_frames=False)
+    assert ok[3]["has_pseudo"] and not ok[4]["has_pseudo"]
+    both = ClipDataset(None, "train", DataConfig(pseudo_verdicts=("ok", "suspect")), objects=train_ds.objects,
+                       pseudo_labels=path, load_frames=False)
+    assert both[3]["has_pseudo"] and both[4]["has_pseudo"]
+    with pytest.raises(ForceoptError, match="unknown verdict"):
+        DataConfig(pseudo_verdicts=("great",))
+
+
 def test_dataset_without_frames_is_one_line_error(tmp_path):
     root = tmp_path / "ds"
     shutil.copytree(default_data_root(), root)
