@@ -6,6 +6,9 @@ A file maps the clip's frame times joined by ``"__"`` to the forces of its trans
 
 i.e. for a clip of L timestamps, (L-1, 5, 3) world-frame forces in N (one per frame transition, the
 same convention as ``Sequence.gt_forces``). Times are the dataset's ``str(datetime)`` strings.
+
+Beside a merged file ``X.json``, ``X.verdicts.json`` maps the same keys to the fit's verdict (``ok`` /
+``suspect``; :mod:`forceopt.fit.verdict`), so that a consumer can keep the trusted labels only.
 """
 
 from __future__ import annotations
@@ -66,3 +69,29 @@ def read_pseudo_labels(path: str | Path) -> dict[tuple[str, ...], np.ndarray]:
             raise ForceoptError(f"{path}: clip {times[0]}: non-finite forces")
         out[times] = f
     return out
+
+
+VERDICTS_SUFFIX = ".verdicts.json"
+
+
+def verdicts_path(path: str | Path) -> Path:
+    """Where the verdicts of the pseudo-label file ``path`` live (``X.json`` → ``X.verdicts.json``)."""
+    path = Path(path)
+    return path.with_name(path.stem + VERDICTS_SUFFIX)
+
+
+def write_pseudo_label_verdicts(path: str | Path, verdicts: Mapping[str, str]) -> None:
+    """Write ``{clip key: verdict}`` beside the pseudo-label file ``path``, atomically."""
+    atomic_write_bytes(verdicts_path(path), json_bytes(dict(verdicts)))
+
+
+def read_pseudo_label_verdicts(path: str | Path) -> dict[tuple[str, ...], str] | None:
+    """The verdicts beside the pseudo-label file ``path`` keyed like :func:`read_pseudo_labels`, or None
+    when there is no such file (labels made by hand or by an older forceopt)."""
+    vp = verdicts_path(path)
+    if not vp.is_file():
+        return None
+    data = read_json(vp, "pseudo-label verdicts")
+    if not isinstance(data, dict) or not all(isinstance(v, str) for v in data.values()):
+        raise ForceoptError(f"{vp}: expected {{\"t0__...__tL\": verdict}} with string verdicts")
+    return {tuple(k.split(SEPARATOR)): v for k, v in data.items()}

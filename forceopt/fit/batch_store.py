@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from forceopt.data.fileio import atomic_write_json, clean_stale_temps
-from forceopt.data.pseudo_labels import SEPARATOR, write_pseudo_labels
+from forceopt.data.pseudo_labels import SEPARATOR, write_pseudo_label_verdicts, write_pseudo_labels
 from forceopt.errors import ForceoptError
 
 ITEM_FORMAT = "forceopt.batch.item/1"
@@ -175,6 +175,9 @@ class BatchStore:
                                         f"clip {key!r}")
                 merged[key], owner[key] = value, r.item_id
         path = self.merged_path(split)
+        verdicts = {k: r.verdict for r in results for k in r.pseudo_labels if r.verdict}
+        # the verdicts beside the labels (the authors' format has no room for them): learn filters on them
+        write_pseudo_label_verdicts(path, {k: verdicts[k] for k in sorted(merged) if k in verdicts})
         write_pseudo_labels(path, {tuple(k.split(SEPARATOR)): np.asarray(v) for k, v in merged.items()})
         return path
 

@@ -66,6 +66,14 @@ def test_forceopt_fit_split_end_to_end_with_the_real_fitter(tmp_path, capsys):
     assert merged.keys() == union.keys() and len(merged) == len(ids)
     for key, forces in union.items():
         assert np.array_equal(merged[key], forces)
+    from forceopt.data.pseudo_labels import read_pseudo_label_verdicts
+
+    verdicts = read_pseudo_label_verdicts(out / "pseudo_labels_train.json")  # what learn filters on
+    assert verdicts.keys() == merged.keys() and set(verdicts.values()) <= {"ok", "suspect"}
+    for i in ids:
+        side = json.loads((out / "sequences" / safe_name(i) / "pseudo_label.meta.json").read_text())
+        assert verdicts[tuple(read_pseudo_labels(out / "sequences" / safe_name(i) / "pseudo_label.json"))[0]] \
+            == side["verdict"]
     assert main(argv) == 0  # resumed: nothing to do
     again = json.loads(capsys.readouterr().out)
     assert again["n_skipped"] == len(ids) and again["n_computed"] == 0
