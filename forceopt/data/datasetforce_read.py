@@ -144,6 +144,7 @@ class DatasetForce:
             gt_forces=None if rec.gt_forces is None else rec.gt_forces[s:e - 1].copy(),
             fingertips_px=None if rec.fingertips_px is None else rec.fingertips_px[s:e].copy(),
             meta={"dataset_root": str(self.root), "clip_ind": w.clip_ind, "start_frame": w.start},
+            force_frame="world" if self.config.sim is None else self.config.sim.force_frame,
         )
 
     def recordings(self, split: str | None = None) -> list[Recording]:

@@ -47,6 +47,8 @@ class Sequence:
     gt_forces: np.ndarray | None = None
     fingertips_px: np.ndarray | None = None
     meta: dict = field(default_factory=dict)
+    force_frame: str = "world"  # the frame each frame's forces are held in (SimConfig.force_frame): the
+    # dataset's own when its config records one (synthetic data), else DatasetForce's, the world frame
 
     def __post_init__(self):
         T = len(self.frames)
