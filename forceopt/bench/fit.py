@@ -52,16 +52,22 @@ METRICS = ("kp_error_px", "kp_error_init_px", "net_force_rel_error", "net_torque
 
 
 def _dataset(out: Path, preset: str, seed: int, noise_px: float, drop_prob: float = 0.0,
-             outlier_prob: float = 0.0, force_frame: str = "world") -> Path:
+             outlier_prob: float = 0.0, force_frame: str = "world", objects: tuple[str, ...] = ()) -> Path:
+    import hashlib
+
     from forceopt.data.default import ensure_dataset
     from forceopt.data.synth import generate
 
     tag = "" if drop_prob == 0 and outlier_prob == 0 else f"-drop{drop_prob:g}-out{outlier_prob:g}"
     tag += "" if force_frame == "world" else f"-{force_frame}"
+    extra = {}
+    if objects:  # the preset's split plan over these objects instead (stand-ins and novel ones)
+        tag += "-objs" + hashlib.sha256(",".join(objects).encode()).hexdigest()[:8]
+        extra["objects"] = tuple(objects)
     target = out / f"{preset}-seed{seed}-noise{noise_px:g}{tag}"
     return ensure_dataset(target, lambda tmp: generate(preset, seed, tmp, progress=False, noise_px=noise_px,
                                                        drop_prob=drop_prob, outlier_prob=outlier_prob,
-                                                       render=False, force_frame=force_frame))
+                                                       render=False, force_frame=force_frame, **extra))
 
 
 def subset(ids: list[str], n: int, seed: int) -> list[str]:
@@ -104,7 +110,9 @@ def fit_one(root: str, sid: str, prior: str, initial_state: str, caps: dict | No
         cfg = FitConfig(prior="smooth", w_smooth=float(w_smooth or 10.0), max_iter=15, warm_max_iter=5,
                         robust_scale_px=5.0)
     elif name == "lambda":  # the default with another dimensionless smoothness weight
-        cfg = FitConfig(lambda_smooth=float(w_smooth), **extra)
+        cfg = FitConfig(lambda_smooth=float(w_smooth), lambda_rule="fixed", **extra)
+    elif name == "config":  # the default with FitConfig fields overridden: config:refine=False+lambda_rule=fixed
+        cfg = FitConfig(**{k: _literal(v) for k, v in (kv.split("=", 1) for kv in w_smooth.split("+"))}, **extra)
     else:  # a prior by name: its fixed px²/N² weights (FitConfig.weights without scales), as in the
         # older rows of results/README.md; ``name:w`` overrides the smoothness weight
         wm, ws = FitConfig(prior=name).weights(None)
@@ -126,6 +134,15 @@ def fit_one(root: str, sid: str, prior: str, initial_state: str, caps: dict | No
         rec["rms_to_annotations_px"] = _rms(r.keypoints_px, seq.keypoints_px, seq.visible)
         rec["annotations_rms_to_clean_px"] = _rms(seq.keypoints_px, clean, seq.visible)
     return rec
+
+
+def _literal(text: str):
+    import ast
+
+    try:
+        return ast.literal_eval(text)
+    except (ValueError, SyntaxError):
+        return text
 
 
 FLOOR = "floor"
@@ -231,10 +248,11 @@ def run(preset: str = "paper", seed: int = 0, n_clips: int = 30, priors=("minnor
         initial_state: str = "truth", jobs: int = 1, out: str | Path = "runs/bench_fit",
         datasets=("clean", "noisy"), max_iter: int | None = None, warm_max_iter: int | None = None,
         noise_levels: tuple[float, ...] | None = None, drop_prob: float = 0.0, outlier_prob: float = 0.0,
-        jsonl: str | Path | None = None, force_frame: str = "world") -> dict:
+        jsonl: str | Path | None = None, force_frame: str = "world", objects: tuple[str, ...] = ()) -> dict:
     """The benchmark (module docstring). ``noise_levels`` replaces the clean/noisy pair by one dataset
     per level (named ``noise<level>``), each with ``drop_prob`` / ``outlier_prob``; ``jsonl``: append
-    every clip's record to this file as it finishes (a long run's partial results)."""
+    every clip's record to this file as it finishes (a long run's partial results); ``objects``: catalogue
+    names replacing the preset's objects (e.g. stand-ins and ``novel_*`` objects together)."""
     from joblib import Parallel, delayed
 
     from forceopt.data.datasetforce import DatasetForce
@@ -245,13 +263,13 @@ def run(preset: str = "paper", seed: int = 0, n_clips: int = 30, priors=("minnor
     report = {"preset": preset, "seed": seed, "n_clips": n_clips, "initial_state": initial_state, "caps": caps,
               "noise_px": NOISE_PX, "threshold_rms_px": float(NOISE_PX * np.sqrt(2)), "datasets": {},
               "drop_prob": drop_prob, "outlier_prob": outlier_prob,
-              "force_frame": force_frame}
+              "force_frame": force_frame, "objects": list(objects)}
     if noise_levels is None:
         plan = [(n, lvl) for n, lvl in (("clean", 0.0), ("noisy", NOISE_PX)) if n in datasets]
     else:
         plan = [(f"noise{lvl:g}", float(lvl)) for lvl in noise_levels]
     for name, noise in plan:
-        root = _dataset(out, preset, seed, noise, drop_prob, outlier_prob, force_frame)
+        root = _dataset(out, preset, seed, noise, drop_prob, outlier_prob, force_frame, objects)
         ids = subset(DatasetForce(root).sequence_ids("test"), n_clips, seed)
         per_prior = {}
         for prior in priors:
@@ -276,7 +294,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--n-clips", type=int, default=30)
     p.add_argument("--priors", default="minnorm,smooth",
                    help="comma list: default (FitConfig()), legacy[:w] (the former README batch setting), "
-                        "lambda:L (default with lambda_smooth=L), a prior name[:w_smooth], oracle")
+                        "lambda:L (default with a fixed lambda_smooth=L), config:K=V+K=V (FitConfig fields "
+                        "overridden), a prior name[:w_smooth], oracle")
     p.add_argument("--initial-state", default="truth", choices=("truth", "data"))
     p.add_argument("--jobs", type=int, default=1)
     p.add_argument("--out", default="runs/bench_fit")
@@ -289,11 +308,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--warm-max-iter", type=int, default=None, help="every fit's warm-start window cap")
     p.add_argument("--force-frame", default="world", choices=("world", "body"),
                    help="simulator force frame of both the generated data and the fit")
+    p.add_argument("--objects", default="", help="comma list of catalogue names replacing the preset's objects")
     a = p.parse_args(argv)
     levels = None if a.noise_levels is None else tuple(float(x) for x in a.noise_levels.split(","))
     report = run(a.preset, a.seed, a.n_clips, tuple(a.priors.split(",")), a.initial_state, a.jobs, a.out,
                  tuple(a.datasets.split(",")), a.max_iter, a.warm_max_iter, levels, a.drop_prob, a.outlier_prob,
-                 a.jsonl, a.force_frame)
+                 a.jsonl, a.force_frame, tuple(o for o in a.objects.split(",") if o))
     print(json.dumps(report, sort_keys=True))
     return 0
 
