@@ -18,7 +18,7 @@ from pathlib import Path
 
 from forceopt.cli.common import FPS_HELP, OUT_HELP, STRICT_HELP, add_command, flag, open_reader, out_dir
 from forceopt.errors import ForceoptError
-from forceopt.fit.config import ConeMode, FitConfig, Prior, RobustLoss, SimModel, Solver
+from forceopt.fit.config import ConeMode, FitConfig, LambdaRule, Prior, RobustLoss, SimModel, Solver
 
 DATA_HELP = "dataset root in the DatasetForce layout (default: the embedded demo dataset)"
 
@@ -45,6 +45,11 @@ class FitFlags:
                                 "of a finger's force change per frame in units of the object's weight")
     lambda_magnitude: float = flag(FitConfig.lambda_magnitude, "dimensionless minimum-norm weight (units of "
                                    "the object's weight)")
+    lambda_rule: str = flag(FitConfig.lambda_rule, "how the smoothness weight is chosen: by the marginal "
+                            "likelihood per sequence (evidence; --lambda-smooth seeds it) or fixed at "
+                            "--lambda-smooth", choices=[r.value for r in LambdaRule])
+    no_refine: bool = flag(False, "skip the refinement stage (outliers against the trajectory, Cauchy loss, "
+                                  "the evidence's weight, the cone penalty last)")
     noise_px: float | None = flag(None, "annotation noise σ, px per coordinate (default: estimated per sequence)")
     cone: str = flag("penalty", "least_squares' friction-cone handling", choices=[c.value for c in ConeMode])
     robust_loss: str = flag("soft_l1", "robust loss of the keypoint errors", choices=[r.value for r in RobustLoss])
@@ -68,7 +73,7 @@ class FitFlags:
                          robust_loss=self.robust_loss, robust_scale_px=self.robust_scale_px,
                          max_iter=self.max_iter, warm_max_iter=self.warm_max_iter,
                          lambda_smooth=self.lambda_smooth, lambda_magnitude=self.lambda_magnitude,
-                         noise_px=self.noise_px)
+                         noise_px=self.noise_px, lambda_rule=self.lambda_rule, refine=not self.no_refine)
 
 
 def _run_split(f: FitFlags, cfg: FitConfig, root: Path) -> int:

@@ -115,7 +115,15 @@ class ConeMode(_Choice):
 class RobustLoss(_Choice):
     SOFT_L1 = "soft_l1"
     HUBER = "huber"
+    CAUCHY = "cauchy"
     L2 = "l2"
+
+
+class LambdaRule(_Choice):
+    """How the smoothness weight is chosen: EVIDENCE (marginal likelihood, per sequence) or FIXED."""
+
+    EVIDENCE = "evidence"
+    FIXED = "fixed"
 
 
 @dataclass(frozen=True)
@@ -154,6 +162,13 @@ class FitConfig:
             time: the batch pseudo-labelling setting (results/README.md). Clean data wants the
             defaults.
         tol: relative tolerance on the cost (scipy ftol/xtol, IPOPT tol).
+        refine: after the full solve, the refinement stage of :mod:`forceopt.fit.pipeline` (Cauchy loss,
+            outliers judged against the fitted trajectory, and — with ``lambda_rule="evidence"`` — the
+            smoothness weight re-chosen by the marginal likelihood, ≤ ``REFINE_ROUNDS`` rounds). Only on
+            the default path: solver scipy, sim casadi, contacts given (``pipeline._refines``).
+        lambda_rule: "evidence" (the smoothness weight maximising the marginal likelihood per sequence,
+            :mod:`forceopt.fit.evidence`; ``lambda_smooth`` then only seeds the first solve) or "fixed"
+            (``lambda_smooth`` as given).
         fd_force_step, fd_state_step, fd_contact_step: the paper's central-difference steps (N, state
             units, m) for the FD-PyBullet model.
     """
@@ -182,6 +197,8 @@ class FitConfig:
     max_iter: int = 50
     warm_max_iter: int | None = None
     tol: float = 1e-8
+    refine: bool = True
+    lambda_rule: str = "evidence"
     fd_force_step: float = 0.01
     fd_state_step: float = 0.01
     fd_contact_step: float = 0.05
@@ -193,6 +210,7 @@ class FitConfig:
         object.__setattr__(self, "prior", Prior.resolve(self.prior).value)
         object.__setattr__(self, "robust_loss", RobustLoss.resolve(self.robust_loss).value)
         object.__setattr__(self, "cone", ConeMode.resolve(self.cone).value)
+        object.__setattr__(self, "lambda_rule", LambdaRule.resolve(self.lambda_rule).value)
         if not (self.mu >= 0 and np.isfinite(self.mu)):
             raise ForceoptError(f"mu: must be a finite number >= 0, got {self.mu}")
         if self.robust_scale_px is not None:

@@ -25,7 +25,14 @@ under the same constant-force assumption): clean data, smooth prior — median |
 vs 0.0090 fitted, net-force error 0.07 % vs 2.8 %, one fit failed; 3 px noise, smooth (10) with the
 batch caps — 0.0039 vs 1.29, net force 13 % vs 59 %, two failed. So it is off by default: the initial
 state is taken as given, as in the paper.
-4. With ``fit_contacts``: the contacts move in their tangent planes during a solve, are then projected
+4. **Refinement** (``FitConfig.refine``, default on; ≤ ``REFINE_ROUNDS`` rounds from the solution, see
+   :func:`_refine`): the reprojection loss turns redescending (Cauchy, safe now that the start is in
+   the basin), annotations are judged against the *fitted trajectory* — far from it: set aside; near
+   it: restored (the per-frame PnP test of :mod:`forceopt.fit.scales` cannot judge a frame with 4
+   points, and a click that pulls its frame's pose can make a good point look worst) — and the
+   smoothness weight is re-chosen by the marginal likelihood (:mod:`forceopt.fit.evidence`) at σ̂
+   (floored at 0.5 px, as the first solve's weights).
+5. With ``fit_contacts``: the contacts move in their tangent planes during a solve, are then projected
    onto the mesh, and the solve is repeated from there (≤ 3 rounds), so they end on the surface.
 
 Which prior split the net wrench between the fingers is recorded in the result (``config.prior``);
@@ -42,15 +49,17 @@ import numpy as np
 
 from forceopt.data.sequence import Sequence
 from forceopt.errors import ForceoptError
+from forceopt.fit.evidence import EvidenceChoice, choose_smoothness
 from forceopt.fit.cone import ComponentForces, PyramidForces, SmoothConeForces, tangent_basis, world_normals
-from forceopt.fit.config import ConeMode, FitConfig, SimModel, Solver
+from forceopt.fit.config import ConeMode, FitConfig, LambdaRule, SimModel, Solver
 from forceopt.fit.costs import ConePenalty, ContactAnchor, MagnitudePrior, ReprojectionTerm, SmoothnessPrior
 from forceopt.fit.costs.cone_penalty import build_cone_penalty
 from forceopt.fit.costs.reprojection import build_projection
 from forceopt.fit.init import initialise
 from forceopt.fit.objective import Objective
 from forceopt.fit.result import FitResult, Timings
-from forceopt.fit.scales import NoiseEstimate, ProblemScales, estimate_noise_px
+from forceopt.fit.scales import (OUTLIER_MIN_PX, OUTLIER_SIGMAS, SIGMA_PRIOR_MIN_PX, NoiseEstimate,
+                                 ProblemScales, estimate_noise_px)
 from forceopt.fit.uncertainty import wrench_uncertainty
 from forceopt.fit.verdict import judge
 from forceopt.fit.solvers import solve_casadi, solve_scipy
@@ -66,6 +75,14 @@ MAX_ROUNDS = 3
 WARM_TOL = 1e-6  # per-frame problems: a start for the full solve, not the answer
 WARM_PENALTY = True  # per-frame fits keep the cone too: a free split would start the full solve far outside it
 ROTATION_TOL = 1e-10  # quaternion distance below which a re-linearisation changes nothing
+REFINE_ROUNDS = 4
+REFINE_LOSS = "cauchy"
+CONE_STEPS = (1e-3, 1e-2, 1e-1, 1.0)  # the cone penalty's continuation (fractions of FitConfig.w_cone)
+CONE_FIT_SLACK = 1.25  # the cone may cost the penalty-free fit's keypoint cost 25 % (plus ½σ² per coordinate)
+CONE_STEP_TOL = 1e-6
+CONE_TARGET_MG = 2e-3  # the continuation stops once every finger is this close to its cone (units of m|g|)
+CONE_SIGMA_MIN_PX = 0.1  # px: ... plus ½σ² per coordinate, σ at least this (the clean-data budget)
+MAX_OUTLIER_SHARE = 0.1  # more annotations than this far from the fit: the fit is off, not the clicks
 
 
 def make_frame_model(cfg: FitConfig, obj, config: SimConfig):
@@ -204,6 +221,131 @@ def _solve(problem: _Problem, forces: np.ndarray, contacts: np.ndarray, normals_
     return res, objective, iterations
 
 
+def _refines(cfg: FitConfig) -> bool:
+    """Whether the refinement stage runs: on the default path (least_squares through the exact CasADi
+    model, contacts given). IPOPT keeps its cone as constraints and needs explicit weights anyway, the
+    FD-PyBullet model is the paper's reference path (87 rollouts per frame and Jacobian: four more
+    solves are minutes), and fitted contacts move the data the outlier test judges."""
+    return (cfg.refine and Solver(cfg.solver) is Solver.SCIPY and SimModel(cfg.sim) is SimModel.CASADI
+            and not cfg.fit_contacts)
+
+
+def _mask(seq: Sequence, keep: np.ndarray) -> Sequence:
+    return dataclasses.replace(seq, visible=keep, keypoints_px=np.where(keep[..., None], seq.keypoints_px, np.nan))
+
+
+def _refine(seq_all: Sequence, keep: np.ndarray, cfg: FitConfig, model, force_reference, scales: ProblemScales,
+            normals_obj: np.ndarray, velocity0: np.ndarray, res: SolverResult, objective: Objective,
+            problem: _Problem):
+    """Pipeline stage 4: returns (res, objective, problem, keep, evidence, iterations); the inputs
+    themselves when nothing changes or a round does not end finite.
+
+    Each round: (1) with ``lambda_rule="evidence"`` (and σ̂ above its floor), the smoothness weight
+    maximising the marginal likelihood at the current solution; (2) a solve from the current forces
+    with the Cauchy loss and that weight; (3) annotations of ``seq_all`` set aside before but within
+    thr = max(OUTLIER_SIGMAS·√2·σ̂, OUTLIER_MIN_PX) of the solution's keypoints come back, and those
+    beyond both thr and half the worst error go (unless more than MAX_OUTLIER_SHARE of all would be
+    aside: a drifted fit, not bad clicks). Stops when the weight moves by < 2× and the set aside stays
+    the same."""
+    sigma = scales.noise.sigma_px
+    # the evidence at σ̂ floored as the prior weights are (scales.SIGMA_PRIOR_MIN_PX): at σ̂'s own floor
+    # (noise-free data) any residual the solver leaves looks like 1000σ of misfit, and the evidence
+    # then drives the prior to nothing — measured: ill-conditioned, at the iteration cap, 3 % off in
+    # net force where the floored weight gives 0.1 %
+    sigma_prior = max(sigma, SIGMA_PRIOR_MIN_PX)
+    # Noise-free data (σ̂ at its floor) carry no evidence about the prior: the data pin every observable
+    # direction and the prior only fills the rest, which the fixed weight does well (measured on the
+    # 8 clean benchmark clips: median net force 0.15 % fixed vs 0.45 % with the evidence's choice)
+    evidence_rule = (LambdaRule(cfg.lambda_rule) is LambdaRule.EVIDENCE and cfg.w_smooth is None
+                     and not scales.noise.at_floor)
+    w_smooth, evidence, iterations = problem.w_smooth, None, 0
+    thr = max(OUTLIER_SIGMAS * np.sqrt(2.0) * sigma, OUTLIER_MIN_PX)
+    rcfg = dataclasses.replace(cfg, robust_loss=REFINE_LOSS)
+    for _ in range(REFINE_ROUNDS):
+        if evidence_rule and w_smooth > 0:
+            value = objective.evaluate(res.x, jacobian=True)
+            choice = choose_smoothness(value, objective.layout.d_params(res.x), w_smooth, sigma_prior,
+                                       scales.force_N)
+            if choice is not None:
+                evidence, w_new = choice, choice.w_smooth
+            else:
+                w_new = w_smooth
+        else:
+            w_new = w_smooth
+        seq = _mask(seq_all, keep)
+        p_new = _Problem(seq, dataclasses.replace(rcfg, w_smooth=w_new, w_magnitude=problem.w_mag, w_cone=0.0),
+                         model, force_reference, scales)
+        forces = objective.evaluate(res.x, jacobian=False).params.forces
+        r_new, o_new, it = _solve(p_new, forces, seq.contacts, normals_obj, velocity0)
+        iterations += it
+        v_new = o_new.evaluate(r_new.x, jacobian=False)
+        if r_new.status == FAILED or not (np.isfinite(v_new.trajectory.states).all()
+                                          and np.isfinite(v_new.params.forces).all()):
+            break
+        moved_w = not (0.5 <= (w_new / w_smooth if w_smooth > 0 else 1.0) <= 2.0)
+        res, objective, problem, w_smooth = r_new, o_new, p_new, w_new
+        px = p_new.terms(0, seq.n_frames - 1, seq.contacts, normals_obj, False)[0].project(v_new.trajectory.states)
+        err = np.linalg.norm(np.nan_to_num(px - seq_all.keypoints_px), axis=-1)
+        # the gross ones first (beyond half the worst): an unconverged first solve leaves good points a
+        # few px off too, and they come back in the next round once the far clicks stop pulling
+        far = seq_all.visible & (err > max(thr, 0.5 * float(np.max(np.where(seq_all.visible, err, 0.0)))))
+        proposal = seq_all.visible & ~far & ((err <= thr) | keep)
+        proposal[0] = seq_all.visible[0]  # frame 0 is the given state's, not the fit's
+        dropped = int(seq_all.visible.sum() - proposal.sum())
+        changed = dropped <= MAX_OUTLIER_SHARE * seq_all.visible.sum() and not np.array_equal(proposal, keep)
+        if changed and proposal[1:].any():
+            keep = proposal
+        elif not moved_w:
+            break
+    # The rounds solve without the cone penalty: its kinks stall least_squares (measured on a clean
+    # clip: 9 px residual at the evaluation cap with it, exact without it). A split outside the cones
+    # is then pushed in by a continuation in the penalty weight (w_cone/1000 … w_cone), each step from
+    # the last kept; a step whose keypoint cost exceeds the penalty-free one by more than CONE_FIT_SLACK
+    # is not kept (if none is, the verdict reports the violation) — measured: one jump to the full weight from an
+    # exact fit diverged to 49 px.
+    seq = _mask(seq_all, keep)
+    value = objective.evaluate(res.x, jacobian=False)
+    n_obs = 2 * int(seq.visible[1:].sum())
+    fit_free = dict(value.term_costs()).get("reprojection", 0.0)  # the penalty-free fit, px²
+    # σ floored low, not at 0.5 px: on clean data 0.5 px of keypoint error is already a 14 % net-force
+    # error (measured), so there the cone may cost almost nothing
+    budget = CONE_FIT_SLACK * fit_free + 0.5 * n_obs * max(sigma, CONE_SIGMA_MIN_PX) ** 2
+    for w_cone in (cfg.w_cone * f for f in CONE_STEPS) if cfg.w_cone > 0 else ():
+        violation = cone_violation(value.params.forces, normals_obj, value.trajectory.states[:-1, 3:7], cfg.mu)
+        if not violation > CONE_TARGET_MG * scales.force_N:
+            break
+        # a looser tolerance: these steps move the split inside the grasp map's null space, where the
+        # penalty's kinks make least_squares crawl at 1e-8 (measured: the evaluation cap on a fit it
+        # had already put 1e-7 N inside the cones)
+        p_new = _Problem(seq, dataclasses.replace(rcfg, w_smooth=problem.w_smooth, w_magnitude=problem.w_mag,
+                                                  w_cone=w_cone, tol=max(cfg.tol, CONE_STEP_TOL)), model,
+                         force_reference, scales)
+        r_new, o_new, it = _solve(p_new, value.params.forces, seq.contacts, normals_obj, velocity0)
+        iterations += it
+        v_new = o_new.evaluate(r_new.x, jacobian=False)
+        fit_after = dict(v_new.term_costs()).get("reprojection", np.inf)
+        if r_new.status == FAILED or not (np.isfinite(v_new.trajectory.states).all()
+                                          and np.isfinite(v_new.params.forces).all()) or fit_after > budget:
+            continue  # the next, stiffer weight from the last step kept (it may find a better way in)
+        res, objective, problem, value = r_new, o_new, p_new, v_new
+    return res, objective, problem, keep, evidence, iterations
+
+
+def _with_free_velocity(objective: Objective, x: np.ndarray, model) -> tuple[Objective, np.ndarray]:
+    """The objective and x with the initial velocity as a variable (if it is not one already).
+
+    The covariance of the net wrench is taken with v0 free — a nuisance parameter marginalised under
+    the same priors — because the v0 the fit holds fixed is itself an estimate (finite differences of
+    noisy poses) whose error the forces absorb: left out, it is the dominant error the covariance does
+    not see (measured: the true net force inside its 95 % region in 67 % of frames at 3 px)."""
+    lay = objective.layout
+    if lay.fit_velocity:
+        return objective, x
+    free = VariableLayout(lay.force_param, lay.contacts0, lay.contact_tangents, lay.velocity0, True)
+    return (Objective(model, objective.state0, free, list(objective.terms), eager_jacobian=model.name == "casadi"),
+            np.concatenate([x, lay.velocity0]))
+
+
 def _single_threaded_blas():
     """A context limiting BLAS/LAPACK to one thread (threadpoolctl, when installed).
 
@@ -219,21 +361,22 @@ def _single_threaded_blas():
 
 
 def fit_sequence(seq: Sequence, cfg: FitConfig | None = None, force_reference: np.ndarray | None = None,
-                 force_frame: str = "world") -> FitResult:
+                 force_frame: str | None = None) -> FitResult:
     """Fit the forces of one sequence (module docstring). Pure: same input, same output.
 
     ``force_reference``: (T−1, K, 3) world-frame N, an optional split the minimum-norm prior pulls
     towards instead of zero (a previous pseudo-label, a grasp model's prediction; the fit benchmark's
     *oracle* row uses the true forces to show what the split alone costs the net torque).
     ``force_frame``: the simulator's :attr:`SimConfig.force_frame` — must be the one the motion was
-    made with ("world", or "body": each frame's forces held in the body frame).
+    made with ("world", or "body": each frame's forces held in the body frame); None: the sequence's
+    own (``seq.force_frame``, from its dataset's config), so a fit always agrees with its generator.
 
     Raises:
         ForceoptError: nothing to fit (no keypoint visible after the first frame), bad config.
     A solver failure is *not* raised: it is the result's ``status == "failed"``.
     """
     with _single_threaded_blas():
-        return _fit_sequence(seq, cfg or FitConfig(), force_reference, force_frame)
+        return _fit_sequence(seq, cfg or FitConfig(), force_reference, force_frame or seq.force_frame)
 
 
 def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | None,
@@ -256,13 +399,17 @@ def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | N
              estimate_noise_px(seq.keypoints_px, seq.visible, init.poses, init.pose_solved,
                                seq.object.keypoints, seq.camera))
     n_annotated = int(seq.visible.sum())
+    seq_all = seq
     if noise.n_outliers:  # clicks far off their frame's own pose: set aside (forceopt.fit.scales)
         keep = seq.visible & ~noise.outliers
         seq = dataclasses.replace(seq, visible=keep, keypoints_px=np.where(keep[..., None], seq.keypoints_px, np.nan))
         _check_sequence(seq)
     weight_N = float(seq.object.mass * np.linalg.norm(seq.gravity))
     scales = ProblemScales(noise, weight_N)
-    problem = _Problem(seq, cfg, model, force_reference, scales)
+    # With the refinement on, the cone penalty waits for its last step (see _refine): the net wrench is
+    # fitted first, without the penalty's kinks
+    problem = _Problem(seq, dataclasses.replace(cfg, w_cone=0.0) if _refines(cfg) else cfg, model,
+                       force_reference, scales)
     reproj = problem.terms(0, seq.n_frames - 1, seq.contacts, normals_obj, False)[0]
 
     def kp_of(forces, v0=velocity0):
@@ -314,6 +461,20 @@ def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | N
         res, objective, it = _solve(problem, init_forces, seq.contacts, normals_obj, velocity0)
         iterations += it
         value = objective.evaluate(res.x, jacobian=False)
+    evidence = None
+    if _refines(cfg) and res.status != FAILED and np.isfinite(value.trajectory.states).all() \
+            and np.isfinite(value.params.forces).all():
+        keep = seq.visible.copy()
+        res, objective, problem, keep, evidence, it = _refine(
+            seq_all, keep, cfg, model, force_reference, scales, normals_obj, velocity0, res, objective, problem)
+        iterations += it
+        seq = _mask(seq_all, keep)
+        reproj = problem.terms(0, seq.n_frames - 1, seq.contacts, normals_obj, False)[0]
+        value = objective.evaluate(res.x, jacobian=False)
+        outliers = seq_all.visible & ~keep
+        noise = dataclasses.replace(noise, outliers=outliers)
+        _, kp_init = kp_of(init_forces)  # on the annotations kept, as kp_final
+        kp_init = kp_init if np.isfinite(kp_init) else float("nan")
     t_solve = time.perf_counter()
 
     params, states = value.params, value.trajectory.states
@@ -332,9 +493,13 @@ def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | N
     residual_rms = float(np.sqrt(np.mean(resid ** 2))) if resid.size else float("nan")
     uncertainty = None
     if finite:
-        full = objective.evaluate(res.x, jacobian=True)
-        uncertainty = wrench_uncertainty(full.jacobian, objective.layout.d_params(res.x), seq.n_frames - 1,
-                                         contacts_final, states[:-1, 3:7], noise.sigma_px)
+        unc_objective, unc_x = _with_free_velocity(objective, res.x, model)
+        full = unc_objective.evaluate(unc_x, jacobian=True)
+        # scaled by σ̂, or by the residual where that is larger: on noise-free data σ̂ sits at its floor
+        # and what the fit leaves unexplained (solver tolerance, the cone) is the error's scale
+        sigma_unc = max(noise.sigma_px, residual_rms) if np.isfinite(residual_rms) else noise.sigma_px
+        uncertainty = wrench_uncertainty(full.jacobian, unc_objective.layout.d_params(unc_x), seq.n_frames - 1,
+                                         contacts_final, states[:-1, 3:7], sigma_unc)
     verdict = judge(solver_failed=status == FAILED, message=message, finite=finite, kp_error_px=kp_final,
                     kp_error_init_px=kp_init, residual_rms_px=residual_rms, sigma_px=noise.sigma_px,
                     sigma_at_floor=noise.at_floor, visible=seq.visible, forces=params.forces,
@@ -371,7 +536,7 @@ def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | N
         timings=Timings(t_init - t_start, t_warm - t_init, t_solve - t_warm, t_end - t_start),
         ground_truth=gt, force_reference=force_reference,
         noise=noise, weight_N=weight_N, residual_rms_px=residual_rms, robust_scale_px=problem.robust_scale_px,
-        verdict=verdict, uncertainty=uncertainty,
+        verdict=verdict, uncertainty=uncertainty, evidence=evidence,
     )
 
 

@@ -9,6 +9,7 @@ import numpy as np
 
 from forceopt.fit.config import FitConfig
 from forceopt.fit.scales import NoiseEstimate
+from forceopt.fit.evidence import EvidenceChoice
 from forceopt.fit.uncertainty import WrenchUncertainty
 from forceopt.fit.verdict import Verdict
 from forceopt.metrics import GroundTruthMetrics
@@ -92,6 +93,8 @@ class FitResult:
         verdict: ok / suspect / failed with reasons (:mod:`forceopt.fit.verdict`).
         uncertainty: per-frame covariances of the net force and torque (:mod:`forceopt.fit.uncertainty`),
             None for a failed fit.
+        evidence: the refinement's marginal-likelihood choice of the smoothness weight
+            (:mod:`forceopt.fit.evidence`), or None (fixed weight, no smoothness prior, no refinement).
     """
 
     sequence: str
@@ -125,6 +128,7 @@ class FitResult:
     robust_scale_px: float = float("nan")
     verdict: Verdict | None = None
     uncertainty: WrenchUncertainty | None = None
+    evidence: EvidenceChoice | None = None
 
     @property
     def metrics(self) -> FitSummary:
@@ -145,4 +149,6 @@ class FitResult:
                 out.pop(k)
         out["message"] = self.message
         out["verdict_reasons"] = [] if self.verdict is None else list(self.verdict.reasons)
+        if self.evidence is not None:
+            out["lambda_smooth"] = self.evidence.lambda_smooth  # the marginal likelihood's choice
         return out

@@ -19,7 +19,7 @@ from tests.common import assert_close, rng
 from tests.fit.conftest import central_jacobian
 
 
-@pytest.mark.parametrize("loss", ["soft_l1", "huber", "l2"])
+@pytest.mark.parametrize("loss", ["soft_l1", "huber", "cauchy", "l2"])
 def test_robust_residual_jacobian(loss):
     e = rng(1).normal(0, 6.0, (40, 2))  # errors across the robust scale (5 px)
     _, J = robustify(e, loss, 5.0)
@@ -37,6 +37,15 @@ def test_robust_cost_is_the_loss(loss):
     assert cost[0] == pytest.approx(0.5 * 0.01, rel=1e-3)
     assert cost[1] < 0.5 * 500.0**2 / 50  # far below the quadratic loss
     assert cost[1] == pytest.approx(5.0 * 500.0, rel=0.05)  # ≈ δ·‖e‖ for ‖e‖ ≫ δ
+
+
+def test_cauchy_cost_is_the_loss():
+    """Cauchy: ½‖r‖² = ½δ²·log(1 + ‖e‖²/δ²), continuous across the small-u series branch."""
+    e = np.array([[0.1, 0.0], [300.0, 400.0], [5.0 * np.sqrt(0.99e-4), 0.0], [5.0 * np.sqrt(1.01e-4), 0.0]])
+    r, _ = robustify(e, "cauchy", 5.0)
+    z = (e ** 2).sum(1)
+    assert_close((r ** 2).sum(1), 25.0 * np.log1p(z / 25.0), rtol=1e-12, what="cauchy ρ")
+    assert (r ** 2).sum(1)[1] < 25.0 * 10  # redescending: a 500 px click costs ~ a 10 px error's log
 
 
 def _objective(seq, terms, fit_velocity=True):

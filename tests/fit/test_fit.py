@@ -48,7 +48,8 @@ def test_casadi_model_and_fd_pybullet_reach_the_same_forces():
     optimum, once both converge tightly (tol 1e-12; at the default 1e-8 they stop ~1e-3 apart along
     the prior-only directions). A 6-frame clip keeps the FD-PyBullet solve short."""
     seq = make_sequence(3, n_frames=6)
-    cfg = {"tol": 1e-12, "max_iter": 200, "prior": "minnorm", "w_magnitude": 1e-8}  # a well-conditioned split
+    # a well-conditioned split; the refinement stage runs on the CasADi model only (pipeline._refines)
+    cfg = {"tol": 1e-12, "max_iter": 200, "prior": "minnorm", "w_magnitude": 1e-8, "refine": False}
     r_rep = fit_sequence(seq, FitConfig(sim="casadi", **cfg))
     r_pb = fit_sequence(seq, FitConfig(sim="pybullet", **cfg))
     assert r_rep.status == r_pb.status == "converged"
@@ -60,7 +61,7 @@ def test_casadi_and_scipy_agree(seq3, fit3):
     the penalty); they agree to their (loose, 1e-8 on the cost) tolerances."""
     same = dict(prior="minnorm", w_magnitude=1e-5)
     r = fit_sequence(seq3, FitConfig(solver="casadi", **same))
-    ref = fit_sequence(seq3, FitConfig(**same))
+    ref = fit_sequence(seq3, FitConfig(refine=False, **same))  # the same objective (IPOPT does not refine)
     assert r.status == "converged", r.message
     assert _rel(r.forces, ref.forces) <= 0.05
     assert abs(r.ground_truth.net_force_rel_error - ref.ground_truth.net_force_rel_error) <= 0.01

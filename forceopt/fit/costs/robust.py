@@ -8,6 +8,9 @@ Jacobian: dr/de = w·I + 2 w'(z)·e eᵀ.
 
   soft_l1 (δ px): ρ = 2δ²(√(1 + z/δ²) − 1),  w² = 2 / (√(1 + z/δ²) + 1)   (smooth everywhere)
   huber   (δ px): ρ = z for z ≤ δ², 2δ√z − δ² beyond                        (C¹)
+  cauchy  (δ px): ρ = δ² log(1 + z/δ²),  w² = log(1 + u)/u with u = z/δ²   (redescending: a far
+                  click's pull falls as 1/‖e‖, soft_l1's stays constant — used by the refinement
+                  stage, which starts inside the basin, as the loss is not convex)
   l2:             w = 1
 """
 
@@ -30,6 +33,14 @@ def robust_weight(z: np.ndarray, loss: str, scale: float) -> tuple[np.ndarray, n
         w = np.sqrt(2.0 / (s + 1.0))
         dw = -0.5 * np.sqrt(2.0) * (s + 1.0) ** -1.5 / (2.0 * d2 * s)
         return w, dw
+    if kind is RobustLoss.CAUCHY:
+        u = z / d2
+        small = u < 1e-4  # series of log1p(u)/u and its derivative: the closed forms cancel there
+        us = np.where(small, 1.0, u)
+        f = np.where(small, 1.0 - u / 2.0 + u * u / 3.0, np.log1p(us) / us)
+        df = np.where(small, -0.5 + 2.0 * u / 3.0, (us / (1.0 + us) - np.log1p(us)) / us ** 2)
+        w = np.sqrt(f)
+        return w, df / (2.0 * w * d2)
     # Huber: quadratic inside, linear outside; z_safe avoids 0-division in the unused branch.
     outside = z > d2
     zs = np.where(outside, z, d2)

@@ -1,0 +1,84 @@
+"""The refinement stage: the smoothness weight chosen by the marginal likelihood, outliers judged against
+the fitted trajectory, the cone penalty last."""
+
+from __future__ import annotations
+
+import dataclasses
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from forceopt.fit import FitConfig, fit_sequence
+from forceopt.fit.costs.base import Residual
+from forceopt.fit.evidence import choose_smoothness
+from tests.fit.synthetic import make_sequence
+
+
+def _linear_gaussian(lam_true: float, seed: int, n_frames: int = 60, n_obs: int = 90):
+    """y = J f + ε (σ = 1), f a random walk whose steps have variance 1/λ (units of m|g| = 1); the
+    linearisation at x̂ = 0 as the fit's terms would give it."""
+    g = np.random.default_rng(seed)
+    f = np.cumsum(g.normal(0, lam_true ** -0.5, n_frames))
+    J = g.normal(0, 1.0, (n_obs, n_frames))
+    y = J @ f + g.normal(0, 1.0, n_obs)
+    D = np.eye(n_frames, k=1)[:-1] - np.eye(n_frames)[:-1]
+    w_now, w_mag = 5.0, 1e-6
+    terms = (Residual("reprojection", -y, J), Residual("smoothness", np.zeros(n_frames - 1), np.sqrt(w_now) * D),
+             Residual("magnitude", np.zeros(n_frames), np.sqrt(w_mag) * np.eye(n_frames)))
+    return SimpleNamespace(terms=terms), np.eye(n_frames), w_now
+
+
+@pytest.mark.parametrize("lam_true", [10.0, 1000.0])
+def test_the_evidence_recovers_the_prior_that_made_the_data(lam_true):
+    """Type-II maximum likelihood on data drawn from the model: the chosen λ is the true one within
+    a factor of 4 (geometric mean over draws; the grid is 10^0.25 apart), whatever λ the fit used."""
+    chosen = []
+    for seed in range(6):
+        value, dp, w_now = _linear_gaussian(lam_true, seed)
+        c = choose_smoothness(value, dp, w_now, sigma_px=1.0, weight_N=1.0)
+        chosen.append(c.lambda_smooth)
+        assert c.w_smooth == pytest.approx(c.lambda_smooth)  # σ = m|g| = 1
+    ratio = np.exp(np.mean(np.log(np.array(chosen) / lam_true)))
+    assert 0.25 < ratio < 4.0, chosen
+
+
+def test_no_smoothness_prior_no_choice():
+    value, dp, _ = _linear_gaussian(10.0, 0)
+    value = SimpleNamespace(terms=tuple(t for t in value.terms if t.name != "smoothness"))
+    assert choose_smoothness(value, dp, 1.0, 1.0, 1.0) is None
+
+
+def _with_far_click(seq, frame: int = 5, keep: int = 4, shift=(45.0, -30.0)):
+    """Frame ``frame`` keeps only ``keep`` visible points, one of them clicked ``shift`` px off: the
+    per-frame PnP test cannot judge it (4 points leave 2 residual degrees of freedom)."""
+    vis = seq.visible.copy()
+    idx = np.flatnonzero(vis[frame])
+    vis[frame, idx[keep:]] = False
+    kp = np.where(vis[..., None], seq.keypoints_px, np.nan)
+    kp[frame, idx[0]] += shift
+    return dataclasses.replace(seq, visible=vis, keypoints_px=kp), (frame, int(idx[0]))
+
+
+def test_a_far_click_in_a_four_point_frame_is_set_aside_by_the_trajectory():
+    seq, where = _with_far_click(make_sequence(2))
+    refined = fit_sequence(seq, FitConfig())
+    plain = fit_sequence(seq, FitConfig(refine=False))
+    assert refined.noise.outliers[where]
+    assert refined.noise.n_outliers <= 2  # good points that were set aside come back
+    assert refined.ground_truth.net_force_rel_error < 0.02  # the clean clip's own: 1.06 %
+    assert refined.cone_violation_N < 0.05 * refined.weight_N
+    assert refined.ground_truth.net_force_rel_error < 0.5 * plain.ground_truth.net_force_rel_error
+    assert refined.kp_error_px < 0.05
+
+
+def test_noisy_fit_chooses_its_weight_and_records_it():
+    seq = make_sequence(3, noise_px=2.0)
+    r = fit_sequence(seq, FitConfig())
+    assert r.evidence is not None and r.summary_dict()["lambda_smooth"] == r.evidence.lambda_smooth
+    lam = r.evidence.lambda_smooth
+    assert r.weights[1] == pytest.approx(lam * max(r.noise.sigma_px, 0.5) ** 2 / r.weight_N ** 2)
+    fixed = fit_sequence(seq, FitConfig(lambda_rule="fixed"))
+    assert fixed.evidence is None  # the fixed rule keeps lambda_smooth
+    assert fixed.weights[1] == pytest.approx(FitConfig().lambda_smooth * max(fixed.noise.sigma_px, 0.5) ** 2
+                                             / fixed.weight_N ** 2)
