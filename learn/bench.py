@@ -3,8 +3,10 @@
 - ``features``: backbone images/s (224², batch 16, frozen, no grad) per backbone;
 - ``epoch``: seconds of one training epoch (forward + backward + Adam over every train clip) in a mode on
   a dataset (default: joint on the embedded demo data with the ``paper`` preset's widths, cached
-  features, ``--grad exact``), extrapolated from ``--batches`` batches when given, and the same with
-  ``--grad central`` (FD-PyBullet) if ``--central``;
+  features, ``--grad exact``), extrapolated from ``--batches`` batches when given (after ``--warmup``
+  untimed ones), with the CPU seconds and the forward / backward / optimiser split; the same with the
+  towers' LSTMs one after the other if ``--sequential`` (``--sequential-towers``: the same numbers, the
+  old schedule) and with ``--grad central`` (FD-PyBullet) if ``--central``;
 - ``peak_rss_mb``: the process's peak resident memory.
 Compare numbers only within one run (the machine is shared).
 """
@@ -14,6 +16,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import resource
 import sys
 import time
@@ -37,31 +40,48 @@ def bench_features(paths, name: str, n: int = 32) -> float:
     return n / (time.perf_counter() - t)
 
 
-def bench_epoch(cfg: C.LearnConfig, data, batches: int | None) -> dict:
+def bench_epoch(cfg: C.LearnConfig, data, batches: int | None, warmup: int = 0) -> dict:
+    """Seconds per training batch (wall, and this process's CPU seconds, with the forward / backward /
+    optimiser split) over ``batches`` batches (all: None) after ``warmup`` untimed ones, and the epoch
+    they project to."""
     from learn.data import collate
     from learn.features import batch_features
     from learn.losses import compute_loss
-    from learn.train import build
+    from learn.train import build, make_optimizer
 
     ctx = build(cfg, data, progress=False)
-    opt = torch.optim.Adam(ctx.model.parameters(), lr=cfg.train.lr)
+    opt = make_optimizer(ctx.model, cfg.train.lr)
     ctx.model.train()
     bs = cfg.train.batch_size
     n_total = (len(ctx.train) + bs - 1) // bs
-    n = n_total if batches is None else min(batches, n_total)
-    t = time.perf_counter()
-    for i in range(n):
+    warmup = min(warmup, max(0, n_total - 1))
+    n = n_total - warmup if batches is None else max(1, min(batches, n_total - warmup))
+    split = {"forward": 0.0, "backward": 0.0, "step": 0.0}
+    wall = cpu = 0.0
+    for i in range(warmup + n):
         batch = collate([ctx.train[j] for j in range(i * bs, min(len(ctx.train), (i + 1) * bs))])
+        t0, c0 = time.perf_counter(), time.process_time()
         pred = ctx.model(batch, batch_features(ctx.backbone, ctx.train_table, batch), ctx.sim)
         terms = compute_loss(pred, batch, ctx.sim.objects, ctx.camera, cfg.mode, cfg.loss)
+        t1 = time.perf_counter()
         opt.zero_grad()
         terms.total.backward()
+        t2 = time.perf_counter()
         opt.step()
-    sec = time.perf_counter() - t
+        t3 = time.perf_counter()
+        if i >= warmup:
+            wall += t3 - t0
+            cpu += time.process_time() - c0
+            for k, dt in zip(split, (t1 - t0, t2 - t1, t3 - t2)):
+                split[k] += dt
     return {"mode": cfg.mode, "grad": cfg.sim.grad, "train_clips": len(ctx.train), "batch_size": bs,
-            "batches_timed": n, "objects": list(cfg.data.objects) or "all", "seconds_per_batch": sec / n, "seconds_per_epoch": sec / n * n_total,
+            "batches_timed": n, "warmup_batches": warmup, "objects": list(cfg.data.objects) or "all",
+            "parallel_towers": cfg.model.parallel_towers,
+            "seconds_per_batch": wall / n, "cpu_seconds_per_batch": cpu / n,
+            "seconds_per_batch_split": {k: v / n for k, v in split.items()},
+            "seconds_per_epoch": wall / n * n_total,
             "trainable_params": sum(p.numel() for p in ctx.model.parameters() if p.requires_grad),
-            "threads": torch.get_num_threads()}
+            "threads": torch.get_num_threads(), "load_average_1min": os.getloadavg()[0]}
 
 
 def main(argv=None) -> int:
@@ -71,7 +91,10 @@ def main(argv=None) -> int:
     p.add_argument("--mode", default="joint")
     p.add_argument("--objects", default=None, help="comma-separated object names (default: all)")
     p.add_argument("--batches", type=int, default=None, help="time this many batches and extrapolate")
+    p.add_argument("--warmup", type=int, default=1, help="untimed batches first (with --batches)")
     p.add_argument("--central", action="store_true", help="also time --grad central (FD-PyBullet)")
+    p.add_argument("--sequential", action="store_true",
+                   help="also time exact with the towers' LSTMs one after the other (--sequential-towers)")
     p.add_argument("--no-efficientnet", action="store_true")
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
@@ -85,10 +108,14 @@ def main(argv=None) -> int:
             out["features_images_per_s"]["efficientnet_lite0"] = bench_features(ds.frame_paths, "efficientnet_lite0")
         cfg = C.preset(args.preset, args.mode)
         cfg = cfg.replace(data=dataclasses.replace(cfg.data, objects=objects))
-        out["epoch"] = [bench_epoch(cfg, args.data, args.batches)]
+        warm = args.warmup if args.batches is not None else 0
+        out["epoch"] = [bench_epoch(cfg, args.data, args.batches, warm)]
+        if args.sequential:
+            seq = cfg.replace(model=dataclasses.replace(cfg.model, parallel_towers=False))
+            out["epoch"].append(bench_epoch(seq, args.data, args.batches, warm))
         if args.central:
             cen = cfg.replace(sim=dataclasses.replace(cfg.sim, grad="central"))
-            out["epoch"].append(bench_epoch(cen, args.data, args.batches))
+            out["epoch"].append(bench_epoch(cen, args.data, args.batches, warm))
         out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
         out["data"] = str(ds.root)
     except ForceoptError as e:

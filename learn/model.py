@@ -27,8 +27,10 @@ from learn.parts import (
     InitialStateHead,
     SequenceEncoder,
     cone_forces,
+    embed_frames,
     soft_surface,
 )
+from learn.concurrent import Branches
 from learn.simulate import SimLayer, sanitize_state
 
 IMAGE_WH = (1920.0, 1080.0)
@@ -82,6 +84,7 @@ class ForceModel(nn.Module):
             self.regressor = ForceRegressor(cfg.hidden, cfg.state_embed, cfg.mlp_hidden, cfg.dropout)
         if cfg.initial == "predicted":
             self.init_head = InitialStateHead(cfg.mlp_hidden, cfg.dropout)
+        self.branches = Branches(2)  # the two towers' LSTMs at once (ModelConfig.parallel_towers)
         side = int(round(feature_spatial ** 0.5))
         self.register_buffer("feature_mean", torch.zeros(feature_channels, side, side))
         self.register_buffer("feature_std", torch.ones(feature_channels, 1, 1))
@@ -102,10 +105,28 @@ class ForceModel(nn.Module):
         kp_r = objects.keypoints[batch.object_index] / r[:, None, None]
         return self.init_head(kp, batch.visible[:, :3], kp_r).double()
 
-    def predict_contacts(self, feats, pose0, batch: ClipBatch, objects: ObjectTable):
-        """(B, K, 3) m object frame from the CP tower's last frame (and the normals there, or None)."""
-        out, _ = self.cp_tower["encoder"](feats, pose0)
-        raw = self.cp_tower["head"](out[:, -1]).double()
+    def encode(self, features, pose0) -> list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]]:
+        """Every tower's encoder on the (normalised) features: [(out (B, T, H), h (B, H), c (B, H))] for the
+        CP tower (if any), then the force tower (if any). Both towers' 1×1 convs run as one; their LSTMs run
+        at once (:mod:`learn.concurrent`) when ``parallel_towers`` and there are ≥ 2 intra-op threads."""
+        encs = [t["encoder"] for t in (getattr(self, "cp_tower", None), getattr(self, "force_tower", None)) if t is not None]
+        xs = [e.lstm_input(f, pose0) for e, f in zip(encs, embed_frames([e.frame for e in encs], features))]
+        if len(encs) > 1 and self._parallel(features):
+            return self.branches.run([e.recur for e in encs], xs)
+        return [e.recur(*x) for e, x in zip(encs, xs)]
+
+    def _parallel(self, features) -> bool:
+        if not self.cfg.parallel_towers or torch.get_num_threads() < 2 or features.device.type != "cpu":
+            return False
+        # DDP's reducer expects every gradient from the engine's own backward; each rank has its cores
+        import torch.distributed as dist
+
+        return not (dist.is_available() and dist.is_initialized())
+
+    def predict_contacts(self, last, batch: ClipBatch, objects: ObjectTable):
+        """(B, K, 3) m object frame from the CP tower's last output ``last`` (B, H) (and the normals there,
+        or None)."""
+        raw = self.cp_tower["head"](last).double()
         r = objects.radius[batch.object_index][:, None, None]
         if self.cfg.surface == "soft":
             pts, nrm = soft_surface(raw, objects.surface_points[batch.object_index] / r,
@@ -129,13 +150,15 @@ class ForceModel(nn.Module):
     # ------------------------------------------------------------------ forward
     def forward(self, batch: ClipBatch, features: torch.Tensor, sim: SimLayer) -> Prediction:
         objects = sim.objects
-        if self.cfg.feature_norm:
-            features = (features.float() - self.feature_mean) / self.feature_std
+        if self.cfg.feature_norm:  # (x - mean) / sd in one pass
+            inv = 1 / self.feature_std
+            features = torch.addcmul(-self.feature_mean * inv, features.float(), inv)
         state0, ok0 = sanitize_state(self.initial_state(batch, objects))
         pose0 = state0[:, :7]
+        encoded = self.encode(features, pose0)
         contacts_pred, normals = None, None
         if self.cfg.contacts == "tower":
-            contacts_pred, normals = self.predict_contacts(features, pose0, batch, objects)
+            contacts_pred, normals = self.predict_contacts(encoded[0][0][:, -1], batch, objects)
         use_gt = self.cfg.contacts == "gt" or (self.cfg.coupling == "detached" and self.training)
         contacts = batch.contacts if use_gt else contacts_pred
         if use_gt and self.cfg.contacts == "tower":
@@ -146,7 +169,8 @@ class ForceModel(nn.Module):
             normals = self._normals_at(contacts.detach(), batch, objects)
         weight = sim.weight[batch.object_index]
         r = objects.radius[batch.object_index][:, None, None]
-        enc, hc = self.force_tower["encoder"](features, pose0)
+        enc, h, c = encoded[-1]
+        hc = (h, c)
         T = features.shape[1]
         if self.cfg.forces == "regressor":
             raw = self.regressor(enc, contacts / r)
@@ -156,8 +180,9 @@ class ForceModel(nn.Module):
             return Prediction(contacts_pred, contacts, forces, states, ok & ok0, state0)
         state, states, forces = state0, [state0], []
         ok = ok0
+        step = self.decoder.unroll(enc)
         for t in range(T - 1):
-            raw, hc = self.decoder(state, contacts / r, enc[:, t + 1], hc)
+            raw, hc = step(t, state, contacts / r, hc)
             f = self._scale_forces(raw, state, normals, weight)
             state, ok_t = sim.step(batch.object_index, state, f, contacts)
             ok = ok & ok_t

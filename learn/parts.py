@@ -24,16 +24,31 @@ class FrameEmbed(nn.Module):
         self.drop = nn.Dropout(dropout)
 
     def forward(self, feats):
-        b, t = feats.shape[:2]
-        x = self.drop(F.leaky_relu(self.conv(feats.flatten(0, 1).float()), 0.01))
-        return x.reshape(b, t, -1)
+        return embed_frames([self], feats)[0]
+
+
+def embed_frames(embeds: list[FrameEmbed], feats) -> list[torch.Tensor]:
+    """Several towers' frame embeddings of the same features (B, T, C, h, w) -> [(B, T, E·h·w)] as ONE
+    convolution with the towers' kernels stacked (one pass over the features instead of one per tower;
+    the same numbers as each conv alone), then each tower's activation and dropout, in list order."""
+    b, t = feats.shape[:2]
+    x = feats.flatten(0, 1).float()
+    if len(embeds) == 1:
+        y = [embeds[0].conv(x)]
+    else:
+        w = torch.cat([e.conv.weight for e in embeds])
+        bias = torch.cat([e.conv.bias for e in embeds])
+        y = F.conv2d(x, w, bias).split([e.conv.out_channels for e in embeds], 1)
+    return [e.drop(F.leaky_relu(yi, 0.01)).reshape(b, t, -1) for e, yi in zip(embeds, y)]
 
 
 class SequenceEncoder(nn.Module):
     """Frame embedding ⊕ initial-pose embedding (repeated over T) -> LSTM.
 
     forward(feats (B, T, C, h, w), pose0 (B, 7) [p m, q xyzw]) -> (out (B, T, H), (h, c) of the last layer
-    (B, H) each) — the "sequence embedding" that starts the decoder.
+    (B, H) each) — the "sequence embedding" that starts the decoder. The same in two halves,
+    ``recur(*lstm_input(frame(feats), pose0))``: the second is a pure function of its inputs that draws
+    no random numbers, so two towers' second halves can run at once (:mod:`learn.concurrent`).
     """
 
     def __init__(self, c_in: int, spatial: int, embed: int, init_embed: int, hidden: int, layers: int,
@@ -43,11 +58,24 @@ class SequenceEncoder(nn.Module):
         self.init = mlp(7, mlp_hidden, init_embed, dropout)
         self.lstm = nn.LSTM(embed * spatial + init_embed, hidden, num_layers=layers, batch_first=True)
 
+    def lstm_input(self, frame_embedding, pose0) -> tuple[torch.Tensor, ...]:
+        """(B, T, F) frame embedding, (B, 7) pose -> (x (B, T, F + init_embed), the LSTM's weights in
+        ``torch.lstm``'s order), the arguments of :meth:`recur`."""
+        e0 = self.init(pose0.float())[:, None].expand(-1, frame_embedding.shape[1], -1)
+        return (torch.cat([frame_embedding, e0], -1), *[t for layer in self.lstm.all_weights for t in layer])
+
+    def recur(self, x, *weights):
+        """The LSTM (zero initial state) with ``weights``: (B, T, I) -> out (B, T, H), last layer's final
+        h (B, H) and c (B, H)."""
+        lstm = self.lstm
+        h0 = x.new_zeros(lstm.num_layers, x.shape[0], lstm.hidden_size)
+        out, h, c = torch.lstm(x, (h0, h0), list(weights), lstm.bias, lstm.num_layers, lstm.dropout,
+                               self.training, lstm.bidirectional, lstm.batch_first)
+        return out, h[-1], c[-1]
+
     def forward(self, feats, pose0):
-        x = self.frame(feats)
-        e0 = self.init(pose0.float())[:, None].expand(-1, x.shape[1], -1)
-        out, (h, c) = self.lstm(torch.cat([x, e0], -1))
-        return out, (h[-1], c[-1])
+        out, h, c = self.recur(*self.lstm_input(self.frame(feats), pose0))
+        return out, (h, c)
 
 
 class ContactHead(nn.Module):
@@ -79,6 +107,34 @@ class DecoderCell(nn.Module):
         e = self.state(torch.cat([state.float(), contacts_r.flatten(1).float()], -1))
         h, c = self.cell(torch.cat([e, enc_next], -1), hc)
         return self.head(h).reshape(-1, self.k, 3), (h, c)
+
+    def unroll(self, enc):
+        """The same steps, faster, for a whole rollout over the encoder outputs ``enc`` (B, T, H):
+        returns ``step(t, state, contacts_r, hc)`` = ``forward(state, contacts_r, enc[:, t + 1], hc)``.
+
+        The LSTM cell's gates W_ih·[e, enc_{t+1}] + W_hh·h + b are split: the encoder's part of every
+        step is one GEMM up front, and the state MLP's last Linear (e = W·a + b, a 100 wide at the
+        paper's widths) is folded into W_ih, so each step multiplies a, not e (the same gates; the
+        cell's arithmetic is ``nn.LSTMCell``'s, gate order i, f, g, o)."""
+        cell, lin = self.cell, self.state[-1]
+        w_e, w_x = cell.weight_ih[:, :lin.out_features], cell.weight_ih[:, lin.out_features:]
+        pre = F.linear(enc[:, 1:], w_x, cell.bias_ih + cell.bias_hh)  # (B, T-1, 4H)
+        if lin.in_features < lin.out_features:
+            front, w_in = self.state[:-1], w_e @ lin.weight
+            pre = pre + w_e @ lin.bias
+        else:
+            front, w_in = self.state, w_e
+
+        def step(t, state, contacts_r, hc):
+            a = front(torch.cat([state.float(), contacts_r.flatten(1).float()], -1))
+            h, c = hc
+            gates = torch.addmm(torch.addmm(pre[:, t], a, w_in.t()), h, cell.weight_hh.t())
+            i, f, g, o = gates.chunk(4, 1)
+            c = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(g)
+            h = torch.sigmoid(o) * torch.tanh(c)
+            return self.head(h).reshape(-1, self.k, 3), (h, c)
+
+        return step
 
 
 class ForceRegressor(nn.Module):

@@ -175,6 +175,20 @@ def _read_checkpoint(path: Path, where: str) -> dict:
         raise ForceoptError(f"{where}: {path} is not a learn checkpoint ({type(e).__name__})") from None
 
 
+def make_optimizer(model: torch.nn.Module, lr: float) -> torch.optim.Adam:
+    """Adam (the authors': default betas, no weight decay) with the fused kernel: one pass over each
+    parameter instead of a dozen (5× faster on 29 M parameters on one core; the same update to
+    float rounding)."""
+    return torch.optim.Adam(model.parameters(), lr=lr, fused=True)
+
+
+def load_optimizer(opt: torch.optim.Adam, state: dict) -> None:
+    """``opt.load_state_dict`` keeping the fused kernel (a checkpoint written before it named none)."""
+    opt.load_state_dict(state)
+    for g in opt.param_groups:
+        g["fused"], g["foreach"] = True, None
+
+
 def _selection_metric(summary: dict, mode: str) -> float:
     key = "cp_m" if mode == "cp-only" else "kp_px"
     v = summary["overall"].get(key)
@@ -193,14 +207,14 @@ def train_stage(ctx: Context, run_dir: Path, resume: bool, progress: bool = True
     net = D.wrap(ctx.model)
     main = rank == 0
     run_dir.mkdir(parents=True, exist_ok=True)
-    opt = torch.optim.Adam(ctx.model.parameters(), lr=cfg.train.lr)
+    opt = make_optimizer(ctx.model, cfg.train.lr)
     start, best = 0, float("inf")
     metrics_path = run_dir / "metrics.jsonl"
     history = []
     if resume and (run_dir / "ckpt_last.pt").is_file():
         ck = _read_checkpoint(run_dir / "ckpt_last.pt", "--resume")
         load_state(ctx.model, ck["model"], "--resume")
-        opt.load_state_dict(ck["optimizer"])
+        load_optimizer(opt, ck["optimizer"])
         _set_rng_state(ck["rng"])
         ctx.sim.generator.set_state(ck["sim_rng"])
         start, best = ck["epoch"], ck["best"]
@@ -348,7 +362,8 @@ def make_config(args) -> C.LearnConfig:
                                reverse=args.reverse or cfg.data.reverse,
                                jitter=cfg.data.jitter if args.jitter is None else args.jitter)
     model = dataclasses.replace(cfg.model, force_head=args.force_head or cfg.model.force_head,
-                                surface=args.surface or cfg.model.surface)
+                                surface=args.surface or cfg.model.surface,
+                                parallel_towers=cfg.model.parallel_towers and not args.sequential_towers)
     train = dataclasses.replace(cfg.train, seed=args.seed, lr=args.lr or cfg.train.lr,
                                 epochs=cfg.train.epochs if args.epochs is None else args.epochs,
                                 separate_epochs=cfg.train.separate_epochs if args.separate_epochs is None
@@ -481,6 +496,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--kp-loss", default=None, help="squared | smoothl1")
     p.add_argument("--force-head", default=None, help="raw | cone")
     p.add_argument("--surface", default=None, help="raw | soft")
+    p.add_argument("--sequential-towers", action="store_true",
+                   help="run the two towers' LSTMs one after the other (default: at once; the same numbers)")
     p.add_argument("--no-progress", action="store_true")
     return p
 

@@ -1,0 +1,183 @@
+"""The fast path computes what the plain one did.
+
+``reference_forward`` is ``ForceModel.forward`` as it was before the speed work (commit 28154fa): each
+tower's own 1×1 conv, the CP tower's LSTM, then the force tower's LSTM, one after the other. The model
+now stacks the towers' convs into one and runs the two LSTMs at once (``learn.concurrent``); these tests
+hold it to the reference's outputs and gradients, at the tiny and at the paper's widths.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+import torch
+from torch.nn import functional as F
+
+from learn.concurrent import Branches
+from learn.config import preset
+from learn.losses import compute_loss
+from learn.model import ForceModel, Prediction
+from learn.parts import soft_surface
+from learn.simulate import SimLayer, sanitize_state
+
+
+def _old_encoder(enc, feats, pose0):
+    b, t = feats.shape[:2]
+    x = enc.frame.conv(feats.flatten(0, 1).float())
+    x = enc.frame.drop(F.leaky_relu(x, 0.01)).reshape(b, t, -1)
+    e0 = enc.init(pose0.float())[:, None].expand(-1, x.shape[1], -1)
+    out, (h, c) = enc.lstm(torch.cat([x, e0], -1))
+    return out, (h[-1], c[-1])
+
+
+def reference_forward(model: ForceModel, batch, features, sim) -> Prediction:
+    """The forward pass of commit 28154fa (joint-type modes: contacts from the tower, decoder forces)."""
+    cfg, objects = model.cfg, sim.objects
+    assert cfg.contacts == "tower" and cfg.forces == "decoder"
+    if cfg.feature_norm:
+        features = (features.float() - model.feature_mean) / model.feature_std
+    state0, ok0 = sanitize_state(model.initial_state(batch, objects))
+    pose0 = state0[:, :7]
+    out, _ = _old_encoder(model.cp_tower["encoder"], features, pose0)
+    raw = model.cp_tower["head"](out[:, -1]).double()
+    r = objects.radius[batch.object_index][:, None, None]
+    normals = None
+    if cfg.surface == "soft":
+        pts, normals = soft_surface(raw, objects.surface_points[batch.object_index] / r,
+                                    objects.surface_normals[batch.object_index], cfg.surface_temperature)
+        contacts_pred = pts * r
+    else:
+        contacts_pred = raw * r
+    use_gt = cfg.coupling == "detached" and model.training
+    contacts = batch.contacts if use_gt else contacts_pred
+    if use_gt:
+        normals = None
+    if cfg.force_head == "cone" and normals is None:
+        normals = model._normals_at(contacts.detach(), batch, objects)
+    weight = sim.weight[batch.object_index]
+    enc, hc = _old_encoder(model.force_tower["encoder"], features, pose0)
+    state, states, forces, ok = state0, [state0], [], ok0
+    for t in range(features.shape[1] - 1):
+        raw, hc = model.decoder(state, contacts / r, enc[:, t + 1], hc)
+        f = model._scale_forces(raw, state, normals, weight)
+        state, ok_t = sim.step(batch.object_index, state, f, contacts)
+        ok = ok & ok_t
+        forces.append(f)
+        states.append(state)
+    return Prediction(contacts_pred, contacts, torch.stack(forces, 1), torch.stack(states, 1), ok, state0)
+
+
+@pytest.fixture()
+def two_threads():
+    """The parallel path needs ≥ 2 intra-op threads (it falls back to one after the other below that)."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(max(2, n))
+    yield
+    torch.set_num_threads(n)
+
+
+def _setup(preset_name, mode, train_ds, **model_kw):
+    cfg = preset(preset_name, mode)
+    cfg = cfg.replace(model=dataclasses.replace(cfg.model, **model_kw))
+    torch.manual_seed(0)
+    model = ForceModel(cfg.model, 512, 49)
+    sim = SimLayer(cfg.sim, train_ds.objects, train_ds.reader.config.sim)
+    return cfg, model, sim
+
+
+def _loss_and_grads(cfg, model, pred, batch, train_ds):
+    model.zero_grad(set_to_none=True)
+    loss = compute_loss(pred, batch, train_ds.objects, train_ds.reader.config.camera, cfg.mode, cfg.loss).total
+    loss.backward()
+    return loss.detach(), {n: p.grad.clone() for n, p in model.named_parameters() if p.grad is not None}
+
+
+def _close(a, b, rtol):
+    a, b = a.detach(), b.detach()
+    scale = b.abs().max().clamp_min(1e-30)
+    return float((a - b).abs().max() / scale) <= rtol
+
+
+@pytest.mark.parametrize("mode,widths", [("joint", {}), ("joint", {"state_embed": 96}), ("separate", {})])
+def test_fast_forward_and_gradients_equal_the_reference(mode, widths, two_threads, train_ds, train_table, mixed_batch):
+    """state_embed 96 > mlp_hidden 64 folds the decoder's state MLP into its cell, as at the paper's widths."""
+    cfg, model, sim = _setup("tiny", mode, train_ds, **widths)
+    model.train()  # tiny has no dropout: train mode, deterministic, separate's teacher forcing on
+    feats = train_table[mixed_batch.frame_index].float()
+    calls = []
+    run = model.branches.run
+    model.branches.run = lambda *a: calls.append(1) or run(*a)
+    new = model(mixed_batch, feats, sim)
+    assert calls, "the parallel path did not run"
+    ln, gn = _loss_and_grads(cfg, model, new, mixed_batch, train_ds)
+    ref = reference_forward(model, mixed_batch, feats, sim)
+    lr, gr = _loss_and_grads(cfg, model, ref, mixed_batch, train_ds)
+    for k in ("contacts", "contacts_used", "forces", "states"):
+        assert _close(getattr(new, k), getattr(ref, k), 1e-5), k
+    assert torch.equal(new.ok, ref.ok)
+    assert _close(ln, lr, 1e-5)
+    assert gn.keys() == gr.keys() and len(gn) == len(list(model.parameters()))
+    bad = [n for n in gn if not _close(gn[n], gr[n], 1e-4)]
+    assert not bad, bad
+
+
+def test_paper_widths_give_the_reference_outputs(two_threads, train_ds, train_table, mixed_batch):
+    cfg, model, sim = _setup("paper", "joint", train_ds)
+    model.eval()  # dropout 0.3 off: the same network for both
+    b = mixed_batch.select([0, 2])
+    feats = train_table[b.frame_index].float()
+    with torch.no_grad():
+        new, ref = model(b, feats, sim), reference_forward(model, b, feats, sim)
+    for k in ("contacts", "forces", "states"):
+        assert _close(getattr(new, k), getattr(ref, k), 1e-5), k
+
+
+def test_parallel_and_sequential_towers_agree_with_dropout_and_in_evaluation(two_threads, train_ds, train_table,
+                                                                              mixed_batch):
+    """Same seed, same dropout masks, same numbers whichever way the towers run; no_grad works too."""
+    feats = train_table[mixed_batch.frame_index].float()
+    outs = {}
+    for parallel in (True, False):
+        cfg, model, sim = _setup("tiny", "joint", train_ds, dropout=0.3, parallel_towers=parallel)
+        model.train()
+        torch.manual_seed(5)
+        pred = model(mixed_batch, feats, sim)
+        loss, grads = _loss_and_grads(cfg, model, pred, mixed_batch, train_ds)
+        model.eval()
+        with torch.no_grad():
+            ev = model(mixed_batch, feats, sim)
+        outs[parallel] = (pred.forces.detach(), loss, grads, ev.forces)
+    (f1, l1, g1, e1), (f0, l0, g0, e0) = outs[True], outs[False]
+    assert _close(f1, f0, 1e-6) and _close(l1, l0, 1e-6) and _close(e1, e0, 1e-6)
+    assert all(_close(g1[n], g0[n], 1e-5) for n in g0)
+
+
+def test_branches_give_the_gradients_of_one_after_the_other(two_threads):
+    torch.manual_seed(0)
+    lstms = [torch.nn.LSTM(6, 5, num_layers=2, batch_first=True) for _ in range(2)]
+    xs = [torch.randn(3, 4, 6, requires_grad=True) for _ in range(2)]
+
+    def loss(outs):
+        (o1, h1), (o2, h2) = outs
+        return (o1[:, -1] ** 2).sum() + h1.sum() + (o2 ** 3).sum()  # h2 unused: no gradient flows in
+
+    def branch(lstm):
+        def f(x, *w):  # a pure function of its inputs: the weights come in
+            out, h, _ = torch.lstm(x, (x.new_zeros(2, 3, 5),) * 2, list(w), True, 2, 0.0, True, False, True)
+            return out, h[-1]
+        return f
+
+    grads = []
+    for parallel in (True, False):
+        ins = [(x * 2.0, *[t for layer in m.all_weights for t in layer]) for x, m in zip(xs, lstms)]
+        if parallel:  # non-leaf inputs: gradients must flow on to xs
+            outs = Branches(2).run([branch(m) for m in lstms], ins)
+        else:
+            outs = [branch(m)(*x) for m, x in zip(lstms, ins)]
+        loss(outs).backward()
+        ps = [p for m in lstms for p in m.parameters()] + xs
+        grads.append([p.grad.clone() for p in ps])
+        for p in ps:
+            p.grad = None
+    assert all(torch.allclose(a, b, rtol=1e-6, atol=1e-7) for a, b in zip(*grads))
