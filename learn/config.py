@@ -2,7 +2,8 @@
 
 Every value is explicit and surfaced on the CLI (``learn.train``); ``LearnConfig.from_dict`` rejects
 unknown keys and bad choices with a one-line :class:`ForceoptError`, so a resolved config saved next to
-a run reloads exactly.
+a run reloads exactly; keys a past version wrote and this one retired (:data:`RETIRED`) are ignored with
+a :class:`RetiredKeyWarning`, so old checkpoints still load.
 
 A *mode* (LEARN.md §1.1) is a configuration of parts, not a file:
 
@@ -25,6 +26,7 @@ once because the two towers share no parameter and their losses are disjoint.
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from dataclasses import dataclass, field
 
 from forceopt.errors import ForceoptError
@@ -256,6 +258,20 @@ class LearnConfig:
         return dataclasses.replace(self, **sections)
 
 
+class RetiredKeyWarning(UserWarning):
+    """A saved config holds a key this version dropped; it is ignored (:data:`RETIRED`)."""
+
+
+# Keys an earlier version wrote into run configs and checkpoints and this one dropped because they never
+# changed a result: a saved config holding one still loads (the key is ignored, with a warning naming
+# it). Any other unknown key stays an error.
+RETIRED = {
+    "ModelConfig": {
+        "surface_samples": "it was never used: the soft-surface head and the cone head always read the "
+                           "object table's 256 surface samples (dropped in 75b57e2)",
+    },
+}
+
 _SECTIONS = {"data": DataConfig, "backbone": BackboneConfig, "model": ModelConfig, "sim": SimLayerConfig,
              "loss": LossConfig, "train": TrainConfig}
 
@@ -264,6 +280,10 @@ def _from_dict(cls, d, where):
     if not isinstance(d, dict):
         raise ForceoptError(f"{where}: expected a mapping, got {type(d).__name__}")
     names = {f.name for f in dataclasses.fields(cls)}
+    retired = RETIRED.get(cls.__name__, {})
+    for k in sorted(set(d) & set(retired) - names):
+        warnings.warn(f"{where}.{k}: ignored, {retired[k]}", RetiredKeyWarning, stacklevel=3)
+        d = {key: v for key, v in d.items() if key != k}
     unknown = set(d) - names
     if unknown:
         raise ForceoptError(f"{where}: unknown keys {sorted(unknown)}; valid: {sorted(names)}")

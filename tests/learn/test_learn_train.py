@@ -107,3 +107,32 @@ def test_cli_bad_input_is_one_line_and_leaves_no_complete_run(tmp_path, capsys):
     rc, err = _cli(capsys, "--mode", "gt-cp", "--preset", "tiny", "--epochs", "1", "--init-from",
                    str(tmp_path / "missing.pt"), "--name", "bad2", *out)
     assert rc == 2 and "does not exist" in err[0]
+
+
+def test_a_checkpoint_from_before_surface_samples_was_dropped_still_loads(tmp_path, capsys):
+    """Checkpoints written while ModelConfig had ``surface_samples`` (an unused field) reload and evaluate,
+    with a warning naming the ignored key; a key no version had stays a one-line error naming it."""
+    from learn.config import LearnConfig, RetiredKeyWarning
+    from learn.evaluate import main as evaluate_main
+
+    cfg = _cfg("gt-cp", 1)
+    ctx = T.build(cfg, None, progress=False)
+    T.save_checkpoint(tmp_path / "now.pt", ctx, T.make_optimizer(ctx.model, 1e-3), 1, 0.0)
+    ck = torch.load(tmp_path / "now.pt", weights_only=False)
+    ck["config"]["model"]["surface_samples"] = 256  # what such a checkpoint holds
+    torch.save(ck, tmp_path / "old.pt")
+    with pytest.warns(RetiredKeyWarning, match=r"model\.surface_samples: ignored"):
+        assert LearnConfig.from_dict(ck["config"]) == cfg
+    with pytest.warns(RetiredKeyWarning):
+        old = T.load_for_evaluation(tmp_path / "old.pt", None, "val")
+    new = T.load_for_evaluation(tmp_path / "now.pt", None, "val")
+    assert evaluate_model(old.model, old.dataset, old.table, old.backbone, old.sim, old.camera) == \
+        evaluate_model(new.model, new.dataset, new.table, new.backbone, new.sim, new.camera)
+    with pytest.warns(RetiredKeyWarning):
+        assert evaluate_main(["--checkpoint", str(tmp_path / "old.pt"), "--split", "val", "--no-baselines"]) == 0
+    assert json.loads(capsys.readouterr().out)["mode"] == "gt-cp"
+    ck["config"]["model"]["surface_smaples"] = 256
+    torch.save(ck, tmp_path / "bad.pt")
+    assert evaluate_main(["--checkpoint", str(tmp_path / "bad.pt"), "--split", "val"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "unknown keys ['surface_smaples']" in err[0], err
