@@ -6,7 +6,8 @@
   features, ``--grad exact``), extrapolated from ``--batches`` batches when given (after ``--warmup``
   untimed ones), with the CPU seconds and the forward / backward / optimiser split; the same with the
   towers' LSTMs one after the other if ``--sequential`` (``--sequential-towers``: the same numbers, the
-  old schedule) and with ``--grad central`` (FD-PyBullet) if ``--central``;
+  old schedule) and with ``--grad central`` (FD-PyBullet) if ``--central`` (also with its rollouts over
+  ``--fd-workers N`` processes when given);
 - ``peak_rss_mb``: the process's peak resident memory.
 Compare numbers only within one run (the machine is shared).
 """
@@ -76,7 +77,7 @@ def bench_epoch(cfg: C.LearnConfig, data, batches: int | None, warmup: int = 0) 
                 split[k] += dt
     return {"mode": cfg.mode, "grad": cfg.sim.grad, "train_clips": len(ctx.train), "batch_size": bs,
             "batches_timed": n, "warmup_batches": warmup, "objects": list(cfg.data.objects) or "all",
-            "parallel_towers": cfg.model.parallel_towers,
+            "parallel_towers": cfg.model.parallel_towers, "fd_workers": cfg.sim.fd_workers,
             "seconds_per_batch": wall / n, "cpu_seconds_per_batch": cpu / n,
             "seconds_per_batch_split": {k: v / n for k, v in split.items()},
             "seconds_per_epoch": wall / n * n_total,
@@ -93,6 +94,8 @@ def main(argv=None) -> int:
     p.add_argument("--batches", type=int, default=None, help="time this many batches and extrapolate")
     p.add_argument("--warmup", type=int, default=1, help="untimed batches first (with --batches)")
     p.add_argument("--central", action="store_true", help="also time --grad central (FD-PyBullet)")
+    p.add_argument("--fd-workers", type=int, default=0,
+                   help="with --central: also time it with the rollouts over N worker processes")
     p.add_argument("--sequential", action="store_true",
                    help="also time exact with the towers' LSTMs one after the other (--sequential-towers)")
     p.add_argument("--no-efficientnet", action="store_true")
@@ -116,6 +119,9 @@ def main(argv=None) -> int:
         if args.central:
             cen = cfg.replace(sim=dataclasses.replace(cfg.sim, grad="central"))
             out["epoch"].append(bench_epoch(cen, args.data, args.batches, warm))
+            if args.fd_workers > 0:
+                cen = cen.replace(sim=dataclasses.replace(cen.sim, fd_workers=args.fd_workers))
+                out["epoch"].append(bench_epoch(cen, args.data, args.batches, warm))
         out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
         out["data"] = str(ds.root)
     except ForceoptError as e:

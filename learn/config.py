@@ -167,6 +167,8 @@ class SimLayerConfig:
         h_state, h_force, h_contact: finite-difference steps in SI (state entries, N, m; the paper's
             0.01, 0.01, 0.05 — which the authors took on their scaled units, where 0.05 is ~0.25 m of a
             real object: use smaller steps for SI contact gradients).
+        fd_workers: ``central`` on PyBullet: spread each step's perturbed rollouts over this many worker
+            processes, each with its own PyBullet client (0 = in this process; the same numbers).
     """
 
     grad: str = "exact"
@@ -174,9 +176,15 @@ class SimLayerConfig:
     h_state: float = 0.01
     h_force: float = 0.01
     h_contact: float = 0.05
+    fd_workers: int = 0
 
     def __post_init__(self):
         _choice("grad", self.grad, GRADS)
+        if not isinstance(self.fd_workers, int) or self.fd_workers < 0:
+            raise ForceoptError(f"fd-workers: must be a whole number >= 0, got {self.fd_workers!r}")
+        if self.fd_workers and (self.grad, self.fd_backend) != ("central", "pybullet"):
+            raise ForceoptError(f"fd-workers: only --grad central on PyBullet runs worker processes, "
+                                f"not --grad {self.grad} on {self.fd_backend}")
         _choice("fd_backend", self.fd_backend, ("pybullet", "torch"))
 
 

@@ -371,7 +371,7 @@ def make_config(args) -> C.LearnConfig:
                                 batch_size=args.batch_size or cfg.train.batch_size)
     backbone = dataclasses.replace(cfg.backbone, name=args.backbone or cfg.backbone.name,
                                    weights=args.backbone_weights, cache=cfg.backbone.cache and not args.no_cache)
-    sim = dataclasses.replace(cfg.sim, grad=args.grad)
+    sim = dataclasses.replace(cfg.sim, grad=args.grad, fd_workers=args.fd_workers)
     loss = dataclasses.replace(cfg.loss, kp=args.kp_loss or cfg.loss.kp)
     return cfg.replace(data=data, model=model, train=train, backbone=backbone, sim=sim, loss=loss)
 
@@ -487,6 +487,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--separate-epochs", type=int, default=None)
     p.add_argument("--batch-size", type=int, default=None)
     p.add_argument("--grad", default="exact", help=f"one of {', '.join(C.GRADS)}")
+    p.add_argument("--fd-workers", type=int, default=0,
+                   help="--grad central: spread the PyBullet rollouts over N processes (the same numbers)")
     p.add_argument("--pseudo-labels", default=None, help="pseudo-label file (regress)")
     p.add_argument("--backbone", default=None, help=f"one of {', '.join(C.BACKBONES)}")
     p.add_argument("--backbone-weights", default=None, help="torchvision resnet18 state dict")
