@@ -126,9 +126,12 @@ class SimLayer:
 class FDWorkers:
     """Central-difference Jacobians (``forceopt.sim.finite_diff.fd_frame_jacobians`` on PyBullet) of a
     batch, its rows split over ``n`` worker processes that each own a PyBullet client and the object
-    table's bodies (``SimLayerConfig.fd_workers``). Each frame's 87 perturbed steps run where its row
-    is, so the result is the in-process one exactly (a frame is a reset and a fixed sequence of
-    substeps); what changes is that ``n`` cores share the PyBullet work.
+    table's bodies (``SimLayerConfig.fd_workers``): ``n`` cores share the PyBullet work. Each frame's
+    87 perturbed steps run where its row is, rows sorted by object. When every worker gets whole object
+    groups the result is the in-process one bit for bit; a group split over workers changes how the
+    PyBullet backend's vectorised frame path chunks and chooses its frames (``step_frames``: groups of
+    fewer than 128 frames take its read-back loop), which moves results by ~1e-14 relative, the
+    backend's own agreement between its two paths (tests hold both).
 
     Args:
         objects: the object table; sim_config: the dataset's SimConfig; steps: the FD steps; n: processes.
@@ -144,10 +147,12 @@ class FDWorkers:
     def jacobians(self, index: np.ndarray, s: np.ndarray, f: np.ndarray, c: np.ndarray) -> FrameJacobian:
         """index (B,) object-table rows; s (B, 13), f (B, K, 3) N world, c (B, K, 3) m object frame (float64)
         -> the FrameJacobian of the B frames, as ``fd_frame_jacobians`` in this process would give."""
-        parts = [p for p in np.array_split(np.arange(len(index)), self.n) if len(p)]
+        order = np.argsort(index, kind="stable")  # an object's rows together: the backend batches by object
+        parts = [p for p in np.array_split(order, self.n) if len(p)]
         res = self._pool.starmap(_worker_jacobians, [(index[p], s[p], f[p], c[p]) for p in parts])
-        value = np.concatenate([r.next_state for r in res])
-        jac = np.concatenate([np.concatenate([r.d_state, r.d_force, r.d_contact], axis=2) for r in res])
+        back = np.argsort(order, kind="stable")
+        value = np.concatenate([r.next_state for r in res])[back]
+        jac = np.concatenate([np.concatenate([r.d_state, r.d_force, r.d_contact], axis=2) for r in res])[back]
         # the memory layout fd_frame_jacobians leaves (a transposed (N, n_in, 13) array): the backward's
         # einsum sums in a layout-dependent order, and this keeps its gradient the in-process one to the bit
         jac = np.ascontiguousarray(jac.transpose(0, 2, 1)).transpose(0, 2, 1)

@@ -184,25 +184,29 @@ def test_branches_give_the_gradients_of_one_after_the_other(two_threads):
     assert all(torch.allclose(a, b, rtol=1e-6, atol=1e-7) for a, b in zip(*grads))
 
 
-def test_fd_workers_give_the_in_process_central_gradient_exactly(train_ds, mixed_batch):
-    """``--fd-workers 2``: the central FD-PyBullet step with its rollouts in two worker processes equals
-    the in-process one bit for bit, value and gradients (mixed objects, split unevenly: 4 rows over 3)."""
+def test_fd_workers_give_the_in_process_central_gradient(train_ds, mixed_batch):
+    """``--fd-workers N``: the central FD-PyBullet step with its rollouts in worker processes. Two workers
+    on the 2 + 2 rows of two objects get whole object groups: value and gradients equal the in-process ones
+    bit for bit. Three split a group (the backend then runs 87 frames of an object through its read-back
+    loop instead of its vectorised path): equal to ~1e-14 relative."""
     from learn.config import SimLayerConfig
 
     g = torch.Generator().manual_seed(0)
-    forces = 0.05 * torch.randn(len(mixed_batch), 5, 3, generator=g, dtype=torch.float64)
-    weights = torch.randn(len(mixed_batch), 13, generator=g, dtype=torch.float64)
+    order = [0, 2, 1, 3]  # objects interleaved: the workers sort rows by object and scatter them back
+    b = mixed_batch.select(order)
+    forces = 0.05 * torch.randn(len(b), 5, 3, generator=g, dtype=torch.float64)
+    weights = torch.randn(len(b), 13, generator=g, dtype=torch.float64)
     got = []
-    for workers in (0, 3):
+    for workers in (0, 2, 3):
         sim = SimLayer(SimLayerConfig(grad="central", fd_workers=workers), train_ds.objects,
                        train_ds.reader.config.sim)
-        ins = [mixed_batch.state0.clone().requires_grad_(), forces.clone().requires_grad_(),
-               mixed_batch.contacts.clone().requires_grad_()]
-        nxt, ok = sim.step(mixed_batch.object_index, *ins)
+        ins = [b.state0.clone().requires_grad_(), forces.clone().requires_grad_(), b.contacts.clone().requires_grad_()]
+        nxt, ok = sim.step(b.object_index, *ins)
         (nxt * weights).sum().backward()
         got.append([nxt.detach(), ok] + [x.grad for x in ins])
-    assert got[0][1].all() and (sim.fd_workers is not None)
+        assert (sim.fd_workers is not None) == (workers > 0)
+    assert got[0][1].all() and all(bool(x.abs().sum() > 0) for x in got[0][2:])
+    assert all(torch.equal(a, b) for a, b in zip(got[0], got[1]))
+    assert all(_close(a.double(), b.double(), 1e-12) for a, b in zip(got[0], got[2]))
     with pytest.raises(ForceoptError, match="fd-workers: only --grad central"):
         SimLayerConfig(grad="exact", fd_workers=2)
-    assert all(torch.equal(a, b) for a, b in zip(*got))
-    assert all(bool(x.abs().sum() > 0) for x in got[0][2:])
