@@ -2,7 +2,8 @@
 
 Every value is explicit and surfaced on the CLI (``learn.train``); ``LearnConfig.from_dict`` rejects
 unknown keys and bad choices with a one-line :class:`ForceoptError`, so a resolved config saved next to
-a run reloads exactly.
+a run reloads exactly; keys a past version wrote and this one retired (:data:`RETIRED`) are ignored with
+a :class:`RetiredKeyWarning`, so old checkpoints still load.
 
 A *mode* (LEARN.md §1.1) is a configuration of parts, not a file:
 
@@ -25,6 +26,7 @@ once because the two towers share no parameter and their losses are disjoint.
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from dataclasses import dataclass, field
 
 from forceopt.errors import ForceoptError
@@ -125,6 +127,9 @@ class ModelConfig:
             mean, per-channel sd) before the 1×1 conv. Not in the paper: a fixed affine map the conv could
             in principle learn, but a random frozen ResNet18's features vary across frames by ~0.07 of
             their constant pattern (measured on the demo data), which stalls the contact tower without it.
+        parallel_towers: how, not what: run the two towers' encoder LSTMs (joint, separate) at the same
+            time, forward and backward, on two threads that share the intra-op threads
+            (:mod:`learn.concurrent`; off without ≥ 2 threads or under DDP). The same numbers either way.
     """
 
     embed_channels: int = 64
@@ -143,6 +148,7 @@ class ModelConfig:
     mu: float = 0.8
     surface_temperature: float = 0.05
     feature_norm: bool = True
+    parallel_towers: bool = True
 
     def __post_init__(self):
         _choice("contacts", self.contacts, ("gt", "tower"))
@@ -168,6 +174,8 @@ class SimLayerConfig:
         h_state, h_force, h_contact: finite-difference steps in SI (state entries, N, m; the paper's
             0.01, 0.01, 0.05 — which the authors took on their scaled units, where 0.05 is ~0.25 m of a
             real object: use smaller steps for SI contact gradients).
+        fd_workers: ``central`` on PyBullet: spread each step's perturbed rollouts over this many worker
+            processes, each with its own PyBullet client (0 = in this process; the same numbers).
     """
 
     grad: str = "exact"
@@ -175,9 +183,15 @@ class SimLayerConfig:
     h_state: float = 0.01
     h_force: float = 0.01
     h_contact: float = 0.05
+    fd_workers: int = 0
 
     def __post_init__(self):
         _choice("grad", self.grad, GRADS)
+        if not isinstance(self.fd_workers, int) or self.fd_workers < 0:
+            raise ForceoptError(f"fd-workers: must be a whole number >= 0, got {self.fd_workers!r}")
+        if self.fd_workers and (self.grad, self.fd_backend) != ("central", "pybullet"):
+            raise ForceoptError(f"fd-workers: only --grad central on PyBullet runs worker processes, "
+                                f"not --grad {self.grad} on {self.fd_backend}")
         _choice("fd_backend", self.fd_backend, ("pybullet", "torch"))
 
 
@@ -259,6 +273,20 @@ class LearnConfig:
         return dataclasses.replace(self, **sections)
 
 
+class RetiredKeyWarning(UserWarning):
+    """A saved config holds a key this version dropped; it is ignored (:data:`RETIRED`)."""
+
+
+# Keys an earlier version wrote into run configs and checkpoints and this one dropped because they never
+# changed a result: a saved config holding one still loads (the key is ignored, with a warning naming
+# it). Any other unknown key stays an error.
+RETIRED = {
+    "ModelConfig": {
+        "surface_samples": "it was never used: the soft-surface head and the cone head always read the "
+                           "object table's 256 surface samples (dropped in 75b57e2)",
+    },
+}
+
 _SECTIONS = {"data": DataConfig, "backbone": BackboneConfig, "model": ModelConfig, "sim": SimLayerConfig,
              "loss": LossConfig, "train": TrainConfig}
 
@@ -267,6 +295,10 @@ def _from_dict(cls, d, where):
     if not isinstance(d, dict):
         raise ForceoptError(f"{where}: expected a mapping, got {type(d).__name__}")
     names = {f.name for f in dataclasses.fields(cls)}
+    retired = RETIRED.get(cls.__name__, {})
+    for k in sorted(set(d) & set(retired) - names):
+        warnings.warn(f"{where}.{k}: ignored, {retired[k]}", RetiredKeyWarning, stacklevel=3)
+        d = {key: v for key, v in d.items() if key != k}
     unknown = set(d) - names
     if unknown:
         raise ForceoptError(f"{where}: unknown keys {sorted(unknown)}; valid: {sorted(names)}")
