@@ -49,7 +49,7 @@ import numpy as np
 
 from forceopt.data.sequence import Sequence
 from forceopt.errors import ForceoptError
-from forceopt.fit.evidence import EvidenceChoice, choose_smoothness
+from forceopt.fit.evidence import choose_smoothness
 from forceopt.fit.cone import ComponentForces, PyramidForces, SmoothConeForces, tangent_basis, world_normals
 from forceopt.fit.config import ConeMode, FitConfig, LambdaRule, SimModel, Solver
 from forceopt.fit.costs import ConePenalty, ContactAnchor, MagnitudePrior, ReprojectionTerm, SmoothnessPrior
@@ -230,6 +230,11 @@ def _refines(cfg: FitConfig) -> bool:
             and not cfg.fit_contacts)
 
 
+def _finite(value) -> bool:
+    """The solution's trajectory and forces are finite (``value``: an ObjectiveValue)."""
+    return bool(np.isfinite(value.trajectory.states).all() and np.isfinite(value.params.forces).all())
+
+
 def _mask(seq: Sequence, keep: np.ndarray) -> Sequence:
     return dataclasses.replace(seq, visible=keep, keypoints_px=np.where(keep[..., None], seq.keypoints_px, np.nan))
 
@@ -260,7 +265,16 @@ def _refine(seq_all: Sequence, keep: np.ndarray, cfg: FitConfig, model, force_re
                      and not scales.noise.at_floor)
     w_smooth, evidence, iterations = problem.w_smooth, None, 0
     thr = max(OUTLIER_SIGMAS * np.sqrt(2.0) * sigma, OUTLIER_MIN_PX)
-    rcfg = dataclasses.replace(cfg, robust_loss=REFINE_LOSS)
+    rcfg = dataclasses.replace(cfg, robust_loss=REFINE_LOSS, w_magnitude=problem.w_mag)
+
+    def solve(seq: Sequence, forces: np.ndarray, **weights):
+        """(iterations, (res, objective, problem, value) or None when it fails or ends non-finite): the
+        refinement's problem with ``weights`` (FitConfig fields) solved from ``forces``."""
+        p = _Problem(seq, dataclasses.replace(rcfg, **weights), model, force_reference, scales)
+        r, o, it = _solve(p, forces, seq.contacts, normals_obj, velocity0)
+        v = o.evaluate(r.x, jacobian=False)
+        return it, (None if r.status == FAILED or not _finite(v) else (r, o, p, v))
+
     for _ in range(REFINE_ROUNDS):
         if evidence_rule and w_smooth > 0:
             value = objective.evaluate(res.x, jacobian=True)
@@ -273,18 +287,13 @@ def _refine(seq_all: Sequence, keep: np.ndarray, cfg: FitConfig, model, force_re
         else:
             w_new = w_smooth
         seq = _mask(seq_all, keep)
-        p_new = _Problem(seq, dataclasses.replace(rcfg, w_smooth=w_new, w_magnitude=problem.w_mag, w_cone=0.0),
-                         model, force_reference, scales)
-        forces = objective.evaluate(res.x, jacobian=False).params.forces
-        r_new, o_new, it = _solve(p_new, forces, seq.contacts, normals_obj, velocity0)
+        it, solved = solve(seq, objective.evaluate(res.x, jacobian=False).params.forces, w_smooth=w_new, w_cone=0.0)
         iterations += it
-        v_new = o_new.evaluate(r_new.x, jacobian=False)
-        if r_new.status == FAILED or not (np.isfinite(v_new.trajectory.states).all()
-                                          and np.isfinite(v_new.params.forces).all()):
+        if solved is None:
             break
         moved_w = not (0.5 <= (w_new / w_smooth if w_smooth > 0 else 1.0) <= 2.0)
-        res, objective, problem, w_smooth = r_new, o_new, p_new, w_new
-        px = p_new.terms(0, seq.n_frames - 1, seq.contacts, normals_obj, False)[0].project(v_new.trajectory.states)
+        (res, objective, problem, value), w_smooth = solved, w_new
+        px = problem.terms(0, seq.n_frames - 1, seq.contacts, normals_obj, False)[0].project(value.trajectory.states)
         err = np.linalg.norm(np.nan_to_num(px - seq_all.keypoints_px), axis=-1)
         # the gross ones first (beyond half the worst): an unconverged first solve leaves good points a
         # few px off too, and they come back in the next round once the far clicks stop pulling
@@ -301,8 +310,8 @@ def _refine(seq_all: Sequence, keep: np.ndarray, cfg: FitConfig, model, force_re
     # clip: 9 px residual at the evaluation cap with it, exact without it). A split outside the cones
     # is then pushed in by a continuation in the penalty weight (w_cone/1000 … w_cone), each step from
     # the last kept; a step whose keypoint cost exceeds the penalty-free one by more than CONE_FIT_SLACK
-    # is not kept (if none is, the verdict reports the violation) — measured: one jump to the full weight from an
-    # exact fit diverged to 49 px.
+    # is not kept (if none is, the verdict reports the violation) — measured: one jump to the full
+    # weight from an exact fit diverged to 49 px.
     seq = _mask(seq_all, keep)
     value = objective.evaluate(res.x, jacobian=False)
     n_obs = 2 * int(seq.visible[1:].sum())
@@ -317,17 +326,12 @@ def _refine(seq_all: Sequence, keep: np.ndarray, cfg: FitConfig, model, force_re
         # a looser tolerance: these steps move the split inside the grasp map's null space, where the
         # penalty's kinks make least_squares crawl at 1e-8 (measured: the evaluation cap on a fit it
         # had already put 1e-7 N inside the cones)
-        p_new = _Problem(seq, dataclasses.replace(rcfg, w_smooth=problem.w_smooth, w_magnitude=problem.w_mag,
-                                                  w_cone=w_cone, tol=max(cfg.tol, CONE_STEP_TOL)), model,
-                         force_reference, scales)
-        r_new, o_new, it = _solve(p_new, value.params.forces, seq.contacts, normals_obj, velocity0)
+        it, solved = solve(seq, value.params.forces, w_smooth=problem.w_smooth, w_cone=w_cone,
+                           tol=max(cfg.tol, CONE_STEP_TOL))
         iterations += it
-        v_new = o_new.evaluate(r_new.x, jacobian=False)
-        fit_after = dict(v_new.term_costs()).get("reprojection", np.inf)
-        if r_new.status == FAILED or not (np.isfinite(v_new.trajectory.states).all()
-                                          and np.isfinite(v_new.params.forces).all()) or fit_after > budget:
+        if solved is None or dict(solved[3].term_costs()).get("reprojection", np.inf) > budget:
             continue  # the next, stiffer weight from the last step kept (it may find a better way in)
-        res, objective, problem, value = r_new, o_new, p_new, v_new
+        res, objective, problem, value = solved
     return res, objective, problem, keep, evidence, iterations
 
 
@@ -454,7 +458,7 @@ def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | N
     res, objective, it = _solve(problem, forces, seq.contacts, normals_obj, velocity0)
     iterations += it
     value = objective.evaluate(res.x, jacobian=False)
-    finite_end = bool(np.isfinite(value.trajectory.states).all() and np.isfinite(value.params.forces).all())
+    finite_end = _finite(value)
     if (res.status == FAILED or not finite_end) and not np.array_equal(start_forces, init_forces):
         # a diverged stage: solve again from the initialisation (finite by construction)
         notes.append(f"the solve from the warm start failed ({res.message}); solved again from the initialisation")
@@ -462,8 +466,7 @@ def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | N
         iterations += it
         value = objective.evaluate(res.x, jacobian=False)
     evidence = None
-    if _refines(cfg) and res.status != FAILED and np.isfinite(value.trajectory.states).all() \
-            and np.isfinite(value.params.forces).all():
+    if _refines(cfg) and res.status != FAILED and _finite(value):
         keep = seq.visible.copy()
         res, objective, problem, keep, evidence, it = _refine(
             seq_all, keep, cfg, model, force_reference, scales, normals_obj, velocity0, res, objective, problem)
@@ -478,7 +481,7 @@ def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | N
     t_solve = time.perf_counter()
 
     params, states = value.params, value.trajectory.states
-    finite = bool(np.isfinite(states).all() and np.isfinite(params.forces).all())
+    finite = _finite(value)
     status = res.status if finite else FAILED
     message = res.message if finite else f"{res.message}; non-finite trajectory"
     sim_px = reproj.project(states) if finite else np.full(seq.keypoints_px.shape, np.nan)
