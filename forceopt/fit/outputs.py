@@ -77,6 +77,7 @@ def _trust(result: FitResult) -> dict:
         "reasons": [] if result.verdict is None else list(result.verdict.reasons),
         "sigma_px": None if result.noise is None else result.noise.sigma_px,
         "sigma_at_floor": None if result.noise is None else result.noise.at_floor,
+        "sigma_estimated": None if result.noise is None else result.noise.estimated,
         "n_outliers": None if result.noise is None else result.noise.n_outliers,
         "residual_rms_px": _finite_or_none(float(result.residual_rms_px)),
         "weight_N": _finite_or_none(float(result.weight_N)),

@@ -498,16 +498,18 @@ def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | N
     if finite:
         unc_objective, unc_x = _with_free_velocity(objective, res.x, model)
         full = unc_objective.evaluate(unc_x, jacobian=True)
-        # scaled by σ̂, or by the residual where that is larger: on noise-free data σ̂ sits at its floor
-        # and what the fit leaves unexplained (solver tolerance, the cone) is the error's scale
-        sigma_unc = max(noise.sigma_px, residual_rms) if np.isfinite(residual_rms) else noise.sigma_px
+        # scaled by σ̂, by the σ the evidence chose with λ, or by the residual, whichever is largest: on
+        # noise-free data σ̂ sits at its floor and what the fit leaves unexplained (solver tolerance, the
+        # cone) is the error's scale; on sparse noisy clips σ̂ runs low
+        sigma_unc = max([noise.sigma_px] + ([residual_rms] if np.isfinite(residual_rms) else [])
+                        + ([evidence.sigma_px] if evidence is not None and np.isfinite(evidence.sigma_px) else []))
         uncertainty = wrench_uncertainty(full.jacobian, unc_objective.layout.d_params(unc_x), seq.n_frames - 1,
                                          contacts_final, states[:-1, 3:7], sigma_unc)
     verdict = judge(solver_failed=status == FAILED, message=message, finite=finite, kp_error_px=kp_final,
                     kp_error_init_px=kp_init, residual_rms_px=residual_rms, sigma_px=noise.sigma_px,
                     sigma_at_floor=noise.at_floor, visible=seq.visible, forces=params.forces,
                     weight_N=weight_N, cone_violation_N=cone_v, n_outliers=noise.n_outliers,
-                    n_annotations=n_annotated)
+                    n_annotations=n_annotated, sigma_estimated=noise.estimated)
     if noise.n_outliers:
         notes.append(f"{noise.n_outliers} outlier annotation(s) set aside")
     if notes:

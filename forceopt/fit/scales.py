@@ -14,7 +14,10 @@ same problem multiplied by σ² — so the weights handed to them are ``w = λ·
 initialisation leave residuals whose spread, corrected for the 6 pose parameters each frame fits, is
 the annotation noise; a median absolute deviation keeps outliers out. On noise-free data σ̂ drops to
 ``SIGMA_FLOOR_PX``, so every prior weight becomes tiny and the fit exact; on noisy data the prior
-scales with the noise without any flag.
+scales with the noise without any flag. A clip that carries no redundancy at all (no frame with 4
+points, no keypoint tracked over 4 frames: e.g. ≤ 2 points per frame) cannot tell noise from motion;
+its σ̂ is then *assumed* (``SIGMA_ASSUMED_PX``), not floored — taking such a clip for noise-free made
+the prior 100× too weak on 5 px annotations (measured: a finger force 13× the true maximum).
 """
 
 from __future__ import annotations
@@ -34,6 +37,7 @@ OUTLIER_SIGMAS = 4.0  # a point error beyond this many σ (2D norm) is an outlie
 TRIM_SIGMAS = 8.0  # stage 1's cut, in units of the robust pose's MAD scale, which runs low (the pose leans
 # towards points): at 4 it trimmed good points and σ̂ came out 20–35 % low at 3 px
 OUTLIER_MIN_PX = 3.0  # ... and beyond 3 px in any case (noise-free data: σ̂ is at its floor)
+SIGMA_ASSUMED_PX = 3.0  # px: σ taken when the data cannot say (hand-clicked 1920×1080 annotations: 2–5 px)
 
 
 @dataclass(frozen=True)
@@ -43,14 +47,16 @@ class NoiseEstimate:
     Attributes:
         sigma_px: the estimate, ≥ SIGMA_FLOOR_PX (the floor when the data carries no measurable noise
             or too few points to say).
-        at_floor: σ̂ is the floor (noise-free data, or not estimable).
+        at_floor: σ̂ is the floor (the annotations carry no measurable noise).
         n_residuals: coordinate residuals the estimate rests on.
+        estimated: False when the data could not say and σ̂ is ``SIGMA_ASSUMED_PX``.
     """
 
     sigma_px: float
     at_floor: bool
     n_residuals: int
     outliers: np.ndarray | None = None  # (T, N) bool: annotations set aside (see estimate_noise_px)
+    estimated: bool = True
 
     @property
     def n_outliers(self) -> int:
@@ -163,6 +169,6 @@ def _from_tracks(observed_px: np.ndarray, visible: np.ndarray) -> NoiseEstimate:
     x = observed_px
     d3 = (x[3:] - 3 * x[2:-1] + 3 * x[1:-2] - x[:-3])[v].ravel()
     if d3.size < MIN_RESIDUALS:
-        return NoiseEstimate(SIGMA_FLOOR_PX, True, int(d3.size))
+        return NoiseEstimate(SIGMA_ASSUMED_PX, False, int(d3.size), estimated=False)
     sigma = MAD_TO_SIGMA * float(np.median(np.abs(d3))) / np.sqrt(20.0)
     return NoiseEstimate(max(sigma, SIGMA_FLOOR_PX), not sigma > SIGMA_FLOOR_PX, int(d3.size))

@@ -12,7 +12,8 @@ Checks (each adds a reason; thresholds are in the problem's own scales, see
   annotations; only the dynamics tie it to its neighbours) → ``suspect``;
 - a finger force above ``MAX_FORCE_MG`` × m|g| (far beyond what holds a hand-held object) → ``suspect``;
 - a friction-cone violation above ``CONE_TOL_MG`` × m|g| → ``suspect``;
-- more than ``MAX_OUTLIER_FRACTION`` of the annotations set aside as outliers → ``suspect``.
+- more than ``MAX_OUTLIER_FRACTION`` of the annotations set aside as outliers → ``suspect``;
+- the annotation noise could not be estimated (no redundancy in the clip) and was assumed → ``suspect``.
 """
 
 from __future__ import annotations
@@ -44,12 +45,13 @@ class Verdict:
 def judge(*, solver_failed: bool, message: str, finite: bool, kp_error_px: float, kp_error_init_px: float,
           residual_rms_px: float, sigma_px: float, sigma_at_floor: bool, visible: np.ndarray,
           forces: np.ndarray, weight_N: float, cone_violation_N: float, n_outliers: int = 0,
-          n_annotations: int = 0) -> Verdict:
+          n_annotations: int = 0, sigma_estimated: bool = True) -> Verdict:
     """The verdict of the module docstring.
 
     Args:
         residual_rms_px: RMS of the per-coordinate keypoint residuals over visible points of frames 1..T−1.
-        sigma_px: estimated annotation noise σ̂ (px per coordinate); sigma_at_floor: σ̂ is the floor.
+        sigma_px: estimated annotation noise σ̂ (px per coordinate); sigma_at_floor: σ̂ is the floor;
+        sigma_estimated: False when σ̂ was assumed because the clip carries no redundancy to measure it.
         visible: (T, N) bool; forces: (T−1, K, 3) N; weight_N: m|g|.
     """
     if solver_failed or not finite:
@@ -58,7 +60,10 @@ def judge(*, solver_failed: bool, message: str, finite: bool, kp_error_px: float
     if np.isfinite(kp_error_init_px) and not kp_error_px < kp_error_init_px:
         reasons.append(f"keypoint error {kp_error_px:.3g} px is not below the initialisation's "
                        f"{kp_error_init_px:.3g} px")
-    if not sigma_at_floor and residual_rms_px < LOW_RESIDUAL * sigma_px:
+    if not sigma_estimated:
+        reasons.append(f"annotation noise not measurable (no frame with 4 keypoints, no track of 4 frames): "
+                       f"assumed {sigma_px:.3g} px (set it with --noise-px)")
+    elif not sigma_at_floor and residual_rms_px < LOW_RESIDUAL * sigma_px:
         reasons.append(f"residual {residual_rms_px:.3g} px is below {LOW_RESIDUAL:g}× the estimated noise "
                        f"{sigma_px:.3g} px (fitting the noise)")
     if residual_rms_px > HIGH_RESIDUAL * max(sigma_px, 1.0):

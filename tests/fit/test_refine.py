@@ -30,17 +30,28 @@ def _linear_gaussian(lam_true: float, seed: int, n_frames: int = 60, n_obs: int 
 
 
 @pytest.mark.parametrize("lam_true", [10.0, 1000.0])
-def test_the_evidence_recovers_the_prior_that_made_the_data(lam_true):
-    """Type-II maximum likelihood on data drawn from the model: the chosen λ is the true one within
-    a factor of 4 (geometric mean over draws; the grid is 10^0.25 apart), whatever λ the fit used."""
-    chosen = []
+@pytest.mark.parametrize("sigma_hint", [1.0, 0.5])
+def test_the_evidence_recovers_the_prior_and_the_noise_that_made_the_data(lam_true, sigma_hint):
+    """Type-II maximum likelihood on data drawn from the model (σ = 1): the chosen λ is the true one
+    within a factor of 4 and σ within 25 % (geometric means over draws; grids 10^0.25 and 2^0.25 apart),
+    whatever λ the fit used — also when the σ̂ it is handed runs 2× low, as on sparse clips."""
+    lams, sigmas = [], []
     for seed in range(6):
         value, dp, w_now = _linear_gaussian(lam_true, seed)
-        c = choose_smoothness(value, dp, w_now, sigma_px=1.0, weight_N=1.0)
-        chosen.append(c.lambda_smooth)
-        assert c.w_smooth == pytest.approx(c.lambda_smooth)  # σ = m|g| = 1
-    ratio = np.exp(np.mean(np.log(np.array(chosen) / lam_true)))
-    assert 0.25 < ratio < 4.0, chosen
+        c = choose_smoothness(value, dp, w_now, sigma_px=sigma_hint, weight_N=1.0)
+        lams.append(c.lambda_smooth)
+        sigmas.append(c.sigma_px)
+        assert c.w_smooth == pytest.approx(c.lambda_smooth * c.sigma_px ** 2)  # m|g| = 1
+    gmean = lambda a: float(np.exp(np.mean(np.log(a))))  # noqa: E731
+    assert 0.25 < gmean(np.array(lams) / lam_true) < 4.0, lams
+    assert 0.8 < gmean(sigmas) < 1.25, sigmas
+
+
+def test_a_fixed_sigma_searches_the_lambda_grid():
+    """``sigma_range=(1, 1)`` keeps σ̂ (and the grid is exactly the λ grid)."""
+    value, dp, w_now = _linear_gaussian(100.0, 0)
+    c = choose_smoothness(value, dp, w_now, sigma_px=1.0, weight_N=1.0, sigma_range=(1.0, 1.0))
+    assert c.sigma_px == 1.0 and c.w_smooth == pytest.approx(c.lambda_smooth)
 
 
 def test_no_smoothness_prior_no_choice():
@@ -76,8 +87,9 @@ def test_noisy_fit_chooses_its_weight_and_records_it():
     seq = make_sequence(3, noise_px=2.0)
     r = fit_sequence(seq, FitConfig())
     assert r.evidence is not None and r.summary_dict()["lambda_smooth"] == r.evidence.lambda_smooth
-    lam = r.evidence.lambda_smooth
-    assert r.weights[1] == pytest.approx(lam * max(r.noise.sigma_px, 0.5) ** 2 / r.weight_N ** 2)
+    lam, sig = r.evidence.lambda_smooth, r.evidence.sigma_px
+    assert r.weights[1] == pytest.approx(lam * sig ** 2 / r.weight_N ** 2)  # at the σ chosen with λ
+    assert 0.5 * r.noise.sigma_px < sig < 4.0 * r.noise.sigma_px
     fixed = fit_sequence(seq, FitConfig(lambda_rule="fixed"))
     assert fixed.evidence is None  # the fixed rule keeps lambda_smooth
     assert fixed.weights[1] == pytest.approx(FitConfig().lambda_smooth * max(fixed.noise.sigma_px, 0.5) ** 2

@@ -5,7 +5,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from forceopt.fit.scales import SIGMA_FLOOR_PX, SIGMA_PRIOR_MIN_PX, NoiseEstimate, ProblemScales, estimate_noise_px
+from forceopt.fit.scales import (SIGMA_ASSUMED_PX, SIGMA_FLOOR_PX, SIGMA_PRIOR_MIN_PX, NoiseEstimate, ProblemScales,
+                                 estimate_noise_px)
+from forceopt.fit.verdict import SUSPECT, judge
 from forceopt.geometry.camera import DATASETFORCE_CAMERA
 from forceopt.geometry.projection import state_to_keypoints_px
 
@@ -42,6 +44,29 @@ def test_noise_free_annotations_sit_at_the_floor():
     vis = np.ones(clean.shape[:2], bool)
     est = _estimate(clean, vis, states, pts)
     assert est.at_floor and est.sigma_px == SIGMA_FLOOR_PX and est.n_outliers == 0
+
+
+def test_a_clip_without_redundancy_is_assumed_noisy_not_taken_for_noise_free():
+    """≤ 2 points per frame, never one point in 4 consecutive frames: nothing tells noise from motion.
+    Clean or 5 px noisy, σ̂ is the assumed value (not the floor, which would make the prior 100× too
+    weak on noisy clicks), and the verdict says so."""
+    gen, pts, states, clean = _scene(2, n_frames=12)
+    vis = np.zeros(clean.shape[:2], bool)
+    for t in range(len(states)):
+        vis[t, [(t // 3) % 10, (t // 3 + 5) % 10]] = True  # two points, each for 3 frames at a time
+    for obs in (clean, clean + gen.normal(0, 5.0, clean.shape)):
+        est = _estimate(np.where(vis[..., None], obs, np.nan), vis, states, pts)
+        assert not est.estimated and not est.at_floor and est.sigma_px == SIGMA_ASSUMED_PX
+    # ... while one track over 4 frames (a keypoint followed in time) is enough to measure it
+    vis[:, 0] = True
+    obs = clean + gen.normal(0, 5.0, clean.shape)
+    est = _estimate(np.where(vis[..., None], obs, np.nan), vis, states, pts)
+    assert est.estimated
+    forces = np.zeros((len(states) - 1, 5, 3))
+    v = judge(solver_failed=False, message="", finite=True, kp_error_px=1.0, kp_error_init_px=5.0,
+              residual_rms_px=3.0, sigma_px=SIGMA_ASSUMED_PX, sigma_at_floor=False, visible=np.ones_like(vis),
+              forces=forces, weight_N=1.0, cone_violation_N=0.0, sigma_estimated=False)
+    assert v.label == SUSPECT and any("not measurable" in r for r in v.reasons)
 
 
 def test_weights_follow_noise_and_weight():
