@@ -154,12 +154,13 @@ def floor_one(seq, noise_px: float) -> dict:
 
     The keypoints are linearised around the true forces and true initial state (y ≈ y* + J·δ), the
     annotations' outliers (> 4σ√2 from the true keypoints) are dropped, and δ minimises
-    ‖(y − y* − J·δ)/σ‖² + λ·‖D·F/(m|g|)‖² + 10⁻³·‖F/(m|g|)‖² with F = F* + δ (D: frame-to-frame differences of each
+    ‖(y − y* − J·δ)/σ‖² + λ·‖D·F/(m|g|)‖² + λ_m·‖F/(m|g|)‖² with F = F* + δ (λ_m: the fit's LAMBDA_MAGNITUDE) (D: frame-to-frame differences of each
     finger's force) for every λ of FLOOR_LAMBDAS; the λ with the smallest net-force error *against the
     truth* is kept. No estimator that does not know the truth does better on average with this prior
     family, so the fit is reported as a ratio to it."""
     from forceopt.fit import FitConfig
     from forceopt.fit.cone import ComponentForces, world_normals
+    from forceopt.fit.config import LAMBDA_MAGNITUDE
     from forceopt.fit.costs import ReprojectionTerm
     from forceopt.fit.objective import Objective
     from forceopt.fit.pipeline import make_frame_model
@@ -191,7 +192,7 @@ def floor_one(seq, noise_px: float) -> dict:
     T1 = seq.n_frames - 1
     n = J.shape[1]
     D = np.kron(np.eye(T1, k=1)[:-1] - np.eye(T1)[:-1], np.eye(n // T1)) / mg
-    ridge = 1e-3 / mg ** 2
+    ridge = LAMBDA_MAGNITUDE / mg ** 2  # the fit's own magnitude prior: the same prior family
     H0, g = J.T @ J + ridge * np.eye(n), J.T @ r + ridge * x  # the priors act on F = x + δ, not on δ
     best = None
     for lam in FLOOR_LAMBDAS:

@@ -44,9 +44,14 @@ from forceopt.errors import ForceoptError, check_positive
 from forceopt.fit.scales import ProblemScales
 
 # Dimensionless prior weights (forceopt.fit.scales): inverse prior variances in units of the object's
-# weight m|g| per finger and frame; measured on the benchmark (results/README.md).
+# weight m|g| per finger and frame; measured on the benchmark (results/README.md). λ_magnitude = 0.03 is
+# a finger force of about 6 m|g|: at 1e-3 (about 30 m|g|) the squeeze, which the world-frame hold lets
+# explain rotation noise, grew on noisy clips to 6.4× the true largest finger force (58 N on a 0.57 kg
+# airplane). Measured on the 8 stand-in clips at 0 / 3 / 5 px (median net force; largest finger force ÷
+# true): 1e-3: 0.10 / 2.2 / 2.8 %, 6.4×; 0.01: 0.12 / 2.3 / 2.8 %, 2.2×; 0.03: 0.15 / 2.6 / 2.3 %, 1.4×;
+# 0.1: 0.17 / 3.2 / 2.6 %, 1.1× — stronger splits the fingers better but biases the net force.
 LAMBDA_SMOOTH = 2000.0
-LAMBDA_MAGNITUDE = 1e-3
+LAMBDA_MAGNITUDE = 0.03
 ROBUST_SIGMAS = 3.0  # the robust loss turns linear beyond this many σ̂ of keypoint error
 ROBUST_MIN_PX = 5.0  # ... but never below 5 px (noise-free data: the start is far off, keep Gauss-Newton quadratic)
 
