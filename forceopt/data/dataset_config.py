@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from forceopt.conventions import UNRECORDED_FORCE_FRAME
 from forceopt.errors import ForceoptError
 from forceopt.geometry.camera import DATASETFORCE_CAMERA, Camera
 from forceopt.sim.base import CompatConfig, SimConfig, default_gravity
@@ -24,7 +25,8 @@ class DatasetConfig:
     Attributes:
         camera: the camera the keypoints were annotated with (1920x1080).
         gravity: (3,) m/s², world (camera) frame.
-        sim: the simulation settings the ground truth was made with, or None.
+        sim: the simulation settings the ground truth was made with (its ``force_frame`` included),
+            or None (the authors' release: see :attr:`forceopt.data.datasetforce.DatasetForce.sim_config`).
         generator: the generator's resolved configuration (JSON-serialisable, opaque to the reader).
     """
 
@@ -76,6 +78,8 @@ def _sim_from(sim) -> SimConfig:
     if isinstance(sim, SimConfig):
         return sim
     sim = dict(sim)
+    # Written before the frame was recorded: world-frame data, whatever SimConfig's default.
+    sim.setdefault("force_frame", UNRECORDED_FORCE_FRAME)
     if sim.get("gravity") is not None:
         sim["gravity"] = tuple(sim["gravity"])
     if sim.get("compat") is not None:

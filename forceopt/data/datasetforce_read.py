@@ -11,7 +11,8 @@ Where things come from:
     * objects: ``objects`` passed in, else ``objects_root`` (default ``<root>/objects_16k`` when it
       exists) through ``forceopt.objects.catalogue.load_ycb_object``, else the catalogue's
       ``get_object(name)``;
-    * camera and gravity: ``synthetic/config.json`` when present, else DatasetForce's;
+    * camera, gravity and simulation settings (force frame): ``synthetic/config.json`` when present,
+      else DatasetForce's (world-frame forces, :attr:`DatasetForce.sim_config`);
     * ground truth: ``synthetic/ground_truth.npz`` when present.
 """
 
@@ -25,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from forceopt.conventions import N_CONTACTS
+from forceopt.conventions import N_CONTACTS, UNRECORDED_FORCE_FRAME
 from forceopt.data import datasetforce_layout as lay
 from forceopt.data.clips import ClipWindow, TimelineEntry, cut_clips, state0_from_poses
 from forceopt.data.dataset_config import DatasetConfig
@@ -34,6 +35,7 @@ from forceopt.data.recording import Recording
 from forceopt.data.sequence import SPLITS, Sequence
 from forceopt.errors import ForceoptError
 from forceopt.objects.rigid import N_KEYPOINTS, RigidObject
+from forceopt.sim.base import SimConfig
 
 
 STATE0_POSES = 4  # the initial velocity from 4 poses: exact under a linearly varying force (clips.py);
@@ -106,6 +108,18 @@ class DatasetForce:
         self._recordings: dict[tuple[str, str, int], Recording] = {}
 
     @property
+    def sim_config(self) -> SimConfig:
+        """The simulation settings of this dataset's motion, for whatever simulates it again (the fit,
+        ``learn``): the ones its config records (synthetic data: the generator's, its force frame
+        included), else the reader's frame rate, the dataset's gravity and
+        :data:`~forceopt.conventions.UNRECORDED_FORCE_FRAME` ("world", as the authors' PhysicsEnv
+        applies forces), without compat. Raises ForceoptError if the reader's fps does not divide
+        the default simulation rate."""
+        if self.config.sim is not None:
+            return self.config.sim
+        return SimConfig(fps=self.fps, gravity=self.config.gravity, force_frame=UNRECORDED_FORCE_FRAME)
+
+    @property
     def n_dropped_spanning(self) -> int:
         """Clip windows dropped because they span two clip indices (none with ``strict``)."""
         return len(self.dropped_spanning)
@@ -144,7 +158,7 @@ class DatasetForce:
             gt_forces=None if rec.gt_forces is None else rec.gt_forces[s:e - 1].copy(),
             fingertips_px=None if rec.fingertips_px is None else rec.fingertips_px[s:e].copy(),
             meta={"dataset_root": str(self.root), "clip_ind": w.clip_ind, "start_frame": w.start},
-            force_frame="world" if self.config.sim is None else self.config.sim.force_frame,
+            force_frame=UNRECORDED_FORCE_FRAME if self.config.sim is None else self.config.sim.force_frame,
         )
 
     def recordings(self, split: str | None = None) -> list[Recording]:

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from forceopt.conventions import N_CONTACTS, STATE_DIM
+from forceopt.conventions import N_CONTACTS, STATE_DIM, UNRECORDED_FORCE_FRAME
 from forceopt.errors import ForceoptError, check_finite, check_shape
 from forceopt.geometry.camera import Camera
 from forceopt.objects.rigid import N_KEYPOINTS, RigidObject
@@ -47,8 +47,9 @@ class Sequence:
     gt_forces: np.ndarray | None = None
     fingertips_px: np.ndarray | None = None
     meta: dict = field(default_factory=dict)
-    force_frame: str = "world"  # the frame each frame's forces are held in (SimConfig.force_frame): the
-    # dataset's own when its config records one (synthetic data), else DatasetForce's, the world frame
+    force_frame: str = UNRECORDED_FORCE_FRAME  # the frame each frame's forces are held in
+    # (SimConfig.force_frame): the dataset's own when its config records one (synthetic data: "body" by
+    # default), else DatasetForce's, the world frame
 
     def __post_init__(self):
         T = len(self.frames)

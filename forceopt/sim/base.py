@@ -20,9 +20,8 @@ import numpy as np
 from forceopt.errors import ForceoptError
 
 # Re-exported: the constants live in forceopt.conventions so no layer needs the simulator for them.
-from forceopt.conventions import DATASETFORCE_GRAVITY_DIR, G, N_CONTACTS, STATE_DIM, default_gravity
-
-FORCE_FRAMES = ("world", "body")
+from forceopt.conventions import (DATASETFORCE_GRAVITY_DIR, FORCE_FRAMES, G, N_CONTACTS, STATE_DIM,
+                                  default_gravity)
 
 # btMultiBody clamps every world component of v and ω to this after each substep (measured, DESIGN §4).
 VELOCITY_CLAMP = 100.0
@@ -101,6 +100,11 @@ class SimConfig:
         force_frame: "world" — a frame's forces are fixed world vectors over its substeps (the
             paper's and PyBullet's WORLD_FRAME); "body" — fixed in the object frame, turning with it
             (PyBullet's LINK_FRAME); the input forces are world vectors at the frame's start either way.
+            The default stays "world" here, the simulator's own convention: it is the authors' (their
+            PhysicsEnv, which ``compat`` reproduces, applies world-frame forces) and what a dataset that
+            records no frame was made with. The synthetic generator chooses "body"
+            (:class:`forceopt.data.synth.config.SynthConfig`), and a fit or ``learn`` takes the frame
+            from its dataset, never from this default.
     """
 
     fps: int = 30
