@@ -15,7 +15,8 @@ from forceopt.cli.common import add_command, flag, out_dir
 from forceopt.data.synth.config import PRESETS
 from forceopt.errors import ForceoptError
 
-OPTIONAL = ("noise_px", "drop_prob", "outlier_prob", "outlier_px", "pose_noise_m", "pose_noise_rad", "mu")
+OPTIONAL = ("noise_px", "drop_prob", "outlier_prob", "outlier_px", "pose_noise_m", "pose_noise_rad", "mu",
+            "force_frame")
 
 
 @dataclass(frozen=True)
@@ -34,6 +35,9 @@ class SynthFlags:
     pose_noise_m: float | None = flag(None, "σ of the pose-annotation position noise, m (default 0: true pose)")
     pose_noise_rad: float | None = flag(None, "σ of the pose-annotation rotation noise, rad (default 0)")
     mu: float | None = flag(None, "fingertip friction coefficient (default: the preset's)")
+    force_frame: str | None = flag(None, "frame each frame's forces are held in over its substeps: body (default: "
+                                   "they turn with the object) or world (the authors' convention); recorded in "
+                                   "the dataset, and a fit follows it", choices=("body", "world"))
     jobs: int = flag(1, "worker processes (the output does not depend on it)")
     no_render: bool = flag(False, "write no images (annotations and ground truth only)")
     quiet: bool = flag(False, "no progress bar")

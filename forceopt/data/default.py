@@ -1,7 +1,7 @@
 """The embedded default dataset: with no ``--data``, commands use the synthetic demo dataset.
 
 It is generated on first use by ``forceopt.data.synth.generate(preset="demo", seed=0, out=...)``
-into ``$FORCEOPT_CACHE/demo-v1-seed0`` (``$FORCEOPT_CACHE`` defaults to ``~/.cache/forceopt``), so a
+into ``$FORCEOPT_CACHE/demo-v2-seed0`` (``$FORCEOPT_CACHE`` defaults to ``~/.cache/forceopt``), so a
 fresh clone needs no download or manual step. The build is atomic and safe under concurrency: an
 exclusive ``fcntl.flock`` on a lock file next to the target serialises builders, the generator writes
 into a temporary directory beside the target, and a single ``os.rename`` publishes it complete. A
@@ -23,7 +23,7 @@ from pathlib import Path
 from forceopt.errors import ForceoptError
 
 CACHE_ENV = "FORCEOPT_CACHE"
-DEMO_NAME = "demo-v1-seed0"
+DEMO_NAME = "demo-v2-seed0"  # v2: forces held in the body frame (the generator's default); v1: world frame
 COMPLETE_MARKER = ".forceopt-complete"
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pytest
+
 from forceopt.cli.main import main
 from forceopt.data.datasetforce import DatasetForce
 
@@ -13,6 +15,20 @@ def test_synth_cli_micro(tmp_path, capsys):
     assert "36 frames" in capsys.readouterr().out
     ds = DatasetForce(out)
     assert len(ds.recordings()) == 3 and ds.sequence_ids()
+
+
+def test_synth_cli_force_frame_is_recorded(tmp_path, capsys):
+    out = tmp_path / "ds"
+    assert main(["data", "synth", "--preset", "micro", "--out", str(out), "--no-render", "--quiet",
+                 "--force-frame", "world"]) == 0
+    ds = DatasetForce(out)
+    assert ds.sim_config.force_frame == ds.config.generator["force_frame"] == "world"
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as e:  # argparse's choices: exit 2 with its one-line usage error
+        main(["data", "synth", "--preset", "micro", "--out", str(out), "--force-frame", "up"])
+    assert e.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--force-frame" in err
 
 
 def test_synth_cli_errors(tmp_path, capsys):

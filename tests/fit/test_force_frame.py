@@ -1,6 +1,7 @@
-"""Body-frame forces end to end: the generator and the fit agree on ``force_frame="body"``, and then the
-frame-start net torque is recovered exactly (the squeeze is an exact null space), unlike the
-world-frame hold whose squeeze term the prior decides."""
+"""Body-frame forces end to end: the generator (whose default it is) and the fit agree on
+``force_frame="body"``, and then the frame-start net torque is recovered exactly (the squeeze is an
+exact null space), unlike the world-frame hold whose squeeze term the prior decides; data that records
+no frame reads as world."""
 
 from __future__ import annotations
 
@@ -22,8 +23,45 @@ def test_generator_and_fit_in_the_body_frame(tmp_path):
     assert rec["net_torque_rel_error"] < 1e-3  # world frame on the same preset: ~1.7e-2
 
 
-def test_a_world_frame_dataset_reads_as_world(micro_dataset):
+def test_the_generator_defaults_to_the_body_frame_and_records_it(micro_dataset):
     from forceopt.data.datasetforce import DatasetForce
 
-    ds = DatasetForce(micro_dataset)
-    assert ds.load(sorted(ds.sequence_ids("test"))[0]).force_frame == "world"
+    ds = DatasetForce(micro_dataset)  # generated without a force_frame override
+    assert ds.config.sim.force_frame == ds.sim_config.force_frame == "body"
+    assert ds.config.generator["force_frame"] == "body"
+    assert ds.load(sorted(ds.sequence_ids("test"))[0]).force_frame == "body"
+
+
+def test_world_frame_and_unrecorded_datasets_read_as_world(tmp_path):
+    """Asked for, the world frame is recorded; a config from before the frame was recorded (no
+    ``force_frame`` key) and one with no simulation settings at all (the authors' release) read as
+    world, whatever the generator's default."""
+    import json
+
+    from forceopt.data.datasetforce import DatasetForce
+    from forceopt.data.synth import generate
+    from forceopt.data.synth.config import SynthConfig
+
+    root = generate("micro", 0, tmp_path / "world", progress=False, render=False, force_frame="world")
+    sid = sorted(DatasetForce(root).sequence_ids("test"))[0]
+    assert DatasetForce(root).load(sid).force_frame == "world"
+    path = root / "synthetic" / "config.json"
+    cfg = json.loads(path.read_text())
+    for sim in ({k: v for k, v in cfg["sim"].items() if k != "force_frame"}, None):
+        path.write_text(json.dumps({**cfg, "sim": sim}))
+        ds = DatasetForce(root)
+        assert ds.load(sid).force_frame == ds.sim_config.force_frame == "world"
+        assert ds.sim_config.fps == ds.fps == 30
+    old = {k: v for k, v in cfg["generator"].items() if k != "force_frame"}
+    assert SynthConfig.from_dict(old).force_frame == "world"
+    assert SynthConfig().force_frame == "body"
+
+
+def test_an_unknown_force_frame_is_refused_before_any_work():
+    import pytest
+
+    from forceopt.data.synth import make_config
+    from forceopt.errors import ForceoptError
+
+    with pytest.raises(ForceoptError, match="force_frame: expected one of world, body, got 'up'"):
+        make_config("micro", force_frame="up")

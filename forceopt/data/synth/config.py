@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
+from forceopt.conventions import FORCE_FRAMES, UNRECORDED_FORCE_FRAME
 from forceopt.errors import ForceoptError
 
 MOTION_KINDS = ("lift_place", "tilt_pour", "rotate", "shake", "slide")
@@ -71,14 +72,19 @@ class SynthConfig:
         min_frames: shortest recording (≥ clip_length so every recording holds a clip).
         clip_length: L of the start states written for the reader.
         fps, sim_hz: video and simulation rates.
-        force_frame: the simulator's force frame ("world" or "body", :class:`forceopt.sim.SimConfig`);
-            a fit of the data must use the same one.
+        force_frame: the simulator's force frame ("world" or "body", :class:`forceopt.sim.SimConfig`),
+            recorded in the dataset's config; a fit of the data follows it. "body" by default: a
+            finger's force turns with the object it touches, and held in the body frame the squeeze is
+            an exact null space, so the frame-start net wrench is exactly what the motion determines
+            (on the fit benchmark the minimum-norm median net-torque error is 0.63 % vs 2.46 % with
+            "world"). "world" is the authors' PhysicsEnv convention (their DatasetForce data).
         mu: friction coefficient of the fingertips.
         min_normal: smallest normal force of every finger, N.
         grip_range: (lo, hi) N, range of the per-recording mean squeeze (target normal force per finger).
-            Kept modest on purpose: world-fixed forces squeezing a body are an unstable equilibrium
-            (perturbations grow like exp(t·sqrt(d·f/I)), d the grip width), so a strong squeeze makes
-            rollouts from a clip's start state hypersensitive.
+            Kept modest on purpose: with ``force_frame="world"``, world-fixed forces squeezing a body
+            are an unstable equilibrium (perturbations grow like exp(t·sqrt(d·f/I)), d the grip
+            width), so a strong squeeze makes rollouts from a clip's start state hypersensitive (in
+            the body frame a squeeze exerts no wrench at all).
         grip_variation: relative amplitude of the slow per-finger variation of the squeeze.
         motion_kinds: the motion families drawn from (see motions.py).
         depth_range: (near, far) m, depth of the object's initial COM in front of the camera.
@@ -103,7 +109,7 @@ class SynthConfig:
     clip_length: int = 10
     fps: int = 30
     sim_hz: int = 240
-    force_frame: str = "world"
+    force_frame: str = "body"
     mu: float = 0.8
     min_normal: float = 0.2
     grip_range: tuple[float, float] = (0.5, 2.0)
@@ -140,6 +146,9 @@ class SynthConfig:
         for name in ("drop_prob", "outlier_prob"):
             if not 0 <= getattr(self, name) <= 1:
                 raise ForceoptError(f"{name}: must be a probability in [0, 1], got {getattr(self, name)}")
+        if self.force_frame not in FORCE_FRAMES:
+            raise ForceoptError(f"force_frame: expected one of {', '.join(FORCE_FRAMES)}, "
+                                f"got {self.force_frame!r}")
         if not self.mu > 0:
             raise ForceoptError(f"mu: must be > 0, got {self.mu}")
         if not 0 < self.depth_range[0] < self.depth_range[1]:
@@ -156,6 +165,8 @@ class SynthConfig:
         """Inverse of :meth:`to_dict`; a dataset's ``generator`` entry (with its per-recording
         ``recordings`` summary, ignored) reloads the configuration that made it. Unknown keys raise."""
         d = {k: v for k, v in d.items() if k != "recordings"}
+        # A configuration saved before the frame was recorded made world-frame data, whatever today's default.
+        d.setdefault("force_frame", UNRECORDED_FORCE_FRAME)
         fields = {f.name for f in dataclasses.fields(cls)}
         unknown = set(d) - fields
         if unknown:
