@@ -21,7 +21,7 @@ import torch
 from forceopt.sim import BodyBatch, DifferentiableStep, FDSteps, SimConfig
 from forceopt.sim.finite_diff import FrameJacobian, fd_frame_jacobians
 from learn.config import SimLayerConfig
-from learn.data import ObjectTable
+from learn.data import ClipDataset, ObjectTable
 
 
 def parked_state(like: torch.Tensor) -> torch.Tensor:
@@ -45,7 +45,9 @@ class SimLayer:
     Args:
         config: gradient scheme, FD backend and FD steps (SI: state entries, N, m).
         objects: the object table the batches' ``object_index`` points into.
-        sim_config: the dataset's SimConfig (fps, substeps, gravity, compat).
+        sim_config: the dataset's SimConfig (fps, substeps, gravity, compat, force frame): the
+            simulator must integrate the frame the data was made with; :meth:`for_dataset` takes it
+            from the dataset.
         seed: seed of the authors' random FD signs.
     Attributes:
         weight: (O,) N, m·|g| of every object as simulated (the force unit of the network's outputs).
@@ -65,6 +67,14 @@ class SimLayer:
         self.weight = self.bodies.mass * self.bodies.gravity.norm(dim=-1)
         self._fd_steps = fd
         self._fd_workers: FDWorkers | None = None  # started on the first gradient step that needs them
+
+    @classmethod
+    def for_dataset(cls, config: SimLayerConfig, dataset: ClipDataset, seed: int = 0) -> SimLayer:
+        """The layer for ``dataset``'s clips: its object table and the simulation settings its reader
+        reports (:attr:`forceopt.data.datasetforce.DatasetForce.sim_config`: the generator's force
+        frame for synthetic data, "body" by default; "world" for data that records none, such as the
+        authors' release)."""
+        return cls(config, dataset.objects, dataset.reader.sim_config, seed=seed)
 
     @property
     def fd_workers(self) -> FDWorkers | None:

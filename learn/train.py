@@ -127,7 +127,7 @@ def build(cfg: C.LearnConfig, data, pseudo_labels=None, shots: int = 0, eval_spl
             model.set_feature_stats(train_table)
     if cfg.model.initial == "predicted":
         model.init_head.set_stats(torch.stack([train[i]["state0"] for i in range(len(train))]))
-    sim = SimLayer(cfg.sim, train.objects, train.reader.config.sim, seed=cfg.train.seed)
+    sim = SimLayer.for_dataset(cfg.sim, train, seed=cfg.train.seed)  # the dataset's force frame, fps, gravity
     return Context(cfg, train, dataset, backbone, table, train_table, model, sim, train.reader.config.camera,
                    train_mean_contacts(train))
 
