@@ -2,12 +2,13 @@
 
     python bench/fit_benchmark.py [--preset paper] [--seed 0] [--n-clips 30] [--priors minnorm,smooth]
                                   [--initial-state truth|data] [--jobs 2] [--out runs/bench_fit]
-                                  [--max-iter N] [--warm-max-iter M]
+                                  [--max-iter N] [--warm-max-iter M] [--force-frame body|world]
 
 Protocol (documented, reproducible):
 - Two datasets of the preset are generated with the same seed (cached under ``--out``), without
   images, drops or outliers: *clean* (``noise_px=0``) and *noisy* (Gaussian ``noise_px=3`` per
-  coordinate).
+  coordinate), in ``--force-frame`` (default ``body``, the generator's; the fit follows the data's frame,
+  and the cache folder's name carries it).
 - The subset: ``--n-clips`` sequence ids of the test split drawn without replacement by
   ``numpy.random.default_rng(seed)`` from the sorted id list (all of them if the split is smaller),
   in each dataset.
@@ -18,9 +19,11 @@ Protocol (documented, reproducible):
   may carry a smoothness weight, ``smooth:10`` = the smooth prior with w_smooth = 10 px²/N² (the
   setting that suits noisy annotations). ``oracle`` is a diagnostic, not a method: the minimum-norm
   prior pulled towards the *true* forces instead of zero, i.e. the split the motion cannot tell is
-  given. The gap between it and ``minnorm`` is what the split alone costs the net torque: the lever
-  arms turn with the object during a frame while each world-frame force is held, so the frame's
-  torque depends on the internal (squeeze) forces at order |F_int|·|c|·ω·Δt (DESIGN.md §3, §7).
+  given. The gap between it and ``minnorm`` is what the split alone costs the net torque. With
+  ``--force-frame world`` the lever arms turn with the object during a frame while each force is held
+  fixed in the world, so the frame's torque depends on the internal (squeeze) forces at order
+  |F_int|·|c|·ω·Δt (DESIGN.md §7); in the body frame the squeeze is an exact null space and the oracle
+  recovers the net torque to rounding.
 
 Output: one JSON object; per dataset and prior the medians (and 90th percentiles) of kp_error_px,
 net force/torque errors, per-contact force error, rotation/translation errors, fit seconds, status
@@ -52,14 +55,14 @@ METRICS = ("kp_error_px", "kp_error_init_px", "net_force_rel_error", "net_torque
 
 
 def _dataset(out: Path, preset: str, seed: int, noise_px: float, drop_prob: float = 0.0,
-             outlier_prob: float = 0.0, force_frame: str = "world", objects: tuple[str, ...] = ()) -> Path:
+             outlier_prob: float = 0.0, force_frame: str = "body", objects: tuple[str, ...] = ()) -> Path:
     import hashlib
 
     from forceopt.data.default import ensure_dataset
     from forceopt.data.synth import generate
 
     tag = "" if drop_prob == 0 and outlier_prob == 0 else f"-drop{drop_prob:g}-out{outlier_prob:g}"
-    tag += "" if force_frame == "world" else f"-{force_frame}"
+    tag += f"-{force_frame}"  # always named: a cache made before the frame was recorded (world) is not reused
     extra = {}
     if objects:  # the preset's split plan over these objects instead (stand-ins and novel ones)
         tag += "-objs" + hashlib.sha256(",".join(objects).encode()).hexdigest()[:8]
@@ -86,8 +89,9 @@ def _rms(a: np.ndarray, b: np.ndarray, vis: np.ndarray) -> float:
 
 
 def fit_one(root: str, sid: str, prior: str, initial_state: str, caps: dict | None = None,
-            noise_px: float = 0.0, force_frame: str = "world") -> dict:
-    """Fit one clip; its summary plus the denoising distances (picklable for joblib)."""
+            noise_px: float = 0.0, force_frame: str | None = None) -> dict:
+    """Fit one clip; its summary plus the denoising distances (picklable for joblib). ``force_frame``:
+    None fits in the dataset's own frame (``seq.force_frame``), as ``forceopt fit`` does."""
     from forceopt.data.datasetforce import open_dataset_cached
     from forceopt.fit import FitConfig, fit_sequence
     from forceopt.geometry.projection import state_to_keypoints_px
@@ -248,7 +252,7 @@ def run(preset: str = "paper", seed: int = 0, n_clips: int = 30, priors=("minnor
         initial_state: str = "truth", jobs: int = 1, out: str | Path = "runs/bench_fit",
         datasets=("clean", "noisy"), max_iter: int | None = None, warm_max_iter: int | None = None,
         noise_levels: tuple[float, ...] | None = None, drop_prob: float = 0.0, outlier_prob: float = 0.0,
-        jsonl: str | Path | None = None, force_frame: str = "world", objects: tuple[str, ...] = ()) -> dict:
+        jsonl: str | Path | None = None, force_frame: str = "body", objects: tuple[str, ...] = ()) -> dict:
     """The benchmark (module docstring). ``noise_levels`` replaces the clean/noisy pair by one dataset
     per level (named ``noise<level>``), each with ``drop_prob`` / ``outlier_prob``; ``jsonl``: append
     every clip's record to this file as it finishes (a long run's partial results); ``objects``: catalogue
@@ -306,8 +310,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--jsonl", default=None, help="append each clip's record here as it finishes")
     p.add_argument("--max-iter", type=int, default=None, help="every fit's iteration cap (default: FitConfig's)")
     p.add_argument("--warm-max-iter", type=int, default=None, help="every fit's warm-start window cap")
-    p.add_argument("--force-frame", default="world", choices=("world", "body"),
-                   help="simulator force frame of both the generated data and the fit")
+    p.add_argument("--force-frame", default="body", choices=("world", "body"),
+                   help="simulator force frame of both the generated data and the fit (default: body, the "
+                        "generator's; world: PyBullet's WORLD_FRAME, the authors' convention)")
     p.add_argument("--objects", default="", help="comma list of catalogue names replacing the preset's objects")
     a = p.parse_args(argv)
     levels = None if a.noise_levels is None else tuple(float(x) for x in a.noise_levels.split(","))
