@@ -64,9 +64,9 @@ def net_torque(forces: np.ndarray, contacts: np.ndarray, substep_quats: np.ndarr
     torque of a gently held object). The motion then pins neither the frame-start torque nor this
     average exactly (it depends on the split through that squeeze term); the average is the torque
     the integrator actually applied, so fitted and true forces are compared on the same footing.
-    With ``force_frame="body"`` the forces turn with the body, the squeeze is an exact null space
-    and the frame-start torque is exactly what the motion determines: pass the frame-start
-    rotations, ``substep_quats = states[:-1, None, 3:7]`` (n = 1).
+    With ``force_frame="body"`` (the synthetic generator's default) the forces turn with the body,
+    the squeeze is an exact null space and the frame-start torque is exactly what the motion
+    determines: pass the frame-start rotations, ``substep_quats = states[:-1, None, 3:7]`` (n = 1).
 
     Args:
         forces: (T−1, K, 3) world frame, N; contacts: (K, 3) object frame, m;

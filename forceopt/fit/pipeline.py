@@ -514,9 +514,9 @@ def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | N
         message = f"{message} ({'; '.join(notes)})"
     gt = None
     if seq.has_ground_truth and finite:
-        # The torque the motion reveals: world-frame forces — averaged over the frame's substep
-        # rotations (from the simulator, the same physics as either model); body-frame forces turn
-        # with the body, so the frame-start torque is exact (forceopt.metrics).
+        # Body-frame forces turn with the body: the frame-start torque is what the motion pins exactly.
+        # World-frame forces: the torque the integrator applied, averaged over the frame's substep
+        # rotations (from the simulator, the same physics as either model; forceopt.metrics).
         if config.force_frame == "body":
             sub, gt_sub = states[:-1, None, 3:7], seq.gt_states[:-1, None, 3:7]
         else:
