@@ -37,16 +37,20 @@ def micro_recordings():
 
 
 def test_ground_truth_states_are_a_fresh_pybullet_rollout(micro_root, micro_recordings):
-    sim, cfg = make_simulator("pybullet"), SimConfig()
-    _, recs, objects = micro_recordings
+    synth_cfg, recs, objects = micro_recordings
+    assert synth_cfg.force_frame == "body"  # the generator's default, which the rollout must replay
+    sim = make_simulator("pybullet")
+    cfg = SimConfig(fps=synth_cfg.fps, sim_hz=synth_cfg.sim_hz, force_frame=synth_cfg.force_frame)
     for sr in recs:  # in memory: the very same chained rollout, bit for bit
         r = sr.recording
         fresh = sim.rollout_object(objects[r.object_name], r.gt_states[0], r.gt_forces, r.contacts, cfg)
         assert np.array_equal(fresh, r.gt_states)
     # From the files (states, forces, contact points as read back), with the generator's object.
     # Not bit-exact: the reader rebuilds com_in_mesh from the OBJ (~1e-18 m off), and a squeezing grasp
-    # amplifies input perturbations exponentially over a recording (see SynthConfig.grip_range).
+    # can amplify input perturbations over a recording (world frame: see SynthConfig.grip_range).
     ds = DatasetForce(micro_root)
+    cfg = ds.sim_config  # the settings the dataset records
+    assert cfg.force_frame == "body"
     file_recs = ds.recordings()
     assert {r.split for r in file_recs} == {"train", "val", "test"}
     for r in file_recs:
