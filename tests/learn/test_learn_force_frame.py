@@ -6,20 +6,21 @@ from __future__ import annotations
 import dataclasses
 import json
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
 from forceopt.data.default import default_data_root
-from forceopt.sim import SimConfig, make_simulator
+from forceopt.sim import make_simulator
 from learn import train as T
 from learn.config import preset
 from learn.data import ClipDataset
 from learn.simulate import SimLayer
 
 
-def _copy_with_sim(tmp_path, edit) -> object:
+def _copy_with_sim(tmp_path, edit) -> Path:
     """The demo dataset with its recorded simulation settings edited by ``edit(sim dict) -> dict | None``."""
     root = tmp_path / "ds"
     shutil.copytree(default_data_root(), root)
@@ -42,8 +43,9 @@ def _no_sim(sim):  # like the authors' release: nothing about the simulation
     return None
 
 
-def _spinning_step(layer: SimLayer, ds: ClipDataset) -> tuple[np.ndarray, SimConfig]:
-    """One frame of a fast-spinning clip start under a squeeze, through the layer: (13,) and the config."""
+def _spinning_step(layer: SimLayer, ds: ClipDataset) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """One frame of a fast-spinning clip start under a squeeze: the layer's next state (13,), and
+    PyBullet's in each force frame by name."""
     item = ds[0]
     state = item["state0"].double().clone()[None]
     state[0, 10:13] = torch.tensor([6.0, -4.0, 3.0])  # rad/s: the frame's rotation separates the two frames
