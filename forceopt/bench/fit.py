@@ -7,8 +7,8 @@
 Protocol (documented, reproducible):
 - Two datasets of the preset are generated with the same seed (cached under ``--out``), without
   images, drops or outliers: *clean* (``noise_px=0``) and *noisy* (Gaussian ``noise_px=3`` per
-  coordinate), in ``--force-frame`` (default ``body``, the generator's; the fit follows the data's frame,
-  and the cache folder's name carries it).
+  coordinate), in ``--force-frame`` (default ``body``, the generator's; the fit follows the data's
+  frame; body-frame cache folders end in ``-body``).
 - The subset: ``--n-clips`` sequence ids of the test split drawn without replacement by
   ``numpy.random.default_rng(seed)`` from the sorted id list (all of them if the split is smaller),
   in each dataset.
@@ -62,7 +62,8 @@ def _dataset(out: Path, preset: str, seed: int, noise_px: float, drop_prob: floa
     from forceopt.data.synth import generate
 
     tag = "" if drop_prob == 0 and outlier_prob == 0 else f"-drop{drop_prob:g}-out{outlier_prob:g}"
-    tag += f"-{force_frame}"  # always named: a cache made before the frame was recorded (world) is not reused
+    # world data keeps its former cache names (it was the only frame); body data is named, never mixed up
+    tag += "" if force_frame == "world" else f"-{force_frame}"
     extra = {}
     if objects:  # the preset's split plan over these objects instead (stand-ins and novel ones)
         tag += "-objs" + hashlib.sha256(",".join(objects).encode()).hexdigest()[:8]
