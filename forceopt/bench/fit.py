@@ -173,8 +173,8 @@ def floor_one(seq, noise_px: float) -> dict:
     from forceopt.objects.surface import closest_surface_points
     from forceopt.sim.base import SimConfig
 
-    config = SimConfig(fps=int(seq.fps), gravity=tuple(float(g) for g in seq.gravity))
-    model = make_frame_model(FitConfig(), seq.object, config)
+    config = SimConfig(fps=int(seq.fps), gravity=tuple(float(g) for g in seq.gravity), force_frame=seq.force_frame)
+    model = make_frame_model(FitConfig(), seq.object, config)  # linearised in the data's own force frame
     normals = closest_surface_points(seq.object, seq.contacts).normals
     gt = seq.gt_states
     sigma = max(float(noise_px), 1e-3)

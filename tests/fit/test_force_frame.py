@@ -65,3 +65,25 @@ def test_an_unknown_force_frame_is_refused_before_any_work():
 
     with pytest.raises(ForceoptError, match="force_frame: expected one of world, body, got 'up'"):
         make_config("micro", force_frame="up")
+
+
+def test_the_benchmark_floor_linearises_in_the_data_force_frame(micro_dataset, monkeypatch):
+    """The floor row (a smoother linearised at the true trajectory) must use the data's frame: a
+    world-frame model of body-frame data would not pass through the true keypoints."""
+    import dataclasses
+
+    import numpy as np
+
+    from forceopt.bench.fit import floor_one
+    from forceopt.data.datasetforce import DatasetForce
+    from forceopt.fit import pipeline
+
+    ds = DatasetForce(micro_dataset)
+    seq = ds.load(sorted(ds.sequence_ids("test"))[0])
+    seq = dataclasses.replace(seq, state0=seq.gt_states[0].copy())
+    frames, make = [], pipeline.make_frame_model
+    monkeypatch.setattr(pipeline, "make_frame_model", lambda cfg, obj, config: frames.append(
+        config.force_frame) or make(cfg, obj, config))
+    rec = floor_one(seq, 0.0)
+    assert frames == ["body"] == [seq.force_frame]
+    assert np.isfinite(rec["net_force_rel_error"]) and rec["net_force_rel_error"] < 1e-2
