@@ -159,8 +159,8 @@ def floor_one(seq, noise_px: float) -> dict:
 
     The keypoints are linearised around the true forces and true initial state (y ≈ y* + J·δ), the
     annotations' outliers (> 4σ√2 from the true keypoints) are dropped, and δ minimises
-    ‖(y − y* − J·δ)/σ‖² + λ·‖D·F/(m|g|)‖² + λ_m·‖F/(m|g|)‖² with F = F* + δ (λ_m: the fit's LAMBDA_MAGNITUDE) (D: frame-to-frame differences of each
-    finger's force) for every λ of FLOOR_LAMBDAS; the λ with the smallest net-force error *against the
+    ‖(y − y* − J·δ)/σ‖² + λ·‖D·F/(m|g|)‖² + λ_m·‖F/(m|g|)‖² with F = F* + δ (D: frame-to-frame
+    differences of each finger's force; λ_m: the fit's LAMBDA_MAGNITUDE) for every λ of FLOOR_LAMBDAS; the λ with the smallest net-force error *against the
     truth* is kept. No estimator that does not know the truth does better on average with this prior
     family, so the fit is reported as a ratio to it."""
     from forceopt.fit import FitConfig
