@@ -79,7 +79,10 @@ def test_a_far_click_in_a_four_point_frame_is_set_aside_by_the_trajectory():
     assert refined.noise.n_outliers <= 2  # good points that were set aside come back
     assert refined.ground_truth.net_force_rel_error < 0.02  # the clean clip's own: 1.06 %
     assert refined.cone_violation_N < 0.05 * refined.weight_N
-    assert refined.ground_truth.net_force_rel_error < 0.5 * plain.ground_truth.net_force_rel_error
+    # the plain fit cannot judge the click (4 points in its frame) and keeps it: measured 1.6 % vs
+    # 1.0 % net force (λ_magnitude = 0.03; with 1e-3, whose looser squeeze the click moved more, > 2×)
+    assert not plain.noise.outliers[where]
+    assert refined.ground_truth.net_force_rel_error < 0.75 * plain.ground_truth.net_force_rel_error
     assert refined.kp_error_px < 0.05
 
 
