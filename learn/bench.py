@@ -101,6 +101,9 @@ def main(argv=None) -> int:
     p.add_argument("--no-efficientnet", action="store_true")
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
+    from learn.memory import keep_freed_memory
+
+    allocator = keep_freed_memory()  # as learn.train does
     try:
         from learn.data import ClipDataset
 
@@ -124,6 +127,7 @@ def main(argv=None) -> int:
                 out["epoch"].append(bench_epoch(cen, args.data, args.batches, warm))
         out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
         out["data"] = str(ds.root)
+        out["keep_freed_memory"] = allocator
     except ForceoptError as e:
         print(f"learn.bench: error: {e}", file=sys.stderr)
         return 2

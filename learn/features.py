@@ -76,11 +76,13 @@ def _atomic_save(path: Path, arr: np.ndarray) -> None:
 
 
 def batch_features(backbone: Backbone, table: torch.Tensor | None, batch, jitter: float = 0.0) -> torch.Tensor:
-    """(B, T, C, h, w) float32 features of a batch: rows of the cached ``table`` (N, C, h, w) by
-    ``batch.frame_index``, or — without a cache (fine-tuning, jitter) — the backbone on the batch's frames
-    after colour jitter."""
+    """(B, T, C, h, w) features of a batch: rows of the cached ``table`` (N, C, h, w) by
+    ``batch.frame_index``, in the table's dtype (float16: the model's frame embedding converts them chunk
+    by chunk, :mod:`learn.pointwise`), or — without a cache (fine-tuning, jitter) — the backbone's float32
+    features of the batch's frames after colour jitter."""
     if table is not None:
-        return table[batch.frame_index].float()
+        idx = batch.frame_index
+        return table.index_select(0, idx.flatten()).reshape(*idx.shape, *table.shape[1:])
     from learn.data import color_jitter
 
     frames = color_jitter(batch.frames, jitter)

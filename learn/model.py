@@ -67,7 +67,7 @@ class ForceModel(nn.Module):
 
     Args:
         cfg: widths and parts; feature_channels / feature_spatial: backbone C and h·w.
-    forward(batch, features (B, T, C, h, w), sim) -> Prediction.
+    forward(batch, features (B, T, C, h, w) float16 or float32, sim) -> Prediction.
     """
 
     def __init__(self, cfg: ModelConfig, feature_channels: int, feature_spatial: int):
@@ -106,11 +106,12 @@ class ForceModel(nn.Module):
         return self.init_head(kp, batch.visible[:, :3], kp_r).double()
 
     def encode(self, features, pose0) -> list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]]:
-        """Every tower's encoder on the (normalised) features: [(out (B, T, H), h (B, H), c (B, H))] for the
+        """Every tower's encoder on the features (standardised inside the frame embedding): [(out (B, T, H), h (B, H), c (B, H))] for the
         CP tower (if any), then the force tower (if any). Both towers' 1×1 convs run as one; their LSTMs run
         at once (:mod:`learn.concurrent`) when ``parallel_towers`` and there are ≥ 2 intra-op threads."""
         encs = [t["encoder"] for t in (getattr(self, "cp_tower", None), getattr(self, "force_tower", None)) if t is not None]
-        xs = [e.lstm_input(f, pose0) for e, f in zip(encs, embed_frames([e.frame for e in encs], features))]
+        norm = (self.feature_mean, self.feature_std) if self.cfg.feature_norm else ()
+        xs = [e.lstm_input(f, pose0) for e, f in zip(encs, embed_frames([e.frame for e in encs], features, *norm))]
         if len(encs) > 1 and self._parallel(features):
             return self.branches.run([e.recur for e in encs], xs)
         return [e.recur(*x) for e, x in zip(encs, xs)]
@@ -150,9 +151,6 @@ class ForceModel(nn.Module):
     # ------------------------------------------------------------------ forward
     def forward(self, batch: ClipBatch, features: torch.Tensor, sim: SimLayer) -> Prediction:
         objects = sim.objects
-        if self.cfg.feature_norm:  # (x - mean) / sd in one pass
-            inv = 1 / self.feature_std
-            features = torch.addcmul(-self.feature_mean * inv, features.float(), inv)
         state0, ok0 = sanitize_state(self.initial_state(batch, objects))
         pose0 = state0[:, :7]
         encoded = self.encode(features, pose0)

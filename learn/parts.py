@@ -10,6 +10,9 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from learn.lstm import lstm_layer
+from learn.pointwise import pointwise_conv
+
 
 def mlp(n_in: int, hidden: int, n_out: int, dropout: float) -> nn.Sequential:
     return nn.Sequential(nn.Linear(n_in, hidden), nn.LeakyReLU(0.01), nn.Dropout(dropout), nn.Linear(hidden, n_out))
@@ -27,18 +30,23 @@ class FrameEmbed(nn.Module):
         return embed_frames([self], feats)[0]
 
 
-def embed_frames(embeds: list[FrameEmbed], feats) -> list[torch.Tensor]:
-    """Several towers' frame embeddings of the same features (B, T, C, h, w) -> [(B, T, E·h·w)] as ONE
-    convolution with the towers' kernels stacked (one pass over the features instead of one per tower;
-    the same numbers as each conv alone), then each tower's activation and dropout, in list order."""
-    b, t = feats.shape[:2]
-    x = feats.flatten(0, 1).float()
-    if len(embeds) == 1:
-        y = [embeds[0].conv(x)]
-    else:
-        w = torch.cat([e.conv.weight for e in embeds])
-        bias = torch.cat([e.conv.bias for e in embeds])
-        y = F.conv2d(x, w, bias).split([e.conv.out_channels for e in embeds], 1)
+def embed_frames(embeds: list[FrameEmbed], feats, mean=None, std=None) -> list[torch.Tensor]:
+    """Several towers' frame embeddings of the same features (B, T, C, h, w) (float16 from the cache, or
+    float32) -> [(B, T, E·h·w)] float32, standardised first as (feats − mean) / std when given (mean
+    (C, h, w), std (C, 1, 1)).
+
+    ONE 1×1 convolution with the towers' kernels stacked (:mod:`learn.pointwise`: chunked GEMMs), the
+    standardisation folded into it: W·((x − m)/s) + b = (W/s)·x + (b − (W/s)·m), whose bias varies over
+    the map (m does). The same numbers as standardising, then each tower's conv alone, to float rounding;
+    then each tower's activation and dropout, in list order."""
+    b, t, c = feats.shape[:3]
+    w = torch.cat([e.conv.weight for e in embeds]).flatten(1)  # (E, C)
+    bias = torch.cat([e.conv.bias for e in embeds])[:, None]
+    if mean is not None:
+        w = w / std.reshape(1, c)
+        bias = bias - w @ mean.reshape(c, -1)
+    y = pointwise_conv(feats.reshape(b * t, c, -1), w, bias.expand(-1, feats.shape[3] * feats.shape[4]))
+    y = y.split([e.conv.out_channels for e in embeds], 1)
     return [e.drop(F.leaky_relu(yi, 0.01)).reshape(b, t, -1) for e, yi in zip(embeds, y)]
 
 
@@ -49,6 +57,9 @@ class SequenceEncoder(nn.Module):
     (B, H) each) — the "sequence embedding" that starts the decoder. The same in two halves,
     ``recur(*lstm_input(frame(feats), pose0))``: the second is a pure function of its inputs that draws
     no random numbers, so two towers' second halves can run at once (:mod:`learn.concurrent`).
+
+    The first layer reads the pose embedding once per clip, not once per frame (:mod:`learn.lstm`); the
+    numbers are ``nn.LSTM``'s on the concatenated input, to float rounding.
     """
 
     def __init__(self, c_in: int, spatial: int, embed: int, init_embed: int, hidden: int, layers: int,
@@ -59,19 +70,21 @@ class SequenceEncoder(nn.Module):
         self.lstm = nn.LSTM(embed * spatial + init_embed, hidden, num_layers=layers, batch_first=True)
 
     def lstm_input(self, frame_embedding, pose0) -> tuple[torch.Tensor, ...]:
-        """(B, T, F) frame embedding, (B, 7) pose -> (x (B, T, F + init_embed), the LSTM's weights in
-        ``torch.lstm``'s order), the arguments of :meth:`recur`."""
-        e0 = self.init(pose0.float())[:, None].expand(-1, frame_embedding.shape[1], -1)
-        return (torch.cat([frame_embedding, e0], -1), *[t for layer in self.lstm.all_weights for t in layer])
+        """(B, T, F) frame embedding, (B, 7) pose -> (x (B, T, F), pose embedding (B, init_embed), the LSTM's
+        weights in ``torch.lstm``'s order), the arguments of :meth:`recur`."""
+        return (frame_embedding, self.init(pose0.float()), *[t for layer in self.lstm.all_weights for t in layer])
 
-    def recur(self, x, *weights):
-        """The LSTM (zero initial state) with ``weights``: (B, T, I) -> out (B, T, H), last layer's final
-        h (B, H) and c (B, H)."""
+    def recur(self, x, e0, *weights):
+        """The LSTM (zero initial state) on ``[x_t, e0]`` with ``weights``: x (B, T, F), e0 (B, I - F) ->
+        out (B, T, H), last layer's final h (B, H) and c (B, H)."""
         lstm = self.lstm
-        h0 = x.new_zeros(lstm.num_layers, x.shape[0], lstm.hidden_size)
-        out, h, c = torch.lstm(x, (h0, h0), list(weights), lstm.bias, lstm.num_layers, lstm.dropout,
-                               self.training, lstm.bidirectional, lstm.batch_first)
-        return out, h[-1], c[-1]
+        out, c = lstm_layer(x, e0, *weights[:4])  # out time-major (T, B, H)
+        if lstm.num_layers > 1:
+            h0 = x.new_zeros(lstm.num_layers - 1, x.shape[0], lstm.hidden_size)
+            out, _, cn = torch.lstm(out, (h0, h0), list(weights[4:]), lstm.bias, lstm.num_layers - 1,
+                                    lstm.dropout, self.training, lstm.bidirectional, False)
+            c = cn[-1]
+        return out.transpose(0, 1), out[-1], c
 
     def forward(self, feats, pose0):
         out, h, c = self.recur(*self.lstm_input(self.frame(feats), pose0))

@@ -381,7 +381,9 @@ def run(cfg: C.LearnConfig, data, run_dir: Path, pseudo_labels=None, resume=Fals
         progress=True) -> dict:
     """Train ``cfg`` (joint: both stages) into ``run_dir``; returns the test evaluation."""
     from learn import distributed as D
+    from learn.memory import keep_freed_memory
 
+    keep_freed_memory()  # each step's tensors reuse the last step's pages (learn.memory)
     distributed = D.init_if_needed()
     run_dir = Path(run_dir)
     if (run_dir / "status.json").is_file() and not resume:

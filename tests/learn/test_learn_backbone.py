@@ -70,7 +70,9 @@ def test_uncached_features_match_the_cache_and_jitter_changes_them(train_ds, bac
     ds = ClipDataset(None, "train", objects=train_ds.objects)
     b = collate([ds[0], ds[40]])
     plain = batch_features(backbone, None, b)
-    assert torch.allclose(plain, batch_features(backbone, train_table, b), rtol=2e-3, atol=2e-3)
+    cached = batch_features(backbone, train_table, b)
+    assert cached.dtype == train_table.dtype  # the cache's float16: the model converts it
+    assert torch.allclose(plain, cached.float(), rtol=2e-3, atol=2e-3)
     torch.manual_seed(0)
     jittered = batch_features(backbone, None, b, jitter=0.05)
     assert not torch.allclose(jittered, plain, atol=1e-3)

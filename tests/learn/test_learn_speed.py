@@ -69,6 +69,49 @@ def reference_forward(model: ForceModel, batch, features, sim) -> Prediction:
     return Prediction(contacts_pred, contacts, torch.stack(forces, 1), torch.stack(states, 1), ok, state0)
 
 
+def _main_recur(enc, x, *weights):
+    lstm = enc.lstm
+    h0 = x.new_zeros(lstm.num_layers, x.shape[0], lstm.hidden_size)
+    out, h, c = torch.lstm(x, (h0, h0), list(weights), lstm.bias, lstm.num_layers, lstm.dropout,
+                           enc.training, lstm.bidirectional, lstm.batch_first)
+    return out, h[-1], c[-1]
+
+
+def _main_encode(model, features, pose0):
+    """``ForceModel.encode`` of commit 48a17b0 with its standardisation: features standardised in one
+    float32 pass, the towers' convs stacked into one mkldnn conv, ``torch.lstm`` on [frame, pose] at
+    every frame; the towers side by side as now."""
+    if model.cfg.feature_norm:
+        inv = 1 / model.feature_std
+        features = torch.addcmul(-model.feature_mean * inv, features.float(), inv)
+    encs = [t["encoder"] for t in (model.cp_tower, model.force_tower)]
+    b, t = features.shape[:2]
+    x = features.flatten(0, 1).float()
+    w = torch.cat([e.frame.conv.weight for e in encs])
+    bias = torch.cat([e.frame.conv.bias for e in encs])
+    y = F.conv2d(x, w, bias).split([e.frame.conv.out_channels for e in encs], 1)
+    frames = [e.frame.drop(F.leaky_relu(yi, 0.01)).reshape(b, t, -1) for e, yi in zip(encs, y)]
+    xs = []
+    for e, f in zip(encs, frames):
+        e0 = e.init(pose0.float())[:, None].expand(-1, f.shape[1], -1)
+        xs.append((torch.cat([f, e0], -1), *[w for layer in e.lstm.all_weights for w in layer]))
+    fns = [lambda *a, e=e: _main_recur(e, *a) for e in encs]
+    if model._parallel(features):
+        return model.branches.run(fns, xs)
+    return [fn(*x) for fn, x in zip(fns, xs)]
+
+
+def main_forward(model: ForceModel, batch, features, sim) -> Prediction:
+    """``ForceModel.forward`` of commit 48a17b0 (main before this speed work): the current forward with
+    :func:`_main_encode` in place of ``encode`` (nothing else changed). Feed it float32 features, as that
+    commit's ``batch_features`` returned."""
+    model.encode = lambda f, p: _main_encode(model, f, p)  # an instance attribute shadows the method
+    try:
+        return model(batch, features, sim)
+    finally:
+        del model.encode
+
+
 @pytest.fixture()
 def two_threads():
     """The parallel path needs ≥ 2 intra-op threads (it falls back to one after the other below that)."""
@@ -210,3 +253,76 @@ def test_fd_workers_give_the_in_process_central_gradient(train_ds, mixed_batch):
     assert all(_close(a.double(), b.double(), 1e-12) for a, b in zip(got[0], got[2]))
     with pytest.raises(ForceoptError, match="fd-workers: only --grad central"):
         SimLayerConfig(grad="exact", fd_workers=2)
+
+
+def test_paper_widths_give_main_s_loss_and_gradients(two_threads, train_ds, train_table, mixed_batch):
+    """The pose-once LSTM layer, the folded standardisation and the GEMM frame embedding at the paper's
+    widths: the loss and every parameter's gradient of main's forward (commit 48a17b0), in training
+    (dropout off so that both draw nothing), to float rounding."""
+    cfg, model, sim = _setup("paper", "joint", train_ds, dropout=0.0)
+    model.set_feature_stats(train_table)  # a non-trivial standardisation to fold
+    model.train()
+    cached = train_table[mixed_batch.frame_index]
+    assert cached.dtype == torch.float16
+    new = model(mixed_batch, cached, sim)
+    ln, gn = _loss_and_grads(cfg, model, new, mixed_batch, train_ds)
+    old = main_forward(model, mixed_batch, cached.float(), sim)
+    lo, go = _loss_and_grads(cfg, model, old, mixed_batch, train_ds)
+    for k in ("contacts", "forces", "states"):
+        assert _close(getattr(new, k), getattr(old, k), 1e-5), k
+    assert _close(ln, lo, 1e-5)
+    assert gn.keys() == go.keys() and len(gn) == len(list(model.parameters()))
+    bad = [n for n in gn if not _close(gn[n], go[n], 1e-4)]
+    assert not bad, bad
+
+
+@pytest.mark.parametrize("p_width", [3, 0])
+def test_lstm_layer_is_torch_lstm_on_the_concatenated_input(p_width):
+    from learn.lstm import lstm_layer
+
+    torch.manual_seed(0)
+    b, t, f, h = 4, 5, 7, 6
+    x = torch.randn(b, t, f, requires_grad=True)
+    s = torch.randn(b, p_width, requires_grad=True)
+    lstm = torch.nn.LSTM(f + p_width, h)
+    ws = list(lstm.all_weights[0])
+    g_out, g_c = torch.randn(t, b, h), torch.randn(b, h)
+    got = []
+    for mine in (True, False):
+        if mine:
+            out, c = lstm_layer(x, s, *ws)
+        else:
+            out, (_, c) = lstm(torch.cat([x, s[:, None].expand(-1, t, -1)], -1).transpose(0, 1))
+            c = c[0]
+        ((out * g_out).sum() + (c * g_c).sum()).backward()
+        got.append([out.detach(), c.detach()] + [v.grad.clone() for v in [x, s] + ws])
+        for v in [x, s] + ws:
+            v.grad = None
+    for a, r in zip(*got):
+        assert torch.allclose(a, r, rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("dtype", [torch.float16, torch.float32])
+def test_pointwise_conv_is_a_1x1_conv(dtype):
+    """Chunked (N > CHUNK frames), float16 input as the cache gives it and float32 with an input gradient
+    (fine-tuning), a bias that varies over the map."""
+    from learn.pointwise import CHUNK, pointwise_conv
+
+    torch.manual_seed(0)
+    n, c, e = CHUNK + 9, 16, 5
+    x = torch.randn(n, c, 3, 3).to(dtype).requires_grad_(dtype == torch.float32)
+    w = torch.randn(e, c, requires_grad=True)
+    bias = torch.randn(e, 9, requires_grad=True)
+    g = torch.randn(n, e, 3, 3)
+    got = []
+    for mine in (True, False):
+        if mine:
+            y = pointwise_conv(x.flatten(2), w, bias).view(n, e, 3, 3)
+        else:
+            y = F.conv2d(x.float(), w[:, :, None, None]) + bias.view(e, 3, 3)
+        (y * g).sum().backward()
+        got.append([y.detach(), w.grad.clone(), bias.grad.clone()] + ([x.grad.clone()] if x.requires_grad else []))
+        for v in (x, w, bias):
+            v.grad = None
+    for a, r in zip(*got):
+        assert a.dtype == r.dtype and torch.allclose(a, r, rtol=1e-5, atol=1e-5)
