@@ -17,7 +17,8 @@ from __future__ import annotations
 
 import torch
 
-CHUNK = 64  # frames per GEMM: 64 · 49 · 512 float32 = 6.4 MB, under glibc's 32 MiB mmap threshold
+CHUNK = 256  # frames per GEMM: 256 · 49 · 512 float32 = 25.7 MB, under glibc's 32 MiB mmap threshold; few
+# chunks, since each op is an OpenMP region and a region stalls while a thread of its team is descheduled
 
 
 def pointwise_conv(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
