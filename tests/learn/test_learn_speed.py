@@ -325,4 +325,4 @@ def test_pointwise_conv_is_a_1x1_conv(dtype):
         for v in (x, w, bias):
             v.grad = None
     for a, r in zip(*got):
-        assert a.dtype == r.dtype and torch.allclose(a, r, rtol=1e-5, atol=1e-5)
+        assert a.dtype == r.dtype and _close(a, r, 1e-5)  # relative to the largest entry: sums of ~2,400 terms
