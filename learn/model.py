@@ -106,12 +106,14 @@ class ForceModel(nn.Module):
         return self.init_head(kp, batch.visible[:, :3], kp_r).double()
 
     def encode(self, features, pose0) -> list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]]:
-        """Every tower's encoder on the features (standardised inside the frame embedding): [(out (B, T, H), h (B, H), c (B, H))] for the
-        CP tower (if any), then the force tower (if any). Both towers' 1×1 convs run as one; their LSTMs run
-        at once (:mod:`learn.concurrent`) when ``parallel_towers`` and there are ≥ 2 intra-op threads."""
+        """Every tower's encoder on the features (standardised inside the frame embedding): [(out (B, T, H),
+        h (B, H), c (B, H))] for the CP tower (if any), then the force tower (if any). Both towers' 1×1 convs
+        run as one; their LSTMs run at once (:mod:`learn.concurrent`) when ``parallel_towers`` and there are
+        ≥ 2 intra-op threads."""
         encs = [t["encoder"] for t in (getattr(self, "cp_tower", None), getattr(self, "force_tower", None)) if t is not None]
         norm = (self.feature_mean, self.feature_std) if self.cfg.feature_norm else ()
-        xs = [e.lstm_input(f, pose0) for e, f in zip(encs, embed_frames([e.frame for e in encs], features, *norm))]
+        frames = embed_frames([e.frame for e in encs], features, *norm)
+        xs = [e.lstm_input(f, pose0) for e, f in zip(encs, frames)]
         if len(encs) > 1 and self._parallel(features):
             return self.branches.run([e.recur for e in encs], xs)
         return [e.recur(*x) for e, x in zip(encs, xs)]

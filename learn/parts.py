@@ -72,7 +72,8 @@ class SequenceEncoder(nn.Module):
     def lstm_input(self, frame_embedding, pose0) -> tuple[torch.Tensor, ...]:
         """(B, T, F) frame embedding, (B, 7) pose -> (x (B, T, F), pose embedding (B, init_embed), the LSTM's
         weights in ``torch.lstm``'s order), the arguments of :meth:`recur`."""
-        return (frame_embedding, self.init(pose0.float()), *[t for layer in self.lstm.all_weights for t in layer])
+        weights = [t for layer in self.lstm.all_weights for t in layer]
+        return (frame_embedding, self.init(pose0.float()), *weights)
 
     def recur(self, x, e0, *weights):
         """The LSTM (zero initial state) on ``[x_t, e0]`` with ``weights``: x (B, T, F), e0 (B, I - F) ->

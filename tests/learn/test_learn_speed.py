@@ -321,8 +321,9 @@ def test_pointwise_conv_is_a_1x1_conv(dtype):
         else:
             y = F.conv2d(x.float(), w[:, :, None, None]) + bias.view(e, 3, 3)
         (y * g).sum().backward()
-        got.append([y.detach(), w.grad.clone(), bias.grad.clone()] + ([x.grad.clone()] if x.requires_grad else []))
+        dx = [x.grad.clone()] if x.requires_grad else []
+        got.append([y.detach(), w.grad.clone(), bias.grad.clone()] + dx)
         for v in (x, w, bias):
             v.grad = None
     for a, r in zip(*got):
-        assert a.dtype == r.dtype and _close(a, r, 1e-5)  # relative to the largest entry: sums of ~2,400 terms
+        assert a.dtype == r.dtype and _close(a, r, 1e-5)  # relative to the largest entry: ~2,400-term sums
