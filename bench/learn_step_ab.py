@@ -51,6 +51,7 @@ def main() -> None:
 
     from learn import config as C
     from learn.data import collate
+    from learn.features import batch_features
     from learn.losses import compute_loss
     from learn.train import build, make_optimizer
 
@@ -62,8 +63,8 @@ def main() -> None:
     def f32(b):  # the batch_features of commit 48a17b0
         return table[b.frame_index].float()
 
-    def f16(b):
-        return table.index_select(0, b.frame_index.flatten()).reshape(*b.frame_index.shape, *table.shape[1:])
+    def f16(b):  # today's batch_features: the cache's float16 rows
+        return batch_features(ctx.backbone, table, b)
 
     known = {"reference": (lambda b: reference_forward(model, b, f32(b), ctx.sim),
                            lambda: torch.optim.Adam(model.parameters(), lr=1e-3)),

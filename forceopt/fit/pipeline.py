@@ -501,8 +501,8 @@ def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | N
         # scaled by σ̂, by the σ the evidence chose with λ, or by the residual, whichever is largest: on
         # noise-free data σ̂ sits at its floor and what the fit leaves unexplained (solver tolerance, the
         # cone) is the error's scale; on sparse noisy clips σ̂ runs low
-        sigma_unc = max([noise.sigma_px] + ([residual_rms] if np.isfinite(residual_rms) else [])
-                        + ([evidence.sigma_px] if evidence is not None and np.isfinite(evidence.sigma_px) else []))
+        scales_px = (noise.sigma_px, residual_rms, np.nan if evidence is None else evidence.sigma_px)
+        sigma_unc = max(s for s in scales_px if np.isfinite(s))  # σ̂ is always finite
         uncertainty = wrench_uncertainty(full.jacobian, unc_objective.layout.d_params(unc_x), seq.n_frames - 1,
                                          contacts_final, states[:-1, 3:7], sigma_unc)
     verdict = judge(solver_failed=status == FAILED, message=message, finite=finite, kp_error_px=kp_final,

@@ -45,8 +45,8 @@ class NoiseEstimate:
     """σ̂ of the annotations, px per coordinate at 1920×1080.
 
     Attributes:
-        sigma_px: the estimate, ≥ SIGMA_FLOOR_PX (the floor when the data carries no measurable noise
-            or too few points to say).
+        sigma_px: the estimate, ≥ SIGMA_FLOOR_PX (the floor when the data carries no measurable noise;
+            ``SIGMA_ASSUMED_PX`` when too few points say anything, see ``estimated``).
         at_floor: σ̂ is the floor (the annotations carry no measurable noise).
         n_residuals: coordinate residuals the estimate rests on.
         estimated: False when the data could not say and σ̂ is ``SIGMA_ASSUMED_PX``.
