@@ -4,7 +4,9 @@
 
 One row per object class × noise level × setting: median (p90) net-force error, its ratio to the floor
 row of the same class and level, to the best fixed-λ row (``lambda:L``), max finger force ÷ the true
-maximum, verdicts, few-keypoint clips flagged, the 95 % coverage and seconds per fit.
+maximum, verdicts, few-keypoint clips flagged, the 95 % coverage and seconds per fit. Below the table,
+the coverage pooled over every noisy clip of the default setting in all the files given, with a
+bootstrap interval over clips (a clip's frames are strongly correlated, so clips are the draws).
 """
 
 from __future__ import annotations
@@ -49,6 +51,20 @@ def rows(clips: list[dict]) -> list[str]:
     return out
 
 
+def pooled_coverage(clips: list[dict], n_boot: int = 2000, seed: int = 0) -> str:
+    """One line: the default setting's 95 % coverage pooled over its noisy clips, with a 90 % bootstrap
+    interval resampling clips (each record's coverage is the fraction of its frames inside)."""
+    cov = np.array([r["net_force_coverage_95"] for r in clips if r.get("setting") == "default"
+                    and float(r["dataset"][5:]) > 0 and r.get("net_force_coverage_95") is not None])
+    if not len(cov):
+        return "pooled 95 % coverage: no noisy default fit with an uncertainty"
+    boot = np.random.default_rng(seed).choice(cov, (n_boot, len(cov))).mean(1)
+    lo, hi = np.percentile(boot, [5, 95])
+    return (f"pooled 95 % coverage of the default over {len(cov)} noisy clips: {100 * cov.mean():.1f} % "
+            f"(90 % bootstrap interval over clips {100 * lo:.1f}–{100 * hi:.1f} %; "
+            f"{int((cov < 1).sum())} clip(s) with a frame outside)")
+
+
 HEADER = ("| objects | noise | setting | n | net force median (p90) | ÷ floor | ÷ best fixed λ | max finger force "
           "÷ true max | verdicts ok/suspect/failed | few-keypoint clips flagged | 95 % coverage | s / fit |\n"
           "|---|---|---|---|---|---|---|---|---|---|---|---|")
@@ -58,6 +74,8 @@ def main(argv: list[str]) -> int:
     clips = [json.loads(line) for path in argv for line in open(path) if line.strip()]
     print(HEADER)
     print("\n".join(rows(clips)))
+    print()
+    print(pooled_coverage(clips))
     return 0
 
 

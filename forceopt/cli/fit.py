@@ -18,6 +18,7 @@ from pathlib import Path
 
 from forceopt.cli.common import FPS_HELP, OUT_HELP, STRICT_HELP, add_command, flag, open_reader, out_dir
 from forceopt.errors import ForceoptError
+from forceopt.conventions import FORCE_FRAMES
 from forceopt.fit.config import ConeMode, FitConfig, LambdaRule, Prior, RobustLoss, SimModel, Solver
 
 DATA_HELP = "dataset root in the DatasetForce layout (default: the embedded demo dataset)"
@@ -52,6 +53,8 @@ class FitFlags:
                                   "the evidence's weight, the cone penalty last)")
     noise_px: float | None = flag(None, "annotation noise σ, px per coordinate (default: estimated per sequence)")
     cone: str = flag("penalty", "least_squares' friction-cone handling", choices=[c.value for c in ConeMode])
+    smooth_frame: str = flag(FitConfig.smooth_frame, "frame the smoothness prior compares a finger's forces in "
+                             "(body: the object's, at each frame's start)", choices=list(FORCE_FRAMES))
     robust_loss: str = flag("soft_l1", "robust loss of the keypoint errors", choices=[r.value for r in RobustLoss])
     robust_scale_px: float | None = flag(None, "robust loss scale, px (default: max(3σ̂, 5 px))")
     max_iter: int = flag(50, "solver iteration cap")
@@ -73,7 +76,8 @@ class FitFlags:
                          robust_loss=self.robust_loss, robust_scale_px=self.robust_scale_px,
                          max_iter=self.max_iter, warm_max_iter=self.warm_max_iter,
                          lambda_smooth=self.lambda_smooth, lambda_magnitude=self.lambda_magnitude,
-                         noise_px=self.noise_px, lambda_rule=self.lambda_rule, refine=not self.no_refine)
+                         noise_px=self.noise_px, lambda_rule=self.lambda_rule, refine=not self.no_refine,
+                         smooth_frame=self.smooth_frame)
 
 
 def _run_split(f: FitFlags, cfg: FitConfig, root: Path) -> int:

@@ -41,6 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from forceopt.errors import ForceoptError, check_positive
+from forceopt.conventions import FORCE_FRAMES
 from forceopt.fit.scales import ProblemScales
 
 # Dimensionless prior weights (forceopt.fit.scales): inverse prior variances in units of the object's
@@ -150,6 +151,9 @@ class FitConfig:
         w_contact: px²/m², weight keeping fitted contacts near their initial value.
         w_cone: px²/N², weight of the exterior cone penalty (scipy, cone="penalty").
         cone: least_squares' cone handling (see :class:`ConeMode`).
+        smooth_frame: the frame the smoothness prior compares a finger's forces in: "world" (default)
+            or "body" (the object frame at each frame's start; measured worse on the benchmark:
+            :mod:`forceopt.fit.costs.smoothness`).
         pyramid_sides: sides of the inscribed friction pyramid (scipy, cone="pyramid").
         warm_start: before the full solve, fit each frame's forces alone, frame after frame, through
             the simulator (a one-frame problem each); the full single-shooting problem is strongly
@@ -195,6 +199,7 @@ class FitConfig:
     w_cone: float = 1e3
     cone_width: float = 0.0
     cone: str = "penalty"
+    smooth_frame: str = "world"
     pyramid_sides: int = 8
     warm_start: bool = True
     warm_window: int = 3
@@ -232,6 +237,8 @@ class FitConfig:
         for name in ("w_contact", "w_cone", "w_warm_smooth"):
             if not (getattr(self, name) >= 0 and np.isfinite(getattr(self, name))):
                 raise ForceoptError(f"{name}: must be a finite number >= 0, got {getattr(self, name)}")
+        if self.smooth_frame not in FORCE_FRAMES:
+            raise ForceoptError(f"smooth_frame: expected one of {', '.join(FORCE_FRAMES)}, got {self.smooth_frame!r}")
         if int(self.pyramid_sides) < 3:
             raise ForceoptError(f"pyramid_sides: must be >= 3, got {self.pyramid_sides}")
         if int(self.warm_window) < 1:

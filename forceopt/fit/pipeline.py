@@ -123,7 +123,7 @@ class _Problem:
                                   projection=self.projection),
                  MagnitudePrior(self.w_mag, None if self.force_reference is None else self.force_reference[t0:t1])]
         if self.w_smooth > 0 and t1 - t0 >= 2:
-            terms.append(SmoothnessPrior(self.w_smooth))
+            terms.append(SmoothnessPrior(self.w_smooth, cfg.smooth_frame))
         if cfg.fit_contacts and t1 - t0 == seq.n_frames - 1:
             terms.append(ContactAnchor(cfg.w_contact, seq.contacts))
         if penalty:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from forceopt.errors import ForceoptError
 from forceopt.fit.cone import ComponentForces, world_normals
 from forceopt.fit.costs import ConePenalty, ContactAnchor, MagnitudePrior, ReprojectionTerm, SmoothnessPrior
 from forceopt.fit.costs.robust import robustify
@@ -13,6 +14,7 @@ from forceopt.fit.objective import Objective
 from forceopt.fit.trajectory import simulate
 from forceopt.fit.variables import PhysicalParams, VariableLayout
 from forceopt.geometry.projection import state_to_keypoints_px
+from forceopt.geometry.rotations import unitquat_to_rotmat
 from forceopt.objects.surface import inward_normals
 from forceopt.sim import SimConfig, make_simulator
 from tests.common import assert_close, rng
@@ -76,8 +78,14 @@ def test_reprojection_jacobian(box_sequence):
 
 
 def test_priors_jacobians(box_sequence):
-    for term in (MagnitudePrior(1e-2), SmoothnessPrior(1e-1), ContactAnchor(10.0, box_sequence.contacts)):
+    for term in (MagnitudePrior(1e-2), SmoothnessPrior(1e-1, "world"), ContactAnchor(10.0, box_sequence.contacts)):
         _check_term_jacobian(box_sequence, term, fit_velocity=False)
+
+
+def test_body_frame_smoothness_jacobian(box_sequence):
+    """The body-frame smoothness depends on the forces and, through the simulated rotations, on the
+    whole trajectory (the initial velocity included)."""
+    _check_term_jacobian(box_sequence, SmoothnessPrior(1e-1, "body"), fit_velocity=True)
 
 
 def test_cone_penalty_jacobian(box_sequence):
@@ -98,9 +106,24 @@ def test_projection_matches_geometry(box_sequence):
 
 
 def test_smoothness_zero_on_constant_forces(box_sequence):
-    f = np.tile(box_sequence.gt_forces[:1], (9, 1, 1))
-    params = PhysicalParams(f, box_sequence.contacts, np.zeros(6))
-    assert np.abs(SmoothnessPrior(1.0).evaluate(None, params, False).values).max() == 0.0
+    """World frame: zero on constant world forces. Body frame: zero on forces that turn with the body,
+    and it charges constant world forces on a turning body for the turn (R_{t+1}ᵀF − R_tᵀF)."""
+    from forceopt.fit.trajectory import Trajectory
+
+    seq = box_sequence
+    f = np.tile(seq.gt_forces[:1], (9, 1, 1))
+    params = PhysicalParams(f, seq.contacts, np.zeros(6))
+    assert np.abs(SmoothnessPrior(1.0, "world").evaluate(None, params, False).values).max() == 0.0
+    traj = Trajectory(seq.gt_states)
+    R = unitquat_to_rotmat(seq.gt_states[:-1, 3:7])
+    turning = PhysicalParams(np.einsum("tij,kj->tki", R, seq.gt_forces[0]), seq.contacts, np.zeros(6))
+    assert np.abs(SmoothnessPrior(1.0, "body").evaluate(traj, turning, False).values).max() < 1e-12
+    body_of_constant = np.einsum("tji,tkj->tki", R, f)  # Rᵀ f per frame
+    expected = (body_of_constant[1:] - body_of_constant[:-1]).ravel()
+    assert np.abs(expected).max() > 1e-3, "the test trajectory must turn"
+    assert_close(SmoothnessPrior(1.0, "body").evaluate(traj, params, False).values, expected, atol=1e-12)
+    with pytest.raises(ForceoptError, match="smooth_frame"):
+        SmoothnessPrior(1.0, "object")
 
 
 def test_reprojection_zero_at_truth_and_skips_invisible(box_sequence):

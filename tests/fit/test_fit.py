@@ -97,6 +97,8 @@ def test_unknown_config_values_are_one_line_errors():
         FitConfig.from_dict({"solver": "scipy", "learning_rate": 1.0})
     with pytest.raises(ForceoptError, match="choose one of casadi, pybullet"):
         FitConfig(sim="torch")
+    with pytest.raises(ForceoptError, match="smooth_frame: expected one of world, body"):
+        FitConfig(smooth_frame="object")
 
 
 def test_the_frame_model_is_named_as_its_sim_backend():
