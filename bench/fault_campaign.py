@@ -111,6 +111,7 @@ def main(argv: list[str] | None = None) -> int:
         ("fit: --lambda-smooth nan", fit + ["--lambda-smooth", "nan", "--out", str(work / "o2")], work / "o2"),
         ("fit: --mu -1", fit + ["--mu", "-1", "--out", str(work / "o3")], work / "o3"),
         ("fit: --max-iter 0", fit + ["--max-iter", "0", "--out", str(work / "o4")], work / "o4"),
+        ("fit: --smooth-frame object", fit + ["--smooth-frame", "object", "--out", str(work / "o4b")], work / "o4b"),
         ("fit: unknown --sequence", ["fit", "--sequence", "nope", "--data", str(micro), "--out", str(work / "o5")],
          work / "o5"),
         ("fit: missing --data", ["fit", "--sequence", sid, "--data", str(work / "absent"), "--out",
