@@ -16,9 +16,14 @@ def test_subset_is_documented_and_seeded():
 
 @pytest.mark.slow
 def test_benchmark_smoke_micro(tmp_path):
-    report = run(preset="micro", seed=0, n_clips=1, priors=("minnorm",), out=tmp_path)
+    """The runner end to end on one micro clip: the noise-free specialist (the legacy minimum-norm prior,
+    its px² weights near zero) fits the clean clip exactly, and the data-driven default denoises the
+    noisy one (ends closer to the clean keypoints than the annotations are). The legacy prior does not
+    denoise (it fits the noise: 5.7 px from the clean keypoints), which is why it is not the default."""
+    report = run(preset="micro", seed=0, n_clips=1, priors=("minnorm", "default"), out=tmp_path)
     clean = report["datasets"]["clean"]["priors"]["minnorm"]
-    noisy = report["datasets"]["noisy"]["priors"]["minnorm"]
+    noisy = report["datasets"]["noisy"]["priors"]["default"]
     assert clean["n"] == 1 and clean["kp_error_px"]["median"] <= 0.5
     assert clean["net_force_rel_error"]["median"] <= 0.02
     assert noisy["denoises"] and noisy["within_1.2x_of_annotations"]
+    assert not report["datasets"]["noisy"]["priors"]["minnorm"]["denoises"]
