@@ -81,6 +81,9 @@ class SequenceEncoder(nn.Module):
         lstm = self.lstm
         out, c = lstm_layer(x, e0, *weights[:4])  # out time-major (T, B, H)
         if lstm.num_layers > 1:
+            # nn.LSTM's dropout on every layer's output but the last; torch.lstm below applies it
+            # between the later layers only
+            out = nn.functional.dropout(out, lstm.dropout, self.training)
             h0 = x.new_zeros(lstm.num_layers - 1, x.shape[0], lstm.hidden_size)
             out, _, cn = torch.lstm(out, (h0, h0), list(weights[4:]), lstm.bias, lstm.num_layers - 1,
                                     lstm.dropout, self.training, lstm.bidirectional, False)

@@ -117,7 +117,13 @@ class DatasetForce:
         the default simulation rate."""
         if self.config.sim is not None:
             return self.config.sim
-        return SimConfig(fps=self.fps, gravity=self.config.gravity, force_frame=UNRECORDED_FORCE_FRAME)
+        return SimConfig(fps=self.fps, gravity=self.config.gravity, force_frame=self.force_frame)
+
+    @property
+    def force_frame(self) -> str:
+        """The frame this dataset's forces are held in: the one its config records, else
+        :data:`~forceopt.conventions.UNRECORDED_FORCE_FRAME` (the authors' data records none)."""
+        return UNRECORDED_FORCE_FRAME if self.config.sim is None else self.config.sim.force_frame
 
     @property
     def n_dropped_spanning(self) -> int:
@@ -158,7 +164,7 @@ class DatasetForce:
             gt_forces=None if rec.gt_forces is None else rec.gt_forces[s:e - 1].copy(),
             fingertips_px=None if rec.fingertips_px is None else rec.fingertips_px[s:e].copy(),
             meta={"dataset_root": str(self.root), "clip_ind": w.clip_ind, "start_frame": w.start},
-            force_frame=UNRECORDED_FORCE_FRAME if self.config.sim is None else self.config.sim.force_frame,
+            force_frame=self.force_frame,
         )
 
     def recordings(self, split: str | None = None) -> list[Recording]:

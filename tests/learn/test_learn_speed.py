@@ -302,6 +302,25 @@ def test_lstm_layer_is_torch_lstm_on_the_concatenated_input(p_width):
         assert torch.allclose(a, r, rtol=1e-5, atol=1e-6)
 
 
+@pytest.mark.parametrize("training, p", [(True, 1.0), (False, 0.5)])
+def test_encoder_recurrence_keeps_nn_lstm_dropout_between_layers(training, p):
+    """The encoder runs its first LSTM layer outside torch.lstm; nn.LSTM's dropout on that layer's output
+    must still apply. p = 1 in training is deterministic (the second layer sees zeros, as in nn.LSTM);
+    in evaluation dropout is off whatever p."""
+    from learn.parts import SequenceEncoder
+
+    torch.manual_seed(0)
+    enc = SequenceEncoder(c_in=4, spatial=1, embed=6, init_embed=3, hidden=5, layers=2, mlp_hidden=4, dropout=0.0)
+    enc.lstm.dropout = p
+    enc.train(training)
+    x, e0 = torch.randn(2, 4, 6), torch.randn(2, 3)
+    weights = [w for layer in enc.lstm.all_weights for w in layer]
+    out, h, c = enc.recur(x, e0, *weights)
+    ref, (h_n, c_n) = enc.lstm(torch.cat([x, e0[:, None].expand(-1, 4, -1)], -1))
+    assert torch.allclose(out, ref, atol=1e-6) and torch.allclose(h, h_n[-1], atol=1e-6)
+    assert torch.allclose(c, c_n[-1], atol=1e-6)
+
+
 @pytest.mark.parametrize("dtype", [torch.float16, torch.float32])
 def test_pointwise_conv_is_a_1x1_conv(dtype):
     """Chunked (N > CHUNK frames), float16 input as the cache gives it and float32 with an input gradient
