@@ -17,8 +17,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from forceopt.cli.common import FPS_HELP, OUT_HELP, STRICT_HELP, add_command, flag, open_reader, out_dir
-from forceopt.errors import ForceoptError
 from forceopt.conventions import FORCE_FRAMES
+from forceopt.errors import ForceoptError
 from forceopt.fit.config import ConeMode, FitConfig, LambdaRule, Prior, RobustLoss, SimModel, Solver
 
 DATA_HELP = "dataset root in the DatasetForce layout (default: the embedded demo dataset)"
@@ -82,9 +82,8 @@ class FitFlags:
 
 def _run_split(f: FitFlags, cfg: FitConfig, root: Path) -> int:
     # The batch hook: the batch engineer's runner over this command's fit_sequence/write_fit_outputs.
-    from forceopt.fit.batch import run_batch
-
     from forceopt.data.fileio import check_output_dir
+    from forceopt.fit.batch import run_batch
 
     out = check_output_dir(out_dir(f.out, "fit", f.split))  # before any work
     open_reader(root, fps=f.fps, strict=f.strict)  # reports dropped windows once; bad data stops here

@@ -37,7 +37,6 @@ from forceopt.errors import ForceoptError
 from forceopt.objects.rigid import N_KEYPOINTS, RigidObject
 from forceopt.sim.base import SimConfig
 
-
 STATE0_POSES = 4  # the initial velocity from 4 poses: exact under a linearly varying force (clips.py);
 # measured on the demo data's true poses: median |v0 error| 0.0007 m/s vs 0.0034 from 3 poses
 FPS_TOLERANCE = 0.25  # relative: a median frame spacing this far from 1/fps is a different rate

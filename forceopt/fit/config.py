@@ -40,8 +40,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from forceopt.errors import ForceoptError, check_positive
 from forceopt.conventions import FORCE_FRAMES
+from forceopt.errors import ForceoptError, check_positive
 from forceopt.fit.scales import ProblemScales
 
 # Dimensionless prior weights (forceopt.fit.scales): inverse prior variances in units of the object's

@@ -49,23 +49,29 @@ import numpy as np
 
 from forceopt.data.sequence import Sequence
 from forceopt.errors import ForceoptError
-from forceopt.fit.evidence import choose_smoothness
 from forceopt.fit.cone import ComponentForces, PyramidForces, SmoothConeForces, tangent_basis, world_normals
 from forceopt.fit.config import ConeMode, FitConfig, LambdaRule, SimModel, Solver
 from forceopt.fit.costs import ConePenalty, ContactAnchor, MagnitudePrior, ReprojectionTerm, SmoothnessPrior
 from forceopt.fit.costs.cone_penalty import build_cone_penalty
 from forceopt.fit.costs.reprojection import build_projection
+from forceopt.fit.evidence import choose_smoothness
 from forceopt.fit.init import initialise
 from forceopt.fit.objective import Objective
 from forceopt.fit.result import FitResult, Timings
-from forceopt.fit.scales import (OUTLIER_MIN_PX, OUTLIER_SIGMAS, SIGMA_PRIOR_MIN_PX, NoiseEstimate,
-                                 ProblemScales, estimate_noise_px)
-from forceopt.fit.uncertainty import wrench_uncertainty
-from forceopt.fit.verdict import judge
+from forceopt.fit.scales import (
+    OUTLIER_MIN_PX,
+    OUTLIER_SIGMAS,
+    SIGMA_PRIOR_MIN_PX,
+    NoiseEstimate,
+    ProblemScales,
+    estimate_noise_px,
+)
 from forceopt.fit.solvers import solve_casadi, solve_scipy
 from forceopt.fit.solvers.result import CONVERGED, FAILED, SolverResult
 from forceopt.fit.trajectory import simulate
+from forceopt.fit.uncertainty import wrench_uncertainty
 from forceopt.fit.variables import PhysicalParams, VariableLayout
+from forceopt.fit.verdict import judge
 from forceopt.metrics import cone_violation, ground_truth_metrics, kp_error_px
 from forceopt.objects.surface import closest_surface_points
 from forceopt.sim import SimConfig, make_simulator

@@ -27,6 +27,7 @@ from forceopt.fit.trajectory import Trajectory
 from forceopt.fit.variables import PhysicalParams, force_slice
 from forceopt.geometry.kinematics import quat_to_rotmat_ca
 
+
 def build_to_body() -> ca.Function:
     """CasADi ``h(q (4), forces (3K)) -> (R(q)ᵀ f (3K), d/dq (3K, 4), d/dforces (3K, 3K))``."""
     q = ca.SX.sym("q", 4)
