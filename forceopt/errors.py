@@ -46,3 +46,9 @@ def check_finite(name: str, array) -> None:
 def check_positive(name: str, value: float) -> None:
     if not (np.isfinite(value) and value > 0):
         raise ForceoptError(f"{name}: must be a positive finite number, got {value}")
+
+
+def check_choice(name: str, value, choices: Sequence[str]) -> None:
+    """One line naming the input and the valid choices when ``value`` is not one of ``choices``."""
+    if value not in choices:
+        raise ForceoptError(f"{name}: expected one of {', '.join(choices)}, got {value!r}")

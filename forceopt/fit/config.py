@@ -41,7 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from forceopt.conventions import FORCE_FRAMES
-from forceopt.errors import ForceoptError, check_positive
+from forceopt.errors import ForceoptError, check_choice, check_positive
 from forceopt.fit.scales import ProblemScales
 
 # Dimensionless prior weights (forceopt.fit.scales): inverse prior variances in units of the object's
@@ -237,8 +237,7 @@ class FitConfig:
         for name in ("w_contact", "w_cone", "w_warm_smooth"):
             if not (getattr(self, name) >= 0 and np.isfinite(getattr(self, name))):
                 raise ForceoptError(f"{name}: must be a finite number >= 0, got {getattr(self, name)}")
-        if self.smooth_frame not in FORCE_FRAMES:
-            raise ForceoptError(f"smooth_frame: expected one of {', '.join(FORCE_FRAMES)}, got {self.smooth_frame!r}")
+        check_choice("smooth_frame", self.smooth_frame, FORCE_FRAMES)
         if int(self.pyramid_sides) < 3:
             raise ForceoptError(f"pyramid_sides: must be >= 3, got {self.pyramid_sides}")
         if int(self.warm_window) < 1:

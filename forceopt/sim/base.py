@@ -17,7 +17,7 @@ from typing import Protocol
 
 import numpy as np
 
-from forceopt.errors import ForceoptError
+from forceopt.errors import ForceoptError, check_choice
 
 # Re-exported: the constants live in forceopt.conventions so no layer needs the simulator for them.
 from forceopt.conventions import (DATASETFORCE_GRAVITY_DIR, FORCE_FRAMES, G, N_CONTACTS, STATE_DIM,
@@ -126,8 +126,7 @@ class SimConfig:
         g = np.asarray(self.gravity, float)
         if g.shape != (3,) or not np.isfinite(g).all():
             raise ForceoptError(f"gravity: expected 3 finite numbers, got {self.gravity!r}")
-        if self.force_frame not in FORCE_FRAMES:
-            raise ForceoptError(f"force_frame: expected one of {', '.join(FORCE_FRAMES)}, got {self.force_frame!r}")
+        check_choice("force_frame", self.force_frame, FORCE_FRAMES)
 
     @property
     def substeps(self) -> int:

@@ -18,7 +18,7 @@ import dataclasses
 from dataclasses import dataclass
 
 from forceopt.conventions import FORCE_FRAMES, UNRECORDED_FORCE_FRAME
-from forceopt.errors import ForceoptError
+from forceopt.errors import ForceoptError, check_choice
 
 MOTION_KINDS = ("lift_place", "tilt_pour", "rotate", "shake", "slide")
 
@@ -146,9 +146,7 @@ class SynthConfig:
         for name in ("drop_prob", "outlier_prob"):
             if not 0 <= getattr(self, name) <= 1:
                 raise ForceoptError(f"{name}: must be a probability in [0, 1], got {getattr(self, name)}")
-        if self.force_frame not in FORCE_FRAMES:
-            raise ForceoptError(f"force_frame: expected one of {', '.join(FORCE_FRAMES)}, "
-                                f"got {self.force_frame!r}")
+        check_choice("force_frame", self.force_frame, FORCE_FRAMES)
         if not self.mu > 0:
             raise ForceoptError(f"mu: must be > 0, got {self.mu}")
         if not 0 < self.depth_range[0] < self.depth_range[1]:
