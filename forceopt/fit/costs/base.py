@@ -14,7 +14,7 @@ from typing import Protocol
 import numpy as np
 
 from forceopt.fit.trajectory import Trajectory
-from forceopt.fit.variables import PhysicalParams
+from forceopt.fit.variables import PhysicalParams, force_slice
 
 
 @dataclass(frozen=True)
@@ -43,3 +43,15 @@ class CostTerm(Protocol):
     needs_trajectory: bool
 
     def evaluate(self, traj: Trajectory | None, params: PhysicalParams, jacobian: bool) -> Residual: ...
+
+
+def per_frame_jacobian(d_quat: np.ndarray, d_forces: np.ndarray, traj: Trajectory) -> np.ndarray:
+    """(T−1, m, n_θ) d g_t/dθ of per-frame residuals g_t(q_t, F_t) that read frame t's simulated
+    start rotation q_t and its forces F_t: ``d_quat`` (T−1, m, 4) through the trajectory's Jacobian,
+    plus ``d_forces`` (T−1, m, 3K) on frame t's block of θ's forces."""
+    J = np.einsum("tmq,tqp->tmp", d_quat, traj.d_params[:-1, 3:7, :])
+    T1, n = d_forces.shape[0], d_forces.shape[2]
+    fs = force_slice(T1)
+    for t in range(T1):
+        J[t, :, fs.start + t * n:fs.start + (t + 1) * n] += d_forces[t]
+    return J

@@ -18,9 +18,9 @@ import casadi as ca
 import numpy as np
 
 from forceopt.conventions import N_CONTACTS
-from forceopt.fit.costs.base import Residual
+from forceopt.fit.costs.base import Residual, per_frame_jacobian
 from forceopt.fit.trajectory import Trajectory
-from forceopt.fit.variables import PhysicalParams, force_slice
+from forceopt.fit.variables import PhysicalParams
 from forceopt.geometry.kinematics import quat_to_rotmat_ca
 
 # Regularises ‖f_t‖ at f_t = 0 (N); far below any force that matters.
@@ -92,9 +92,5 @@ class ConePenalty:
             nk = 2 * N_CONTACTS
             dq = np.asarray(dq, float).reshape(nk, T1, 4).transpose(1, 0, 2)  # (T−1, 2K, 4)
             df = np.asarray(df, float).reshape(nk, T1, 3 * N_CONTACTS).transpose(1, 0, 2)
-            J = np.einsum("tgq,tqn->tgn", dq, traj.d_params[:-1, 3:7, :])
-            fs = force_slice(T1)
-            for t in range(T1):
-                J[t, :, fs.start + t * 3 * N_CONTACTS:fs.start + (t + 1) * 3 * N_CONTACTS] += df[t]
-            J = s * J.reshape(T1 * nk, -1)
+            J = s * per_frame_jacobian(dq, df, traj).reshape(T1 * nk, -1)
         return Residual(self.name, values, J)

@@ -21,8 +21,8 @@ import casadi as ca
 import numpy as np
 
 from forceopt.conventions import FORCE_FRAMES, N_CONTACTS
-from forceopt.errors import ForceoptError
-from forceopt.fit.costs.base import Residual
+from forceopt.errors import check_choice
+from forceopt.fit.costs.base import Residual, per_frame_jacobian
 from forceopt.fit.trajectory import Trajectory
 from forceopt.fit.variables import PhysicalParams, force_slice
 from forceopt.geometry.kinematics import quat_to_rotmat_ca
@@ -48,8 +48,7 @@ class SmoothnessPrior:
     _fn: ca.Function | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self):
-        if self.frame not in FORCE_FRAMES:
-            raise ForceoptError(f"smooth_frame: expected one of {', '.join(FORCE_FRAMES)}, got {self.frame!r}")
+        check_choice("smooth_frame", self.frame, FORCE_FRAMES)
         self.needs_trajectory = self.frame == "body"
 
     def __getstate__(self):  # CasADi functions do not pickle: rebuilt on first use
@@ -78,9 +77,6 @@ class SmoothnessPrior:
         if jacobian:
             dq = np.asarray(dq, float).reshape(n, T1, 4).transpose(1, 0, 2)  # (T−1, 3K, 4)
             df = np.asarray(df, float).reshape(n, T1, n).transpose(1, 0, 2)  # (T−1, 3K, 3K)
-            Jb = np.einsum("tbq,tqp->tbp", dq, traj.d_params[:-1, 3:7, :])  # (T−1, 3K, nθ)
-            fs = force_slice(T1)
-            for t in range(T1):
-                Jb[t, :, fs.start + t * n:fs.start + (t + 1) * n] += df[t]
+            Jb = per_frame_jacobian(dq, df, traj)  # (T−1, 3K, nθ) of the object-frame forces
             J = s * (Jb[1:] - Jb[:-1]).reshape(-1, Jb.shape[-1])
         return Residual(self.name, values, J)
