@@ -45,6 +45,8 @@ from pathlib import Path
 
 import numpy as np
 
+from forceopt.conventions import FORCE_FRAMES
+
 NOISE_PX = 3.0
 ORACLE = "oracle"
 DEFAULT = "default"
@@ -312,7 +314,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--jsonl", default=None, help="append each clip's record here as it finishes")
     p.add_argument("--max-iter", type=int, default=None, help="every fit's iteration cap (default: FitConfig's)")
     p.add_argument("--warm-max-iter", type=int, default=None, help="every fit's warm-start window cap")
-    p.add_argument("--force-frame", default="body", choices=("world", "body"),
+    p.add_argument("--force-frame", default="body", choices=FORCE_FRAMES,
                    help="simulator force frame of both the generated data and the fit (default: body, the "
                         "generator's; world: PyBullet's WORLD_FRAME, the authors' convention)")
     p.add_argument("--objects", default="", help="comma list of catalogue names replacing the preset's objects")
