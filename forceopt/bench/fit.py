@@ -102,6 +102,7 @@ def fit_one(root: str, sid: str, prior: str, initial_state: str, caps: dict | No
     seq = open_dataset_cached(root).load(sid)
     if prior == FLOOR:
         rec = floor_one(seq, float(noise_px))
+        rec["sequence"] = sid  # pairs the floor with the fits of the same clip (forceopt.bench.table)
         rec["object_class"] = "novel" if seq.object.name.startswith("novel") else "standin"
         return rec
     if initial_state == "truth":
