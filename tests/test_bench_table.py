@@ -23,7 +23,7 @@ def _records(errors: dict[str, list[float]], dataset: str = "noise5", with_ids: 
 def _ratios(line: str) -> dict[str, tuple[float, float, float]]:
     """{"floor" | "best fixed λ": (point, low, high)} from one line of ratio_intervals."""
     num = r"([0-9.e+-]+)"
-    found = re.findall(rf"÷ (floor|best fixed λ) {num} \(90 % interval {num}–{num}\)", line)
+    found = re.findall(rf"÷ (floor|best fixed λ) {num} \(90 % interval {num}–{num};", line)
     return {label: tuple(float(x) for x in xs) for label, *xs in found}
 
 
@@ -70,3 +70,15 @@ def test_render_has_table_intervals_and_coverage():
     text = render(recs)
     assert text.startswith("| objects |") and "÷ floor" in text
     assert pooled_coverage(recs).startswith("pooled 95 % coverage of the default over 2 noisy clips: 100.0 %")
+
+
+def test_per_clip_comparison_uses_every_clip_not_the_middle_ones():
+    # The default is 15–20× worse on two clips and a little better on the other four, which pushes
+    # its median up: the median ratio says worse, the clip-by-clip figures say lower on 4 of 6.
+    floor = np.array([0.01, 0.02, 0.03, 0.04, 0.05, 0.06])
+    default = np.array([0.2, 0.3, 0.029, 0.039, 0.049, 0.059])
+    (line,) = ratio_intervals(_records({"default": list(default), "floor": list(floor)}))
+    geo, better = re.search(r"geometric mean ([0-9.e+-]+), lower on (\d+) of 6", line).groups()
+    assert int(better) == 4
+    assert float(geo) == float(f"{np.exp(np.mean(np.log(default / floor))):.2g}")
+    assert _ratios(line)["floor"][0] > 1

@@ -70,13 +70,15 @@ def rows(clips: list[dict]) -> list[str]:
 def ratio_intervals(clips: list[dict], setting: str = "default", n_boot: int = 2000,
                     seed: int = 0) -> list[str]:
     """One line per object class × noisy level: ``setting``'s median net-force error ÷ the floor's, and
-    ÷ the best fixed λ's, each with a 90 % bootstrap interval.
+    ÷ the best fixed λ's, each with a 90 % bootstrap interval, and the same comparison clip by clip
+    (geometric mean of the per-clip ratios; on how many clips ``setting`` has the lower error).
 
     The bootstrap resamples *clips* with replacement, paired: a drawn clip brings its record of every
     setting, and the best fixed λ is chosen again in each draw (choosing it once, on all clips, would
     make the reference look better than any setting chosen in advance). Only clips that every setting of
     the group ran enter. With 8 clips the median is the mean of the 4th and 5th, so one clip can move
-    a ratio by a factor of two; the interval says how far.
+    a ratio by a factor of two; the interval says how far, and the per-clip figures do not depend on
+    which clips sit in the middle.
     """
     g = _groups(clips)
     out = []
@@ -103,7 +105,12 @@ def ratio_intervals(clips: list[dict], setting: str = "default", n_boot: int = 2
             point = np.median(x) / np.median(y, axis=1).min()
             boot = np.median(x[idx], axis=1) / np.median(y[:, idx], axis=2).min(axis=0)
             lo, hi = np.percentile(boot, [5, 95])
-            parts.append(f"÷ {label} {point:.2g} (90 % interval {lo:.2g}–{hi:.2g})")
+            # clip by clip against the reference the point estimate chose (ties to 0 error: no ratio)
+            ref = y[int(np.argmin(np.median(y, axis=1)))]
+            ok = (x > 0) & (ref > 0)
+            geo = float(np.exp(np.mean(np.log(x[ok] / ref[ok])))) if ok.any() else float("nan")
+            parts.append(f"÷ {label} {point:.2g} (90 % interval {lo:.2g}–{hi:.2g}; per clip: geometric mean "
+                         f"{geo:.2g}, lower on {int((x < ref).sum())} of {len(x)})")
         if parts:
             out.append(f"{cls}, {ds[5:]} px, {setting} over {len(by_setting[setting])} clips: " + "; ".join(parts))
     return out
