@@ -126,14 +126,15 @@ def _local_grasp_blocks(lever_arms: np.ndarray, frames: np.ndarray, length: floa
 
 
 def _problem(A, w, grip, grip_weight, n_rows: int, K: int, mu: float, min_normal: float,
-             soft_penalty=None):
+             soft_penalty=None, reference=None):
     """The SOCP over local coordinates x (n_rows·K, 3). ``A`` maps vec(x) to the scaled wrench ``w``.
     With ``soft_penalty`` the equality becomes a slack paid for by ρ·Σ_t ‖s_t‖₂ (an exact penalty: for
-    ρ above the multipliers the slack is zero wherever the equality is feasible)."""
+    ρ above the multipliers the slack is zero wherever the equality is feasible). ``reference``
+    (n_rows·K, 3) local coordinates: the norm term measures the distance to it instead of to zero."""
     x = cp.Variable((n_rows * K, 3))
     a = x[:, 0]
     cons = [a >= min_normal, cp.SOC(mu * a, x[:, 1:], axis=1)]
-    obj = cp.sum_squares(x)
+    obj = cp.sum_squares(x if reference is None else x - reference)
     if grip is not None:
         obj = obj + grip_weight * cp.sum_squares(a - grip)
     lhs = A @ cp.reshape(x, (n_rows * K * 3,), order="C")
@@ -180,11 +181,11 @@ def _check_inputs(wrench, lever_arms, normals, grip, mu, min_normal):
 
 def distribute_wrench(wrench, lever_arms, normals, mu: float = 0.8, min_normal: float = 0.0,
                       grip=None, grip_weight: float = 10.0, penalty: float = 1e3,
-                      atol: float = 1e-6) -> WrenchSolution:
+                      atol: float = 1e-6, reference=None) -> WrenchSolution:
     """Fingertip forces that exert a given net wrench, every finger pushing inside its friction cone.
 
     All T frames form one sparse SOCP (frames are independent, so this equals T separate solves):
-        minimise   Σ ‖f_tk‖² + grip_weight · Σ (n_tk·f_tk − grip_tk)²
+        minimise   Σ ‖f_tk − f⁰_tk‖² + grip_weight · Σ (n_tk·f_tk − grip_tk)²
         subject to G_t f_t = w_t,  n_tk·f_tk ≥ min_normal,  ‖f_tk − (n·f) n‖ ≤ μ n_tk·f_tk.
     If the equality is infeasible, the equality is replaced by ``penalty·(1 + max‖w‖)·Σ_t ‖w_t − G_t f_t‖``
     (torque rows scaled by the grasp size) and ``status == "soft"``.
@@ -196,6 +197,9 @@ def distribute_wrench(wrench, lever_arms, normals, mu: float = 0.8, min_normal: 
         mu: Coulomb friction coefficient (> 0).
         min_normal: smallest normal force each finger applies, N (≥ 0).
         grip: (T, K) target normal force per finger, N (the internal squeeze), or None.
+        reference: (T, K, 3) world forces f⁰, N, or None (f⁰ = 0: the minimum-norm split). With the
+            wrench of ``reference`` itself this is the split nearest to it inside the cones: a split
+            moved into its cones without changing what it does to the object.
         grip_weight: weight of the grip tracking term relative to the force norm; the default 10 makes
             the normal forces follow the grip closely (the norm term still shares out what the
             wrench needs beyond it).
@@ -213,13 +217,19 @@ def distribute_wrench(wrench, lever_arms, normals, mu: float = 0.8, min_normal: 
     w_scaled[:, 3:] /= length
     w_vec = w_scaled.reshape(-1)
     g_vec = None if g is None else g.reshape(-1)
+    ref = None
+    if reference is not None:
+        f0 = np.asarray(reference, float)
+        check_shape("reference", f0, (T, K, 3))
+        check_finite("reference", f0)
+        ref = np.einsum("tkji,tkj->tki", frames, f0).reshape(T * K, 3)  # local (n, t1, t2) coordinates
 
     t0 = time.perf_counter()
-    prob, x = _problem(A, w_vec, g_vec, grip_weight, T, K, mu, min_normal)
+    prob, x = _problem(A, w_vec, g_vec, grip_weight, T, K, mu, min_normal, reference=ref)
     status = _solve(prob)
     if status not in ("optimal", "optimal_inaccurate"):
         rho = penalty * (1.0 + float(np.abs(w_scaled).max()))
-        prob, x = _problem(A, w_vec, g_vec, grip_weight, T, K, mu, min_normal, soft_penalty=rho)
+        prob, x = _problem(A, w_vec, g_vec, grip_weight, T, K, mu, min_normal, soft_penalty=rho, reference=ref)
         soft_status = _solve(prob)
         if soft_status not in ("optimal", "optimal_inaccurate"):
             raise ForceoptError(f"wrench distribution: solver failed ({status}; fallback {soft_status})")

@@ -11,6 +11,7 @@ from forceopt.objects.surface import closest_surface_points
 from forceopt.wrench import (
     WrenchDistributor,
     contact_forces_to_wrench,
+    contact_frames,
     distribute_wrench,
     friction_cone_margin,
     grasp_matrix,
@@ -86,6 +87,33 @@ def test_squeeze_lies_in_null_space_and_tracks_grip():
     # the squeeze adds normal force on every finger (the grip prior is what makes it non-zero)
     assert (fn_grip > fn_plain + 1.0).all()
     assert friction_cone_margin(gripped.forces, n, 0.8).min() >= -CONE_TOL
+
+
+def test_nearest_split_keeps_the_wrench_and_moves_only_what_is_outside():
+    # A split that reproduces the wrench but leaves the cones (the thumb pulls sideways) is moved inside
+    # with the same wrench; a split already inside comes back unchanged (distance 0 is optimal).
+    T, mu = 4, 0.8
+    _, r, n = _pinch(T, seed=5)
+    w = np.tile([0.0, -4.9, 0.0, 0.0, 0.0, 0.0], (T, 1))
+    inside = distribute_wrench(w, r, n, mu=mu, grip=np.full((T, 5), 4.0)).forces
+    same = distribute_wrench(w, r, n, mu=mu, reference=inside)
+    assert_close(same.forces, inside, atol=1e-5, what="a feasible reference")
+    G = grasp_matrix(r)
+    tangent = contact_frames(n)[:, 0, :, 1]  # (T, 3) a sideways direction at the thumb
+    # a squeeze along the null space of G that pushes the thumb far out of its cone
+    push = np.zeros((T, 15))
+    push[:, :3] = 20.0 * tangent
+    P = np.eye(15) - np.linalg.pinv(G) @ G  # (T, 15, 15) projector onto null(G)
+    outside = inside + np.einsum("tij,tj->ti", P, push).reshape(T, 5, 3)
+    assert_close(contact_forces_to_wrench(outside, r), w, atol=1e-9)
+    assert friction_cone_margin(outside, n, mu).min() < -1.0
+    moved = distribute_wrench(contact_forces_to_wrench(outside, r), r, n, mu=mu, reference=outside)
+    assert moved.status == "optimal" and moved.feasible
+    assert_close(contact_forces_to_wrench(moved.forces, r), w, atol=1e-7, what="wrench")
+    assert friction_cone_margin(moved.forces, n, mu).min() >= -CONE_TOL
+    # nearer to the reference than the minimum-norm split is (the reference is what it stays close to)
+    plain = distribute_wrench(w, r, n, mu=mu).forces
+    assert np.linalg.norm(moved.forces - outside) < np.linalg.norm(plain - outside) - 1e-3
 
 
 def test_infeasible_frame_reports_residual():

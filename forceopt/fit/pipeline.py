@@ -72,10 +72,12 @@ from forceopt.fit.trajectory import simulate
 from forceopt.fit.uncertainty import wrench_uncertainty
 from forceopt.fit.variables import PhysicalParams, VariableLayout
 from forceopt.fit.verdict import judge
+from forceopt.geometry.rotations import unitquat_to_rotmat
 from forceopt.metrics import cone_violation, ground_truth_metrics, kp_error_px
 from forceopt.objects.surface import closest_surface_points
 from forceopt.sim import SimConfig, make_simulator
 from forceopt.sim.finite_diff import FDSteps
+from forceopt.wrench import contact_forces_to_wrench, distribute_wrench
 
 MAX_ROUNDS = 3
 WARM_TOL = 1e-6  # per-frame problems: a start for the full solve, not the answer
@@ -325,6 +327,23 @@ def _refine(seq_all: Sequence, keep: np.ndarray, cfg: FitConfig, model, force_re
     # σ floored low, not at 0.5 px: on clean data 0.5 px of keypoint error is already a 14 % net-force
     # error (measured), so there the cone may cost almost nothing
     budget = CONE_FIT_SLACK * fit_free + 0.5 * n_obs * max(sigma, CONE_SIGMA_MIN_PX) ** 2
+    violation = cone_violation(value.params.forces, normals_obj, value.trajectory.states[:-1, 3:7], cfg.mu)
+    if cfg.w_cone > 0 and violation > CONE_TARGET_MG * scales.force_N:
+        # First the split nearest to the fit's inside the cones with the same frame-start wrench (an
+        # SOCP). Body-frame forces turn with the object, so that wrench is all the motion depends on and
+        # the trajectory stays as it is; world-frame forces are held while the lever arms turn, so the
+        # squeeze adds a small torque and the same keypoint budget decides. Measured on clean body-frame
+        # stand-ins: the continuation below left 5–31 N outside on 5 of 24 clips (its kinks stall
+        # least_squares at its cap) — results/README.md, "splits inside the cones".
+        resplit = _split_into_cones(value.params.forces, value.trajectory.states, value.params.contacts,
+                                    normals_obj, cfg.mu)
+        if resplit is not None:
+            x = objective.layout.x_from(resplit, value.params.velocity0)
+            moved = objective.evaluate(x, jacobian=False)
+            if _finite(moved) and dict(moved.term_costs()).get("reprojection", np.inf) <= budget:
+                res = dataclasses.replace(res, x=x, cost=float(sum(moved.term_costs().values())),
+                                          message=f"{res.message}; split moved into the friction cones")
+                value = moved
     for w_cone in (cfg.w_cone * f for f in CONE_STEPS) if cfg.w_cone > 0 else ():
         violation = cone_violation(value.params.forces, normals_obj, value.trajectory.states[:-1, 3:7], cfg.mu)
         if not violation > CONE_TARGET_MG * scales.force_N:
@@ -339,6 +358,23 @@ def _refine(seq_all: Sequence, keep: np.ndarray, cfg: FitConfig, model, force_re
             continue  # the next, stiffer weight from the last step kept (it may find a better way in)
         res, objective, problem, value = solved
     return res, objective, problem, keep, evidence, iterations
+
+
+def _split_into_cones(forces: np.ndarray, states: np.ndarray, contacts: np.ndarray, normals_obj: np.ndarray,
+                      mu: float) -> np.ndarray | None:
+    """(T−1, K, 3) world forces, N: the split nearest to ``forces`` with every finger inside its cone and
+    each frame's wrench at the frame's start rotation unchanged (:func:`forceopt.wrench.distribute_wrench`
+    with the forces as reference); None when no such split exists or the SOCP fails.
+
+    states (T, 13) the fit's trajectory; contacts (K, 3) and normals_obj (K, 3) object frame."""
+    R = unitquat_to_rotmat(states[:-1, 3:7])  # (T−1, 3, 3)
+    lever = np.einsum("tij,kj->tki", R, contacts)
+    normals = np.einsum("tij,kj->tki", R, normals_obj)
+    try:
+        sol = distribute_wrench(contact_forces_to_wrench(forces, lever), lever, normals, mu=mu, reference=forces)
+    except ForceoptError:
+        return None
+    return sol.forces if sol.feasible else None
 
 
 def _with_free_velocity(objective: Objective, x: np.ndarray, model) -> tuple[Objective, np.ndarray]:

@@ -1,0 +1,65 @@
+"""The refinement's re-split into the friction cones (pipeline._split_into_cones): with body-frame forces
+the motion depends only on each frame's frame-start wrench, so moving the squeeze into the cones leaves
+the trajectory exactly as it was; with world-frame forces it does not (hence the pipeline's budget)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from forceopt.fit.pipeline import _split_into_cones
+from forceopt.fit.trajectory import simulate
+from forceopt.fit.variables import PhysicalParams
+from forceopt.geometry.rotations import unitquat_to_rotmat
+from forceopt.metrics import cone_violation
+from forceopt.objects.surface import closest_surface_points
+from forceopt.sim import SimConfig, make_simulator
+from forceopt.wrench import grasp_matrix
+from tests.fit.synthetic import make_sequence
+
+MU = 0.8
+
+
+def _squeezed(seq, model, normals, size: float = 5.0):
+    """The sequence's forces plus a null-space "pull-apart" of ``size`` N per finger that leaves the
+    cones, and the rollout of the sequence's own forces. The pull-apart is every finger pulling along its
+    outward normal, projected onto null(G_t) at the frame-start lever arms: it exerts no frame-start
+    wrench, and it pulls where a finger can only push."""
+    T1 = seq.n_frames - 1
+    base = simulate(model, seq.state0, PhysicalParams(seq.gt_forces, seq.contacts, seq.state0[7:13])).states
+    R = unitquat_to_rotmat(base[:-1, 3:7])
+    G = grasp_matrix(np.einsum("tij,kj->tki", R, seq.contacts))  # (T−1, 6, 15)
+    P = np.eye(15) - np.linalg.pinv(G) @ G
+    pull = -size * np.einsum("tij,kj->tki", R, normals).reshape(T1, 15)
+    return seq.gt_forces + np.einsum("tij,tj->ti", P, pull).reshape(T1, 5, 3), base
+
+
+@pytest.mark.parametrize("frame", ["body", "world"])
+def test_resplit_moves_the_squeeze_into_the_cones(frame):
+    seq = make_sequence(seed=3, n_frames=8)
+    model = make_simulator("casadi").frame_model(seq.object, SimConfig(force_frame=frame))
+    normals = closest_surface_points(seq.object, seq.contacts).normals
+    forces, _ = _squeezed(seq, model, normals)
+    out = simulate(model, seq.state0, PhysicalParams(forces, seq.contacts, seq.state0[7:13])).states
+    assert cone_violation(forces, normals, out[:-1, 3:7], MU) > 1.0  # the squeeze leaves the cones
+    moved = _split_into_cones(forces, out, seq.contacts, normals, MU)
+    assert moved is not None
+    back = simulate(model, seq.state0, PhysicalParams(moved, seq.contacts, seq.state0[7:13])).states
+    assert cone_violation(moved, normals, out[:-1, 3:7], MU) < 1e-5  # at the rotations it was split at
+    change = float(np.abs(back - out).max())
+    if frame == "body":
+        assert change < 1e-8  # the frame-start wrench is all the motion sees
+    else:
+        assert change > 1e-6  # held world forces: the squeeze's torque as the lever arms turn
+
+
+def test_resplit_is_none_when_no_split_inside_the_cones_exists():
+    # all five fingers on the box's +y face, the net force pulling towards +y: fingers there can only
+    # push towards −y, so no split inside the cones exerts it
+    seq = make_sequence(seed=4, n_frames=5)
+    hy = 0.05
+    on_top = closest_surface_points(seq.object, np.array([[x, hy, 0.0] for x in (-0.06, -0.03, 0.0, 0.03, 0.06)]))
+    states = seq.gt_states
+    R = unitquat_to_rotmat(states[:-1, 3:7])
+    pull = -5.0 * np.einsum("tij,kj->tki", R, on_top.normals)
+    assert _split_into_cones(pull, states, on_top.points, on_top.normals, MU) is None
