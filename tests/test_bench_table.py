@@ -66,9 +66,14 @@ def test_records_without_ids_pair_by_position_and_noise_free_levels_are_left_out
 def test_render_has_table_intervals_and_coverage():
     recs = _records({"default": [0.02, 0.03], "floor": [0.01, 0.01]})
     for r in recs:
-        r.update(seconds=1.0, verdict="ok", net_force_coverage_95=1.0, max_finger_force_ratio=1.0)
+        r.update(seconds=1.0, verdict="ok", net_force_coverage_95=1.0, max_finger_force_ratio=1.0,
+                 contact_force_rel_error=0.5, cone_violation_N=0.0)
+    recs[1]["cone_violation_N"] = 0.3
     text = render(recs)
     assert text.startswith("| objects |") and "÷ floor" in text
+    (row,) = [line for line in text.splitlines() if "| default |" in line]
+    assert "| 0.50 | 1 |" in row  # per-finger median, one clip outside a cone
+    assert all(line.count("|") == text.splitlines()[0].count("|") for line in text.splitlines() if line.startswith("|"))
     assert pooled_coverage(recs).startswith("pooled 95 % coverage of the default over 2 noisy clips: 100.0 %")
 
 

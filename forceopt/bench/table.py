@@ -2,7 +2,8 @@
 
 One row per object class × noise level × setting: median (p90) net-force error, its ratio to the floor
 row of the same class and level, to the best fixed-λ row (``lambda:L``), max finger force ÷ the true
-maximum, verdicts, few-keypoint clips flagged, the 95 % coverage and seconds per fit. Below the table:
+maximum, the median per-finger force error, how many clips end with a finger more than CONE_TOL_N
+outside its friction cone, verdicts, few-keypoint clips flagged, the 95 % coverage and seconds per fit. Below the table:
 how sure those two ratios are (a bootstrap over clips, :func:`ratio_intervals`), and the coverage pooled
 over every noisy clip of the default setting (:func:`pooled_coverage`).
 
@@ -17,8 +18,10 @@ from collections import defaultdict
 import numpy as np
 
 HEADER = ("| objects | noise | setting | n | net force median (p90) | ÷ floor | ÷ best fixed λ | max finger force "
-          "÷ true max | verdicts ok/suspect/failed | few-keypoint clips flagged | 95 % coverage | s / fit |\n"
-          "|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "÷ true max | per-finger error median | clips outside a cone | verdicts ok/suspect/failed | "
+          "few-keypoint clips flagged | 95 % coverage | s / fit |\n"
+          "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+CONE_TOL_N = 0.05  # N: a violation counted in "clips outside a cone" (a penalty leaves ~1e-2 N)
 
 
 def _pct(x: float) -> str:
@@ -53,14 +56,17 @@ def rows(clips: list[dict]) -> list[str]:
         best_fixed = min(fixed) if fixed else None
         if setting == "floor":
             out.append(f"| {cls} | {ds[5:]} px | floor | {len(v)} | {_pct(np.median(f))} ({_pct(np.percentile(f, 90))})"
-                       " | 1 | – | – | – | – | – | – |")
+                       " | 1 | – | – | – | – | – | – | – | – |")
             continue
         mr = [r.get("max_finger_force_ratio") or 0.0 for r in v]
         verdicts = [r.get("verdict", "") for r in v]
         few = [r for r in v if r.get("few_visible")]
         cov = [r["net_force_coverage_95"] for r in v if r.get("net_force_coverage_95") is not None]
+        finger = [r["contact_force_rel_error"] for r in v if r.get("contact_force_rel_error") is not None]
+        outside = sum((r.get("cone_violation_N") or 0.0) > CONE_TOL_N for r in v)
         out.append(f"| {cls} | {ds[5:]} px | {setting} | {len(v)} | {_pct(np.median(f))} ({_pct(np.percentile(f, 90))})"
                    f" | {_ratio(f, floor)} | {_ratio(f, best_fixed)} | {max(mr):.2f} | "
+                   f"{np.median(finger) if finger else float('nan'):.2f} | {outside} | "
                    f"{verdicts.count('ok')}/{verdicts.count('suspect')}/{verdicts.count('failed')} | "
                    f"{sum(r.get('verdict') == 'suspect' for r in few)}/{len(few)} | "
                    f"{100 * np.mean(cov):.0f} % | {np.median([r['seconds'] for r in v]):.1f} |")
