@@ -31,7 +31,9 @@ state is taken as given, as in the paper.
    it: restored (the per-frame PnP test of :mod:`forceopt.fit.scales` cannot judge a frame with 4
    points, and a click that pulls its frame's pose can make a good point look worst) — and the
    smoothness weight is re-chosen by the marginal likelihood (:mod:`forceopt.fit.evidence`) at σ̂
-   (floored at 0.5 px, as the first solve's weights).
+   (floored at 0.5 px, as the first solve's weights). A split left outside the friction cones is then
+   moved in: first to the nearest split inside them with the same frame-start wrench (exact for
+   body-frame forces, :func:`_split_into_cones`), else by a continuation of the cone penalty.
 5. With ``fit_contacts``: the contacts move in their tangent planes during a solve, are then projected
    onto the mesh, and the solve is repeated from there (≤ 3 rounds), so they end on the surface.
 
@@ -71,7 +73,7 @@ from forceopt.fit.solvers.result import CONVERGED, FAILED, SolverResult
 from forceopt.fit.trajectory import simulate
 from forceopt.fit.uncertainty import wrench_uncertainty
 from forceopt.fit.variables import PhysicalParams, VariableLayout
-from forceopt.fit.verdict import judge
+from forceopt.fit.verdict import HIGH_RESIDUAL, judge
 from forceopt.geometry.rotations import unitquat_to_rotmat
 from forceopt.metrics import cone_violation, ground_truth_metrics, kp_error_px
 from forceopt.objects.surface import closest_surface_points
@@ -328,7 +330,11 @@ def _refine(seq_all: Sequence, keep: np.ndarray, cfg: FitConfig, model, force_re
     # error (measured), so there the cone may cost almost nothing
     budget = CONE_FIT_SLACK * fit_free + 0.5 * n_obs * max(sigma, CONE_SIGMA_MIN_PX) ** 2
     violation = cone_violation(value.params.forces, normals_obj, value.trajectory.states[:-1, 3:7], cfg.mu)
-    if cfg.w_cone > 0 and violation > CONE_TARGET_MG * scales.force_N:
+    # only for a fit that explains its annotations (the verdict's own bound): the re-split carries the
+    # fitted wrench, and a wrong wrench held inside the cones is a large, wrong squeeze (measured: a clean
+    # clip stuck at 25 px got a finger force 11× the true largest)
+    explains = np.sqrt(2.0 * fit_free / max(n_obs, 1)) <= HIGH_RESIDUAL * max(sigma, 1.0)
+    if cfg.w_cone > 0 and violation > CONE_TARGET_MG * scales.force_N and explains:
         # First the split nearest to the fit's inside the cones with the same frame-start wrench (an
         # SOCP). Body-frame forces turn with the object, so that wrench is all the motion depends on and
         # the trajectory stays as it is; world-frame forces are held while the lever arms turn, so the
@@ -344,6 +350,20 @@ def _refine(seq_all: Sequence, keep: np.ndarray, cfg: FitConfig, model, force_re
                 res = dataclasses.replace(res, x=x, cost=float(sum(moved.term_costs().values())),
                                           message=f"{res.message}; split moved into the friction cones")
                 value = moved
+                # Then one solve with the full penalty from there (inside the cones its kinks are
+                # inactive): the penalty-free rounds can stop in a poorer minimum with the squeeze adrift
+                # along its flat null space, and the continuation's solves used to be what got them out
+                # (measured: a 5 px body-frame clip at 9.4 px mean keypoint error after the rounds, 6.6 px
+                # after a cone solve). Kept when it stays inside the cones and within the budget.
+                it, solved = solve(seq, value.params.forces, w_smooth=problem.w_smooth, w_cone=cfg.w_cone,
+                                   tol=max(cfg.tol, CONE_STEP_TOL))
+                iterations += it
+                if solved is not None and dict(solved[3].term_costs()).get("reprojection", np.inf) <= budget:
+                    v = solved[3]
+                    if cone_violation(v.params.forces, normals_obj, v.trajectory.states[:-1, 3:7],
+                                      cfg.mu) <= CONE_TARGET_MG * scales.force_N:
+                        res, objective, problem, value = solved
+                        res = dataclasses.replace(res, message=f"{res.message}; split moved into the friction cones")
     for w_cone in (cfg.w_cone * f for f in CONE_STEPS) if cfg.w_cone > 0 else ():
         violation = cone_violation(value.params.forces, normals_obj, value.trajectory.states[:-1, 3:7], cfg.mu)
         if not violation > CONE_TARGET_MG * scales.force_N:
