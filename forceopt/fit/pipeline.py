@@ -330,10 +330,13 @@ def _refine(seq_all: Sequence, keep: np.ndarray, cfg: FitConfig, model, force_re
     # error (measured), so there the cone may cost almost nothing
     budget = CONE_FIT_SLACK * fit_free + 0.5 * n_obs * max(sigma, CONE_SIGMA_MIN_PX) ** 2
     violation = cone_violation(value.params.forces, normals_obj, value.trajectory.states[:-1, 3:7], cfg.mu)
-    # only for a fit that explains its annotations (the verdict's own bound): the re-split carries the
-    # fitted wrench, and a wrong wrench held inside the cones is a large, wrong squeeze (measured: a clean
-    # clip stuck at 25 px got a finger force 11× the true largest)
-    explains = np.sqrt(2.0 * fit_free / max(n_obs, 1)) <= HIGH_RESIDUAL * max(sigma, 1.0)
+    # only for a fit that explains its annotations (the verdict's own bound on the residual RMS per
+    # coordinate, from the residuals themselves: the Cauchy cost hides large ones): the re-split carries
+    # the fitted wrench, and a wrong wrench held inside the cones is a large, wrong squeeze (measured: a
+    # clean clip stuck at 25 px got a finger force 11× the true largest, a 3 px one at 24 px 13×)
+    reproj = problem.terms(0, seq.n_frames - 1, seq.contacts, normals_obj, False)[0]
+    resid = (reproj.project(value.trajectory.states) - seq.keypoints_px)[1:][seq.visible[1:]]  # (n, 2) px
+    explains = bool(resid.size) and np.sqrt(np.mean(resid ** 2)) <= HIGH_RESIDUAL * max(sigma, 1.0)
     if cfg.w_cone > 0 and violation > CONE_TARGET_MG * scales.force_N and explains:
         # First the split nearest to the fit's inside the cones with the same frame-start wrench (an
         # SOCP). Body-frame forces turn with the object, so that wrench is all the motion depends on and
