@@ -341,9 +341,9 @@ def _refine(seq_all: Sequence, keep: np.ndarray, cfg: FitConfig, model, force_re
         # First the split nearest to the fit's inside the cones with the same frame-start wrench (an
         # SOCP). Body-frame forces turn with the object, so that wrench is all the motion depends on and
         # the trajectory stays as it is; world-frame forces are held while the lever arms turn, so the
-        # squeeze adds a small torque and the same keypoint budget decides. Measured on clean body-frame
-        # stand-ins: the continuation below left 5–31 N outside on 5 of 24 clips (its kinks stall
-        # least_squares at its cap) — results/README.md, "splits inside the cones".
+        # squeeze adds a small torque and the same keypoint budget decides. Measured on the 24 clean
+        # body-frame stand-in clips: the continuation alone left 7 of them 1.6–31 N outside (its kinks
+        # stall least_squares at its cap) — results/README.md, "splits inside the cones".
         resplit = _split_into_cones(value.params.forces, value.trajectory.states, value.params.contacts,
                                     normals_obj, cfg.mu)
         if resplit is not None:
