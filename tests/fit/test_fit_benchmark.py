@@ -18,12 +18,16 @@ def test_subset_is_documented_and_seeded():
 def test_benchmark_smoke_micro(tmp_path):
     """The runner end to end on one micro clip: the noise-free specialist (the legacy minimum-norm prior,
     its px² weights near zero) fits the clean clip exactly, and the data-driven default denoises the
-    noisy one (ends closer to the clean keypoints than the annotations are). The legacy prior does not
-    denoise (it fits the noise: 5.7 px from the clean keypoints), which is why it is not the default."""
+    noisy one (ends closer to the clean keypoints than the annotations are). On the noisy clip the legacy
+    prior's forces are far off (net force 2000 %, the default's 36 %: this clip's depth is weakly
+    observed), which is why it is not the default. (Since the cone stage's solve from inside the cones,
+    its keypoints denoise too — 2.7 px from the clean ones, formerly 5.7 px — so the forces tell them
+    apart, not the keypoints.)"""
     report = run(preset="micro", seed=0, n_clips=1, priors=("minnorm", "default"), out=tmp_path)
     clean = report["datasets"]["clean"]["priors"]["minnorm"]
     noisy = report["datasets"]["noisy"]["priors"]["default"]
     assert clean["n"] == 1 and clean["kp_error_px"]["median"] <= 0.5
     assert clean["net_force_rel_error"]["median"] <= 0.02
     assert noisy["denoises"] and noisy["within_1.2x_of_annotations"]
-    assert not report["datasets"]["noisy"]["priors"]["minnorm"]["denoises"]
+    legacy = report["datasets"]["noisy"]["priors"]["minnorm"]
+    assert legacy["net_force_rel_error"]["median"] > 10 * noisy["net_force_rel_error"]["median"]
