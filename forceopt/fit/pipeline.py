@@ -125,12 +125,18 @@ class _Problem:
         self.projection = build_projection(seq.camera, seq.object.keypoints)
         self.cone_fn = build_cone_penalty(cfg.mu, cfg.cone_width)
 
+    def reprojection(self, t0: int = 0, t1: int | None = None) -> ReprojectionTerm:
+        """The keypoint term over frames t0..t1 (default: the whole sequence)."""
+        seq, cfg = self.seq, self.cfg
+        t1 = seq.n_frames - 1 if t1 is None else t1
+        return ReprojectionTerm(seq.camera, seq.object.keypoints, seq.keypoints_px[t0:t1 + 1],
+                                seq.visible[t0:t1 + 1], cfg.robust_loss, self.robust_scale_px,
+                                projection=self.projection)
+
     def terms(self, t0: int, t1: int, contacts: np.ndarray, normals_obj: np.ndarray, penalty: bool) -> list:
         """Cost terms over frames t0..t1 (keypoints of t0+1..t1 are fitted)."""
         seq, cfg = self.seq, self.cfg
-        terms = [ReprojectionTerm(seq.camera, seq.object.keypoints, seq.keypoints_px[t0:t1 + 1],
-                                  seq.visible[t0:t1 + 1], cfg.robust_loss, self.robust_scale_px,
-                                  projection=self.projection),
+        terms = [self.reprojection(t0, t1),
                  MagnitudePrior(self.w_mag, None if self.force_reference is None else self.force_reference[t0:t1])]
         if self.w_smooth > 0 and t1 - t0 >= 2:
             terms.append(SmoothnessPrior(self.w_smooth, cfg.smooth_frame))
@@ -303,7 +309,7 @@ def _refine(seq_all: Sequence, keep: np.ndarray, cfg: FitConfig, model, force_re
             break
         moved_w = not (0.5 <= (w_new / w_smooth if w_smooth > 0 else 1.0) <= 2.0)
         (res, objective, problem, value), w_smooth = solved, w_new
-        px = problem.terms(0, seq.n_frames - 1, seq.contacts, normals_obj, False)[0].project(value.trajectory.states)
+        px = problem.reprojection().project(value.trajectory.states)
         err = np.linalg.norm(np.nan_to_num(px - seq_all.keypoints_px), axis=-1)
         # the gross ones first (beyond half the worst): an unconverged first solve leaves good points a
         # few px off too, and they come back in the next round once the far clicks stop pulling
@@ -329,15 +335,23 @@ def _refine(seq_all: Sequence, keep: np.ndarray, cfg: FitConfig, model, force_re
     # σ floored low, not at 0.5 px: on clean data 0.5 px of keypoint error is already a 14 % net-force
     # error (measured), so there the cone may cost almost nothing
     budget = CONE_FIT_SLACK * fit_free + 0.5 * n_obs * max(sigma, CONE_SIGMA_MIN_PX) ** 2
-    violation = cone_violation(value.params.forces, normals_obj, value.trajectory.states[:-1, 3:7], cfg.mu)
-    # only for a fit that explains its annotations (the verdict's own bound on the residual RMS per
-    # coordinate, from the residuals themselves: the Cauchy cost hides large ones): the re-split carries
-    # the fitted wrench, and a wrong wrench held inside the cones is a large, wrong squeeze (measured: a
-    # clean clip stuck at 25 px got a finger force 11× the true largest, a 3 px one at 24 px 13×)
-    reproj = problem.terms(0, seq.n_frames - 1, seq.contacts, normals_obj, False)[0]
-    resid = (reproj.project(value.trajectory.states) - seq.keypoints_px)[1:][seq.visible[1:]]  # (n, 2) px
-    explains = bool(resid.size) and np.sqrt(np.mean(resid ** 2)) <= HIGH_RESIDUAL * max(sigma, 1.0)
-    if cfg.w_cone > 0 and violation > CONE_TARGET_MG * scales.force_N and explains:
+    def fits(v) -> bool:  # v: ObjectiveValue; within the keypoint budget
+        return dict(v.term_costs()).get("reprojection", np.inf) <= budget
+
+    def inside(v) -> bool:  # every finger within CONE_TARGET_MG·m|g| of its cone
+        return not (cone_violation(v.params.forces, normals_obj, v.trajectory.states[:-1, 3:7], cfg.mu)
+                    > CONE_TARGET_MG * scales.force_N)
+
+    def explains(v) -> bool:
+        # the verdict's own bound on the residual RMS per coordinate, from the residuals themselves (the
+        # Cauchy cost hides large ones)
+        return _residual_rms(problem.reprojection().project(v.trajectory.states), seq) <= (
+            HIGH_RESIDUAL * max(sigma, 1.0))
+
+    # Only for a fit that explains its annotations: the re-split carries the fitted wrench, and a wrong
+    # wrench held inside the cones is a large, wrong squeeze (measured: a clean clip stuck at 25 px got a
+    # finger force 11× the true largest, a 3 px one at 24 px 13×).
+    if cfg.w_cone > 0 and not inside(value) and explains(value):
         # First the split nearest to the fit's inside the cones with the same frame-start wrench (an
         # SOCP). Body-frame forces turn with the object, so that wrench is all the motion depends on and
         # the trajectory stays as it is; world-frame forces are held while the lever arms turn, so the
@@ -346,30 +360,23 @@ def _refine(seq_all: Sequence, keep: np.ndarray, cfg: FitConfig, model, force_re
         # stall least_squares at its cap) — results/README.md, "splits inside the cones".
         resplit = _split_into_cones(value.params.forces, value.trajectory.states, value.params.contacts,
                                     normals_obj, cfg.mu)
-        if resplit is not None:
-            x = objective.layout.x_from(resplit, value.params.velocity0)
-            moved = objective.evaluate(x, jacobian=False)
-            if _finite(moved) and dict(moved.term_costs()).get("reprojection", np.inf) <= budget:
-                res = dataclasses.replace(res, x=x, cost=float(sum(moved.term_costs().values())),
-                                          message=f"{res.message}; split moved into the friction cones")
-                value = moved
-                # Then one solve with the full penalty from there (inside the cones its kinks are
-                # inactive): the penalty-free rounds can stop in a poorer minimum with the squeeze adrift
-                # along its flat null space, and the continuation's solves used to be what got them out
-                # (measured: a 5 px body-frame clip at 9.4 px mean keypoint error after the rounds, 6.6 px
-                # after a cone solve). Kept when it stays inside the cones and within the budget.
-                it, solved = solve(seq, value.params.forces, w_smooth=problem.w_smooth, w_cone=cfg.w_cone,
-                                   tol=max(cfg.tol, CONE_STEP_TOL))
-                iterations += it
-                if solved is not None and dict(solved[3].term_costs()).get("reprojection", np.inf) <= budget:
-                    v = solved[3]
-                    if cone_violation(v.params.forces, normals_obj, v.trajectory.states[:-1, 3:7],
-                                      cfg.mu) <= CONE_TARGET_MG * scales.force_N:
-                        res, objective, problem, value = solved
-                        res = dataclasses.replace(res, message=f"{res.message}; split moved into the friction cones")
+        x = None if resplit is None else objective.layout.x_from(resplit, value.params.velocity0)
+        moved = None if x is None else objective.evaluate(x, jacobian=False)
+        if moved is not None and _finite(moved) and fits(moved):
+            res, value = dataclasses.replace(res, x=x, cost=float(sum(moved.term_costs().values()))), moved
+            # Then one solve with the full penalty from there (inside the cones its kinks are inactive):
+            # the penalty-free rounds can stop in a poorer minimum with the squeeze adrift along its flat
+            # null space, and the continuation's solves used to be what got them out (measured: a 5 px
+            # body-frame clip at 9.4 px mean keypoint error after the rounds, 6.6 px after a cone solve).
+            # Kept when it stays inside the cones and within the budget.
+            it, solved = solve(seq, value.params.forces, w_smooth=problem.w_smooth, w_cone=cfg.w_cone,
+                               tol=max(cfg.tol, CONE_STEP_TOL))
+            iterations += it
+            if solved is not None and fits(solved[3]) and inside(solved[3]):
+                res, objective, problem, value = solved
+            res = dataclasses.replace(res, message=f"{res.message}; split moved into the friction cones")
     for w_cone in (cfg.w_cone * f for f in CONE_STEPS) if cfg.w_cone > 0 else ():
-        violation = cone_violation(value.params.forces, normals_obj, value.trajectory.states[:-1, 3:7], cfg.mu)
-        if not violation > CONE_TARGET_MG * scales.force_N:
+        if inside(value):
             break
         # a looser tolerance: these steps move the split inside the grasp map's null space, where the
         # penalty's kinks make least_squares crawl at 1e-8 (measured: the evaluation cap on a fit it
@@ -377,10 +384,17 @@ def _refine(seq_all: Sequence, keep: np.ndarray, cfg: FitConfig, model, force_re
         it, solved = solve(seq, value.params.forces, w_smooth=problem.w_smooth, w_cone=w_cone,
                            tol=max(cfg.tol, CONE_STEP_TOL))
         iterations += it
-        if solved is None or dict(solved[3].term_costs()).get("reprojection", np.inf) > budget:
+        if solved is None or not fits(solved[3]):
             continue  # the next, stiffer weight from the last step kept (it may find a better way in)
         res, objective, problem, value = solved
     return res, objective, problem, keep, evidence, iterations
+
+
+def _residual_rms(sim_px: np.ndarray, seq: Sequence) -> float:
+    """px: RMS per coordinate of simulated (T, N, 2) minus annotated keypoints over the visible ones of
+    frames 1..T−1 (frame 0 is the given state's); NaN when none is visible."""
+    resid = (sim_px - seq.keypoints_px)[1:][seq.visible[1:]]  # (n, 2)
+    return float(np.sqrt(np.mean(resid ** 2))) if resid.size else float("nan")
 
 
 def _split_into_cones(forces: np.ndarray, states: np.ndarray, contacts: np.ndarray, normals_obj: np.ndarray,
@@ -479,7 +493,7 @@ def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | N
     # fitted first, without the penalty's kinks
     problem = _Problem(seq, dataclasses.replace(cfg, w_cone=0.0) if _refines(cfg) else cfg, model,
                        force_reference, scales)
-    reproj = problem.terms(0, seq.n_frames - 1, seq.contacts, normals_obj, False)[0]
+    reproj = problem.reprojection()
 
     def kp_of(forces, v0=velocity0):
         if not np.isfinite(forces).all():
@@ -537,7 +551,7 @@ def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | N
             seq_all, keep, cfg, model, force_reference, scales, normals_obj, velocity0, res, objective, problem)
         iterations += it
         seq = _mask(seq_all, keep)
-        reproj = problem.terms(0, seq.n_frames - 1, seq.contacts, normals_obj, False)[0]
+        reproj = problem.reprojection()
         value = objective.evaluate(res.x, jacobian=False)
         outliers = seq_all.visible & ~keep
         noise = dataclasses.replace(noise, outliers=outliers)
@@ -555,10 +569,7 @@ def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | N
     normals_final = closest_surface_points(seq.object, contacts_final).normals
     kp_final = kp_error_px(sim_px, seq.keypoints_px, seq.visible) if finite else float("nan")
     cone_v = (cone_violation(params.forces, normals_final, states[:-1, 3:7], cfg.mu) if finite else float("nan"))
-    vis1 = seq.visible.copy()
-    vis1[0] = False
-    resid = (sim_px - seq.keypoints_px)[vis1] if finite else np.full((1, 2), np.nan)
-    residual_rms = float(np.sqrt(np.mean(resid ** 2))) if resid.size else float("nan")
+    residual_rms = _residual_rms(sim_px, seq) if finite else float("nan")
     uncertainty = None
     if finite:
         unc_objective, unc_x = _with_free_velocity(objective, res.x, model)
