@@ -108,11 +108,12 @@ def ratio_intervals(clips: list[dict], setting: str = "default", n_boot: int = 2
             x = np.array([by_setting[setting][q] for q in seqs])  # (n,)
             y = np.array([[by_setting[s][q] for q in seqs] for s in names])  # (n_refs, n)
             idx = rng.integers(0, len(seqs), (n_boot, len(seqs)))  # (n_boot, n) clip draws
-            point = np.median(x) / np.median(y, axis=1).min()
+            med_y = np.median(y, axis=1)  # (n_refs,)
+            point = np.median(x) / med_y.min()
             boot = np.median(x[idx], axis=1) / np.median(y[:, idx], axis=2).min(axis=0)
             lo, hi = np.percentile(boot, [5, 95])
             # clip by clip against the reference the point estimate chose (ties to 0 error: no ratio)
-            ref = y[int(np.argmin(np.median(y, axis=1)))]
+            ref = y[int(np.argmin(med_y))]
             ok = (x > 0) & (ref > 0)
             geo = float(np.exp(np.mean(np.log(x[ok] / ref[ok])))) if ok.any() else float("nan")
             parts.append(f"÷ {label} {point:.2g} (90 % interval {lo:.2g}–{hi:.2g}; per clip: geometric mean "
