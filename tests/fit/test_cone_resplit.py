@@ -22,16 +22,16 @@ MU = 0.8
 
 def _squeezed(seq, model, normals, size: float = 5.0):
     """The sequence's forces plus a null-space "pull-apart" of ``size`` N per finger that leaves the
-    cones, and the rollout of the sequence's own forces. The pull-apart is every finger pulling along its
-    outward normal, projected onto null(G_t) at the frame-start lever arms: it exerts no frame-start
-    wrench, and it pulls where a finger can only push."""
+    cones: every finger pulling along its outward normal, projected onto null(G_t) at the frame-start
+    lever arms of the sequence's own rollout. It exerts no frame-start wrench, and it pulls where a
+    finger can only push."""
     T1 = seq.n_frames - 1
     base = simulate(model, seq.state0, PhysicalParams(seq.gt_forces, seq.contacts, seq.state0[7:13])).states
     R = unitquat_to_rotmat(base[:-1, 3:7])
     G = grasp_matrix(np.einsum("tij,kj->tki", R, seq.contacts))  # (T−1, 6, 15)
     P = np.eye(15) - np.linalg.pinv(G) @ G
     pull = -size * np.einsum("tij,kj->tki", R, normals).reshape(T1, 15)
-    return seq.gt_forces + np.einsum("tij,tj->ti", P, pull).reshape(T1, 5, 3), base
+    return seq.gt_forces + np.einsum("tij,tj->ti", P, pull).reshape(T1, 5, 3)
 
 
 @pytest.mark.parametrize("frame", ["body", "world"])
@@ -39,7 +39,7 @@ def test_resplit_moves_the_squeeze_into_the_cones(frame):
     seq = make_sequence(seed=3, n_frames=8)
     model = make_simulator("casadi").frame_model(seq.object, SimConfig(force_frame=frame))
     normals = closest_surface_points(seq.object, seq.contacts).normals
-    forces, _ = _squeezed(seq, model, normals)
+    forces = _squeezed(seq, model, normals)
     out = simulate(model, seq.state0, PhysicalParams(forces, seq.contacts, seq.state0[7:13])).states
     assert cone_violation(forces, normals, out[:-1, 3:7], MU) > 1.0  # the squeeze leaves the cones
     moved = _split_into_cones(forces, out, seq.contacts, normals, MU)
