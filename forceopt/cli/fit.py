@@ -51,6 +51,8 @@ class FitFlags:
                             "--lambda-smooth", choices=[r.value for r in LambdaRule])
     no_refine: bool = flag(False, "skip the refinement stage (outliers against the trajectory, Cauchy loss, "
                                   "the evidence's weight, the cone penalty last)")
+    no_rescue: bool = flag(False, "keep a fit that does not explain its annotations instead of refitting it "
+                                  "without the clicks their keypoint tracks reject")
     noise_px: float | None = flag(None, "annotation noise σ, px per coordinate (default: estimated per sequence)")
     cone: str = flag("penalty", "least_squares' friction-cone handling", choices=[c.value for c in ConeMode])
     smooth_frame: str = flag(FitConfig.smooth_frame, "frame the smoothness prior compares a finger's forces in "
@@ -77,7 +79,7 @@ class FitFlags:
                          max_iter=self.max_iter, warm_max_iter=self.warm_max_iter,
                          lambda_smooth=self.lambda_smooth, lambda_magnitude=self.lambda_magnitude,
                          noise_px=self.noise_px, lambda_rule=self.lambda_rule, refine=not self.no_refine,
-                         smooth_frame=self.smooth_frame)
+                         rescue=not self.no_rescue, smooth_frame=self.smooth_frame)
 
 
 def _run_split(f: FitFlags, cfg: FitConfig, root: Path) -> int:

@@ -175,6 +175,9 @@ class FitConfig:
             outliers judged against the fitted trajectory, and — with ``lambda_rule="evidence"`` — the
             smoothness weight re-chosen by the marginal likelihood, ≤ ``REFINE_ROUNDS`` rounds). Only on
             the default path: solver scipy, sim casadi, contacts given (``pipeline._refines``).
+        rescue: a fit whose residual RMS exceeds the verdict's bound (3·max(σ̂, 1 px)) is fitted again
+            without the annotations their own keypoint tracks reject, and the refit kept when its residual
+            is lower (``pipeline._rescue``; clicks in frames of 3–4 points that no pose can judge).
         lambda_rule: "evidence" (the smoothness weight maximising the marginal likelihood per sequence,
             :mod:`forceopt.fit.evidence`; ``lambda_smooth`` then only seeds the first solve) or "fixed"
             (``lambda_smooth`` as given).
@@ -208,6 +211,7 @@ class FitConfig:
     warm_max_iter: int | None = None
     tol: float = 1e-8
     refine: bool = True
+    rescue: bool = True
     lambda_rule: str = "evidence"
     fd_force_step: float = 0.01
     fd_state_step: float = 0.01

@@ -36,6 +36,11 @@ state is taken as given, as in the paper.
    body-frame forces, :func:`_split_into_cones`), else by a continuation of the cone penalty.
 5. With ``fit_contacts``: the contacts move in their tangent planes during a solve, are then projected
    onto the mesh, and the solve is repeated from there (≤ 3 rounds), so they end on the surface.
+6. **Rescue** (``FitConfig.rescue``, default on; :func:`_rescue`): a fit that does not explain its
+   annotations (residual RMS above the verdict's 3·max(σ̂, 1 px)) is fitted again from the start
+   without the clicks their own keypoint tracks reject (:func:`forceopt.fit.scales.track_outliers`),
+   and the refit kept when its residual is lower: a few clicks in frames of 3–4 points, which no pose
+   can judge, pull single shooting into a wrong basin that the refinement cannot leave.
 
 Which prior split the net wrench between the fingers is recorded in the result (``config.prior``);
 only the net wrench is observable (DESIGN.md §7).
@@ -67,6 +72,7 @@ from forceopt.fit.scales import (
     NoiseEstimate,
     ProblemScales,
     estimate_noise_px,
+    track_outliers,
 )
 from forceopt.fit.solvers import solve_casadi, solve_scipy
 from forceopt.fit.solvers.result import CONVERGED, FAILED, SolverResult
@@ -458,12 +464,45 @@ def fit_sequence(seq: Sequence, cfg: FitConfig | None = None, force_reference: n
         ForceoptError: nothing to fit (no keypoint visible after the first frame), bad config.
     A solver failure is *not* raised: it is the result's ``status == "failed"``.
     """
+    cfg, force_frame = cfg or FitConfig(), force_frame or seq.force_frame
     with _single_threaded_blas():
-        return _fit_sequence(seq, cfg or FitConfig(), force_reference, force_frame or seq.force_frame)
+        result = _fit_sequence(seq, cfg, force_reference, force_frame)
+        return _rescue(seq, cfg, force_reference, force_frame, result)
+
+
+def _explains(result: FitResult) -> bool:
+    """The verdict's own bound: residual RMS ≤ HIGH_RESIDUAL·max(σ̂, 1 px) (an unfinished fit: True)."""
+    return not (result.residual_rms_px > HIGH_RESIDUAL * max(result.noise.sigma_px, 1.0))
+
+
+def _rescue(seq: Sequence, cfg: FitConfig, force_reference, force_frame: str, result: FitResult) -> FitResult:
+    """A fit that does not explain its annotations, refitted without those their tracks reject.
+
+    The per-frame test cannot judge a click in a frame with 3–4 points, and a few such outliers pull the
+    whole single-shooting fit into a wrong basin (measured: a clean hammer clip with 4 outliers among 38
+    annotations ended at 19 px with a finger force 10× the true largest; without them, 0.02 px). The
+    track test (:func:`forceopt.fit.scales.track_outliers`) also takes a few good points, so it only
+    runs here; the refit is kept when its residual RMS is lower. Its result counts them as outliers."""
+    if not cfg.rescue or result.status == FAILED or _explains(result):
+        return result
+    # judged on all annotations, not on those the first fit kept: a fit pulled off by outliers sets
+    # good points aside and keeps bad ones (measured on that hammer clip: 2 of its 3 were good)
+    rejected = track_outliers(seq.keypoints_px, seq.visible, result.noise.sigma_px)
+    if not rejected.any() or not seq.visible[1:][~rejected[1:]].any():
+        return result
+    refit = _fit_sequence(seq, cfg, force_reference, force_frame, set_aside=rejected)
+    if refit.status == FAILED or not refit.residual_rms_px < result.residual_rms_px:
+        return result
+    note = (f"refitted without {int(rejected.sum())} annotation(s) their keypoint tracks reject (the first fit "
+            f"left a residual of {result.residual_rms_px:.3g} px)")
+    return dataclasses.replace(refit, message=f"{refit.message} ({note})", timings=dataclasses.replace(
+        refit.timings, total=refit.timings.total + result.timings.total))
 
 
 def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | None,
-                  force_frame: str = "world") -> FitResult:
+                  force_frame: str = "world", set_aside: np.ndarray | None = None) -> FitResult:
+    """One fit (fit_sequence's stages); ``set_aside``: (T, N) bool annotations counted as outliers from
+    the start (the refinement may still restore those the fit passes close to)."""
     t_start = time.perf_counter()
     _check_sequence(seq)
     if force_reference is not None:
@@ -481,6 +520,9 @@ def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | N
     noise = (NoiseEstimate(float(cfg.noise_px), False, 0) if cfg.noise_px is not None else
              estimate_noise_px(seq.keypoints_px, seq.visible, init.poses, init.pose_solved,
                                seq.object.keypoints, seq.camera))
+    if set_aside is not None:
+        noise = dataclasses.replace(noise, outliers=seq.visible & (
+            set_aside if noise.outliers is None else noise.outliers | set_aside))
     n_annotated = int(seq.visible.sum())
     seq_all = seq
     if noise.n_outliers:  # clicks far off their frame's own pose: set aside (forceopt.fit.scales)

@@ -161,6 +161,79 @@ def _outliers(observed_px, visible, poses, usable, points_obj, camera, sigma: fl
     return out
 
 
+TRACK_MIN_PX = 10.0  # px: a track's interpolation on noise-free data misses by < 3 px (measured, 24 clips)
+TRACK_MAX_WEIGHT = 1.0  # interpolation weights above 1 carry a neighbour's error into the point judged
+
+
+def track_outliers(observed_px: np.ndarray, visible: np.ndarray, sigma: float) -> np.ndarray:
+    """(T, N) bool: annotations their own keypoint's track rejects, for frames a pose cannot judge.
+
+    The per-frame test (:func:`estimate_noise_px`) needs MIN_POINTS + 1 points to judge one, so a click
+    in a frame with 3–4 points is never judged there. Across frames, each keypoint's image track is
+    smooth: an annotation is predicted from its track's nearest visible neighbours (:func:`_track_misses`)
+    and judged by the miss over its noise gain against max(OUTLIER_SIGMAS·√2·σ, TRACK_MIN_PX). One bad
+    click also spoils its neighbours' predictions, so in the worst track the annotation set aside is
+    the one whose removal leaves the track's largest miss smallest (a track left with < 3 points, which
+    nothing judges, last; ties: the largest miss), and the track is judged again. Measured on 24 clips of 20 % drops and 2 % outliers, after the per-frame
+    test: 22 of 22 outliers found with 1 good point taken on noise-free data, 17 of 22 with 2 at 5 px.
+
+    Args:
+        observed_px: (T, N, 2) annotations, px; visible: (T, N) bool, those to judge and judge by;
+        sigma: σ̂, px per coordinate.
+    """
+    thr = max(OUTLIER_SIGMAS * np.sqrt(2.0) * sigma, TRACK_MIN_PX)
+    keep = np.asarray(visible, bool).copy()
+    out = np.zeros_like(keep)
+    z = np.stack([_track_misses(observed_px[:, k], keep[:, k]) for k in range(keep.shape[1])], axis=1)
+    while (z > thr).any():
+        k = int(np.argmax(z.max(axis=0)))
+        best = None
+        for t in np.flatnonzero(z[:, k] > thr):
+            without = keep[:, k].copy()
+            without[t] = False
+            left = _track_misses(observed_px[:, k], without)
+            # a removal that leaves < 3 points leaves nothing judged, not a clean track
+            rank = (int(without.sum()) < 3, float(left.max()), -float(z[t, k]))
+            if best is None or rank < best[0]:
+                best = (rank, t, left)
+        _, t, z[:, k] = best
+        keep[t, k], out[t, k] = False, True
+    return out
+
+
+def _track_misses(track_px: np.ndarray, visible: np.ndarray) -> np.ndarray:
+    """(T,): each visible annotation of one track (T, 2) against its prediction, over the noise gain
+    √(1 + Σw²) of the prediction's weights w, px; 0 where it cannot be predicted (< 3 visible).
+
+    Inside the track: Lagrange interpolation through ≤ 2 nearest visible neighbours on each side, the
+    farthest dropped until every |w| ≤ TRACK_MAX_WEIGHT (down to linear interpolation), so that one bad
+    neighbour is not amplified into a good point. The two ends: linear extrapolation from their two
+    nearest neighbours (weights 2 and −1 for consecutive frames: the removal rule of track_outliers
+    decides between an end and its neighbour)."""
+    z = np.zeros(visible.shape)
+    ts = np.flatnonzero(visible)
+    if ts.size < 3:
+        return z
+    stencils = [(ts[0], ts[1:3]), (ts[-1], ts[-3:-1])]
+    for i in range(1, ts.size - 1):
+        t = ts[i]
+        nb = np.concatenate([ts[max(0, i - 2):i], ts[i + 1:i + 3]])
+        while nb.size > 2 and np.abs(_lagrange(nb, t)).max() > TRACK_MAX_WEIGHT:
+            far = np.abs(nb - t)
+            far[(nb < t) if (nb < t).sum() == 1 else (nb > t) if (nb > t).sum() == 1 else far < 0] = -1
+            nb = np.delete(nb, int(np.argmax(far)))  # the farthest, keeping one neighbour each side
+        stencils.append((t, nb))
+    for t, nb in stencils:
+        w = _lagrange(nb, t)
+        z[t] = np.linalg.norm(w @ track_px[nb] - track_px[t]) / np.sqrt(1.0 + float(w @ w))
+    return z
+
+
+def _lagrange(nodes: np.ndarray, t: float) -> np.ndarray:
+    """The Lagrange weights of ``nodes`` (frame indices) at ``t``: the polynomial through them at t."""
+    return np.array([np.prod([(t - b) / (a - b) for b in nodes if b != a]) for a in nodes])
+
+
 def _from_tracks(observed_px: np.ndarray, visible: np.ndarray) -> NoiseEstimate:
     """Fallback when no frame has enough points for a pose fit: third differences of each keypoint's
     track over 4 consecutive visible frames, Δ³x = x₃ − 3x₂ + 3x₁ − x₀, whose noise part has variance

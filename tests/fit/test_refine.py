@@ -74,7 +74,7 @@ def _with_far_click(seq, frame: int = 5, keep: int = 4, shift=(45.0, -30.0)):
 def test_a_far_click_in_a_four_point_frame_is_set_aside_by_the_trajectory():
     seq, where = _with_far_click(make_sequence(2))
     refined = fit_sequence(seq, FitConfig())
-    plain = fit_sequence(seq, FitConfig(refine=False))
+    plain = fit_sequence(seq, FitConfig(refine=False, rescue=False))
     assert refined.noise.outliers[where]
     assert refined.noise.n_outliers <= 2  # good points that were set aside come back
     assert refined.ground_truth.net_force_rel_error < 0.02  # the clean clip's own: 1.06 %
