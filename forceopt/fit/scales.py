@@ -174,8 +174,10 @@ def track_outliers(observed_px: np.ndarray, visible: np.ndarray, sigma: float) -
     and judged by the miss over its noise gain against max(OUTLIER_SIGMAS·√2·σ, TRACK_MIN_PX). One bad
     click also spoils its neighbours' predictions, so in the worst track the annotation set aside is
     the one whose removal leaves the track's largest miss smallest (a track left with < 3 points, which
-    nothing judges, last; ties: the largest miss), and the track is judged again. Measured on 24 clips of 20 % drops and 2 % outliers, after the per-frame
-    test: 22 of 22 outliers found with 1 good point taken on noise-free data, 17 of 22 with 2 at 5 px.
+    nothing judges, last; ties: the largest miss), and the track is judged again. Measured on the 24
+    benchmark clips (20 % drops, 2 % outliers) after the per-frame test, both together: 22 of 22
+    outliers found on noise-free data (the 4 good points taken are the per-frame test's), 19 of 22 at
+    5 px with 3 good points taken.
 
     Args:
         observed_px: (T, N, 2) annotations, px; visible: (T, N) bool, those to judge and judge by;
