@@ -221,9 +221,9 @@ def _track_misses(track_px: np.ndarray, visible: np.ndarray) -> np.ndarray:
         t = ts[i]
         nb = np.concatenate([ts[max(0, i - 2):i], ts[i + 1:i + 3]])
         while nb.size > 2 and np.abs(_lagrange(nb, t)).max() > TRACK_MAX_WEIGHT:
-            far = np.abs(nb - t)
-            far[(nb < t) if (nb < t).sum() == 1 else (nb > t) if (nb > t).sum() == 1 else far < 0] = -1
-            nb = np.delete(nb, int(np.argmax(far)))  # the farthest, keeping one neighbour each side
+            left, right = nb < t, nb > t  # drop the farthest neighbour, never a side's last one
+            droppable = (left & (left.sum() > 1)) | (right & (right.sum() > 1))
+            nb = np.delete(nb, int(np.argmax(np.where(droppable, np.abs(nb - t), -1))))
         stencils.append((t, nb))
     for t, nb in stencils:
         w = _lagrange(nb, t)
