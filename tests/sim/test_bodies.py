@@ -66,7 +66,9 @@ def test_mixed_batch_equals_per_object_runs_and_pybullet(mixed, backward):
     ref = make_simulator("pybullet").rollout(bodies, s, f, c).states
     for i, o in enumerate(objs):
         single = torch_sim.rollout(BodyBatch.from_objects([o], cfg), s[i:i + 1], f[i:i + 1], c[i:i + 1]).states
-        assert_close(out[i], single[0], atol=1e-15, what=f"{o.name} batched vs alone")
+        # equal up to rounding: the adjoint step's batched kernels may round differently by batch size
+        # (measured on an AMD EPYC: 1.1e-14 on a 7.1, ~12 ulp; elsewhere bit for bit)
+        assert_close(out[i], single[0], atol=1e-15, rtol=1e-13, what=f"{o.name} batched vs alone")
         alone_pb = make_simulator("pybullet").rollout_object(o, s[i], f[i], c[i], cfg)
         assert_close(ref[i], alone_pb, atol=0.0, what=f"{o.name} pybullet batched vs alone")
     assert_states_close(out, ref, atol=1e-9, what="mixed batch torch vs pybullet")

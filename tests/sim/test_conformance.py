@@ -115,7 +115,9 @@ def test_mixed_batch_equals_per_object_runs(backend, box, bunny, cylinder):
     mixed = _np(_rollout(backend, objs, cfg, s, f, c).states)
     for i, o in enumerate(objs):
         alone = _np(_rollout(backend, [o], cfg, s[i:i + 1], f[i:i + 1], c[i:i + 1]).states)[0]
-        assert_close(mixed[i], alone, atol=1e-15, what=f"{backend.name} sample {i}")
+        # equal up to rounding: batched kernels may round differently by batch size (torch's adjoint
+        # step on an AMD EPYC: 1.0e-14 on a 1.25, ~45 ulp; the other backends bit for bit)
+        assert_close(mixed[i], alone, atol=1e-15, rtol=1e-13, what=f"{backend.name} sample {i}")
 
 
 def test_step_frames_equal_one_frame_rollouts(backend, box, cylinder):
