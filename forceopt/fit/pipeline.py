@@ -79,7 +79,7 @@ from forceopt.fit.solvers.result import CONVERGED, FAILED, SolverResult
 from forceopt.fit.trajectory import simulate
 from forceopt.fit.uncertainty import wrench_uncertainty
 from forceopt.fit.variables import PhysicalParams, VariableLayout
-from forceopt.fit.verdict import HIGH_RESIDUAL, judge
+from forceopt.fit.verdict import judge, residual_above_bound
 from forceopt.geometry.rotations import unitquat_to_rotmat
 from forceopt.metrics import cone_violation, ground_truth_metrics, kp_error_px
 from forceopt.objects.surface import closest_surface_points
@@ -351,8 +351,8 @@ def _refine(seq_all: Sequence, keep: np.ndarray, cfg: FitConfig, model, force_re
     def explains(v) -> bool:
         # the verdict's own bound on the residual RMS per coordinate, from the residuals themselves (the
         # Cauchy cost hides large ones)
-        return _residual_rms(problem.reprojection().project(v.trajectory.states), seq) <= (
-            HIGH_RESIDUAL * max(sigma, 1.0))
+        rms = _residual_rms(problem.reprojection().project(v.trajectory.states), seq)
+        return not residual_above_bound(rms, sigma)
 
     # Only for a fit that explains its annotations: the re-split carries the fitted wrench, and a wrong
     # wrench held inside the cones is a large, wrong squeeze (measured: a clean clip stuck at 25 px got a
@@ -470,11 +470,6 @@ def fit_sequence(seq: Sequence, cfg: FitConfig | None = None, force_reference: n
         return _rescue(seq, cfg, force_reference, force_frame, result)
 
 
-def _explains(result: FitResult) -> bool:
-    """The verdict's own bound: residual RMS ≤ HIGH_RESIDUAL·max(σ̂, 1 px) (an unfinished fit: True)."""
-    return not (result.residual_rms_px > HIGH_RESIDUAL * max(result.noise.sigma_px, 1.0))
-
-
 def _rescue(seq: Sequence, cfg: FitConfig, force_reference, force_frame: str, result: FitResult) -> FitResult:
     """A fit that does not explain its annotations, refitted without those their tracks reject.
 
@@ -483,7 +478,8 @@ def _rescue(seq: Sequence, cfg: FitConfig, force_reference, force_frame: str, re
     annotations ended at 19 px with a finger force 10× the true largest; without them, 0.02 px). The
     track test (:func:`forceopt.fit.scales.track_outliers`) also takes a few good points, so it only
     runs here; the refit is kept when its residual RMS is lower. Its result counts them as outliers."""
-    if not cfg.rescue or result.status == FAILED or _explains(result):
+    explained = not residual_above_bound(result.residual_rms_px, result.noise.sigma_px)
+    if not cfg.rescue or result.status == FAILED or explained:
         return result
     # judged on all annotations, not on those the first fit kept: a fit pulled off by outliers sets
     # good points aside and keeps bad ones (measured on that hammer clip: 2 of its 3 were good)

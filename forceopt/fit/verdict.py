@@ -31,6 +31,13 @@ MIN_VISIBLE = 3
 MAX_OUTLIER_FRACTION = 0.1  # more outliers than this: the annotations themselves are doubtful
 
 
+def residual_above_bound(residual_rms_px: float, sigma_px: float) -> bool:
+    """The fit does not explain its annotations: residual RMS per coordinate above HIGH_RESIDUAL ×
+    max(σ̂, 1 px) (px; a NaN residual is not above). The verdict's check, which the fit's cone stage and
+    its rescue also use."""
+    return bool(residual_rms_px > HIGH_RESIDUAL * max(sigma_px, 1.0))
+
+
 @dataclass(frozen=True)
 class Verdict:
     """label: "ok" | "suspect" | "failed"; reasons: one short sentence per failed check."""
@@ -66,7 +73,7 @@ def judge(*, solver_failed: bool, message: str, finite: bool, kp_error_px: float
     elif not sigma_at_floor and residual_rms_px < LOW_RESIDUAL * sigma_px:
         reasons.append(f"residual {residual_rms_px:.3g} px is below {LOW_RESIDUAL:g}× the estimated noise "
                        f"{sigma_px:.3g} px (fitting the noise)")
-    if residual_rms_px > HIGH_RESIDUAL * max(sigma_px, 1.0):
+    if residual_above_bound(residual_rms_px, sigma_px):
         reasons.append(f"residual {residual_rms_px:.3g} px is above {HIGH_RESIDUAL:g}× the estimated noise "
                        f"{sigma_px:.3g} px")
     few = np.flatnonzero(visible[1:].sum(axis=1) < MIN_VISIBLE) + 1

@@ -55,7 +55,8 @@ def test_a_click_just_inside_the_threshold_stays():
 
 def _sparse_with_far_clicks(seq, frames=(2, 5, 7), n_keep: int = 3, shift=(48.0, -36.0), seed: int = 2):
     """Every frame after the first keeps ``n_keep`` visible points (drawn by ``seed``); in ``frames`` one
-    of them, each on another keypoint, is clicked ``shift`` px off. Returns the sequence and the (T, N) mask of those clicks."""
+    of them, each on another keypoint, is clicked ``shift`` px off. Returns the sequence and the (T, N)
+    mask of those clicks."""
     g = np.random.default_rng(seed)
     vis = seq.visible.copy()
     for t in range(1, seq.n_frames):
