@@ -46,6 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from forceopt.conventions import FORCE_FRAMES
+from forceopt.fit.evidence import LAMBDA_GRID
 
 NOISE_PX = 3.0
 ORACLE = "oracle"
@@ -154,7 +155,10 @@ def _literal(text: str):
 
 
 FLOOR = "floor"
-FLOOR_LAMBDAS = tuple(10.0 ** np.arange(0.0, 5.01, 0.5))  # dimensionless smoothness weights searched
+# dimensionless smoothness weights the floor searches, in half decades: the whole range the fit's evidence
+# chooses from (forceopt.fit.evidence.LAMBDA_GRID; it picks λ near 1e7 on many clips), since an oracle
+# denied part of the fit's range is no floor
+FLOOR_LAMBDAS = tuple(10.0 ** np.arange(np.log10(LAMBDA_GRID[0]), np.log10(LAMBDA_GRID[-1]) + 0.01, 0.5))
 
 
 def floor_one(seq, noise_px: float) -> dict:

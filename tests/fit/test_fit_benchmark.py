@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from forceopt.bench.fit import run, subset
+from forceopt.bench.fit import FLOOR_LAMBDAS, run, subset
+from forceopt.fit.evidence import LAMBDA_GRID
 
 
 def test_subset_is_documented_and_seeded():
@@ -12,6 +13,13 @@ def test_subset_is_documented_and_seeded():
     a, b = subset(ids, 30, seed=0), subset(list(reversed(ids)), 30, seed=0)
     assert a == b and len(set(a)) == 30 and a == sorted(a)
     assert subset(ids[:5], 30, seed=0) == ids[:5]
+
+
+def test_the_floor_searches_every_weight_the_fit_can_choose():
+    """The floor's oracle picks each clip's best smoothness weight; searching less than the evidence's range
+    (it stopped at 1e5 while the evidence picks ~1e7 on many clips) made it no floor."""
+    assert min(FLOOR_LAMBDAS) <= min(LAMBDA_GRID) and max(FLOOR_LAMBDAS) >= max(LAMBDA_GRID)
+    assert all(b / a <= 10 ** 0.5 * (1 + 1e-9) for a, b in zip(FLOOR_LAMBDAS, FLOOR_LAMBDAS[1:]))
 
 
 @pytest.mark.slow
