@@ -486,7 +486,10 @@ def _rescue(seq: Sequence, cfg: FitConfig, force_reference, force_frame: str, re
     rejected = track_outliers(seq.keypoints_px, seq.visible, result.noise.sigma_px)
     if not rejected.any() or not seq.visible[1:][~rejected[1:]].any():
         return result
-    refit = _fit_sequence(seq, cfg, force_reference, force_frame, set_aside=rejected)
+    try:
+        refit = _fit_sequence(seq, cfg, force_reference, force_frame, set_aside=rejected)
+    except ForceoptError:  # with the per-frame outliers the refit also sets aside, nothing is left to fit
+        return result
     if refit.status == FAILED or not refit.residual_rms_px < result.residual_rms_px:
         return result
     note = (f"refitted without {int(rejected.sum())} annotation(s) their keypoint tracks reject (the first fit "

@@ -8,6 +8,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from forceopt.errors import ForceoptError
 from forceopt.fit import FitConfig, fit_sequence
 from forceopt.fit.pipeline import _fit_sequence
 from forceopt.fit.scales import TRACK_MIN_PX, track_outliers
@@ -101,3 +102,42 @@ def test_a_fit_that_explains_its_clicks_is_not_refitted():
     # the same fit (up to BLAS threading: fit_sequence runs single-threaded, _fit_sequence as it is)
     assert r.residual_rms_px == pytest.approx(first.residual_rms_px, rel=1e-8)
     np.testing.assert_allclose(r.forces, first.forces, rtol=1e-6, atol=1e-9)
+
+
+def test_a_rescue_that_would_leave_nothing_to_fit_keeps_the_first_fit(monkeypatch):
+    """The refit also sets aside the per-frame outliers of the noise estimate; when those and the clicks
+    the tracks reject together cover every annotation after frame 0, there is nothing to refit and the
+    first fit stands (it used to end the fit in "no keypoint is visible after the first frame")."""
+    from forceopt.fit import pipeline
+
+    seq, _ = _sparse_with_far_clicks(make_sequence(2))
+    spare = tuple(np.argwhere(seq.visible[1:])[0] + [1, 0])  # the one click the tracks do not reject
+    estimate = pipeline.estimate_noise_px
+
+    def estimate_with_spare(*args, **kwargs):  # ... which the per-frame test sets aside instead
+        noise = estimate(*args, **kwargs)
+        out = np.zeros(seq.visible.shape, bool) if noise.outliers is None else noise.outliers.copy()
+        out[spare] = True
+        return dataclasses.replace(noise, outliers=out)
+
+    def reject_all_but_spare(keypoints_px, visible, sigma_px):
+        out = visible.copy()
+        out[0], out[spare] = False, False
+        return out
+
+    calls, fit = [], pipeline._fit_sequence
+
+    def recorded(*args, **kwargs):  # each fit's outcome: its result, or the error it raised
+        try:
+            calls.append(fit(*args, **kwargs))
+        except ForceoptError as e:
+            calls.append(e)
+            raise
+        return calls[-1]
+
+    monkeypatch.setattr(pipeline, "estimate_noise_px", estimate_with_spare)
+    monkeypatch.setattr(pipeline, "track_outliers", reject_all_but_spare)
+    monkeypatch.setattr(pipeline, "_fit_sequence", recorded)
+    r = fit_sequence(seq, FitConfig(refine=False))
+    assert len(calls) == 2 and isinstance(calls[1], ForceoptError)  # the rescue was tried, found nothing
+    assert r is calls[0] and r.residual_rms_px > 3.0 * max(r.noise.sigma_px, 1.0)
