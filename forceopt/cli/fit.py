@@ -46,9 +46,6 @@ class FitFlags:
                                 "of a finger's force change per frame in units of the object's weight")
     lambda_magnitude: float = flag(FitConfig.lambda_magnitude, "dimensionless minimum-norm weight (units of "
                                    "the object's weight)")
-    cone_magnitude_scale: float = flag(FitConfig.cone_magnitude_scale, "the minimum-norm weight while the cone "
-                                       "stage moves a split into the friction cones, as a fraction of "
-                                       "its weight elsewhere")
     lambda_rule: str = flag(FitConfig.lambda_rule, "how the smoothness weight is chosen: by the marginal "
                             "likelihood per sequence (evidence; --lambda-smooth seeds it) or fixed at "
                             "--lambda-smooth", choices=[r.value for r in LambdaRule])
@@ -82,8 +79,7 @@ class FitFlags:
                          max_iter=self.max_iter, warm_max_iter=self.warm_max_iter,
                          lambda_smooth=self.lambda_smooth, lambda_magnitude=self.lambda_magnitude,
                          noise_px=self.noise_px, lambda_rule=self.lambda_rule, refine=not self.no_refine,
-                         rescue=not self.no_rescue, smooth_frame=self.smooth_frame,
-                         cone_magnitude_scale=self.cone_magnitude_scale)
+                         rescue=not self.no_rescue, smooth_frame=self.smooth_frame)
 
 
 def _run_split(f: FitFlags, cfg: FitConfig, root: Path) -> int:

@@ -53,13 +53,6 @@ from forceopt.fit.scales import ProblemScales
 # 0.1: 0.17 / 3.2 / 2.6 %, 1.1× — stronger splits the fingers better but biases the net force.
 LAMBDA_SMOOTH = 2000.0
 LAMBDA_MAGNITUDE = 0.03
-# The magnitude prior's weight while the cone stage moves a split into the friction cones, as a fraction of
-# its weight elsewhere. Inside the cones the squeeze is no longer free: holding the load by friction needs
-# normal force in proportion, so the minimum-norm pull on the squeeze becomes a pull on the net force, which
-# sparse noisy keypoints pin only weakly (measured: a 0.95 kg skillet clip at 5 px, net force 7.3 % off at
-# the full weight — shrunk by 5 % — and 1.5 % at 0.1; without the cone stage 2.1 %). Median over the 24
-# world-frame stand-in clips at 5 px: 4.2 / 4.6 % at 1 (two noise draws), 3.5 / 3.8 % at 0.1; 3.8 % at 0.01.
-CONE_MAGNITUDE_SCALE = 0.1
 ROBUST_SIGMAS = 3.0  # the robust loss turns linear beyond this many σ̂ of keypoint error
 ROBUST_MIN_PX = 5.0  # ... but never below 5 px (noise-free data: the start is far off, keep Gauss-Newton quadratic)
 
@@ -185,9 +178,6 @@ class FitConfig:
         rescue: a fit whose residual RMS exceeds the verdict's bound (3·max(σ̂, 1 px)) is fitted again
             without the annotations their own keypoint tracks reject, and the refit kept when its residual
             is lower (``pipeline._rescue``; clicks in frames of 3–4 points that no pose can judge).
-        cone_magnitude_scale: the magnitude prior's weight in the cone stage (the solves that move a split
-            left outside the friction cones inside them), as a fraction of its weight elsewhere (> 0):
-            the cones then hold the squeeze up, and the full weight would shrink the net force with it.
         lambda_rule: "evidence" (the smoothness weight maximising the marginal likelihood per sequence,
             :mod:`forceopt.fit.evidence`; ``lambda_smooth`` then only seeds the first solve) or "fixed"
             (``lambda_smooth`` as given).
@@ -211,7 +201,6 @@ class FitConfig:
     w_contact: float = 1e3
     w_cone: float = 1e3
     cone_width: float = 0.0
-    cone_magnitude_scale: float = CONE_MAGNITUDE_SCALE
     cone: str = "penalty"
     smooth_frame: str = "world"
     pyramid_sides: int = 8
@@ -249,7 +238,6 @@ class FitConfig:
             w = getattr(self, name)
             if w is not None and not (w >= 0 and np.isfinite(w)):
                 raise ForceoptError(f"{name}: must be a finite number >= 0, got {w}")
-        check_positive("cone_magnitude_scale", self.cone_magnitude_scale)
         for name in ("w_contact", "w_cone", "w_warm_smooth"):
             if not (getattr(self, name) >= 0 and np.isfinite(getattr(self, name))):
                 raise ForceoptError(f"{name}: must be a finite number >= 0, got {getattr(self, name)}")

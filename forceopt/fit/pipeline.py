@@ -354,7 +354,6 @@ def _refine(seq_all: Sequence, keep: np.ndarray, cfg: FitConfig, model, force_re
         rms = _residual_rms(problem.reprojection().project(v.trajectory.states), seq)
         return not residual_above_bound(rms, sigma)
 
-    w_mag_cone = problem.w_mag * cfg.cone_magnitude_scale  # the cones hold the squeeze up (FitConfig)
     # Only for a fit that explains its annotations: the re-split carries the fitted wrench, and a wrong
     # wrench held inside the cones is a large, wrong squeeze (measured: a clean clip stuck at 25 px got a
     # finger force 11× the true largest, a 3 px one at 24 px 13×).
@@ -376,7 +375,7 @@ def _refine(seq_all: Sequence, keep: np.ndarray, cfg: FitConfig, model, force_re
             # null space, and the continuation's solves used to be what got them out (measured: a 5 px
             # body-frame clip at 9.4 px mean keypoint error after the rounds, 6.6 px after a cone solve).
             # Kept when it stays inside the cones and within the budget.
-            it, solved = solve(seq, value.params.forces, w_magnitude=w_mag_cone, w_smooth=problem.w_smooth, w_cone=cfg.w_cone,
+            it, solved = solve(seq, value.params.forces, w_smooth=problem.w_smooth, w_cone=cfg.w_cone,
                                tol=max(cfg.tol, CONE_STEP_TOL))
             iterations += it
             if solved is not None and fits(solved[3]) and inside(solved[3]):
@@ -388,7 +387,7 @@ def _refine(seq_all: Sequence, keep: np.ndarray, cfg: FitConfig, model, force_re
         # a looser tolerance: these steps move the split inside the grasp map's null space, where the
         # penalty's kinks make least_squares crawl at 1e-8 (measured: the evaluation cap on a fit it
         # had already put 1e-7 N inside the cones)
-        it, solved = solve(seq, value.params.forces, w_magnitude=w_mag_cone, w_smooth=problem.w_smooth, w_cone=w_cone,
+        it, solved = solve(seq, value.params.forces, w_smooth=problem.w_smooth, w_cone=w_cone,
                            tol=max(cfg.tol, CONE_STEP_TOL))
         iterations += it
         if solved is None or not fits(solved[3]):
