@@ -46,6 +46,9 @@ class FitFlags:
                                 "of a finger's force change per frame in units of the object's weight")
     lambda_magnitude: float = flag(FitConfig.lambda_magnitude, "dimensionless minimum-norm weight (units of "
                                    "the object's weight)")
+    no_cone_anchor: bool = flag(False, "in the cone stage, pull the split towards zero (the minimum-norm "
+                                       "prior as elsewhere) instead of towards the fit's wrench split "
+                                       "inside the cones")
     lambda_rule: str = flag(FitConfig.lambda_rule, "how the smoothness weight is chosen: by the marginal "
                             "likelihood per sequence (evidence; --lambda-smooth seeds it) or fixed at "
                             "--lambda-smooth", choices=[r.value for r in LambdaRule])
@@ -79,7 +82,8 @@ class FitFlags:
                          max_iter=self.max_iter, warm_max_iter=self.warm_max_iter,
                          lambda_smooth=self.lambda_smooth, lambda_magnitude=self.lambda_magnitude,
                          noise_px=self.noise_px, lambda_rule=self.lambda_rule, refine=not self.no_refine,
-                         rescue=not self.no_rescue, smooth_frame=self.smooth_frame)
+                         rescue=not self.no_rescue, smooth_frame=self.smooth_frame,
+                         cone_anchor=not self.no_cone_anchor)
 
 
 def _run_split(f: FitFlags, cfg: FitConfig, root: Path) -> int:

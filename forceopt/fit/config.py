@@ -178,6 +178,11 @@ class FitConfig:
         rescue: a fit whose residual RMS exceeds the verdict's bound (3·max(σ̂, 1 px)) is fitted again
             without the annotations their own keypoint tracks reject, and the refit kept when its residual
             is lower (``pipeline._rescue``; clicks in frames of 3–4 points that no pose can judge).
+        cone_anchor: in the cone stage (the solves that move a split left outside the friction cones
+            inside them), the minimum-norm prior pulls towards the re-split — the split nearest to the
+            fit's inside the cones with its frame-start wrench — instead of towards zero. Inside the cones
+            the fingers hold the load by friction, which takes normal force in proportion, so a pull
+            towards zero also shrinks the net force (``pipeline._refine``).
         lambda_rule: "evidence" (the smoothness weight maximising the marginal likelihood per sequence,
             :mod:`forceopt.fit.evidence`; ``lambda_smooth`` then only seeds the first solve) or "fixed"
             (``lambda_smooth`` as given).
@@ -201,6 +206,7 @@ class FitConfig:
     w_contact: float = 1e3
     w_cone: float = 1e3
     cone_width: float = 0.0
+    cone_anchor: bool = True
     cone: str = "penalty"
     smooth_frame: str = "world"
     pyramid_sides: int = 8

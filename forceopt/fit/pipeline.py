@@ -289,10 +289,12 @@ def _refine(seq_all: Sequence, keep: np.ndarray, cfg: FitConfig, model, force_re
     thr = max(OUTLIER_SIGMAS * np.sqrt(2.0) * sigma, OUTLIER_MIN_PX)
     rcfg = dataclasses.replace(cfg, robust_loss=REFINE_LOSS, w_magnitude=problem.w_mag)
 
-    def solve(seq: Sequence, forces: np.ndarray, **weights):
+    def solve(seq: Sequence, forces: np.ndarray, reference: np.ndarray | None = None, **weights):
         """(iterations, (res, objective, problem, value) or None when it fails or ends non-finite): the
-        refinement's problem with ``weights`` (FitConfig fields) solved from ``forces``."""
-        p = _Problem(seq, dataclasses.replace(rcfg, **weights), model, force_reference, scales)
+        refinement's problem with ``weights`` (FitConfig fields) solved from ``forces``; ``reference``:
+        the minimum-norm prior's (T−1, K, 3) target instead of ``force_reference``."""
+        p = _Problem(seq, dataclasses.replace(rcfg, **weights), model,
+                     force_reference if reference is None else reference, scales)
         r, o, it = _solve(p, forces, seq.contacts, normals_obj, velocity0)
         v = o.evaluate(r.x, jacobian=False)
         return it, (None if r.status == FAILED or not _finite(v) else (r, o, p, v))
@@ -354,6 +356,7 @@ def _refine(seq_all: Sequence, keep: np.ndarray, cfg: FitConfig, model, force_re
         rms = _residual_rms(problem.reprojection().project(v.trajectory.states), seq)
         return not residual_above_bound(rms, sigma)
 
+    anchor = None  # the cone stage's minimum-norm target (None: force_reference, as elsewhere)
     # Only for a fit that explains its annotations: the re-split carries the fitted wrench, and a wrong
     # wrench held inside the cones is a large, wrong squeeze (measured: a clean clip stuck at 25 px got a
     # finger force 11× the true largest, a 3 px one at 24 px 13×).
@@ -368,6 +371,15 @@ def _refine(seq_all: Sequence, keep: np.ndarray, cfg: FitConfig, model, force_re
                                     normals_obj, cfg.mu)
         x = None if resplit is None else objective.layout.x_from(resplit, value.params.velocity0)
         moved = None if x is None else objective.evaluate(x, jacobian=False)
+        if cfg.cone_anchor and force_reference is None:
+            # The cone stage's minimum-norm prior pulls towards the re-split, not towards zero: inside the
+            # cones the fingers hold the load by friction, which takes normal force in proportion, so a
+            # pull on the squeeze is a pull on the net force, which sparse noisy keypoints resist weakly
+            # (measured: a 5 px skillet clip, 2–4 points a frame, world frame: the net force shrunk by
+            # 5 %, 7.3 % off towards zero, 1.3 % towards the re-split; without the cone stage 2.1 %, with
+            # the cones violated by 31 N). Even where the re-split is over the keypoint budget: it carries
+            # the wrench the penalty-free rounds fitted.
+            anchor = resplit
         if moved is not None and _finite(moved) and fits(moved):
             res, value = dataclasses.replace(res, x=x, cost=float(sum(moved.term_costs().values()))), moved
             # Then one solve with the full penalty from there (inside the cones its kinks are inactive):
@@ -375,7 +387,7 @@ def _refine(seq_all: Sequence, keep: np.ndarray, cfg: FitConfig, model, force_re
             # null space, and the continuation's solves used to be what got them out (measured: a 5 px
             # body-frame clip at 9.4 px mean keypoint error after the rounds, 6.6 px after a cone solve).
             # Kept when it stays inside the cones and within the budget.
-            it, solved = solve(seq, value.params.forces, w_smooth=problem.w_smooth, w_cone=cfg.w_cone,
+            it, solved = solve(seq, value.params.forces, reference=anchor, w_smooth=problem.w_smooth, w_cone=cfg.w_cone,
                                tol=max(cfg.tol, CONE_STEP_TOL))
             iterations += it
             if solved is not None and fits(solved[3]) and inside(solved[3]):
@@ -387,7 +399,7 @@ def _refine(seq_all: Sequence, keep: np.ndarray, cfg: FitConfig, model, force_re
         # a looser tolerance: these steps move the split inside the grasp map's null space, where the
         # penalty's kinks make least_squares crawl at 1e-8 (measured: the evaluation cap on a fit it
         # had already put 1e-7 N inside the cones)
-        it, solved = solve(seq, value.params.forces, w_smooth=problem.w_smooth, w_cone=w_cone,
+        it, solved = solve(seq, value.params.forces, reference=anchor, w_smooth=problem.w_smooth, w_cone=w_cone,
                            tol=max(cfg.tol, CONE_STEP_TOL))
         iterations += it
         if solved is None or not fits(solved[3]):
