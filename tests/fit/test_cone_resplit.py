@@ -63,3 +63,44 @@ def test_resplit_is_none_when_no_split_inside_the_cones_exists():
     R = unitquat_to_rotmat(states[:-1, 3:7])
     pull = -5.0 * np.einsum("tij,kj->tki", R, on_top.normals)
     assert _split_into_cones(pull, states, on_top.points, on_top.normals, MU) is None
+
+
+def _sparse_noisy(seed: int = 0):
+    """A 5 px world-frame box clip with 4 visible points a frame: its penalty-free rounds end outside the
+    cones (1.95 N), so the cone stage runs."""
+    g = np.random.default_rng(100 + seed)
+    hidden = np.zeros((10, 10), bool)
+    for t in range(1, 10):
+        hidden[t, g.choice(10, 6, replace=False)] = True
+    return make_sequence(seed, noise_px=5.0, invisible=hidden)
+
+
+@pytest.mark.parametrize("anchor", [True, False])
+def test_the_cone_stage_pulls_the_split_towards_the_resplit_not_zero(monkeypatch, anchor):
+    """Inside the cones the fingers hold the load by friction, so a minimum-norm pull towards zero is a
+    pull on the net force too; the cone stage's solves pull towards the re-split (the fit's frame-start
+    wrench inside the cones) instead, unless ``cone_anchor`` is off."""
+    from forceopt.fit import FitConfig, fit_sequence, pipeline
+
+    resplits, references = [], []
+    split, problem = pipeline._split_into_cones, pipeline._Problem
+
+    def recorded_split(*args, **kwargs):
+        resplits.append(split(*args, **kwargs))
+        return resplits[-1]
+
+    class Recorded(problem):
+        def __init__(self, seq, cfg, model, force_reference=None, scales=None):
+            if cfg.w_cone > 0:  # the cone stage's solves (the rounds before it run without the penalty)
+                references.append(force_reference)
+            super().__init__(seq, cfg, model, force_reference, scales)
+
+    monkeypatch.setattr(pipeline, "_split_into_cones", recorded_split)
+    monkeypatch.setattr(pipeline, "_Problem", Recorded)
+    r = fit_sequence(_sparse_noisy(), FitConfig(cone_anchor=anchor))
+    assert len(resplits) == 1 and resplits[0] is not None and references  # the cone stage ran
+    if anchor:
+        assert all(ref is resplits[0] for ref in references)
+    else:
+        assert all(ref is None for ref in references)
+    assert r.cone_violation_N < 0.05
