@@ -33,7 +33,8 @@ state is taken as given, as in the paper.
    smoothness weight is re-chosen by the marginal likelihood (:mod:`forceopt.fit.evidence`) at σ̂
    (floored at 0.5 px, as the first solve's weights). A split left outside the friction cones is then
    moved in: first to the nearest split inside them with the same frame-start wrench (exact for
-   body-frame forces, :func:`_split_into_cones`), else by a continuation of the cone penalty.
+   body-frame forces, :func:`_split_into_cones`), else by a continuation of the cone penalty; in those
+   solves the minimum-norm prior pulls towards that re-split, not towards zero (``cone_anchor``).
 5. With ``fit_contacts``: the contacts move in their tangent planes during a solve, are then projected
    onto the mesh, and the solve is repeated from there (≤ 3 rounds), so they end on the surface.
 6. **Rescue** (``FitConfig.rescue``, default on; :func:`_rescue`): a fit that does not explain its
