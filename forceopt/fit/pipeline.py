@@ -388,8 +388,8 @@ def _refine(seq_all: Sequence, keep: np.ndarray, cfg: FitConfig, model, force_re
             # null space, and the continuation's solves used to be what got them out (measured: a 5 px
             # body-frame clip at 9.4 px mean keypoint error after the rounds, 6.6 px after a cone solve).
             # Kept when it stays inside the cones and within the budget.
-            it, solved = solve(seq, value.params.forces, reference=anchor, w_smooth=problem.w_smooth, w_cone=cfg.w_cone,
-                               tol=max(cfg.tol, CONE_STEP_TOL))
+            it, solved = solve(seq, value.params.forces, reference=anchor, w_smooth=problem.w_smooth,
+                               w_cone=cfg.w_cone, tol=max(cfg.tol, CONE_STEP_TOL))
             iterations += it
             if solved is not None and fits(solved[3]) and inside(solved[3]):
                 res, objective, problem, value = solved
@@ -400,8 +400,8 @@ def _refine(seq_all: Sequence, keep: np.ndarray, cfg: FitConfig, model, force_re
         # a looser tolerance: these steps move the split inside the grasp map's null space, where the
         # penalty's kinks make least_squares crawl at 1e-8 (measured: the evaluation cap on a fit it
         # had already put 1e-7 N inside the cones)
-        it, solved = solve(seq, value.params.forces, reference=anchor, w_smooth=problem.w_smooth, w_cone=w_cone,
-                           tol=max(cfg.tol, CONE_STEP_TOL))
+        it, solved = solve(seq, value.params.forces, reference=anchor, w_smooth=problem.w_smooth,
+                           w_cone=w_cone, tol=max(cfg.tol, CONE_STEP_TOL))
         iterations += it
         if solved is None or not fits(solved[3]):
             continue  # the next, stiffer weight from the last step kept (it may find a better way in)
@@ -497,12 +497,12 @@ def _rescue(seq: Sequence, cfg: FitConfig, force_reference, force_frame: str, re
     # judged on all annotations, not on those the first fit kept: a fit pulled off by outliers sets
     # good points aside and keeps bad ones (measured on that hammer clip: 2 of its 3 were good)
     rejected = track_outliers(seq.keypoints_px, seq.visible, result.noise.sigma_px)
-    if not rejected.any() or not seq.visible[1:][~rejected[1:]].any():
+    if not rejected.any():
         return result
     try:
         refit = _fit_sequence(seq, cfg, force_reference, force_frame, set_aside=rejected)
-    except ForceoptError:  # with the per-frame outliers the refit also sets aside, nothing is left to fit
-        return result
+    except ForceoptError:  # nothing left to fit after frame 0 once the refit sets those and the per-frame
+        return result  # outliers aside (_check_sequence)
     if refit.status == FAILED or not refit.residual_rms_px < result.residual_rms_px:
         return result
     note = (f"refitted without {int(rejected.sum())} annotation(s) their keypoint tracks reject (the first fit "

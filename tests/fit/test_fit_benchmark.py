@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from itertools import pairwise
+
 import pytest
 
 from forceopt.bench.fit import FLOOR_LAMBDAS, run, subset
@@ -19,7 +21,7 @@ def test_the_floor_searches_every_weight_the_fit_can_choose():
     """The floor's oracle picks each clip's best smoothness weight; searching less than the evidence's range
     (it stopped at 1e5 while the evidence picks ~1e7 on many clips) made it no floor."""
     assert min(FLOOR_LAMBDAS) <= min(LAMBDA_GRID) and max(FLOOR_LAMBDAS) >= max(LAMBDA_GRID)
-    assert all(b / a <= 10 ** 0.5 * (1 + 1e-9) for a, b in zip(FLOOR_LAMBDAS, FLOOR_LAMBDAS[1:]))
+    assert all(b / a <= 10 ** 0.5 * (1 + 1e-9) for a, b in pairwise(FLOOR_LAMBDAS))
 
 
 @pytest.mark.slow
