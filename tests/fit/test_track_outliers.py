@@ -10,7 +10,7 @@ import pytest
 
 from forceopt.errors import ForceoptError
 from forceopt.fit import FitConfig, fit_sequence
-from forceopt.fit.pipeline import _fit_sequence
+from forceopt.fit.pipeline import _fit_sequence, _single_threaded_blas
 from forceopt.fit.scales import TRACK_MIN_PX, track_outliers
 from tests.fit.synthetic import make_sequence
 
@@ -97,11 +97,12 @@ def test_the_rescue_can_be_switched_off():
 def test_a_fit_that_explains_its_clicks_is_not_refitted():
     seq, _ = _sparse_with_far_clicks(make_sequence(2), frames=())
     r = fit_sequence(seq, FitConfig(refine=False))
-    first = _fit_sequence(seq, FitConfig(refine=False), None, seq.force_frame)
+    with _single_threaded_blas():  # as fit_sequence runs it: the same code on the same thread count
+        first = _fit_sequence(seq, FitConfig(refine=False), None, seq.force_frame)
     assert "keypoint tracks reject" not in r.message
-    # the same fit (up to BLAS threading: fit_sequence runs single-threaded, _fit_sequence as it is)
-    assert r.residual_rms_px == pytest.approx(first.residual_rms_px, rel=1e-8)
-    np.testing.assert_allclose(r.forces, first.forces, rtol=1e-6, atol=1e-9)
+    # the first fit itself, bit for bit (not a refit that happens to land close)
+    assert r.residual_rms_px == first.residual_rms_px
+    np.testing.assert_array_equal(r.forces, first.forces)
 
 
 def test_a_rescue_that_would_leave_nothing_to_fit_keeps_the_first_fit(monkeypatch):
