@@ -93,9 +93,11 @@ def _rms(a: np.ndarray, b: np.ndarray, vis: np.ndarray) -> float:
 
 
 def fit_one(root: str, sid: str, prior: str, initial_state: str, caps: dict | None = None,
-            noise_px: float = 0.0, force_frame: str | None = None) -> dict:
+            noise_px: float = 0.0, force_frame: str | None = None, forces_out: str | None = None) -> dict:
     """Fit one clip; its summary plus the denoising distances (picklable for joblib). ``force_frame``:
-    None fits in the dataset's own frame (``seq.force_frame``), as ``forceopt fit`` does."""
+    None fits in the dataset's own frame (``seq.force_frame``), as ``forceopt fit`` does. ``forces_out``:
+    also write the fitted forces with the fit's choices to this ``.npz`` (atomically; see
+    :func:`save_fit`)."""
     from forceopt.data.datasetforce import open_dataset_cached
     from forceopt.fit import FitConfig, fit_sequence
     from forceopt.geometry.projection import state_to_keypoints_px
@@ -127,6 +129,8 @@ def fit_one(root: str, sid: str, prior: str, initial_state: str, caps: dict | No
         wm, ws = FitConfig(prior=name).weights(None)
         cfg = FitConfig(prior=name, w_magnitude=wm, w_smooth=float(w_smooth) if w_smooth else ws, **extra)
     r = fit_sequence(seq, cfg, force_reference=reference, force_frame=force_frame)
+    if forces_out is not None:
+        save_fit(forces_out, r)
     rec = r.summary_dict()
     rec["object_class"] = "novel" if seq.object.name.startswith("novel") else "standin"
     rec["max_finger_force_ratio"] = None
@@ -143,6 +147,25 @@ def fit_one(root: str, sid: str, prior: str, initial_state: str, caps: dict | No
         rec["rms_to_annotations_px"] = _rms(r.keypoints_px, seq.keypoints_px, seq.visible)
         rec["annotations_rms_to_clean_px"] = _rms(seq.keypoints_px, clean, seq.visible)
     return rec
+
+
+def save_fit(path: str | Path, r) -> None:
+    """One fit's outcome as an ``.npz`` (written atomically): forces (T−1, K, 3) N, the λ and σ̂ it chose,
+    its outliers, verdict and net-force error (NaN without ground truth)."""
+    import io
+
+    from forceopt.data.fileio import atomic_write_bytes
+
+    gt = r.ground_truth
+    reasons = () if r.verdict is None else r.verdict.reasons
+    buf = io.BytesIO()
+    np.savez(buf, forces=r.forces, lambda_smooth=np.nan if r.evidence is None else r.evidence.lambda_smooth,
+             sigma_px=np.nan if r.noise is None else r.noise.sigma_px,
+             n_outliers=0 if r.noise is None else r.noise.n_outliers,
+             verdict="" if r.verdict is None else r.verdict.label,
+             ill_conditioned=any("ill-conditioned" in x for x in reasons),
+             net_force_rel_error=np.nan if gt is None else gt.net_force_rel_error)
+    atomic_write_bytes(path, buf.getvalue())
 
 
 def _literal(text: str):
