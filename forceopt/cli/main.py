@@ -2,8 +2,9 @@
 
 Errors the user can fix (:class:`forceopt.errors.ForceoptError`, a bad flag, an OS error on a path:
 missing, not writable, a file where a folder should be, disk full) print one line on stderr and exit
-with status 2 — no traceback. A closed stdout (``forceopt data list | head``) ends quietly with the
-shell's SIGPIPE status, 141. From the console script, C libraries' own prints (PyBullet's
+with status 2 — no traceback; Ctrl-C exits 130 with one line. A closed stdout (``forceopt data list |
+head``) ends quietly with the shell's SIGPIPE status, 141 (:mod:`forceopt.cli.guard`, shared with
+``learn``'s commands). From the console script, C libraries' own prints (PyBullet's
 ``pybullet build time`` banner and ``argv[0]=`` line) go to stderr, so stdout carries only the
 command's output (``--json``).
 """
@@ -15,7 +16,7 @@ import importlib
 import os
 import sys
 
-from forceopt.errors import ForceoptError
+from forceopt.cli.guard import EXIT_USER, OneLineParser, run_guarded
 
 # Each module exposes ``register(subparsers)``; listed here, the single place commands are wired.
 COMMAND_MODULES = (
@@ -24,24 +25,15 @@ COMMAND_MODULES = (
     "forceopt.cli.fit",
     "forceopt.cli.annotate",
 )
-EXIT_USER = 2
-EXIT_PIPE = 141  # 128 + SIGPIPE, what a shell reports for a tool whose reader went away
-
-
-class _Parser(argparse.ArgumentParser):
-    """argparse with one-line errors (its default prints the whole usage block first)."""
-
-    def error(self, message):
-        self.exit(EXIT_USER, f"{self.prog}: error: {message} (see --help)\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(
+    parser = OneLineParser(
         prog="forceopt",
         description="Infer hand contact points and forces on a known rigid object from video, "
         "by making a physics simulation reproduce the observed motion.",
     )
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")  # subparsers inherit _Parser
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")  # subparsers inherit OneLineParser
     for mod in COMMAND_MODULES:
         try:
             module = importlib.import_module(mod)
@@ -51,12 +43,6 @@ def build_parser() -> argparse.ArgumentParser:
             raise
         module.register(sub)
     return parser
-
-
-def _os_error_line(e: OSError) -> str:
-    what = e.strerror or str(e)
-    where = f": {e.filename}" if e.filename else ""
-    return f"{what}{where}"
 
 
 def _stdout_to_python_only() -> None:
@@ -76,42 +62,19 @@ def _stdout_to_python_only() -> None:
                            errors="backslashreplace")
 
 
-def _quiet_broken_pipe() -> int:
-    # Python would report the failed flush of sys.stdout at exit: point it at /dev/null first.
-    try:
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, sys.stdout.fileno())
-    except (OSError, AttributeError, ValueError):
-        pass
-    return EXIT_PIPE
-
-
 def main(argv: list[str] | None = None) -> int:
     if argv is None:  # the console script (not an in-process call, whose caller owns stdout)
         _stdout_to_python_only()
-    try:
+
+    def body() -> int:
         parser = build_parser()
         ns = parser.parse_args(argv)
         if not getattr(ns, "_handler", None):
             parser.print_help()
             return 0 if ns.command is None else EXIT_USER
-        code = int(ns._handler(ns) or 0)
-        sys.stdout.flush()  # a closed pipe shows here, inside the handler below
-        return code
-    except BrokenPipeError:
-        return _quiet_broken_pipe()
-    except ForceoptError as e:
-        print(f"forceopt: error: {e}", file=sys.stderr)
-        return EXIT_USER
-    except FileNotFoundError as e:
-        print(f"forceopt: error: file not found: {e.filename or e}", file=sys.stderr)
-        return EXIT_USER
-    except OSError as e:  # permissions, a file in place of a folder, disk full, ...
-        print(f"forceopt: error: {_os_error_line(e)}", file=sys.stderr)
-        return EXIT_USER
-    except KeyboardInterrupt:
-        print("forceopt: interrupted", file=sys.stderr)
-        return 130
+        return int(ns._handler(ns) or 0)
+
+    return run_guarded("forceopt", body)
 
 
 if __name__ == "__main__":
