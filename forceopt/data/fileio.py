@@ -10,6 +10,7 @@ round-trip form), NPZ archives with a fixed member date, no "now" anywhere.
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import os
@@ -146,13 +147,14 @@ def read_npz(path: str | Path, what: str = "array archive") -> dict[str, np.ndar
         raise ForceoptError(f"unreadable {what} {path}: {e}") from None
 
 
-def check_output_dir(path: str | Path, owned: frozenset[str] | None = None) -> Path:
+def check_output_dir(path: str | Path, owned: frozenset[str] | None = None, try_write: bool = False) -> Path:
     """Check, before any work, that ``path`` can become an output folder; returns it.
 
     It must be an existing folder or creatable (its nearest existing ancestor a writable folder), and,
     with ``owned``, hold no file outside those names (a folder of earlier outputs is fine; a folder of
-    the user's own files is not replaced). Raises ForceoptError naming the path and the problem.
-    Nothing is created."""
+    the user's own files is not replaced). ``try_write``: also create and delete a hidden file there, which
+    catches what the permission bits do not tell (root in a read-only or immutable folder). Raises
+    ForceoptError naming the path and the problem. Nothing is left behind."""
     path = Path(path)
     if path.exists() and not path.is_dir():
         raise ForceoptError(f"output folder {path}: exists and is not a folder")
@@ -165,6 +167,14 @@ def check_output_dir(path: str | Path, owned: frozenset[str] | None = None) -> P
         raise ForceoptError(f"output folder {path}: {probe} is not a folder")
     if not os.access(probe, os.W_OK | os.X_OK):
         raise ForceoptError(f"output folder {path}: {probe} is not writable")
+    if try_write:
+        try:
+            fd, name = tempfile.mkstemp(prefix=f".probe{TMP_MARK}", dir=probe)
+            os.close(fd)
+            os.unlink(name)
+        except OSError as e:
+            raise ForceoptError(f"output folder {path}: cannot write in {probe} ({e.strerror or e})") \
+                from None
     if owned is not None and path.is_dir():
         foreign = sorted(p.name for p in path.iterdir() if p.name not in owned and not p.name.startswith("."))
         if foreign:
@@ -212,3 +222,28 @@ def write_dir_atomically(path: str | Path, files: Mapping[str, bytes], owned: fr
     if old is not None:
         shutil.rmtree(old, ignore_errors=True)
     return path
+
+
+@contextlib.contextmanager
+def folder_lock(folder: str | Path, what: str, hint: str):
+    """An exclusive, non-blocking lock on ``<folder>/.lock`` (created, with the folder) for as long as the
+    block runs; the OS releases it when the process dies, so a killed run never leaves it stuck. A
+    second holder is refused with a one-line ForceoptError naming ``what`` and the holder's pid, and
+    ``hint`` (what to do instead). The lock file stays: deleting it would let a third process lock a
+    file the second still holds open."""
+    import fcntl
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    fd = os.open(folder / ".lock", os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "?"
+            raise ForceoptError(f"{what} {folder}: another run is using it (pid {holder}); {hint}") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        yield folder
+    finally:
+        os.close(fd)  # releases the lock
