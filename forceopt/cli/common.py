@@ -90,7 +90,11 @@ def open_reader(root, *, clip_length: int = 10, fps: int | None = None, strict: 
 
     from forceopt.data.datasetforce import DatasetForce
 
-    ds = DatasetForce(root, clip_length=clip_length, fps=fps or None, strict=strict)
+    if fps is not None and fps <= 0:  # 0 used to mean "not given" here, silently
+        from forceopt.errors import ForceoptError
+
+        raise ForceoptError(f"--fps: must be a positive frame rate, got {fps}")
+    ds = DatasetForce(root, clip_length=clip_length, fps=fps, strict=strict)
     if ds.n_dropped_spanning:
         print(f"forceopt: dropped {ds.n_dropped_spanning} clip window(s) spanning two clip indices "
               "(--strict refuses them)", file=sys.stderr)

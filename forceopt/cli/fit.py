@@ -86,11 +86,26 @@ class FitFlags:
                          cone_anchor=not self.no_cone_anchor)
 
 
+# the package each cluster backend imports (forceopt.fit.batch_backends), to check for before any work
+BACKEND_PACKAGES = {"ray": ("ray", "ray"), "dask": ("distributed", "dask[distributed]")}
+
+
+def _check_backend_installed(backend: str) -> None:
+    import importlib.util
+
+    if backend in BACKEND_PACKAGES:
+        module, dist = BACKEND_PACKAGES[backend]
+        if importlib.util.find_spec(module) is None:
+            raise ForceoptError(f"--backend {backend}: {dist} is not installed "
+                                "(pip install 'forceopt[cluster]'), or use --backend loky")
+
+
 def _run_split(f: FitFlags, cfg: FitConfig, root: Path) -> int:
     # The batch hook: the batch engineer's runner over this command's fit_sequence/write_fit_outputs.
     from forceopt.data.fileio import check_output_dir
     from forceopt.fit.batch import run_batch
 
+    _check_backend_installed(f.backend)  # else run_batch has made its folder, lock and items/ by then
     out = check_output_dir(out_dir(f.out, "fit", f.split))  # before any work
     open_reader(root, fps=f.fps, strict=f.strict)  # reports dropped windows once; bad data stops here
     only = None

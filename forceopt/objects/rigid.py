@@ -107,6 +107,9 @@ class RigidObject:
             warnings.warn(f"{name}: mesh is not watertight; using its convex hull for mass properties",
                           stacklevel=2)
             body = mesh.convex_hull
+        if not (np.isfinite(body.volume) and body.volume > 0):  # flat or degenerate: even its hull is empty
+            raise ForceoptError(f"{name}: mesh encloses no volume (flat or degenerate, and so is its convex "
+                                "hull), so it has no mass distribution")
         body = body.copy()
         body.density = float(mass) / float(body.volume)
         com = np.asarray(body.center_mass, dtype=float)

@@ -33,3 +33,13 @@ def test_bad_inputs():
         RigidObject.box("b", (0.1, 0.1, 0.1), -1.0)
     with pytest.raises(ForceoptError, match="keypoints"):
         RigidObject.from_mesh("b", trimesh.creation.box(extents=(0.1, 0.1, 0.1)), 1.0, np.zeros((9, 3)))
+
+
+def test_a_mesh_with_no_volume_is_one_line_not_a_zero_division():
+    """A flat mesh (its convex hull flat too) has no mass distribution: a ForceoptError naming the object,
+    which every command prints as one line (was: ZeroDivisionError in forceopt fit and learn.train)."""
+    flat = trimesh.Trimesh(vertices=[[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0], [0.1, 0.1, 0]],
+                           faces=[[0, 1, 2], [1, 3, 2]])
+    with pytest.warns(UserWarning, match="not watertight"), \
+            pytest.raises(ForceoptError, match="flat: mesh encloses no volume"):
+        RigidObject.from_mesh("flat", flat, 1.0)
