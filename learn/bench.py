@@ -14,7 +14,6 @@ Compare numbers only within one run (the machine is shared).
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import os
@@ -24,6 +23,7 @@ import time
 
 import torch
 
+from forceopt.cli.guard import OneLineParser, run_guarded
 from forceopt.errors import ForceoptError
 from learn import config as C
 
@@ -56,7 +56,10 @@ def bench_epoch(cfg: C.LearnConfig, data, batches: int | None, warmup: int = 0) 
     bs = cfg.train.batch_size
     n_total = (len(ctx.train) + bs - 1) // bs
     warmup = min(warmup, max(0, n_total - 1))
-    n = n_total - warmup if batches is None else max(1, min(batches, n_total - warmup))
+    n = n_total - warmup if batches is None else min(batches, n_total - warmup)
+    if batches is not None and n < batches:  # say so: the JSON's batches_timed is then not what was asked
+        print(f"learn.bench: warning: --batches {batches}: the train split has {n_total} batch(es) of {bs} "
+              f"({len(ctx.train)} clips), so {n} are timed after {warmup} warm-up", file=sys.stderr)
     split = {"forward": 0.0, "backward": 0.0, "step": 0.0}
     wall = cpu = 0.0
     for i in range(warmup + n):
@@ -76,7 +79,8 @@ def bench_epoch(cfg: C.LearnConfig, data, batches: int | None, warmup: int = 0) 
             for k, dt in zip(split, (t1 - t0, t2 - t1, t3 - t2)):
                 split[k] += dt
     return {"mode": cfg.mode, "grad": cfg.sim.grad, "train_clips": len(ctx.train), "batch_size": bs,
-            "batches_timed": n, "warmup_batches": warmup, "objects": list(cfg.data.objects) or "all",
+            "batches_requested": batches, "batches_timed": n, "warmup_batches": warmup,
+            "objects": list(cfg.data.objects) or "all",
             "parallel_towers": cfg.model.parallel_towers, "fd_workers": cfg.sim.fd_workers,
             "seconds_per_batch": wall / n, "cpu_seconds_per_batch": cpu / n,
             "seconds_per_batch_split": {k: v / n for k, v in split.items()},
@@ -86,13 +90,13 @@ def bench_epoch(cfg: C.LearnConfig, data, batches: int | None, warmup: int = 0) 
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m learn.bench", description=__doc__.split("\n\n")[0])
+    p = OneLineParser(prog="python -m learn.bench", description=__doc__.split("\n\n")[0])
     p.add_argument("--data", default=None)
     p.add_argument("--preset", default="paper")
     p.add_argument("--mode", default="joint")
     p.add_argument("--objects", default=None, help="comma-separated object names (default: all)")
-    p.add_argument("--batches", type=int, default=None, help="time this many batches and extrapolate")
-    p.add_argument("--warmup", type=int, default=1, help="untimed batches first (with --batches)")
+    p.add_argument("--batches", type=int, default=None, help="time this many batches (>= 1) and extrapolate")
+    p.add_argument("--warmup", type=int, default=1, help="untimed batches first (with --batches), >= 0")
     p.add_argument("--central", action="store_true", help="also time --grad central (FD-PyBullet)")
     p.add_argument("--fd-workers", type=int, default=0,
                    help="with --central: also time it with the rollouts over N worker processes")
@@ -101,36 +105,43 @@ def main(argv=None) -> int:
     p.add_argument("--no-efficientnet", action="store_true")
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
+    return run_guarded("learn.bench", lambda: _bench(args))
+
+
+def _bench(args) -> int:
+    for flag, value, least in (("--batches", args.batches, 1), ("--warmup", args.warmup, 0),
+                               ("--fd-workers", args.fd_workers, 0)):
+        if value is not None and value < least:
+            raise ForceoptError(f"{flag}: must be a whole number >= {least}, got {value}")
+    if args.fd_workers and not args.central:
+        raise ForceoptError("--fd-workers: times --grad central's rollouts, so it needs --central")
     from learn.memory import keep_freed_memory
 
     allocator = keep_freed_memory()  # as learn.train does
-    try:
-        from learn.data import ClipDataset
+    from learn.data import ClipDataset
 
-        objects = tuple(o for o in (args.objects or "").split(",") if o)
-        ds = ClipDataset(args.data, "train", C.DataConfig(objects=objects), load_frames=False)
-        out = {"features_images_per_s": {"resnet18": bench_features(ds.frame_paths, "resnet18")}}
-        if not args.no_efficientnet:
-            out["features_images_per_s"]["efficientnet_lite0"] = bench_features(ds.frame_paths, "efficientnet_lite0")
-        cfg = C.preset(args.preset, args.mode)
-        cfg = cfg.replace(data=dataclasses.replace(cfg.data, objects=objects))
-        warm = args.warmup if args.batches is not None else 0
-        out["epoch"] = [bench_epoch(cfg, args.data, args.batches, warm)]
-        if args.sequential:
-            seq = cfg.replace(model=dataclasses.replace(cfg.model, parallel_towers=False))
-            out["epoch"].append(bench_epoch(seq, args.data, args.batches, warm))
-        if args.central:
-            cen = cfg.replace(sim=dataclasses.replace(cfg.sim, grad="central"))
+    objects = tuple(o for o in (args.objects or "").split(",") if o)
+    ds = ClipDataset(args.data, "train", C.DataConfig(objects=objects), load_frames=False)
+    cfg = C.preset(args.preset, args.mode)  # a bad preset or mode is refused before the timing
+    cfg = cfg.replace(data=dataclasses.replace(cfg.data, objects=objects))
+    out = {"features_images_per_s": {"resnet18": bench_features(ds.frame_paths, "resnet18")}}
+    if not args.no_efficientnet:
+        out["features_images_per_s"]["efficientnet_lite0"] = bench_features(ds.frame_paths,
+                                                                            "efficientnet_lite0")
+    warm = args.warmup if args.batches is not None else 0
+    out["epoch"] = [bench_epoch(cfg, args.data, args.batches, warm)]
+    if args.sequential:
+        seq = cfg.replace(model=dataclasses.replace(cfg.model, parallel_towers=False))
+        out["epoch"].append(bench_epoch(seq, args.data, args.batches, warm))
+    if args.central:
+        cen = cfg.replace(sim=dataclasses.replace(cfg.sim, grad="central"))
+        out["epoch"].append(bench_epoch(cen, args.data, args.batches, warm))
+        if args.fd_workers > 0:
+            cen = cen.replace(sim=dataclasses.replace(cen.sim, fd_workers=args.fd_workers))
             out["epoch"].append(bench_epoch(cen, args.data, args.batches, warm))
-            if args.fd_workers > 0:
-                cen = cen.replace(sim=dataclasses.replace(cen.sim, fd_workers=args.fd_workers))
-                out["epoch"].append(bench_epoch(cen, args.data, args.batches, warm))
-        out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-        out["data"] = str(ds.root)
-        out["keep_freed_memory"] = allocator
-    except ForceoptError as e:
-        print(f"learn.bench: error: {e}", file=sys.stderr)
-        return 2
+    out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    out["data"] = str(ds.root)
+    out["keep_freed_memory"] = allocator
     print(json.dumps(out, sort_keys=True))
     return 0
 

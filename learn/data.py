@@ -132,12 +132,18 @@ def collate(samples: list[dict]) -> ClipBatch:
 
 
 def load_frame(path: Path, size: int) -> torch.Tensor:
-    """(3, size, size) float RGB in [0, 1], PIL bilinear resize (the 16:9 aspect is squashed)."""
-    with Image.open(path) as im:
-        im = im.convert("RGB")
-        if im.size != (size, size):
-            im = im.resize((size, size), Image.BILINEAR)
-        return torch.from_numpy(np.asarray(im, dtype=np.uint8).copy()).permute(2, 0, 1).float() / 255.0
+    """(3, size, size) float RGB in [0, 1], PIL bilinear resize (the 16:9 aspect is squashed). A file PIL
+    cannot decode (not an image, truncated) is a one-line ForceoptError naming it."""
+    try:
+        with Image.open(path) as im:
+            im = im.convert("RGB")
+            if im.size != (size, size):
+                im = im.resize((size, size), Image.BILINEAR)
+            arr = np.asarray(im, dtype=np.uint8).copy()
+    except (OSError, ValueError, Image.DecompressionBombError) as e:  # UnidentifiedImageError is an OSError
+        raise ForceoptError(f"frame {path}: not a readable image ({e.__class__.__name__}: "
+                            f"{str(e).splitlines()[0] if str(e) else 'no detail'})") from None
+    return torch.from_numpy(arr).permute(2, 0, 1).float() / 255.0
 
 
 class ClipDataset(torch.utils.data.Dataset):

@@ -9,13 +9,13 @@ direction, per clip, for each of ``--seeds`` seeds; the output holds mean ± sd 
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 
 import numpy as np
 import torch
 
+from forceopt.cli.guard import OneLineParser, run_guarded
 from forceopt.errors import ForceoptError
 from forceopt.geometry.rotations import quat_multiply, rotvec_to_unitquat
 from learn import baselines as bl
@@ -121,26 +121,38 @@ def evaluate_baselines(dataset, sim, camera, train_contacts: dict, batch_size: i
     return out
 
 
+def parse_init_noise(text: str) -> tuple[float, float]:
+    """``DEG,M`` as two finite numbers >= 0 (a rotation in degrees, a translation in metres)."""
+    try:
+        deg, met = (float(x) for x in text.split(","))
+    except ValueError:
+        raise ForceoptError(f"--init-noise: expected DEG,M (e.g. 5,0.01), got {text!r}") from None
+    if not (np.isfinite(deg) and np.isfinite(met) and deg >= 0 and met >= 0):
+        raise ForceoptError(f"--init-noise: DEG and M must be finite and >= 0, got {text!r}")
+    return deg, met
+
+
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m learn.evaluate", description=__doc__.split("\n\n")[0])
+    p = OneLineParser(prog="python -m learn.evaluate", description=__doc__.split("\n\n")[0])
     p.add_argument("--checkpoint", required=True, help="a ckpt_*.pt file or a run directory (uses ckpt_best.pt)")
     p.add_argument("--split", default="test", choices=("train", "val", "test"))
     p.add_argument("--data", default=None, help="dataset root (default: the one the run was trained on)")
     p.add_argument("--init-noise", default=None, help="DEG,M: rotate/translate the initial state")
-    p.add_argument("--seeds", type=int, default=5)
+    p.add_argument("--seeds", type=int, default=5, help="with --init-noise: draws of the noise, >= 1")
     p.add_argument("--no-baselines", action="store_true")
     p.add_argument("--json", action="store_true", help="print one JSON object (default: also one)")
     args = p.parse_args(argv)
-    try:
+
+    def body() -> int:
+        if args.seeds < 1:  # checked first: no draw has no mean to report
+            raise ForceoptError(f"--seeds: must be >= 1, got {args.seeds}")
+        noise = parse_init_noise(args.init_noise) if args.init_noise else None
         from learn.train import load_for_evaluation
 
         ctx = load_for_evaluation(args.checkpoint, args.data, args.split)
         result = {"checkpoint": str(ctx.checkpoint), "split": args.split, "mode": ctx.config.mode}
-        if args.init_noise:
-            try:
-                deg, met = (float(x) for x in args.init_noise.split(","))
-            except ValueError:
-                raise ForceoptError(f"--init-noise: expected DEG,M (e.g. 5,0.01), got {args.init_noise!r}") from None
+        if noise is not None:
+            deg, met = noise
             runs = [evaluate_model(ctx.model, ctx.dataset, ctx.table, ctx.backbone, ctx.sim, ctx.camera,
                                    init_noise=(deg, met), seed=s)[0]["overall"] for s in range(args.seeds)]
             keys = [k for k in runs[0] if k != "n_clips"]
@@ -152,11 +164,10 @@ def main(argv=None) -> int:
             result.update(model=summary, dropped_nonfinite=dropped)
             if not args.no_baselines:
                 result["baselines"] = evaluate_baselines(ctx.dataset, ctx.sim, ctx.camera, ctx.train_contacts)
-    except ForceoptError as e:
-        print(f"learn.evaluate: error: {e}", file=sys.stderr)
-        return 2
-    print(json.dumps(result, sort_keys=True))
-    return 0
+        print(json.dumps(result, sort_keys=True))
+        return 0
+
+    return run_guarded("learn.evaluate", body)
 
 
 if __name__ == "__main__":

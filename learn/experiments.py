@@ -21,7 +21,6 @@ widths), ``paper`` (the ``paper`` synthetic dataset and the paper's widths; seve
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import hashlib
 import json
@@ -32,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from forceopt.cli.guard import OneLineParser, run_guarded
 from forceopt.data.fileio import atomic_write_bytes, atomic_write_json
 from forceopt.errors import ForceoptError
 
@@ -352,7 +352,7 @@ class Runner:
         """The run's record, training / evaluating only what is missing (views: ``train``,
         ``separate``, ``noise:D,M``; ``test`` always)."""
         rec_path = self.record_path(spec)
-        rec = json.loads(rec_path.read_text()) if rec_path.is_file() else None
+        rec = read_record(rec_path)
         missing = {v for v in views if v != "test"} - set(rec["views"]) if rec else None
         if rec is not None and not missing:
             return rec
@@ -412,6 +412,22 @@ class Runner:
             return {"model": {k: float(np.mean([d[k] for d in draws])) for k in keys},
                     "draws": draws, "degrees": deg, "metres": met}
         raise ForceoptError(f"unknown view {view!r}")
+
+
+def read_record(path: Path) -> dict | None:
+    """A run's record, or None when there is none — or when it is torn or not a record (records are
+    written atomically, so that is damage from outside): said on stderr, and the run's record is then
+    rebuilt from its run folder (which resumes; a finished run only re-evaluates)."""
+    if not path.is_file():
+        return None
+    try:
+        rec = json.loads(path.read_text())
+        if isinstance(rec, dict) and isinstance(rec.get("views"), dict):
+            return rec
+    except (ValueError, UnicodeDecodeError):
+        pass
+    print(f"learn.experiments: warning: {path} is not a readable run record; rebuilding it", file=sys.stderr)
+    return None
 
 
 def _spec_dict(spec: RunSpec) -> dict:
@@ -639,9 +655,9 @@ def run_preset(preset: ExperimentPreset, only: tuple[str, ...] = (), seeds: int 
     written = {}
     for spec, views in tqdm(todo, desc=f"experiments {preset.name}", unit="run", disable=not progress):
         if not train:
-            path = runner.record_path(spec)
-            if path.is_file():
-                records[spec.key] = json.loads(path.read_text())
+            rec = read_record(runner.record_path(spec))
+            if rec is not None:
+                records[spec.key] = rec
             continue
         try:
             records[spec.key] = runner.ensure(spec, views)
@@ -686,7 +702,7 @@ def write_results(exps, records, preset, seeds, results: Path, command: str, run
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m learn.experiments", description=__doc__.split("\n\n")[0])
+    p = OneLineParser(prog="python -m learn.experiments", description=__doc__.split("\n\n")[0])
     p.add_argument("--preset", default="tiny", help=f"one of {', '.join(PRESETS)}")
     p.add_argument("--only", default=None, help=f"comma-separated experiments ({', '.join(EXPERIMENTS)})")
     p.add_argument("--seeds", type=int, default=None, help="training seeds per row (default: the preset's)")
@@ -696,18 +712,18 @@ def main(argv=None) -> int:
     p.add_argument("--tables-only", action="store_true", help="tabulate the finished runs; train nothing")
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
-    try:
+
+    def body() -> int:
         if args.preset not in PRESETS:
             raise ForceoptError(f"--preset: unknown {args.preset!r}; choose one of {', '.join(PRESETS)}")
         only = tuple(x for x in (args.only or "").split(",") if x)
         results = Path(args.results or ("results/learn/tiny" if args.preset == "tiny" else "results/learn"))
         written = run_preset(PRESETS[args.preset], only, args.seeds, Path(args.out), results,
                              progress=not args.no_progress, train=not args.tables_only)
-    except ForceoptError as e:
-        print(f"learn.experiments: error: {e}", file=sys.stderr)
-        return 2
-    print(json.dumps({k: str(v) for k, v in written.items()}, sort_keys=True))
-    return 0
+        print(json.dumps({k: str(v) for k, v in written.items()}, sort_keys=True))
+        return 0
+
+    return run_guarded("learn.experiments", body)
 
 
 if __name__ == "__main__":

@@ -4,7 +4,9 @@ Layout: ``<cache>/features/<key>/<frame digest>.npy`` with ``key`` = sha256 of (
 weights digest, preprocessing); a frame digest is the sha256 of the image file's bytes, so a changed
 frame gets new features and identical frames are shared (clips overlap at stride 1: frames, not clips,
 are cached). One file per frame makes the cache resumable (a rerun computes only the missing files)
-and atomic (each file is written to a temporary name and renamed); files are read memory-mapped.
+and atomic (each file is written to a temporary name and renamed); files are read memory-mapped, and an
+entry verifies itself when read (a float16 array of the backbone's shape, finite): a truncated or foreign
+file is recomputed, not trusted.
 ``<cache>`` defaults to ``$FORCEOPT_CACHE`` (``~/.cache/forceopt``).
 """
 
@@ -20,6 +22,7 @@ from tqdm import tqdm
 
 from forceopt.data.default import cache_dir
 from forceopt.data.fileio import atomic_write_bytes
+from forceopt.errors import ForceoptError
 from learn.backbone import Backbone
 from learn.data import load_frame
 
@@ -46,14 +49,39 @@ class FeatureCache:
     def _path(self, digest: str) -> Path:
         return self.dir / f"{digest}.npy"
 
-    def features(self, frame_paths: list[Path], batch_size: int = 16, progress: bool = True) -> torch.Tensor:
-        """(N, C, h, w) float16 features of the frames, computing the missing ones (resumable).
+    def expected_shape(self) -> tuple[int, int, int]:
+        """(C, h, w) of one frame's features (one forward pass of a blank frame)."""
+        x = torch.zeros(1, 3, self.image_size, self.image_size)
+        return tuple(self.backbone.features(x).shape[1:])
 
-        The returned tensor is built from memory-mapped files (read-only views copied into one tensor).
-        """
-        self.dir.mkdir(parents=True, exist_ok=True)
+    def _entry(self, digest: str, shape: tuple[int, int, int]) -> np.ndarray | None:
+        """A cache entry that verifies itself (a readable float16 array of ``shape``, finite), or None: a
+        truncated, foreign or corrupt file is recomputed rather than trusted."""
+        path = self._path(digest)
+        if not path.is_file():
+            return None
+        try:
+            arr = np.load(path, mmap_mode="r", allow_pickle=False)
+        except (ValueError, OSError, EOFError):
+            return None
+        if arr.dtype != np.float16 or tuple(arr.shape) != shape or not np.isfinite(arr).all():
+            return None
+        return arr
+
+    def features(self, frame_paths: list[Path], batch_size: int = 16, progress: bool = True) -> torch.Tensor:
+        """(N, C, h, w) float16 features of the frames, computing the missing or bad ones (resumable).
+
+        The returned tensor is built from memory-mapped files (read-only views copied into one tensor). A
+        cache folder that cannot be written is a one-line error naming it (and $FORCEOPT_CACHE)."""
+        try:
+            self.dir.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise ForceoptError(f"feature cache {self.dir}: cannot create it ({e.strerror or e}); set "
+                                "$FORCEOPT_CACHE to a writable folder") from None
+        shape = self.expected_shape()
         digests = [frame_digest(p) for p in frame_paths]
-        todo = sorted({d: p for d, p in zip(digests, frame_paths) if not self._path(d).is_file()}.items())
+        entries = {d: self._entry(d, shape) for d in set(digests)}
+        todo = sorted({d: p for d, p in zip(digests, frame_paths) if entries[d] is None}.items())
         bar = tqdm(total=len(todo), desc=f"features {self.backbone.config.name}", unit="img",
                    disable=not progress or not todo, leave=False)
         for i in range(0, len(todo), batch_size):
@@ -61,11 +89,15 @@ class FeatureCache:
             x = torch.stack([load_frame(p, self.image_size) for _, p in chunk])
             f = self.backbone.features(x).to(torch.float16).numpy()
             for (d, _), arr in zip(chunk, f):
-                _atomic_save(self._path(d), arr)
+                try:
+                    _atomic_save(self._path(d), arr)
+                except OSError as e:
+                    raise ForceoptError(f"feature cache {self.dir}: cannot write it ({e.strerror or e}); set "
+                                        "$FORCEOPT_CACHE to a writable folder") from None
+                entries[d] = arr
             bar.update(len(chunk))
         bar.close()
-        arrs = [np.load(self._path(d), mmap_mode="r") for d in digests]
-        return torch.from_numpy(np.stack(arrs))
+        return torch.from_numpy(np.stack([entries[d] for d in digests]))
 
 
 def _atomic_save(path: Path, arr: np.ndarray) -> None:

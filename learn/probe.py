@@ -10,7 +10,6 @@ randomly initialised, and the random ResNet18 of the ``tiny`` preset.
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import io
 import json
@@ -19,7 +18,7 @@ import sys
 import numpy as np
 import torch
 
-from forceopt.errors import ForceoptError
+from forceopt.cli.guard import OneLineParser, run_guarded
 from forceopt.geometry.rotations import unitquat_to_rotmat
 from learn.data import ClipDataset, load_frame
 
@@ -94,17 +93,15 @@ def probe(root=None, max_frames: int | None = None) -> dict:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m learn.probe", description=__doc__.split("\n\n")[0])
+    p = OneLineParser(prog="python -m learn.probe", description=__doc__.split("\n\n")[0])
     p.add_argument("--data", default=None)
     p.add_argument("--max-frames", type=int, default=None, help="frames per split, evenly spaced")
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
-    try:
-        print(json.dumps(probe(args.data, args.max_frames), sort_keys=True))
-    except ForceoptError as e:
-        print(f"learn.probe: error: {e}", file=sys.stderr)
-        return 2
-    return 0
+    if args.max_frames is not None and args.max_frames < 2:
+        p.error(f"argument --max-frames: must be >= 2, got {args.max_frames}")
+    return run_guarded("learn.probe",
+                       lambda: print(json.dumps(probe(args.data, args.max_frames), sort_keys=True)))
 
 
 if __name__ == "__main__":
