@@ -26,6 +26,7 @@ once because the two towers share no parameter and their losses are disjoint.
 from __future__ import annotations
 
 import dataclasses
+import math
 import warnings
 from dataclasses import dataclass, field
 
@@ -235,10 +236,17 @@ class TrainConfig:
     max_grad_norm: float = 0.0
 
     def __post_init__(self):
-        if self.epochs < 0 or self.separate_epochs < 0 or self.batch_size < 1:
-            raise ForceoptError("train: epochs must be >= 0 and batch_size >= 1")
-        if not self.lr > 0:
-            raise ForceoptError(f"lr: must be positive, got {self.lr}")
+        # a run of no epoch has no best checkpoint to evaluate: refused here, before any work
+        for name in ("epochs", "separate_epochs", "batch_size", "eval_every"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or v < 1:
+                raise ForceoptError(f"{name}: must be a whole number >= 1, got {v!r}")
+        if not (math.isfinite(self.lr) and self.lr > 0):
+            raise ForceoptError(f"lr: must be a positive finite number, got {self.lr}")
+        if not (math.isfinite(self.max_grad_norm) and self.max_grad_norm >= 0):
+            raise ForceoptError(f"max_grad_norm: must be >= 0 (0 = off), got {self.max_grad_norm}")
+        if not isinstance(self.seed, int) or not 0 <= self.seed < 2**31:
+            raise ForceoptError(f"seed: must be a whole number in [0, 2**31), got {self.seed!r}")
 
 
 @dataclass(frozen=True)

@@ -1,5 +1,6 @@
 """Train a mode: ``python -m learn.train --mode joint|separate|gt-cp|cp-only|regress|init-pose
---preset tiny|paper [--data DIR] [--objects A,B] [--seed S] [--resume] [--init-from CKPT --shots K --lr 1e-4]
+--preset tiny|paper [--data DIR] [--objects A,B] [--seed S] [--resume|--overwrite]
+[--init-from CKPT --shots K --lr 1e-4]
 [--grad exact|central|authors] [--pseudo-labels FILE] [--name NAME]``.
 
 A run writes ``runs/learn/<name>/``: ``config.json`` (resolved config, git sha, data fingerprint,
@@ -9,6 +10,9 @@ backbone digest), ``metrics.jsonl`` (one line per epoch), ``curves.png``, ``ckpt
 ``predictions_test.npz`` (ids, forces N, contacts m, states per test clip), ``forces_test.gif`` (predicted vs true forces
 on a few test clips) and, last, ``status.json`` with ``"complete": true``; a directory without it is an
 unfinished run (``--resume`` continues it exactly: same batches, same dropout draws, same result).
+The folder guards itself (:mod:`learn.run_folder`): a run into a folder that holds one is refused
+unless ``--resume`` (itself refused, naming the setting, when a setting changed) or ``--overwrite``,
+and a second run into a folder another run holds is refused. Every value is checked before any work.
 
 ``joint`` runs the paper's stages (LEARN.md §1.2): the ``separate`` model first (each branch alone: the
 CP tower on L_cp, the force tower on L_kp with the true contacts), written to ``<run>/separate/`` as a
@@ -30,9 +34,19 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from forceopt.data.fileio import atomic_write_bytes, atomic_write_json
+from forceopt.cli.common import finite_float
+from forceopt.cli.guard import OneLineParser, run_guarded
+from forceopt.data.fileio import (
+    atomic_write_bytes,
+    atomic_write_json,
+    check_output_dir,
+    folder_lock,
+    npz_bytes,
+    read_json,
+)
 from forceopt.errors import ForceoptError
 from learn import config as C
+from learn import run_folder as RF
 from learn.backbone import Backbone
 from learn.baselines import train_mean_contacts
 from learn.data import ClipDataset, collate
@@ -107,9 +121,17 @@ def build(cfg: C.LearnConfig, data, pseudo_labels=None, shots: int = 0, eval_spl
     if cfg.mode == "regress" and not any(train[i]["has_pseudo"] for i in range(len(train))):
         raise ForceoptError(f"--pseudo-labels {pseudo_labels}: no label matches a train clip of {train.root} "
                             "(make them with `forceopt fit --split train ...` on this dataset)")
+    if cfg.mode == "regress":
+        check_pseudo_labels(train, pseudo_labels)
     ev_cfg = dataclasses.replace(cfg.data, reverse=False)  # reversal augments training; val/test are the task
     dataset = ClipDataset(train.root, eval_split, ev_cfg, objects=train.objects, pseudo_labels=pseudo_labels,
                           load_frames=load)
+    if cfg.mode != "cp-only":  # L_kp, and the val KP error that picks the best checkpoint, need keypoints
+        for ds in (train, dataset):
+            if not any(s.visible.any() for s in ds.sequences):
+                raise ForceoptError(f"dataset {train.root}: no visible keypoint in any clip of split "
+                                    f"{ds.split}, so --mode {cfg.mode} has no KP error to fit or to pick its "
+                                    "best checkpoint by")
     backbone = Backbone(cfg.backbone)
     train_table = _features(backbone, cfg, train, progress)
     table = _features(backbone, cfg, dataset, progress)
@@ -130,6 +152,29 @@ def build(cfg: C.LearnConfig, data, pseudo_labels=None, shots: int = 0, eval_spl
     sim = SimLayer.for_dataset(cfg.sim, train, seed=cfg.train.seed)  # the dataset's force frame, fps, gravity
     return Context(cfg, train, dataset, backbone, table, train_table, model, sim, train.reader.config.camera,
                    train_mean_contacts(train))
+
+
+MAX_LABEL_WEIGHTS = 100.0  # a finger pushing with 100 object weights is no grasp (the demo's truth: < 4)
+
+
+def check_pseudo_labels(train: ClipDataset, path) -> None:
+    """Refuse pseudo-labels no hand applies (a finger force above :data:`MAX_LABEL_WEIGHTS` times the
+    object's weight); say on stderr when they label only some of the train clips (regress trains on
+    those alone)."""
+    labelled = 0
+    for s in train.sequences:
+        f = train.pseudo.get(tuple(s.timestamps))
+        if f is None:
+            continue
+        labelled += 1
+        ratio = float(np.linalg.norm(f, axis=-1).max()) / (s.object.mass * 9.81)
+        if ratio > MAX_LABEL_WEIGHTS:
+            raise ForceoptError(f"--pseudo-labels {path}: clip {s.id} has a finger force of {ratio:.3g} "
+                                f"times the object's weight (more than {MAX_LABEL_WEIGHTS:g}: not a grasp; "
+                                "refit it)")
+    if labelled < len(train.sequences):
+        print(f"learn.train: warning: --pseudo-labels {path} labels {labelled} of the {len(train.sequences)} "
+              f"train clips; regress trains on those {labelled} only", file=sys.stderr)
 
 
 def _rng_state():
@@ -166,13 +211,33 @@ def load_state(model, state: dict, where: str) -> None:
         raise ForceoptError(f"{where}: checkpoint does not fit this model ({why.strip() or str(e).splitlines()[0]})") from None
 
 
-def _read_checkpoint(path: Path, where: str) -> dict:
-    if not Path(path).is_file():
+CHECKPOINT_KEYS = ("model", "config")  # what evaluation needs; resuming needs RESUME_KEYS too
+RESUME_KEYS = ("model", "optimizer", "epoch", "best", "rng", "sim_rng", "config")
+
+
+def _read_checkpoint(path: Path, where: str, need: tuple[str, ...] = CHECKPOINT_KEYS) -> dict:
+    """A checkpoint :func:`save_checkpoint` wrote, holding ``need``; anything else (a missing or torn
+    file, a tensor, a bare state_dict, another tool's dict) is a one-line ForceoptError naming it."""
+    path = Path(path)
+    if not path.is_file():
         raise ForceoptError(f"{where}: {path} does not exist")
     try:
-        return torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as e:  # noqa: BLE001
+        ck = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as e:  # noqa: BLE001 (any unpickling failure is the same user error)
         raise ForceoptError(f"{where}: {path} is not a learn checkpoint ({type(e).__name__})") from None
+    if not isinstance(ck, dict):
+        raise ForceoptError(f"{where}: {path} is not a learn checkpoint (it holds a {type(ck).__name__}, not "
+                            "the dict learn.train writes)")
+    missing = [k for k in need if k not in ck]
+    if missing:
+        bare = bool(ck) and all(isinstance(v, torch.Tensor) for v in ck.values())
+        kind = "a bare state_dict" if bare else f"a dict without {', '.join(map(repr, missing))}"
+        raise ForceoptError(f"{where}: {path} is not a learn checkpoint (it holds {kind}; learn.train writes "
+                            "ckpt_best.pt / ckpt_last.pt)")
+    if not isinstance(ck["model"], dict):
+        raise ForceoptError(f"{where}: {path} is not a learn checkpoint ('model' is a "
+                            f"{type(ck['model']).__name__}, not a state_dict)")
+    return ck
 
 
 def make_optimizer(model: torch.nn.Module, lr: float) -> torch.optim.Adam:
@@ -212,17 +277,20 @@ def train_stage(ctx: Context, run_dir: Path, resume: bool, progress: bool = True
     metrics_path = run_dir / "metrics.jsonl"
     history = []
     if resume and (run_dir / "ckpt_last.pt").is_file():
-        ck = _read_checkpoint(run_dir / "ckpt_last.pt", "--resume")
+        ck = _read_checkpoint(run_dir / "ckpt_last.pt", "--resume", RESUME_KEYS)
         load_state(ctx.model, ck["model"], "--resume")
         load_optimizer(opt, ck["optimizer"])
         _set_rng_state(ck["rng"])
         ctx.sim.generator.set_state(ck["sim_rng"])
         start, best = ck["epoch"], ck["best"]
-        if metrics_path.is_file():
-            history = [json.loads(line) for line in metrics_path.read_text().splitlines() if line.strip()]
-            history = [h for h in history if h["epoch"] <= start]
-    elif metrics_path.exists() and main:
-        metrics_path.unlink()
+        history = read_history(metrics_path, start)
+    else:
+        # numpy's and Python's global RNGs draw nothing in training, but the checkpoint saves their
+        # states: seeded, a checkpoint is the same bytes on every run
+        np.random.seed(cfg.train.seed)
+        random.seed(cfg.train.seed)
+        if metrics_path.exists() and main:
+            metrics_path.unlink()
     if main:
         atomic_write_bytes(metrics_path, "".join(json.dumps(h, sort_keys=True) + "\n" for h in history).encode())
     gravity = float(np.linalg.norm(ctx.sim.sim_config.effective_gravity()))
@@ -281,9 +349,37 @@ def train_stage(ctx: Context, run_dir: Path, resume: bool, progress: bool = True
     bar.close()
     if writer is not None:
         writer.close()
+    if main and history and history[-1]["epoch"] == epochs and not (run_dir / "ckpt_best.pt").is_file():
+        key = "CP" if cfg.mode == "cp-only" else "KP"
+        raise ForceoptError(f"{run_dir}: the val {key} error was not finite in any of {epochs} epoch(s), so "
+                            f"there is no best checkpoint (a diverged model? see {metrics_path})")
     if main:
         plot_curves(history, run_dir / "curves.png", cfg.mode)
     return {"best_val": best, "epochs": epochs, "history": history}
+
+
+def read_history(path: Path, upto: int) -> list[dict]:
+    """``metrics.jsonl``'s rows of epochs 1..``upto`` (those the checkpoint has finished). A torn last
+    line (a run killed mid-write: always past the checkpoint, which is saved after its row) is dropped;
+    a missing or unreadable row before it is a one-line error."""
+    lines = path.read_text(errors="replace").splitlines() if path.is_file() else []
+    rows = {}
+    for n, line in enumerate(lines, 1):
+        try:
+            row = json.loads(line)
+            epoch = int(row["epoch"])
+        except (ValueError, KeyError, TypeError):
+            if n == len(lines):
+                break
+            raise ForceoptError(f"--resume: {path} line {n} is not a metrics row; start over with "
+                                "--overwrite") from None
+        if epoch <= upto:
+            rows[epoch] = row
+    missing = [e for e in range(1, upto + 1) if e not in rows]
+    if missing:
+        raise ForceoptError(f"--resume: {path} lacks epoch {missing[0]} of the {upto} the checkpoint has "
+                            "finished; start over with --overwrite")
+    return [rows[e] for e in range(1, upto + 1)]
 
 
 def plot_curves(history: list[dict], path: Path, mode: str) -> None:
@@ -357,86 +453,135 @@ def force_gif(ctx: Context, path: Path, n_clips: int = 3) -> None:
 
 # ---------------------------------------------------------------------- CLI
 def make_config(args) -> C.LearnConfig:
+    """The preset's config with every flag the user gave applied (a flag left out, and only that, keeps the
+    preset's value: ``--lr 0`` is 0, and refused by the config, not the preset's rate)."""
     cfg = C.preset(args.preset, args.mode)
+
+    def given(value, default):
+        return default if value is None else value
+
     data = dataclasses.replace(cfg.data, objects=tuple(o for o in (args.objects or "").split(",") if o),
                                reverse=args.reverse or cfg.data.reverse,
-                               jitter=cfg.data.jitter if args.jitter is None else args.jitter,
+                               jitter=given(args.jitter, cfg.data.jitter),
                                pseudo_verdicts=tuple(v for v in (args.pseudo_verdicts or "").split(",") if v))
-    model = dataclasses.replace(cfg.model, force_head=args.force_head or cfg.model.force_head,
-                                surface=args.surface or cfg.model.surface,
+    model = dataclasses.replace(cfg.model, force_head=given(args.force_head, cfg.model.force_head),
+                                surface=given(args.surface, cfg.model.surface),
                                 parallel_towers=cfg.model.parallel_towers and not args.sequential_towers)
-    train = dataclasses.replace(cfg.train, seed=args.seed, lr=args.lr or cfg.train.lr,
-                                epochs=cfg.train.epochs if args.epochs is None else args.epochs,
-                                separate_epochs=cfg.train.separate_epochs if args.separate_epochs is None
-                                else args.separate_epochs,
-                                batch_size=args.batch_size or cfg.train.batch_size)
-    backbone = dataclasses.replace(cfg.backbone, name=args.backbone or cfg.backbone.name,
+    train = dataclasses.replace(cfg.train, seed=args.seed, lr=given(args.lr, cfg.train.lr),
+                                epochs=given(args.epochs, cfg.train.epochs),
+                                separate_epochs=given(args.separate_epochs, cfg.train.separate_epochs),
+                                batch_size=given(args.batch_size, cfg.train.batch_size))
+    backbone = dataclasses.replace(cfg.backbone, name=given(args.backbone, cfg.backbone.name),
                                    weights=args.backbone_weights, cache=cfg.backbone.cache and not args.no_cache)
     sim = dataclasses.replace(cfg.sim, grad=args.grad, fd_workers=args.fd_workers)
-    loss = dataclasses.replace(cfg.loss, kp=args.kp_loss or cfg.loss.kp)
+    loss = dataclasses.replace(cfg.loss, kp=given(args.kp_loss, cfg.loss.kp))
     return cfg.replace(data=data, model=model, train=train, backbone=backbone, sim=sim, loss=loss)
 
 
+def check_args(args) -> None:
+    """The flags no config field checks, before any work (one line each)."""
+    name = args.name
+    if name is not None and (not name or name in (".", "..") or "/" in name or "\\" in name):
+        raise ForceoptError(f"--name: {name!r} must be one folder name (no '/', not '.' or '..')")
+    if args.shots < 0:
+        raise ForceoptError(f"--shots: must be >= 0 (0 = every recording), got {args.shots}")
+    if args.init_from is not None and not Path(args.init_from).is_file():
+        raise ForceoptError(f"--init-from: {args.init_from} does not exist")
+    if args.pseudo_labels is not None and not Path(args.pseudo_labels).is_file():
+        raise ForceoptError(f"--pseudo-labels: {args.pseudo_labels} does not exist; make it with "
+                            "`forceopt fit --split train --data DIR --out DIR`")
+
+
+def stages(cfg: C.LearnConfig, run_dir: Path, pseudo_labels=None, shots: int = 0,
+           init_from=None) -> list[RF.Stage]:
+    """The stages of a run in order (joint: the separate stage into ``<run>/separate`` first)."""
+    inputs = {"pseudo_labels": None if pseudo_labels is None else str(pseudo_labels), "shots": shots,
+              "init_from": None if init_from is None else str(init_from)}
+    if cfg.mode != "joint":
+        return [RF.Stage(cfg.mode, run_dir, {"config": cfg.to_dict(), **inputs})]
+    sep = cfg.replace(mode="separate", model=dataclasses.replace(cfg.model, **C.mode_parts("separate")),
+                      train=dataclasses.replace(cfg.train, epochs=cfg.train.separate_epochs))
+    # the joint stage starts from the separate stage's weights, not from --init-from
+    return [RF.Stage("separate", run_dir / "separate", {"config": sep.to_dict(), **inputs}),
+            RF.Stage("joint", run_dir, {"config": cfg.to_dict(), **inputs})]
+
+
 def run(cfg: C.LearnConfig, data, run_dir: Path, pseudo_labels=None, resume=False, init_from=None, shots=0,
-        progress=True) -> dict:
-    """Train ``cfg`` (joint: both stages) into ``run_dir``; returns the test evaluation."""
+        progress=True, overwrite=False) -> dict:
+    """Train ``cfg`` (joint: both stages) into ``run_dir``; returns the test evaluation.
+
+    Before any work it refuses what would lose or mix runs (:mod:`learn.run_folder`): a complete or
+    unfinished run without ``resume`` / ``overwrite``, a resume with a changed setting, an output folder
+    that cannot be written; while it writes, it holds the folder's lock."""
+    import contextlib
+
     from learn import distributed as D
     from learn.memory import keep_freed_memory
 
     keep_freed_memory()  # each step's tensors reuse the last step's pages (learn.memory)
     distributed = D.init_if_needed()
     run_dir = Path(run_dir)
-    if (run_dir / "status.json").is_file() and not resume:
-        raise ForceoptError(f"run directory {run_dir} already holds a complete run; pass another --name or --resume")
-    stages = [("separate", run_dir / "separate"), ("joint", run_dir)] if cfg.mode == "joint" else [(cfg.mode, run_dir)]
+    check_output_dir(run_dir, RF.OWNED, try_write=True)
+    plan = stages(cfg, run_dir, pseudo_labels, shots, init_from)
+    RF.check(run_dir, plan, resume, overwrite)
+    if distributed:
+        torch.distributed.barrier()  # every rank has read the folder before rank 0 writes it
     ctx = None
     prev_state = None
-    for mode, where in stages:
-        scfg = cfg
-        if mode != cfg.mode:  # the separate stage of joint
-            scfg = cfg.replace(mode=mode, model=dataclasses.replace(cfg.model, **C.mode_parts(mode)),
-                               train=dataclasses.replace(cfg.train, epochs=cfg.train.separate_epochs))
-        ctx = build(scfg, data, pseudo_labels, shots, progress=progress)  # validates before anything is written
-        if prev_state is not None:
-            load_state(ctx.model, prev_state, f"stage {mode}")
-        elif init_from is not None:
-            ck = _read_checkpoint(Path(init_from), "--init-from")
-            load_state(ctx.model, ck["model"], f"--init-from {init_from}")
-        meta = {"config": scfg.to_dict(), "git_sha": git_sha(), "data_root": str(ctx.train.root),
-                "data_fingerprint": ctx.train.fingerprint(), "backbone_digest": ctx.backbone.digest,
-                "backbone_identity": f"{scfg.backbone.name} ({'random init, seed %d' % scfg.backbone.seed if scfg.backbone.name == 'resnet18' and not scfg.backbone.weights else 'pretrained'})",
-                "pseudo_labels": None if pseudo_labels is None else str(pseudo_labels), "shots": shots,
-                "init_from": None if init_from is None else str(init_from),
-                "train_clips": len(ctx.train), "val_clips": len(ctx.dataset)}
-        where.mkdir(parents=True, exist_ok=True)
-        if (where / "status.json").is_file() and resume:
-            ck = _read_checkpoint(where / "ckpt_best.pt", "--resume")
-            load_state(ctx.model, ck["model"], "--resume")
+    locked = False
+    with contextlib.ExitStack() as held:
+        for stage in plan:
+            mode, where, scfg = stage.mode, stage.folder, C.LearnConfig.from_dict(stage.settings["config"])
+            ctx = build(scfg, data, pseudo_labels, shots, progress=progress)  # validates before any write
+            if resume:
+                RF.check_fingerprint(stage, ctx.train.fingerprint())
+            if D.is_main() and not locked:  # the first write is near: lock, look again
+                locked = True
+                held.enter_context(folder_lock(run_dir, "run directory",
+                                               "wait for it to finish or pass another --name"))
+                RF.check(run_dir, plan, resume, overwrite)
+                if overwrite:
+                    RF.clear(run_dir)
+            if prev_state is not None:
+                load_state(ctx.model, prev_state, f"stage {mode}")
+            elif init_from is not None:
+                ck = _read_checkpoint(Path(init_from), "--init-from", ("model",))
+                load_state(ctx.model, ck["model"], f"--init-from {init_from}")
+            identity = (f"random init, seed {scfg.backbone.seed}"
+                        if scfg.backbone.name == "resnet18" and not scfg.backbone.weights else "pretrained")
+            meta = {"config": scfg.to_dict(), "git_sha": git_sha(), "data_root": str(ctx.train.root),
+                    "data_fingerprint": ctx.train.fingerprint(), "backbone_digest": ctx.backbone.digest,
+                    "backbone_identity": f"{scfg.backbone.name} ({identity})",
+                    **{k: stage.settings[k] for k in RF.INPUT_KEYS},
+                    "train_clips": len(ctx.train), "val_clips": len(ctx.dataset)}
+            where.mkdir(parents=True, exist_ok=True)
+            if (where / "status.json").is_file() and resume:
+                ck = _read_checkpoint(where / "ckpt_best.pt", "--resume")
+                load_state(ctx.model, ck["model"], "--resume")
+                prev_state = ctx.model.state_dict()
+                continue
+            if D.is_main():
+                atomic_write_json(where / "config.json", meta)
+            result = train_stage(ctx, where, resume, progress and D.is_main())
+            if distributed:
+                torch.distributed.barrier()  # rank 0 has written ckpt_best
+            ck = _read_checkpoint(where / "ckpt_best.pt", "best checkpoint")
+            load_state(ctx.model, ck["model"], "best checkpoint")
+            if not D.is_main():
+                prev_state = ctx.model.state_dict()
+                continue
+            ctx.checkpoint = where / "ckpt_best.pt"
+            val, vdrop = evaluate_model(ctx.model, ctx.dataset, ctx.table, ctx.backbone, ctx.sim, ctx.camera)
+            atomic_write_json(where / "eval_val.json", _clean({"model": val, "dropped_nonfinite": vdrop,
+                                                               "best_epoch": ck["epoch"]}))
+            test = evaluate_split(ctx, "test")
+            atomic_write_json(where / "eval_test.json", _clean(test))
+            atomic_write_bytes(where / "predictions_test.npz", npz_bytes(ctx.predictions))
+            force_gif(ctx, where / "forces_test.gif")
+            atomic_write_json(where / "status.json", {"complete": True,
+                                                      "best_val": finite_or_none(result["best_val"]),
+                                                      "best_epoch": ck["epoch"]})
             prev_state = ctx.model.state_dict()
-            continue
-        if D.is_main():
-            atomic_write_json(where / "config.json", meta)
-        result = train_stage(ctx, where, resume, progress and D.is_main())
-        if distributed:
-            torch.distributed.barrier()  # rank 0 has written ckpt_best
-        ck = _read_checkpoint(where / "ckpt_best.pt", "best checkpoint")
-        load_state(ctx.model, ck["model"], "best checkpoint")
-        if not D.is_main():
-            prev_state = ctx.model.state_dict()
-            continue
-        ctx.checkpoint = where / "ckpt_best.pt"
-        val, vdrop = evaluate_model(ctx.model, ctx.dataset, ctx.table, ctx.backbone, ctx.sim, ctx.camera)
-        atomic_write_json(where / "eval_val.json", _clean({"model": val, "dropped_nonfinite": vdrop,
-                                                           "best_epoch": ck["epoch"]}))
-        test = evaluate_split(ctx, "test")
-        atomic_write_json(where / "eval_test.json", _clean(test))
-        from forceopt.data.fileio import npz_bytes
-
-        atomic_write_bytes(where / "predictions_test.npz", npz_bytes(ctx.predictions))
-        force_gif(ctx, where / "forces_test.gif")
-        atomic_write_json(where / "status.json", {"complete": True, "best_val": finite_or_none(result["best_val"]),
-                                                  "best_epoch": ck["epoch"]})
-        prev_state = ctx.model.state_dict()
     if not D.is_main():
         return None
     return json.loads((run_dir / "eval_test.json").read_text())
@@ -465,7 +610,9 @@ def load_for_evaluation(checkpoint, data, split: str) -> Context:
     ck = _read_checkpoint(path, "--checkpoint")
     cfg = C.LearnConfig.from_dict(ck["config"], where=f"{path}: config")
     meta_path = path.parent / "config.json"
-    meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
+    meta = read_json(meta_path, "run config") if meta_path.is_file() else {}
+    if not isinstance(meta, dict):
+        raise ForceoptError(f"{meta_path}: not a run's config.json (a {type(meta).__name__})")
     root = data if data is not None else meta.get("data_root")
     ctx = build(cfg, root, meta.get("pseudo_labels"), eval_split=split, progress=False)
     load_state(ctx.model, ck["model"], f"--checkpoint {path}")
@@ -474,7 +621,7 @@ def load_for_evaluation(checkpoint, data, split: str) -> Context:
 
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m learn.train", description=__doc__.split("\n\n")[0])
+    p = OneLineParser(prog="python -m learn.train", description=__doc__.split("\n\n")[0])
     p.add_argument("--mode", default="joint", help=f"one of {', '.join(C.MODES)}")
     p.add_argument("--preset", default="tiny", help=f"one of {', '.join(C.PRESETS)}")
     p.add_argument("--data", default=None, help="DatasetForce root (default: the embedded demo data)")
@@ -482,13 +629,17 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=10)
     p.add_argument("--name", default=None, help="run name (default: <mode>-<preset>-s<seed>)")
     p.add_argument("--out", default=str(RUNS), help="parent of the run directory")
-    p.add_argument("--resume", action="store_true")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the unfinished run in the run directory (refused if a setting changed)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="start over: delete the run directory's earlier run first (only files runs write)")
     p.add_argument("--init-from", default=None, help="checkpoint to start from (few-shot)")
     p.add_argument("--shots", type=int, default=0, help="train on K recordings per object (few-shot)")
-    p.add_argument("--lr", type=float, default=None)
-    p.add_argument("--epochs", type=int, default=None)
-    p.add_argument("--separate-epochs", type=int, default=None)
-    p.add_argument("--batch-size", type=int, default=None)
+    p.add_argument("--lr", type=finite_float, default=None, help="Adam's step size (default: the preset's)")
+    p.add_argument("--epochs", type=int, default=None, help="epochs, >= 1 (default: the preset's)")
+    p.add_argument("--separate-epochs", type=int, default=None,
+                   help="joint: epochs of the separate stage first, >= 1 (default: the preset's)")
+    p.add_argument("--batch-size", type=int, default=None, help="clips per batch, >= 1 (default: preset's)")
     p.add_argument("--grad", default="exact", help=f"one of {', '.join(C.GRADS)}")
     p.add_argument("--fd-workers", type=int, default=0,
                    help="--grad central: spread the PyBullet rollouts over N processes (the same numbers)")
@@ -498,7 +649,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--backbone", default=None, help=f"one of {', '.join(C.BACKBONES)}")
     p.add_argument("--backbone-weights", default=None, help="torchvision resnet18 state dict")
     p.add_argument("--reverse", action="store_true", help="add time-reversed clips (the authors')")
-    p.add_argument("--jitter", type=float, default=None, help="colour jitter, e.g. 0.05 (needs --no-cache)")
+    p.add_argument("--jitter", type=finite_float, default=None,
+                   help="colour jitter, e.g. 0.05 (needs --no-cache)")
     p.add_argument("--no-cache", action="store_true", help="run the frozen backbone every step (no feature cache)")
     p.add_argument("--kp-loss", default=None, help="squared | smoothl1")
     p.add_argument("--force-head", default=None, help="raw | cone")
@@ -511,20 +663,23 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = parser().parse_args(argv)
-    try:
+
+    def body() -> int:
+        check_args(args)
         cfg = make_config(args)
         name = args.name or f"{cfg.mode}-{cfg.preset}-s{cfg.train.seed}"
         run_dir = Path(args.out) / name
         test = run(cfg, args.data, run_dir, args.pseudo_labels, args.resume, args.init_from, args.shots,
-                   progress=not args.no_progress)
-    except ForceoptError as e:
-        print(f"learn.train: error: {e}", file=sys.stderr)
-        return 2
-    if test is None:  # a non-zero rank of a distributed run
+                   progress=not args.no_progress, overwrite=args.overwrite)
+        if test is None:  # a non-zero rank of a distributed run
+            return 0
+        baselines = {k: v["overall"] for k, v in test["baselines"].items()}
+        print(json.dumps({"run": str(run_dir), "test": test["model"]["overall"], "baselines": baselines},
+                         sort_keys=True))
         return 0
-    print(json.dumps({"run": str(run_dir), "test": test["model"]["overall"],
-                      "baselines": {k: v["overall"] for k, v in test["baselines"].items()}}, sort_keys=True))
-    return 0
+
+    return run_guarded("learn.train", body, interrupted="interrupted (an unfinished run continues with "
+                       "--resume)")
 
 
 if __name__ == "__main__":
