@@ -1,10 +1,12 @@
-"""The reliability campaign: bad inputs and faults through the real `forceopt` command, one subprocess
-each, judged by what a user sees — exit status, one line on stderr?, a traceback?, partial output?
+"""The reliability campaign: bad inputs and faults through the real `forceopt` and `learn` commands, one
+subprocess each, judged by what a user sees — exit status, one line on stderr?, a traceback?, partial
+output?
 
     python bench/fault_campaign.py [--work runs/faults]   # prints a markdown table, then one JSON line
 
-Every case must end with a non-zero exit (141 for a closed stdout), exactly one line on stderr (PyBullet's
-own banner excepted, which is stderr by design), no traceback, and its output path as it was before.
+Every case must end with a non-zero exit (141 for a closed stdout, 130 for Ctrl-C), exactly one line on
+stderr (PyBullet's own banner excepted, which is stderr by design), no traceback, and its output path as it
+was before (after Ctrl-C: an unfinished, resumable run with no temporary file).
 """
 
 from __future__ import annotations
@@ -30,15 +32,20 @@ def _snapshot(path: Path) -> dict:
     return {str(p): p.read_bytes() for p in sorted(path.rglob("*")) if p.is_file()}
 
 
-def _run(argv: list[str], watch: Path | None, stdout=subprocess.PIPE) -> dict:
+def _run(argv: list[str], watch: Path | None, stdout=subprocess.PIPE, module: str = "forceopt",
+         cwd: Path | None = None) -> dict:
     before = _snapshot(watch) if watch else {}
-    proc = subprocess.run([sys.executable, "-m", "forceopt", *argv], stdout=stdout, stderr=subprocess.PIPE,
-                          env={**os.environ, "PYTHONPATH": str(ROOT)}, timeout=600)
-    err = [line for line in proc.stderr.decode(errors="replace").splitlines()
-           if line.strip() and not line.startswith(LIB_LINES)]
+    proc = subprocess.run([sys.executable, "-m", module, *argv], stdout=stdout, stderr=subprocess.PIPE,
+                          env={**os.environ, "PYTHONPATH": str(ROOT)}, timeout=600, cwd=cwd)
     after = _snapshot(watch) if watch else {}
-    return {"exit": proc.returncode, "one_line": len(err) == 1 or (proc.returncode == 141 and not err),
-            "traceback": any("Traceback" in line for line in err), "partial_output": before != after,
+    return _judge(proc.returncode, proc.stderr, before != after)
+
+
+def _judge(code: int, stderr: bytes, partial: bool) -> dict:
+    err = [line for line in stderr.decode(errors="replace").splitlines()
+           if line.strip() and not line.startswith(LIB_LINES)]
+    return {"exit": code, "one_line": len(err) == 1 or (code == 141 and not err),
+            "traceback": any("Traceback" in line for line in err), "partial_output": partial,
             "stderr": err[-1] if err else ""}
 
 
@@ -48,11 +55,153 @@ def _edit_json(path: Path, fn) -> None:
     path.write_text(json.dumps(data))
 
 
+def learn_cases(work: Path, sid: str, micro: Path) -> list[dict]:
+    """``learn``'s commands (issue 24): bad flags, files and faults, each judged like forceopt's. One
+    1-epoch tiny run is trained first (~30 s) for the cases that need a run folder or a checkpoint."""
+    import signal
+    import time
+
+    import numpy as np
+    import torch
+
+    from forceopt.data.default import resolve_data_root
+    from forceopt.data.fileio import folder_lock
+    from forceopt.data.pseudo_labels import write_pseudo_labels
+
+    work.mkdir(parents=True)
+    runs = work / "runs"
+    base = ["--mode", "gt-cp", "--preset", "tiny", "--no-progress"]
+
+    def train(*argv, watch=None):
+        return _run(["--out", str(runs), *base, *argv], watch, module="learn.train", cwd=work)
+
+    first = subprocess.run([sys.executable, "-m", "learn.train", *base, "--epochs", "1", "--out", str(runs),
+                            "--name", "done"], cwd=work, env={**os.environ, "PYTHONPATH": str(ROOT)},
+                           capture_output=True, timeout=600)
+    if first.returncode != 0:
+        raise SystemExit(f"fault campaign: the base learn run failed: {first.stderr.decode()[-500:]}")
+    done = runs / "done"
+    unfinished = runs / "unfinished"  # what a run killed after its first epoch leaves
+    shutil.copytree(done, unfinished)
+    for name in ("status.json", "eval_val.json", "eval_test.json", "predictions_test.npz", "forces_test.gif",
+                 "curves.png"):
+        (unfinished / name).unlink()
+    torn = runs / "torn"  # a metrics row before the checkpoint's epoch torn
+    shutil.copytree(unfinished, torn)
+    (torn / "metrics.jsonl").write_text('{"epoch": 1, "tra\n{"epoch": 2}\n')
+    demo = resolve_data_root(None)
+
+    def data_variant(name, fn):
+        d = work / name
+        shutil.copytree(demo, d)
+        fn(d)
+        return d
+
+    def corrupt_frame(d):
+        sorted((d / "images").rglob("*.*"))[0].write_bytes(b"not an image")
+
+    def no_keypoints(d):
+        path = d / "annotations" / "time_to_keypoint_fps_30.json"
+        data = json.loads(path.read_text())
+        for per_time in data.values():
+            for points in per_time.values():
+                for point in points.values():
+                    point["label"] = 3
+        path.write_text(json.dumps(data))
+
+    from learn.data import ClipDataset
+
+    seqs = ClipDataset(None, "train", load_frames=False).sequences
+    write_pseudo_labels(work / "absurd.json",
+                        {tuple(s.timestamps): np.full_like(s.gt_forces, 1e30) for s in seqs})
+    torch.save({"a": 1}, work / "dict.pt")
+    torch.save(torch.zeros(3), work / "tensor.pt")
+    torch.save(torch.nn.Linear(2, 2).state_dict(), work / "state_dict.pt")
+    (work / "torn.pt").write_bytes((done / "ckpt_best.pt").read_bytes()[:5000])
+    a_file = work / "a_file"
+    a_file.write_text("x")
+    def cmd(module, *argv, watch=None):
+        return _run(list(argv), watch, module=module, cwd=work)
+
+    ev = "learn.evaluate"
+    bad_frame, no_kp = data_variant("bad_frame", corrupt_frame), data_variant("no_kp", no_keypoints)
+    cases = [
+        ("learn.train: --lr 0", train("--lr", "0", "--name", "new", watch=runs)),
+        ("learn.train: --lr inf", train("--lr", "inf", "--name", "new", watch=runs)),
+        ("learn.train: --batch-size 0", train("--batch-size", "0", "--name", "new", watch=runs)),
+        ("learn.train: --epochs 0", train("--epochs", "0", "--name", "new", watch=runs)),
+        ("learn.train: --shots -1", train("--shots", "-1", "--name", "new", watch=runs)),
+        ("learn.train: --seed -1", train("--seed", "-1", "--name", "new", watch=runs)),
+        ("learn.train: --name ../x", train("--name", "../x", watch=work)),
+        ("learn.train: unknown --mode", train("--mode", "jiont", watch=runs)),
+        ("learn.train: bad flag", train("--no-such-flag", watch=runs)),
+        ("learn.train: --out is a file", cmd("learn.train", "--out", str(a_file), *base, watch=a_file)),
+        ("learn.train: --resume --lr 1e-2 (changed)",
+         train("--name", "unfinished", "--resume", "--epochs", "1", "--lr", "1e-2", watch=unfinished)),
+        ("learn.train: --resume --batch-size 8 (changed)",
+         train("--name", "unfinished", "--resume", "--epochs", "1", "--batch-size", "8", watch=unfinished)),
+        ("learn.train: unfinished run, no --resume",
+         train("--name", "unfinished", "--epochs", "1", watch=unfinished)),
+        ("learn.train: complete run, no --resume", train("--name", "done", "--epochs", "1", watch=done)),
+        ("learn.train: --resume, torn metrics row",
+         train("--name", "torn", "--resume", "--epochs", "1", watch=torn)),
+        ("learn.train: corrupt frame", train("--data", str(bad_frame), "--name", "new", watch=runs)),
+        ("learn.train: no visible keypoints", train("--data", str(no_kp), "--name", "new", watch=runs)),
+        ("learn.train: pseudo-labels of 1e30 N",
+         cmd("learn.train", "--out", str(runs), "--mode", "regress", "--no-progress", "--pseudo-labels",
+             str(work / "absurd.json"), watch=runs)),
+        ("learn.evaluate: checkpoint is a dict", cmd(ev, "--checkpoint", str(work / "dict.pt"), watch=work)),
+        ("learn.evaluate: checkpoint is a tensor",
+         cmd(ev, "--checkpoint", str(work / "tensor.pt"), watch=work)),
+        ("learn.evaluate: a bare state_dict",
+         cmd(ev, "--checkpoint", str(work / "state_dict.pt"), watch=work)),
+        ("learn.evaluate: a torn checkpoint", cmd(ev, "--checkpoint", str(work / "torn.pt"), watch=work)),
+        ("learn.evaluate: --seeds 0",
+         cmd(ev, "--checkpoint", str(done), "--init-noise", "5,0.01", "--seeds", "0", watch=done)),
+        ("learn.evaluate: --init-noise 5",
+         cmd(ev, "--checkpoint", str(done), "--init-noise", "5", watch=done)),
+        ("learn.bench: --batches 0", cmd("learn.bench", "--batches", "0")),
+        ("learn.experiments: --seeds 0",
+         cmd("learn.experiments", "--seeds", "0", "--out", str(work / "exp"), "--results", str(work / "res"),
+             watch=work)),
+        ("fit: --fps 0", cmd("forceopt", "fit", "--sequence", sid, "--data", str(micro), "--fps", "0",
+                             "--out", str(work / "fps0"), watch=work)),
+        ("fit --split: --backend ray, not installed",
+         cmd("forceopt", "fit", "--split", "train", "--data", str(micro), "--backend", "ray", "--out",
+             str(work / "ray"), watch=work)),
+    ]
+    ro = work / "ro"  # as root, only an immutable folder is read-only; skipped where chattr cannot
+    ro.mkdir()
+    try:
+        if subprocess.run(["chattr", "+i", str(ro)], capture_output=True).returncode == 0:
+            cases.append(("learn.train: --out read-only (chattr +i)",
+                          cmd("learn.train", "--out", str(ro), *base, watch=ro)))
+    finally:
+        subprocess.run(["chattr", "-i", str(ro)], capture_output=True)
+    with folder_lock(unfinished, "campaign", "-"):
+        cases.append(("learn.train: --name another run holds",
+                      train("--name", "unfinished", "--resume", "--epochs", "1", watch=unfinished)))
+    # Ctrl-C after the first epoch: exit 130, one line; what is left is an unfinished run (resumable) with no
+    # torn or temporary file, so "partial" here means a temporary file or a status.json
+    proc = subprocess.Popen([sys.executable, "-m", "learn.train", *base, "--epochs", "40", "--out", str(runs),
+                             "--name", "ctrlc"], cwd=work, env={**os.environ, "PYTHONPATH": str(ROOT)},
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    t0 = time.time()
+    while not (runs / "ctrlc" / "ckpt_last.pt").is_file() and time.time() - t0 < 300 and proc.poll() is None:
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    left = [p for p in (runs / "ctrlc").rglob("*") if ".tmp-" in p.name or p.name == "status.json"]
+    cases.append(("learn.train: Ctrl-C mid-run", _judge(proc.returncode, err, bool(left))))
+    return [{"case": name, **row} for name, row in cases]
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--work", default="runs/faults")
     a = p.parse_args(argv)
     work = Path(a.work).resolve()
+    subprocess.run(["chattr", "-i", str(work / "learn" / "ro")], capture_output=True)  # a killed campaign's
     shutil.rmtree(work, ignore_errors=True)
     work.mkdir(parents=True)
     from forceopt.data.synth import generate
@@ -149,6 +298,7 @@ def main(argv: list[str] | None = None) -> int:
     with contextlib.ExitStack():
         rows.append({"case": "data list: stdout closed", **_run(["data", "list", "--data", str(micro)], None, stdout=w)})
     os.close(w)
+    rows += learn_cases(work / "learn", sid, micro)
     clean = all(x["exit"] != 0 and x["one_line"] and not x["traceback"] and not x["partial_output"] for x in rows)
     print("| case | exit | one line? | traceback? | partial output? | message |")
     print("|---|---|---|---|---|---|")

@@ -89,6 +89,36 @@ def check(folder: Path, stages: list[Stage], resume: bool, overwrite: bool) -> N
                             "it or --overwrite to start over")
     for stage in stages:
         check_settings(stage)
+        if not (stage.folder / "status.json").is_file():
+            metric_rows(stage.folder / "metrics.jsonl")  # a torn row is found before anything is written
+
+
+def metric_rows(path: Path) -> dict[int, dict]:
+    """``metrics.jsonl``'s rows by epoch. A torn last line (a run killed mid-write: always past the
+    checkpoint, which is saved after its row) is dropped; an unreadable row before it is a one-line
+    error."""
+    lines = path.read_text(errors="replace").splitlines() if path.is_file() else []
+    rows = {}
+    for n, line in enumerate(lines, 1):
+        try:
+            row = json.loads(line)
+            rows[int(row["epoch"])] = row
+        except (ValueError, KeyError, TypeError):
+            if n == len(lines):
+                break
+            raise ForceoptError(f"--resume: {path} line {n} is not a metrics row; start over with "
+                                "--overwrite") from None
+    return rows
+
+
+def read_history(path: Path, upto: int) -> list[dict]:
+    """The rows of epochs 1..``upto`` (those the checkpoint has finished), each present."""
+    rows = metric_rows(path)
+    missing = [e for e in range(1, upto + 1) if e not in rows]
+    if missing:
+        raise ForceoptError(f"--resume: {path} lacks epoch {missing[0]} of the {upto} the checkpoint has "
+                            "finished; start over with --overwrite")
+    return [rows[e] for e in range(1, upto + 1)]
 
 
 def check_settings(stage: Stage) -> None:

@@ -283,7 +283,7 @@ def train_stage(ctx: Context, run_dir: Path, resume: bool, progress: bool = True
         _set_rng_state(ck["rng"])
         ctx.sim.generator.set_state(ck["sim_rng"])
         start, best = ck["epoch"], ck["best"]
-        history = read_history(metrics_path, start)
+        history = RF.read_history(metrics_path, start)
     else:
         # numpy's and Python's global RNGs draw nothing in training, but the checkpoint saves their
         # states: seeded, a checkpoint is the same bytes on every run
@@ -356,30 +356,6 @@ def train_stage(ctx: Context, run_dir: Path, resume: bool, progress: bool = True
     if main:
         plot_curves(history, run_dir / "curves.png", cfg.mode)
     return {"best_val": best, "epochs": epochs, "history": history}
-
-
-def read_history(path: Path, upto: int) -> list[dict]:
-    """``metrics.jsonl``'s rows of epochs 1..``upto`` (those the checkpoint has finished). A torn last
-    line (a run killed mid-write: always past the checkpoint, which is saved after its row) is dropped;
-    a missing or unreadable row before it is a one-line error."""
-    lines = path.read_text(errors="replace").splitlines() if path.is_file() else []
-    rows = {}
-    for n, line in enumerate(lines, 1):
-        try:
-            row = json.loads(line)
-            epoch = int(row["epoch"])
-        except (ValueError, KeyError, TypeError):
-            if n == len(lines):
-                break
-            raise ForceoptError(f"--resume: {path} line {n} is not a metrics row; start over with "
-                                "--overwrite") from None
-        if epoch <= upto:
-            rows[epoch] = row
-    missing = [e for e in range(1, upto + 1) if e not in rows]
-    if missing:
-        raise ForceoptError(f"--resume: {path} lacks epoch {missing[0]} of the {upto} the checkpoint has "
-                            "finished; start over with --overwrite")
-    return [rows[e] for e in range(1, upto + 1)]
 
 
 def plot_curves(history: list[dict], path: Path, mode: str) -> None:

@@ -16,6 +16,7 @@ from forceopt.data.default import resolve_data_root
 from forceopt.errors import ForceoptError
 from learn import bench as B
 from learn import evaluate as E
+from learn import run_folder as RF
 from learn import train as T
 
 
@@ -238,13 +239,18 @@ def test_interrupt_then_guarded_resume(tmp_path, capsys, monkeypatch):
 def test_resume_refuses_a_torn_metrics_row_before_the_checkpoints_epoch(tmp_path):
     path = tmp_path / "metrics.jsonl"
     path.write_text('{"epoch": 1}\n{"epoch": 2}\n{"epo\n')
-    assert [r["epoch"] for r in T.read_history(path, 2)] == [1, 2]
+    assert [r["epoch"] for r in RF.read_history(path, 2)] == [1, 2]
     path.write_text('{"epoch": 1}\nxx\n{"epoch": 3}\n')
     with pytest.raises(ForceoptError, match="line 2 is not a metrics row"):
-        T.read_history(path, 3)
+        RF.read_history(path, 3)
     path.write_text('{"epoch": 1}\n')
     with pytest.raises(ForceoptError, match="lacks epoch 2 of the 3"):
-        T.read_history(path, 3)
+        RF.read_history(path, 3)
+    run = tmp_path / "run"  # found by the check before any work, not inside training after the lock
+    run.mkdir()
+    (run / "metrics.jsonl").write_text('xx\n{"epoch": 1}\n')
+    with pytest.raises(ForceoptError, match="line 1 is not a metrics row"):
+        RF.check(run, [RF.Stage("gt-cp", run, {})], resume=True, overwrite=False)
 
 
 def test_checkpoints_carry_seeded_numpy_and_python_rng_states(tmp_path):
