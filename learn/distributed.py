@@ -24,6 +24,9 @@ def init_if_needed() -> bool:
     rank, size = world()
     if size <= 1:
         return False
+    from learn.lifetime import exit_with_parent
+
+    exit_with_parent()  # a killed torchrun takes its workers with it (issue 24 section 2)
     if not dist.is_initialized():
         dist.init_process_group("gloo", rank=rank, world_size=size)
     return True
