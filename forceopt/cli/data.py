@@ -40,6 +40,7 @@ class ShowFlags:
                                             "longest arrow spans 0.6 of the object's size in the frame)")
     fps: int | None = flag(None, FPS_HELP)
     strict: bool = flag(False, STRICT_HELP)
+    max_frames: int = flag(60, "draw a longer sequence on this many evenly spaced frames")
 
 
 def run_list(f: ListFlags) -> int:
@@ -61,10 +62,11 @@ def run_show(f: ShowFlags) -> int:
 
     if not f.sequence:
         raise ForceoptError("--sequence: required (ids: `forceopt data list`)")
+    cfg = ShowConfig(force_scale=f.force_scale, max_frames=f.max_frames)  # its values, before any work
     root = resolve_data_root(f.data or None)
     ds = open_reader(root, clip_length=f.clip_length, fps=f.fps, strict=f.strict)
     out = check_output_dir(out_dir(f.out, "show", f.sequence))  # before any work
-    res = show_sequence(ds, f.sequence, out, ShowConfig(force_scale=f.force_scale))
+    res = show_sequence(ds, f.sequence, out, cfg)
     atomic_write_json(out / "show_config.json", {**dataclasses.asdict(f), "data": str(root), "out": str(out)})
     print(res.sheet)
     print(res.gif)

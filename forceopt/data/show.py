@@ -43,6 +43,9 @@ class ShowConfig:
     size: side of the drawn frames, px (crisper marks than on the 224 px source frames).
     blank_size: (W, H) of the grey frames used when images are missing.
     cols: columns of the contact sheet.
+    max_frames: a longer sequence is drawn on this many evenly spaced frames, first and last included
+        (the sheet and the GIF say so), and only those images are read: all 1,500 frames of a long clip
+        took 5.7 GB and made an 1100×66040 px sheet.
     """
 
     force_scale: float | None = None
@@ -50,25 +53,39 @@ class ShowConfig:
     size: int = 448
     blank_size: tuple[int, int] = (224, 224)
     cols: int = 5
+    max_frames: int = 60
 
     def __post_init__(self):
         if self.force_scale is not None and not (self.force_scale > 0 and np.isfinite(self.force_scale)):
             raise ForceoptError(f"force_scale: must be a positive number, got {self.force_scale}")
         if self.size < 16 or self.cols < 1:
             raise ForceoptError(f"size must be >= 16 and cols >= 1, got {self.size}, {self.cols}")
+        if not isinstance(self.max_frames, int) or self.max_frames < 2:
+            raise ForceoptError(f"max_frames: must be a whole number >= 2, got {self.max_frames!r}")
 
 
 @dataclass(frozen=True)
 class ShowResult:
     sheet: Path
     gif: Path
-    frames_found: int   # how many of the sequence's images existed
+    frames_found: int   # how many of the drawn frames' images existed
+    frames_drawn: tuple[int, ...] = ()  # which frames of the sequence were drawn
 
 
-def load_frames(ds: DatasetForce, seq: Sequence, blank_size: tuple[int, int]) -> tuple[list[np.ndarray], int]:
-    """(H, W, 3) uint8 RGB frames of ``seq`` (grey where an image is missing) and how many were found."""
+def drawn_frames(n: int, max_frames: int) -> list[int]:
+    """Every frame of a short sequence; ``max_frames`` evenly spaced ones, first and last included, of a
+    long one."""
+    if n <= max_frames:
+        return list(range(n))
+    return sorted({int(round(i)) for i in np.linspace(0, n - 1, max_frames)})
+
+
+def load_frames(ds: DatasetForce, seq: Sequence, blank_size: tuple[int, int],
+                which: list[int] | None = None) -> tuple[list[np.ndarray], int]:
+    """(H, W, 3) uint8 RGB frames of ``seq`` (grey where an image is missing; ``which``: only those
+    frames) and how many were found."""
     frames, found = [], 0
-    for adr in seq.frames:
+    for adr in (seq.frames if which is None else [seq.frames[i] for i in which]):
         path = ds.frame_path(adr)
         try:
             with Image.open(path) as im:
@@ -107,7 +124,8 @@ def show_sequence(ds: DatasetForce, sequence_id: str, out_dir: str | Path, cfg: 
                   ) -> ShowResult:
     """Write ``<out_dir>/<id>_sheet.png`` and ``<out_dir>/<id>.gif`` for one sequence."""
     seq = ds.load(sequence_id)
-    frames, found = load_frames(ds, seq, cfg.blank_size)
+    which = drawn_frames(seq.n_frames, cfg.max_frames)
+    frames, found = load_frames(ds, seq, cfg.blank_size, which)
     size = (frames[0].shape[1], frames[0].shape[0])
     poses = seq.poses if seq.poses is not None else seq.state0[None, :7].repeat(seq.n_frames, 0)
     scale = cfg.force_scale
@@ -117,13 +135,17 @@ def show_sequence(ds: DatasetForce, sequence_id: str, out_dir: str | Path, cfg: 
     # the data's forces are ground truth: drawn in the truth style (dashed) the fit GIFs use
     overlays = overlays_for_sequence(seq.keypoints_px, poses, seq.contacts, seq.camera, size,
                                      force_scale=scale, true_forces=seq.gt_forces)
+    overlays = [overlays[i] for i in which]
     box = zoom_box(overlay_bounds(overlays), size) if cfg.zoom else (0, 0, size[0], size[1])
     truth = seq.gt_forces is not None
     drawn = [draw_legend(draw_overlay(*crop_frame(f, o, box, cfg.size)), truth) for f, o in zip(frames, overlays)]
     out = Path(out_dir)
     sheet, gif = out / f"{sequence_id}_sheet.png", out / f"{sequence_id}.gif"
     forces = "ground-truth forces" if seq.gt_forces is not None else "no ground-truth forces"
-    title = f"{sequence_id} ({seq.object.name}, {seq.split}, {forces}, {scale:.3g} m/N)"
-    atomic_write_bytes(sheet, contact_sheet_png(drawn, [f"t={i}" for i in range(len(drawn))], cfg.cols, title))
-    atomic_write_bytes(gif, gif_bytes(drawn, seq.fps / 3))  # a third of real time: 10 frames last 1 s
-    return ShowResult(sheet, gif, found)
+    part = "" if len(which) == seq.n_frames else f", {len(which)} of {seq.n_frames} frames evenly spaced"
+    title = f"{sequence_id} ({seq.object.name}, {seq.split}, {forces}, {scale:.3g} m/N{part})"
+    atomic_write_bytes(sheet, contact_sheet_png(drawn, [f"t={i}" for i in which], cfg.cols, title))
+    # a third of real time (10 frames last 1 s); a thinned clip keeps its real duration's third
+    step = (seq.n_frames - 1) / max(len(which) - 1, 1)
+    atomic_write_bytes(gif, gif_bytes(drawn, seq.fps / 3 / step))
+    return ShowResult(sheet, gif, found, tuple(which))

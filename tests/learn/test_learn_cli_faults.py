@@ -349,3 +349,18 @@ def test_pseudo_labels_no_hand_applies_are_refused_and_a_partial_match_is_said(t
     write_pseudo_labels(tmp_path / "absurd.json", labels)
     with pytest.raises(ForceoptError, match=r"finger force of .* times the object's weight"):
         T.build(cfg, None, pseudo_labels=tmp_path / "absurd.json", progress=False)
+
+
+def test_a_torn_experiment_record_is_rebuilt_not_a_traceback(tmp_path, capsys):
+    """Records are written atomically, so a torn one is damage from outside: said once, and the sweep
+    rebuilds it from the run folder (was: a JSONDecodeError traceback on every later sweep)."""
+    from learn.experiments import read_record
+
+    path = tmp_path / "r.json"
+    assert read_record(path) is None and capsys.readouterr().err == ""
+    for text in ('{"key": "x", "views": {"test"', "[1, 2]", '{"key": "x"}', "\xff"):
+        path.write_text(text)
+        assert read_record(path) is None
+        assert "is not a readable run record; rebuilding it" in capsys.readouterr().err
+    path.write_text(json.dumps({"key": "x", "views": {}}))
+    assert read_record(path) == {"key": "x", "views": {}}
