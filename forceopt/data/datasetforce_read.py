@@ -276,6 +276,8 @@ class DatasetForce:
         kfile = self._file(lay.keypoint_file(self.fps))
         kp = [_points(self._keypoints.get(obj_name, {}).get(t), N_KEYPOINTS, f"{kfile}: {obj_name} at {t}")
               for t in times]
+        for t, (px, _) in zip(times, kp):
+            _check_near_image(px, self.config.camera, f"{kfile}: {obj_name} at {t}")
         fingertips = None
         # Fingertips are optional per recording: present when any of its frames has an entry.
         if self._fingertips is not None and any(t in self._fingertips.get(obj_name, {}) for t in times):
@@ -351,6 +353,19 @@ def _floats(value, shape, where: str) -> np.ndarray:
     if not np.isfinite(arr).all():
         raise ForceoptError(f"{where}: NaN or infinite coordinates")
     return arr
+
+
+def _check_near_image(px: np.ndarray, camera, where: str) -> None:
+    """Refuse a usable point more than one image size off the image (x outside [-W, 2W], y outside
+    [-H, 2H]): no annotator clicks there, and a fit would chase it (a point 5,000 px out was accepted).
+    Points just outside the frame, of an object partly out of view, stay."""
+    w, h = camera.width, camera.height
+    off = (np.abs(px[:, 0] - w / 2) > 1.5 * w) | (np.abs(px[:, 1] - h / 2) > 1.5 * h)
+    bad = np.isfinite(px).all(axis=1) & off
+    if bad.any():
+        k = int(np.flatnonzero(bad)[0])
+        raise ForceoptError(f"{where}: point {k} at ({px[k, 0]:.6g}, {px[k, 1]:.6g}) px lies more than one "
+                            f"image size outside the {w}x{h} image")
 
 
 def _points(entry, count: int, where: str) -> tuple[np.ndarray, np.ndarray]:

@@ -112,6 +112,22 @@ def test_non_numeric_keypoint_coordinate(tmp_path):
             _open(tmp_path).load, "048_hammer-c007-t0000")
 
 
+@pytest.mark.parametrize("x, y", [(5000.0, 500.0), (-2000.0, 500.0), (900.0, -1200.0), (900.0, 3300.0)])
+def test_a_keypoint_far_outside_the_image(tmp_path, x, y):
+    """More than one image size off the 1920x1080 image is refused (was: accepted at 5,000 px); a point
+    of an object partly out of view, just past the border, is kept."""
+    hm.write(tmp_path)
+    t = hm.times()[1]
+    _edit(tmp_path / ANN / "time_to_keypoint_fps_30.json",
+          lambda d: d[hm.OBJECT][t].update({"2": {"x": x, "y": y, "label": 1}}))
+    _raises(f"time_to_keypoint_fps_30.json: 048_hammer at {t}: point 2 at .* px lies more than one image size "
+            "outside the 1920x1080 image", _open(tmp_path).load, "048_hammer-c007-t0000")
+    _edit(tmp_path / ANN / "time_to_keypoint_fps_30.json",
+          lambda d: d[hm.OBJECT][t].update({"2": {"x": 2100.0, "y": -300.0, "label": 1}}))
+    seq = _open(tmp_path).load("048_hammer-c007-t0000")
+    assert seq.visible[1, 2] and seq.keypoints_px[1, 2, 0] == 2100.0
+
+
 def test_nan_coordinates(tmp_path):
     hm.write(tmp_path)
     t = hm.times()[1]
