@@ -33,10 +33,10 @@ def _snapshot(path: Path) -> dict:
 
 
 def _run(argv: list[str], watch: Path | None, stdout=subprocess.PIPE, module: str = "forceopt",
-         cwd: Path | None = None) -> dict:
+         cwd: Path | None = None, env: dict | None = None) -> dict:
     before = _snapshot(watch) if watch else {}
     proc = subprocess.run([sys.executable, "-m", module, *argv], stdout=stdout, stderr=subprocess.PIPE,
-                          env={**os.environ, "PYTHONPATH": str(ROOT)}, timeout=600, cwd=cwd)
+                          env={**os.environ, "PYTHONPATH": str(ROOT), **(env or {})}, timeout=600, cwd=cwd)
     after = _snapshot(watch) if watch else {}
     return _judge(proc.returncode, proc.stderr, before != after)
 
@@ -170,29 +170,46 @@ def learn_cases(work: Path, sid: str, micro: Path) -> list[dict]:
          cmd("forceopt", "fit", "--split", "train", "--data", str(micro), "--backend", "ray", "--out",
              str(work / "ray"), watch=work)),
     ]
-    ro = work / "ro"  # as root, only an immutable folder is read-only; skipped where chattr cannot
+    # as root, only an immutable folder is read-only; skipped where chattr cannot
+    ro, empty_cache, demo_cache = work / "ro", work / "ro_cache", work / "ro_cache_demo"
     ro.mkdir()
+    empty_cache.mkdir()
+    shutil.copytree(demo, demo_cache / demo.name)  # the demo data there, no features/ yet
+    frozen = [ro, empty_cache, demo_cache]
     try:
-        if subprocess.run(["chattr", "+i", str(ro)], capture_output=True).returncode == 0:
+        if all(subprocess.run(["chattr", "+i", str(d)], capture_output=True).returncode == 0 for d in frozen):
             cases.append(("learn.train: --out read-only (chattr +i)",
                           cmd("learn.train", "--out", str(ro), *base, watch=ro)))
+            cases.append(("learn.train: read-only cache, no demo data yet",
+                          _run(["--out", str(runs), *base], empty_cache, module="learn.train", cwd=work,
+                               env={"FORCEOPT_CACHE": str(empty_cache)})))
+            cases.append(("learn.train: read-only cache, no features yet",
+                          _run(["--out", str(runs), *base], demo_cache, module="learn.train", cwd=work,
+                               env={"FORCEOPT_CACHE": str(demo_cache)})))
     finally:
-        subprocess.run(["chattr", "-i", str(ro)], capture_output=True)
+        for d in frozen:
+            subprocess.run(["chattr", "-i", str(d)], capture_output=True)
     with folder_lock(unfinished, "campaign", "-"):
         cases.append(("learn.train: --name another run holds",
                       train("--name", "unfinished", "--resume", "--epochs", "1", watch=unfinished)))
-    # Ctrl-C after the first epoch: exit 130, one line; what is left is an unfinished run (resumable) with no
-    # torn or temporary file, so "partial" here means a temporary file or a status.json
-    proc = subprocess.Popen([sys.executable, "-m", "learn.train", *base, "--epochs", "40", "--out", str(runs),
-                             "--name", "ctrlc"], cwd=work, env={**os.environ, "PYTHONPATH": str(ROOT)},
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    t0 = time.time()
-    while not (runs / "ctrlc" / "ckpt_last.pt").is_file() and time.time() - t0 < 300 and proc.poll() is None:
-        time.sleep(0.2)
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=120)
-    left = [p for p in (runs / "ctrlc").rglob("*") if ".tmp-" in p.name or p.name == "status.json"]
-    cases.append(("learn.train: Ctrl-C mid-run", _judge(proc.returncode, err, bool(left))))
+    # Ctrl-C (SIGINT to the process group, as a terminal sends it) after the first epoch: exit 130, one
+    # line; what is left is an unfinished run (resumable) with no torn or temporary file, so "partial" here
+    # means a temporary file or a status.json. With --fd-workers the pool's workers get it too.
+    for name, extra in (("ctrlc", ()), ("ctrlc_fd", ("--grad", "central", "--fd-workers", "2"))):
+        proc = subprocess.Popen([sys.executable, "-m", "learn.train", *base, "--epochs", "2000", "--out",
+                                 str(runs), "--name", name, *extra], cwd=work, start_new_session=True,
+                                env={**os.environ, "PYTHONPATH": str(ROOT)}, stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE)
+        t0 = time.time()
+        ready = (runs / name / "ckpt_last.pt") if not extra else (runs / name / "config.json")
+        while not ready.is_file() and time.time() - t0 < 300 and proc.poll() is None:
+            time.sleep(0.2)
+        time.sleep(0 if not extra else 5)  # inside a step, the workers busy
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=120)
+        left = [p for p in (runs / name).rglob("*") if ".tmp-" in p.name or p.name == "status.json"]
+        label = "learn.train: Ctrl-C mid-run" + (" (--grad central --fd-workers 2)" if extra else "")
+        cases.append((label, _judge(proc.returncode, err, bool(left))))
     return [{"case": name, **row} for name, row in cases]
 
 
@@ -201,7 +218,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--work", default="runs/faults")
     a = p.parse_args(argv)
     work = Path(a.work).resolve()
-    subprocess.run(["chattr", "-i", str(work / "learn" / "ro")], capture_output=True)  # a killed campaign's
+    for d in ("ro", "ro_cache", "ro_cache_demo"):  # what a killed campaign left immutable
+        subprocess.run(["chattr", "-i", str(work / "learn" / d)], capture_output=True)
     shutil.rmtree(work, ignore_errors=True)
     work.mkdir(parents=True)
     from forceopt.data.synth import generate

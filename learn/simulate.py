@@ -13,6 +13,7 @@ and is flagged ``ok = False``; the loss drops it and the trainer counts it.
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import weakref
 import numpy as np
@@ -150,8 +151,9 @@ class FDWorkers:
     def __init__(self, objects: ObjectTable, sim_config: SimConfig, steps: FDSteps, n: int):
         # spawn, not fork: the parent holds OpenMP threads and PyBullet clients a fork would inherit
         self.n = int(n)
-        self._pool = multiprocessing.get_context("spawn").Pool(
-            self.n, initializer=_worker_init, initargs=(list(objects.objects), sim_config, steps))
+        with _sigint_ignored():
+            self._pool = multiprocessing.get_context("spawn").Pool(
+                self.n, initializer=_worker_init, initargs=(list(objects.objects), sim_config, steps))
         weakref.finalize(self, self._pool.terminate)
 
     def jacobians(self, index: np.ndarray, s: np.ndarray, f: np.ndarray, c: np.ndarray) -> FrameJacobian:
@@ -168,6 +170,25 @@ class FDWorkers:
         jac = np.ascontiguousarray(jac.transpose(0, 2, 1)).transpose(0, 2, 1)
         k = f.shape[1]
         return FrameJacobian(value, jac[:, :, :13], jac[:, :, 13:13 + 3 * k], jac[:, :, 13 + 3 * k:])
+
+
+@contextlib.contextmanager
+def _sigint_ignored():
+    """SIGINT ignored while worker processes start: they inherit the disposition (an ignored signal stays
+    ignored across exec, and Python then installs no KeyboardInterrupt handler). Ctrl-C reaches the whole
+    process group; the parent alone stops the run, with one line, and ends the pool — the workers used to
+    print a traceback each, from wherever the interrupt found them (even mid-import)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():  # only the main thread may set it
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 _WORKER: dict = {}  # per worker process: its simulator, bodies and steps (set once by _worker_init)
