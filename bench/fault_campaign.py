@@ -109,6 +109,10 @@ def learn_cases(work: Path, sid: str, micro: Path) -> list[dict]:
                     point["label"] = 3
         path.write_text(json.dumps(data))
 
+    def flat_mesh(d):  # a zero-volume mesh (its convex hull flat too): was a ZeroDivisionError
+        obj = d / "objects_16k" / "standin_005_tomato_soup_can" / "google_16k" / "textured.obj"
+        obj.write_text("v 0 0 0\nv 0.1 0 0\nv 0 0.1 0\nv 0.1 0.1 0\nf 1 2 3\nf 2 4 3\n")
+
     from learn.data import ClipDataset
 
     seqs = ClipDataset(None, "train", load_frames=False).sequences
@@ -125,6 +129,7 @@ def learn_cases(work: Path, sid: str, micro: Path) -> list[dict]:
 
     ev = "learn.evaluate"
     bad_frame, no_kp = data_variant("bad_frame", corrupt_frame), data_variant("no_kp", no_keypoints)
+    flat = data_variant("flat", flat_mesh)
     cases = [
         ("learn.train: --lr 0", train("--lr", "0", "--name", "new", watch=runs)),
         ("learn.train: --lr inf", train("--lr", "inf", "--name", "new", watch=runs)),
@@ -147,6 +152,10 @@ def learn_cases(work: Path, sid: str, micro: Path) -> list[dict]:
          train("--name", "torn", "--resume", "--epochs", "1", watch=torn)),
         ("learn.train: corrupt frame", train("--data", str(bad_frame), "--name", "new", watch=runs)),
         ("learn.train: no visible keypoints", train("--data", str(no_kp), "--name", "new", watch=runs)),
+        ("learn.train: zero-volume mesh", train("--data", str(flat), "--name", "new", watch=runs)),
+        ("fit: zero-volume mesh",
+         cmd("forceopt", "fit", "--sequence", "standin_005_tomato_soup_can-c000-t0000", "--data", str(flat),
+             "--out", str(work / "flat_fit"), watch=work)),
         ("learn.train: pseudo-labels of 1e30 N",
          cmd("learn.train", "--out", str(runs), "--mode", "regress", "--no-progress", "--pseudo-labels",
              str(work / "absurd.json"), watch=runs)),

@@ -224,7 +224,9 @@ def _read_checkpoint(path: Path, where: str, need: tuple[str, ...] = CHECKPOINT_
     try:
         ck = torch.load(path, map_location="cpu", weights_only=False)
     except Exception as e:  # noqa: BLE001 (any unpickling failure is the same user error)
-        raise ForceoptError(f"{where}: {path} is not a learn checkpoint ({type(e).__name__})") from None
+        why = (str(e).strip().splitlines() or [""])[0][:80]
+        raise ForceoptError(f"{where}: {path} is not a learn checkpoint (torch.load: {type(e).__name__}"
+                            f"{': ' + why if why else ''}; truncated, or another tool's file)") from None
     if not isinstance(ck, dict):
         raise ForceoptError(f"{where}: {path} is not a learn checkpoint (it holds a {type(ck).__name__}, not "
                             "the dict learn.train writes)")

@@ -103,13 +103,17 @@ class RigidObject:
         if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
             raise ForceoptError(f"{name}: mesh must be a non-empty triangle mesh")
         body = mesh
-        if not mesh.is_watertight or mesh.volume <= 0:
-            warnings.warn(f"{name}: mesh is not watertight; using its convex hull for mass properties",
-                          stacklevel=2)
-            body = mesh.convex_hull
-        if not (np.isfinite(body.volume) and body.volume > 0):  # flat or degenerate: even its hull is empty
+        with np.errstate(divide="ignore", invalid="ignore"):  # a flat mesh's mass properties divide by 0
+            closed = mesh.is_watertight and mesh.volume > 0
+            if not closed:
+                body = mesh.convex_hull
+            volume = float(body.volume)
+        if not (np.isfinite(volume) and volume > 0):  # flat or degenerate: even its hull is empty
             raise ForceoptError(f"{name}: mesh encloses no volume (flat or degenerate, and so is its convex "
                                 "hull), so it has no mass distribution")
+        if not closed:
+            warnings.warn(f"{name}: mesh is not watertight; using its convex hull for mass properties",
+                          stacklevel=2)
         body = body.copy()
         body.density = float(mass) / float(body.volume)
         com = np.asarray(body.center_mass, dtype=float)

@@ -40,6 +40,9 @@ def test_a_mesh_with_no_volume_is_one_line_not_a_zero_division():
     which every command prints as one line (was: ZeroDivisionError in forceopt fit and learn.train)."""
     flat = trimesh.Trimesh(vertices=[[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0], [0.1, 0.1, 0]],
                            faces=[[0, 1, 2], [1, 3, 2]])
-    with pytest.warns(UserWarning, match="not watertight"), \
-            pytest.raises(ForceoptError, match="flat: mesh encloses no volume"):
-        RigidObject.from_mesh("flat", flat, 1.0)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no numpy or trimesh warning lines before the one error line
+        with pytest.raises(ForceoptError, match="flat: mesh encloses no volume"):
+            RigidObject.from_mesh("flat", flat, 1.0)
