@@ -12,8 +12,9 @@ process. The datasets, subset and initial state are the fit benchmark's (:mod:`f
 (a rerun resumes: finished clips are not refitted).
 
 Reported per clip: ``net_force_rel_diff`` = ‖ΣF_a − ΣF_b‖ / ‖ΣF_a‖ over all frames (Frobenius, N) between
-the first setting and each other; the target is ≤ 1 % on every clip, or a verdict that says the clip is
-ill-conditioned (``ill_conditioned`` lists those reasons).
+the first setting and each other (the target is ≤ 1 % on every clip, or a verdict that says the clip is
+ill-conditioned: ``ill_conditioned``), and ``outside_95_share``, the share of frames where the other
+setting's net force lies outside the first one's own 95 % region (the fit's reported uncertainty).
 """
 
 from __future__ import annotations
@@ -50,14 +51,20 @@ def fit_clips(root: str, ids: list[str], out_dir: Path, jobs: int) -> None:
     """Fit each id of ``root`` (the benchmark's CLI path) into ``out_dir/<id>.npz``; skips finished ones."""
     from joblib import Parallel, delayed
 
-    todo = [sid for sid in ids if not (out_dir / f"{sid}.npz").exists()]
+    todo = [sid for sid in ids if not (out_dir / f"{sid}.npz").exists()]  # a failed one is retried
     Parallel(n_jobs=jobs)(delayed(_fit_to_file)(root, sid, str(out_dir / f"{sid}.npz")) for sid in todo)
 
 
 def _fit_to_file(root: str, sid: str, path: str) -> None:
+    """One clip's fit into ``path``; a fit that raises is recorded beside it (``.failed.txt``) and the batch
+    goes on (the comparison reports it)."""
     from forceopt.bench.fit import fit_one
+    from forceopt.data.fileio import atomic_write_text
 
-    fit_one(root, sid, "default", "data", forces_out=path)
+    try:
+        fit_one(root, sid, "default", "data", forces_out=path)
+    except Exception as e:  # noqa: BLE001 — a benchmark records any failure of one item and carries on
+        atomic_write_text(path[:-len(".npz")] + ".failed.txt", f"{type(e).__name__}: {e}\n")
 
 
 def _worker(argv: list[str]) -> int:
@@ -80,9 +87,18 @@ def _load(path: Path) -> dict:
 
 def compare(a: dict, b: dict) -> dict:
     """One clip's agreement between two settings' saved fits (:func:`forceopt.bench.fit.fit_one`)."""
+    from forceopt.fit.uncertainty import CHI2_3_95
+
     na, nb = a["forces"].sum(1), b["forces"].sum(1)
     scale = float(np.linalg.norm(na))
-    return {"net_force_rel_diff": float(np.linalg.norm(na - nb) / max(scale, 1e-12)),
+    d = na - nb
+    cov = a.get("net_force_cov", np.full((len(d), 3, 3), np.nan))  # absent in fits saved before it was
+    m2 = np.array([d[t] @ np.linalg.lstsq(c, d[t], rcond=None)[0] if np.isfinite(c).all() else np.nan
+                   for t, c in enumerate(cov)])
+    return {"net_force_rel_diff": float(np.linalg.norm(d) / max(scale, 1e-12)),
+            # the difference against the first setting's own uncertainty: the share of frames where the
+            # other setting's net force lies outside the first one's 95 % region
+            "outside_95_share": float(np.mean(m2 > CHI2_3_95)) if np.isfinite(m2).all() else None,
             "net_force_rel_error": [float(a["net_force_rel_error"]), float(b["net_force_rel_error"])],
             "lambda": [float(a["lambda_smooth"]), float(b["lambda_smooth"])],
             "sigma_px": [float(a["sigma_px"]), float(b["sigma_px"])],
@@ -110,16 +126,20 @@ def run(preset: str, seed: int, n_clips: int, noise_levels: tuple[float, ...], d
                    "--ids", ",".join(ids), "--out-dir", str(d), "--jobs", str(jobs)]
             subprocess.run(cmd, env=_env(setting), check=True)
             dirs.append(d)
-        clips = {}
+        clips, failed = {}, {}
         for sid in ids:
+            missing = [str(d / f"{sid}.failed.txt") for d in dirs if not (d / f"{sid}.npz").exists()]
+            if missing:
+                failed[sid] = [Path(m).read_text().strip() if Path(m).exists() else "no result" for m in missing]
+                continue
             ref = _load(dirs[0] / f"{sid}.npz")
             clips[sid] = {s: compare(ref, _load(d / f"{sid}.npz")) for s, d in zip(settings[1:], dirs[1:])}
-        worst = {s: max(c[s]["net_force_rel_diff"] for c in clips.values()) for s in settings[1:]}
+        worst = {s: max((c[s]["net_force_rel_diff"] for c in clips.values()), default=None) for s in settings[1:]}
         unexplained = {s: sorted(sid for sid, c in clips.items() if c[s]["net_force_rel_diff"] > TARGET_REL_DIFF
                                  and not any(c[s]["ill_conditioned"]))
                        for s in settings[1:]}
         report["datasets"][f"noise{noise:g}"] = {"root": str(root), "clips": clips, "max_net_force_rel_diff": worst,
-                                                 "above_target_not_flagged": unexplained}
+                                                 "above_target_not_flagged": unexplained, "failed": failed}
     return report
 
 

@@ -151,7 +151,8 @@ def fit_one(root: str, sid: str, prior: str, initial_state: str, caps: dict | No
 
 def save_fit(path: str | Path, r) -> None:
     """One fit's outcome as an ``.npz`` (written atomically): forces (T−1, K, 3) N, the λ and σ̂ it chose,
-    its outliers, verdict and net-force error (NaN without ground truth)."""
+    its outliers, verdict, net-force error (NaN without ground truth) and the (T−1, 3, 3) N² covariance
+    of its net force (NaN for a failed fit)."""
     import io
 
     from forceopt.data.fileio import atomic_write_bytes
@@ -164,7 +165,9 @@ def save_fit(path: str | Path, r) -> None:
              n_outliers=0 if r.noise is None else r.noise.n_outliers,
              verdict="" if r.verdict is None else r.verdict.label,
              ill_conditioned=any("ill-conditioned" in x for x in reasons),
-             net_force_rel_error=np.nan if gt is None else gt.net_force_rel_error)
+             net_force_rel_error=np.nan if gt is None else gt.net_force_rel_error,
+             net_force_cov=np.full((len(r.forces), 3, 3), np.nan) if r.uncertainty is None
+             else r.uncertainty.net_force_cov)
     atomic_write_bytes(path, buf.getvalue())
 
 
