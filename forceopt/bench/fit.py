@@ -129,9 +129,12 @@ def fit_one(root: str, sid: str, prior: str, initial_state: str, caps: dict | No
         wm, ws = FitConfig(prior=name).weights(None)
         cfg = FitConfig(prior=name, w_magnitude=wm, w_smooth=float(w_smooth) if w_smooth else ws, **extra)
     r = fit_sequence(seq, cfg, force_reference=reference, force_frame=force_frame)
-    if forces_out is not None:
-        save_fit(forces_out, r)
     rec = r.summary_dict()
+    if seq.has_ground_truth and r.free_net_force is not None:  # what the cone stage cost or gained
+        true_net = seq.gt_forces.sum(1)
+        rec["free_net_force_rel_error"] = float(np.linalg.norm(r.free_net_force - true_net) / np.linalg.norm(true_net))
+    if forces_out is not None:
+        save_fit(forces_out, r, rec.get("free_net_force_rel_error", np.nan))
     rec["object_class"] = "novel" if seq.object.name.startswith("novel") else "standin"
     rec["max_finger_force_ratio"] = None
     if seq.has_ground_truth and np.isfinite(r.forces).all():
@@ -149,10 +152,11 @@ def fit_one(root: str, sid: str, prior: str, initial_state: str, caps: dict | No
     return rec
 
 
-def save_fit(path: str | Path, r) -> None:
+def save_fit(path: str | Path, r, free_net_force_rel_error: float = np.nan) -> None:
     """One fit's outcome as an ``.npz`` (written atomically): forces (T−1, K, 3) N, the λ and σ̂ it chose,
-    its outliers, verdict, net-force error (NaN without ground truth) and the (T−1, 3, 3) N² covariance
-    of its net force (NaN for a failed fit)."""
+    its outliers, verdict, net-force error (NaN without ground truth), the (T−1, 3, 3) N² covariance
+    of its net force (NaN for a failed fit), its cone stage's shift of the net force
+    (:attr:`forceopt.fit.result.FitResult.cone_shift`) and the penalty-free rounds' net-force error."""
     import io
 
     from forceopt.data.fileio import atomic_write_bytes
@@ -165,7 +169,8 @@ def save_fit(path: str | Path, r) -> None:
              n_outliers=0 if r.noise is None else r.noise.n_outliers,
              verdict="" if r.verdict is None else r.verdict.label,
              ill_conditioned=any("ill-conditioned" in x for x in reasons),
-             net_force_rel_error=np.nan if gt is None else gt.net_force_rel_error,
+             net_force_rel_error=np.nan if gt is None else gt.net_force_rel_error, cone_shift=r.cone_shift,
+             free_net_force_rel_error=free_net_force_rel_error,
              net_force_cov=np.full((len(r.forces), 3, 3), np.nan) if r.uncertainty is None
              else r.uncertainty.net_force_cov)
     atomic_write_bytes(path, buf.getvalue())

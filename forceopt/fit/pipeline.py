@@ -265,8 +265,9 @@ def _mask(seq: Sequence, keep: np.ndarray) -> Sequence:
 def _refine(seq_all: Sequence, keep: np.ndarray, cfg: FitConfig, model, force_reference, scales: ProblemScales,
             normals_obj: np.ndarray, velocity0: np.ndarray, res: SolverResult, objective: Objective,
             problem: _Problem):
-    """Pipeline stage 4: returns (res, objective, problem, keep, evidence, iterations); the inputs
-    themselves when nothing changes or a round does not end finite.
+    """Pipeline stage 4: returns (res, objective, problem, keep, evidence, iterations, free_net); the
+    inputs themselves when nothing changes or a round does not end finite. ``free_net``: (T−1, 3) N, the
+    net force of the penalty-free rounds, before the cone stage moves the split.
 
     Each round: (1) with ``lambda_rule="evidence"`` (and σ̂ above its floor), the smoothness weight
     maximising the marginal likelihood at the current solution; (2) a solve from the current forces
@@ -339,6 +340,7 @@ def _refine(seq_all: Sequence, keep: np.ndarray, cfg: FitConfig, model, force_re
     # weight from an exact fit diverged to 49 px.
     seq = _mask(seq_all, keep)
     value = objective.evaluate(res.x, jacobian=False)
+    free_net = value.params.forces.sum(1)
     n_obs = 2 * int(seq.visible[1:].sum())
     fit_free = dict(value.term_costs()).get("reprojection", 0.0)  # the penalty-free fit, px²
     # σ floored low, not at 0.5 px: on clean data 0.5 px of keypoint error is already a 14 % net-force
@@ -406,7 +408,7 @@ def _refine(seq_all: Sequence, keep: np.ndarray, cfg: FitConfig, model, force_re
         if solved is None or not fits(solved[3]):
             continue  # the next, stiffer weight from the last step kept (it may find a better way in)
         res, objective, problem, value = solved
-    return res, objective, problem, keep, evidence, iterations
+    return res, objective, problem, keep, evidence, iterations, free_net
 
 
 def _residual_rms(sim_px: np.ndarray, seq: Sequence) -> float:
@@ -598,10 +600,10 @@ def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | N
         res, objective, it = _solve(problem, init_forces, seq.contacts, normals_obj, velocity0)
         iterations += it
         value = objective.evaluate(res.x, jacobian=False)
-    evidence = None
+    evidence, free_net = None, None
     if _refines(cfg) and res.status != FAILED and _finite(value):
         keep = seq.visible.copy()
-        res, objective, problem, keep, evidence, it = _refine(
+        res, objective, problem, keep, evidence, it, free_net = _refine(
             seq_all, keep, cfg, model, force_reference, scales, normals_obj, velocity0, res, objective, problem)
         iterations += it
         seq = _mask(seq_all, keep)
@@ -671,7 +673,7 @@ def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | N
         timings=Timings(t_init - t_start, t_warm - t_init, t_solve - t_warm, t_end - t_start),
         ground_truth=gt, force_reference=force_reference,
         noise=noise, weight_N=weight_N, residual_rms_px=residual_rms, robust_scale_px=problem.robust_scale_px,
-        verdict=verdict, uncertainty=uncertainty, evidence=evidence,
+        verdict=verdict, uncertainty=uncertainty, evidence=evidence, free_net_force=free_net,
     )
 
 

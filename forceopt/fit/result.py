@@ -8,8 +8,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from forceopt.fit.config import FitConfig
-from forceopt.fit.scales import NoiseEstimate
 from forceopt.fit.evidence import EvidenceChoice
+from forceopt.fit.scales import NoiseEstimate
 from forceopt.fit.uncertainty import WrenchUncertainty
 from forceopt.fit.verdict import Verdict
 from forceopt.metrics import GroundTruthMetrics
@@ -95,6 +95,8 @@ class FitResult:
             None for a failed fit.
         evidence: the refinement's marginal-likelihood choice of the smoothness weight
             (:mod:`forceopt.fit.evidence`), or None (fixed weight, no smoothness prior, no refinement).
+        free_net_force: (T−1, 3) N, the net force of the refinement's penalty-free rounds, before the cone
+            stage moved the split (None without the refinement); see :attr:`cone_shift`.
     """
 
     sequence: str
@@ -129,6 +131,16 @@ class FitResult:
     verdict: Verdict | None = None
     uncertainty: WrenchUncertainty | None = None
     evidence: EvidenceChoice | None = None
+    free_net_force: np.ndarray | None = None
+
+    @property
+    def cone_shift(self) -> float:
+        """‖ΣF − ΣF_free‖ / ‖ΣF_free‖ over all frames: how far the cone stage moved the net force from the
+        penalty-free fit's (0 when the split was inside the cones already); NaN without it."""
+        if self.free_net_force is None or not np.isfinite(self.forces).all():
+            return float("nan")
+        free = self.free_net_force
+        return float(np.linalg.norm(self.forces.sum(1) - free) / max(float(np.linalg.norm(free)), 1e-12))
 
     @property
     def metrics(self) -> FitSummary:
@@ -151,4 +163,6 @@ class FitResult:
         out["verdict_reasons"] = [] if self.verdict is None else list(self.verdict.reasons)
         if self.evidence is not None:
             out["lambda_smooth"] = self.evidence.lambda_smooth  # the marginal likelihood's choice
+        if np.isfinite(self.cone_shift):
+            out["cone_shift"] = self.cone_shift
         return out

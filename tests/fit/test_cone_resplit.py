@@ -104,3 +104,29 @@ def test_the_cone_stage_pulls_the_split_towards_the_resplit_not_zero(monkeypatch
     else:
         assert all(ref is None for ref in references)
     assert r.cone_violation_N < 0.05
+
+
+def test_the_result_keeps_the_net_force_the_cone_stage_started_from(monkeypatch):
+    """``free_net_force`` is the penalty-free rounds' net force, the one the cone stage's re-split starts
+    from (it keeps each frame's wrench), and ``cone_shift`` how far the cone stage moved it: 0 where the
+    split needed no moving."""
+    from forceopt.fit import FitConfig, fit_sequence, pipeline
+
+    starts = []
+    split = pipeline._split_into_cones
+
+    def recorded_split(forces, states, contacts, normals_obj, mu):
+        starts.append(forces.sum(1))
+        return split(forces, states, contacts, normals_obj, mu)
+
+    monkeypatch.setattr(pipeline, "_split_into_cones", recorded_split)
+    r = fit_sequence(_sparse_noisy(), FitConfig())
+    assert len(starts) == 1 and r.free_net_force is not None
+    np.testing.assert_array_equal(r.free_net_force, starts[0])
+    expected = np.linalg.norm(r.forces.sum(1) - starts[0]) / np.linalg.norm(starts[0])
+    assert r.cone_shift == pytest.approx(expected, rel=1e-12) and r.cone_shift > 0
+    assert r.summary_dict()["cone_shift"] == r.cone_shift
+
+    off = fit_sequence(_sparse_noisy(), FitConfig(w_cone=0.0))  # no cone stage: nothing moved
+    assert off.cone_shift == 0.0
+    np.testing.assert_array_equal(off.free_net_force, off.forces.sum(1))
