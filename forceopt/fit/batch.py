@@ -42,7 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from forceopt.data.datasetforce import open_dataset_cached
-from forceopt.data.fileio import atomic_write_json
+from forceopt.data.fileio import atomic_write_json, folder_lock
 from forceopt.data.pseudo_labels import SEPARATOR as PSEUDO_LABEL_SEPARATOR
 from forceopt.errors import ForceoptError
 from forceopt.fit.batch_backends import BACKENDS, backend_context
@@ -206,7 +206,7 @@ def run_items(
         retry_failed: also rerun items whose previous attempt failed.
         max_pool_restarts: fresh pools after a worker process dies, before pending items are failed.
         progress: show a tqdm bar on stderr.
-    Raises ForceoptError when another run holds the folder (:func:`_folder_lock`).
+    Raises ForceoptError when another run holds the folder (:func:`forceopt.data.fileio.folder_lock`).
     """
     t0 = time.perf_counter()
     ids = list(item_ids)
@@ -218,37 +218,11 @@ def run_items(
         raise ForceoptError(f"backend: unknown {backend!r}; choose one of {', '.join(BACKENDS)}")
     store = BatchStore(Path(out_dir), fingerprint)
     store.items_dir.mkdir(parents=True, exist_ok=True)
-    with _folder_lock(store.out_dir):
+    # one run per folder: a second batch into it stops with one line instead of redoing every item beside
+    # the first (the OS releases the lock when a run dies, so a killed one never leaves it stuck)
+    with folder_lock(store.out_dir, "batch folder", "wait for it to finish or choose another --out"):
         return _run_locked(ids, task, store, split, jobs, backend, address, retry_failed, max_pool_restarts,
                            progress, t0)
-
-
-def _folder_lock(out_dir: Path):
-    """An exclusive, non-blocking lock on ``<out_dir>/.lock`` for the whole run (released by the OS
-    when the process dies, so a killed run never leaves it stuck); a second batch into the same folder
-    stops with a one-line error instead of redoing every item beside the first."""
-    import contextlib
-    import fcntl
-    import os
-
-    @contextlib.contextmanager
-    def lock():
-        path = out_dir / ".lock"
-        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
-        try:
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "?"
-                raise ForceoptError(f"batch folder {out_dir}: another run is using it (pid {holder}); "
-                                    "wait for it to finish or choose another --out") from None
-            os.ftruncate(fd, 0)
-            os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
-            yield
-        finally:
-            os.close(fd)  # releases the lock
-
-    return lock()
 
 
 def _run_locked(ids, task, store, split, jobs, backend, address, retry_failed, max_pool_restarts, progress,

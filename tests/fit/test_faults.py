@@ -114,11 +114,12 @@ def test_synth_refuses_a_non_empty_out_unless_overwrite(tmp_path, capsys):
 
 
 def test_second_batch_into_the_same_folder_is_refused(tmp_path):
-    from forceopt.fit.batch import _folder_lock, run_items
+    from forceopt.data.fileio import folder_lock
+    from forceopt.fit.batch import run_items
 
     out = tmp_path / "batch"
     out.mkdir()
-    with _folder_lock(out), pytest.raises(ForceoptError, match="another run is using it"):
+    with folder_lock(out, "test", "-"), pytest.raises(ForceoptError, match="batch folder .*another run is using it"):
         run_items(["a"], _never, out, progress=False)
 
 
