@@ -28,9 +28,9 @@ from pathlib import Path
 
 import numpy as np
 
-from forceopt.data.show import ClipMedia
 from forceopt.data.fileio import check_output_dir, json_bytes, npz_bytes, write_dir_atomically
 from forceopt.data.pseudo_labels import pseudo_label_bytes
+from forceopt.data.show import ClipMedia
 from forceopt.fit.result import FitResult
 from forceopt.geometry.camera import DATASETFORCE_CAMERA
 from forceopt.metrics import per_frame_kp_error_px

@@ -65,7 +65,7 @@ from forceopt.fit.costs.reprojection import build_projection
 from forceopt.fit.evidence import choose_smoothness
 from forceopt.fit.init import initialise
 from forceopt.fit.objective import Objective
-from forceopt.fit.result import FitResult, Timings
+from forceopt.fit.result import FitResult, Timings, net_force_shift
 from forceopt.fit.scales import (
     OUTLIER_MIN_PX,
     OUTLIER_SIGMAS,
@@ -641,7 +641,8 @@ def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | N
                     kp_error_init_px=kp_init, residual_rms_px=residual_rms, sigma_px=noise.sigma_px,
                     sigma_at_floor=noise.at_floor, visible=seq.visible, forces=params.forces,
                     weight_N=weight_N, cone_violation_N=cone_v, n_outliers=noise.n_outliers,
-                    n_annotations=n_annotated, sigma_estimated=noise.estimated)
+                    n_annotations=n_annotated, sigma_estimated=noise.estimated,
+                    cone_shift=net_force_shift(params.forces, free_net) if finite else float("nan"))
     if noise.n_outliers:
         notes.append(f"{noise.n_outliers} outlier annotation(s) set aside")
     if notes:

@@ -61,6 +61,14 @@ class FitSummary:
     translation_error_m: float = float("nan")
 
 
+def net_force_shift(forces: np.ndarray, free_net: np.ndarray | None) -> float:
+    """‖ΣF − free_net‖ / ‖free_net‖ over all frames (forces (T−1, K, 3), free_net (T−1, 3), N); NaN when
+    there is no ``free_net`` or the forces are not finite."""
+    if free_net is None or not np.isfinite(forces).all():
+        return float("nan")
+    return float(np.linalg.norm(forces.sum(1) - free_net) / max(float(np.linalg.norm(free_net)), 1e-12))
+
+
 @dataclass(frozen=True)
 class FitResult:
     """Everything a fit produced (T frames, K = 5 contacts).
@@ -137,10 +145,7 @@ class FitResult:
     def cone_shift(self) -> float:
         """‖ΣF − ΣF_free‖ / ‖ΣF_free‖ over all frames: how far the cone stage moved the net force from the
         penalty-free fit's (0 when the split was inside the cones already); NaN without it."""
-        if self.free_net_force is None or not np.isfinite(self.forces).all():
-            return float("nan")
-        free = self.free_net_force
-        return float(np.linalg.norm(self.forces.sum(1) - free) / max(float(np.linalg.norm(free)), 1e-12))
+        return net_force_shift(self.forces, self.free_net_force)
 
     @property
     def metrics(self) -> FitSummary:

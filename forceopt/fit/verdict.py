@@ -13,7 +13,14 @@ Checks (each adds a reason; thresholds are in the problem's own scales, see
 - a finger force above ``MAX_FORCE_MG`` × m|g| (far beyond what holds a hand-held object) → ``suspect``;
 - a friction-cone violation above ``CONE_TOL_MG`` × m|g| → ``suspect``;
 - more than ``MAX_OUTLIER_FRACTION`` of the annotations set aside as outliers → ``suspect``;
-- the annotation noise could not be estimated (no redundancy in the clip) and was assumed → ``suspect``.
+- the annotation noise could not be estimated (no redundancy in the clip) and was assumed → ``suspect``;
+- the cone stage moved the net force by more than ``CONE_SHIFT_MAX`` (relative, all frames) from the
+  penalty-free fit's → ``suspect``: ill-conditioned. The stage should move the split, not the net force;
+  where it moves the net force, the friction cones and the keypoints pull against each other along a
+  nearly flat valley, its solves crawl (evaluation caps, spurious tolerance stops), and where they stop
+  is decided by rounding — measured: the same clip fitted with two BLAS kernels differs by 0.5–11 % in net
+  force where this shift is 4–33 %, and by < 0.3 % on every clip where it is below 4 %
+  (results/README.md, "BLAS kernels and threads").
 """
 
 from __future__ import annotations
@@ -29,6 +36,7 @@ MAX_FORCE_MG = 20.0
 CONE_TOL_MG = 5e-2  # a penalty leaves small violations (measured ~2 % of m|g| at 2 px noise); these are not a trust problem
 MIN_VISIBLE = 3
 MAX_OUTLIER_FRACTION = 0.1  # more outliers than this: the annotations themselves are doubtful
+CONE_SHIFT_MAX = 0.05  # ~1.5× the median net-force error at 5 px on the paper benchmark
 
 
 def residual_above_bound(residual_rms_px: float, sigma_px: float) -> bool:
@@ -52,7 +60,7 @@ class Verdict:
 def judge(*, solver_failed: bool, message: str, finite: bool, kp_error_px: float, kp_error_init_px: float,
           residual_rms_px: float, sigma_px: float, sigma_at_floor: bool, visible: np.ndarray,
           forces: np.ndarray, weight_N: float, cone_violation_N: float, n_outliers: int = 0,
-          n_annotations: int = 0, sigma_estimated: bool = True) -> Verdict:
+          n_annotations: int = 0, sigma_estimated: bool = True, cone_shift: float = float("nan")) -> Verdict:
     """The verdict of the module docstring.
 
     Args:
@@ -60,6 +68,8 @@ def judge(*, solver_failed: bool, message: str, finite: bool, kp_error_px: float
         sigma_px: estimated annotation noise σ̂ (px per coordinate); sigma_at_floor: σ̂ is the floor;
         sigma_estimated: False when σ̂ was assumed because the clip carries no redundancy to measure it.
         visible: (T, N) bool; forces: (T−1, K, 3) N; weight_N: m|g|.
+        cone_shift: how far the cone stage moved the net force, relative (NaN: it did not run;
+            :attr:`forceopt.fit.result.FitResult.cone_shift`).
     """
     if solver_failed or not finite:
         return Verdict(FAILED, (f"solver failed: {message}" if solver_failed else "non-finite trajectory",))
@@ -88,4 +98,7 @@ def judge(*, solver_failed: bool, message: str, finite: bool, kp_error_px: float
         reasons.append(f"{n_outliers} of {n_annotations} annotations set aside as outliers")
     if cone_violation_N > CONE_TOL_MG * weight_N:
         reasons.append(f"friction-cone violation {cone_violation_N:.3g} N")
+    if cone_shift > CONE_SHIFT_MAX:
+        reasons.append(f"ill-conditioned: the friction cones moved the net force by {100 * cone_shift:.3g} % "
+                       f"(the cones and the keypoints disagree, and rounding decides where the fit stops)")
     return Verdict(SUSPECT if reasons else OK, tuple(reasons))

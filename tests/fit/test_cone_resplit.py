@@ -130,3 +130,32 @@ def test_the_result_keeps_the_net_force_the_cone_stage_started_from(monkeypatch)
     off = fit_sequence(_sparse_noisy(), FitConfig(w_cone=0.0))  # no cone stage: nothing moved
     assert off.cone_shift == 0.0
     np.testing.assert_array_equal(off.free_net_force, off.forces.sum(1))
+
+
+@pytest.mark.parametrize("shift, flagged", [(float("nan"), False), (0.0, False), (0.049, False), (0.051, True)])
+def test_a_cone_stage_that_moves_the_net_force_is_called_ill_conditioned(shift, flagged):
+    """The verdict's bound on the cone stage's shift of the net force (verdict.CONE_SHIFT_MAX, 5 %)."""
+    from forceopt.fit.verdict import CONE_SHIFT_MAX, OK, SUSPECT, judge
+
+    assert CONE_SHIFT_MAX == 0.05
+    v = judge(solver_failed=False, message="", finite=True, kp_error_px=1.0, kp_error_init_px=5.0,
+              residual_rms_px=3.0, sigma_px=3.0, sigma_at_floor=False, visible=np.ones((4, 10), bool),
+              forces=np.zeros((3, 5, 3)), weight_N=1.0, cone_violation_N=0.0, cone_shift=shift)
+    assert v.label == (SUSPECT if flagged else OK)
+    assert any(r.startswith("ill-conditioned: the friction cones moved the net force") for r in v.reasons) == flagged
+
+
+def test_the_fit_judges_its_own_cone_shift(monkeypatch):
+    """fit_sequence hands the verdict the shift its result reports."""
+    from forceopt.fit import FitConfig, fit_sequence, pipeline
+
+    seen = []
+    judge = pipeline.judge
+
+    def recorded(**kwargs):
+        seen.append(kwargs["cone_shift"])
+        return judge(**kwargs)
+
+    monkeypatch.setattr(pipeline, "judge", recorded)
+    r = fit_sequence(_sparse_noisy(), FitConfig())
+    assert seen == [r.cone_shift] and r.cone_shift > 0
