@@ -43,3 +43,15 @@ def test_the_comparison_measures_the_net_force_against_its_own_uncertainty():
     old = _fit(a, 1.0)
     del old["net_force_cov"]  # a fit saved before the covariance was: the share is unknown, not zero
     assert compare(old, _fit(b, 1.0))["outside_95_share"] is None
+
+
+def test_the_table_counts_the_clips_that_differ_and_those_called_ill_conditioned():
+    from forceopt.bench.blas import render
+
+    def clip(diff, flagged=False, share=0.0):
+        return {"B": {"net_force_rel_diff": diff, "ill_conditioned": [flagged, False], "outside_95_share": share}}
+
+    rep = {"settings": ["A", "B"], "datasets": {"noise5": {"clips": {
+        "c1": clip(1e-9), "c2": clip(0.004), "c3": clip(0.02, flagged=True, share=0.25)}, "failed": {"c4": ["x"]}}}}
+    row = render({"world": rep}).splitlines()[-1]
+    assert row == "| world | noise5 | 3 (1 failed) | 2 % (c3) | 2 | 1 | 1 of 2 | 25 % |"

@@ -3,6 +3,7 @@ per BLAS setting in a fresh process, compared clip by clip.
 
     python bench/blas_agreement.py --n-clips 24 --noise-levels 3,5 --force-frame world \
         --settings OPENBLAS_CORETYPE=Haswell,OPENBLAS_CORETYPE          # prints one JSON object
+    python bench/blas_agreement.py table world=REPORT.json ...           # markdown table of saved reports
 
 A setting is a ``+``-joined list of environment assignments applied to the child process that fits every
 clip: ``KEY=VALUE`` sets, a bare ``KEY`` unsets (OpenBLAS picks its kernels from the CPU). The
@@ -143,10 +144,41 @@ def run(preset: str, seed: int, n_clips: int, noise_levels: tuple[float, ...], d
     return report
 
 
+def render(reports: dict[str, dict]) -> str:
+    """A markdown table, one row per dataset of each named report (:func:`run`'s output) and compared
+    setting: the largest net-force difference and its clip, how many clips differ by more than 0.3 % and
+    1 %, how many of those the verdict calls ill-conditioned (under either setting), and the largest
+    share of a clip's frames outside the first setting's 95 % region."""
+    header = ("| data | noise | clips | largest difference (clip) | > 0.3 % | > 1 % | of those > 0.3 %, "
+              "ill-conditioned | frames outside the 95 % region, worst clip |")
+    lines = [header, "|---|---|---|---|---|---|---|---|"]
+    for name, rep in reports.items():
+        for key, d in rep["datasets"].items():
+            for setting in rep["settings"][1:]:
+                cl = {sid: c[setting] for sid, c in d["clips"].items()}
+                worst = max(cl, key=lambda sid: cl[sid]["net_force_rel_diff"])
+                over = [sid for sid, c in cl.items() if c["net_force_rel_diff"] > 0.003]
+                big = sum(cl[sid]["net_force_rel_diff"] > TARGET_REL_DIFF for sid in over)
+                flagged = sum(any(cl[sid]["ill_conditioned"]) for sid in over)
+                shares = [c["outside_95_share"] for c in cl.values() if c["outside_95_share"] is not None]
+                n = f"{len(cl)}" + (f" ({len(d['failed'])} failed)" if d.get("failed") else "")
+                share = f"{100 * max(shares):.0f} %" if shares else "–"
+                lines.append(f"| {name} | {key} | {n} | {100 * cl[worst]['net_force_rel_diff']:.2g} % ({worst}) "
+                             f"| {len(over)} | {big} | {flagged} of {len(over)} | {share} |")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["_worker"]:
         return _worker(argv[1:])
+    if argv[:1] == ["table"]:  # table NAME=FILE.json ...: the markdown table of saved reports
+        reports = {}
+        for item in argv[1:]:
+            name, _, path = item.rpartition("=")
+            reports[name or Path(path).stem] = json.loads(Path(path).read_text())
+        print(render(reports))
+        return 0
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--preset", default="paper", choices=("paper", "demo", "micro"))
     p.add_argument("--seed", type=int, default=0)
