@@ -1,9 +1,14 @@
 """Data-parallel training: ``torchrun --nproc_per_node N -m learn.train ...`` (gloo on CPU).
 
 Every rank builds the same data and model (same seed, so the same initial weights), walks the same
-global batch order, and takes its contiguous share of each global batch; DistributedDataParallel
-averages the gradients, which for equal shares equals the gradient of the mean loss over the combined
-batch. Only rank 0 writes files; evaluation runs on rank 0's unwrapped model.
+global batch order, and takes its contiguous share of each global batch. A step is the step of one
+process on the combined batch (issue 9, issue 24 section 5): each loss term is the rank's *sum* over
+its clips divided by the *global* count of clips that count (:func:`global_sum`), and the gradients are
+summed over the ranks (:func:`sum_gradients`). DistributedDataParallel is not used: it averages
+per-rank gradients, which is the global mean only when every share holds as many counted clips (51
+demo clips in batches of 16 end with a batch of 3, shared 1 + 2), and it needs every rank to run a
+backward, which a rank with an empty share cannot. Logged numbers are summed over the ranks too
+(:func:`sum_floats`), so they cover the whole split. Only rank 0 writes files.
 """
 
 from __future__ import annotations
@@ -16,7 +21,7 @@ import torch.distributed as dist
 
 def world() -> tuple[int, int]:
     """(rank, world size) from torchrun's environment (0, 1 outside it)."""
-    return int(os.environ.get("RANK", 0)), int(os.environ.get("WORLD_SIZE", 1))
+    return int(os.environ.get("RANK", "0")), int(os.environ.get("WORLD_SIZE", "1"))
 
 
 def init_if_needed() -> bool:
@@ -39,40 +44,68 @@ def share(indices: list[int], rank: int, size: int) -> list[int]:
     return indices[lo:hi]
 
 
-def wrap(model: torch.nn.Module) -> torch.nn.Module:
-    """DDP around ``model`` when distributed, else the model itself."""
-    if dist.is_available() and dist.is_initialized() and dist.get_world_size() > 1:
-        return torch.nn.parallel.DistributedDataParallel(model, find_unused_parameters=False)
-    return model
+def distributed() -> bool:
+    return dist.is_available() and dist.is_initialized() and dist.get_world_size() > 1
+
+
+def global_sum(x: torch.Tensor) -> torch.Tensor:
+    """``x`` summed over the ranks (a new tensor; ``x`` itself outside a process group). No gradient
+    flows through it: it is for counts, which are constants of the loss."""
+    if not distributed():
+        return x
+    y = x.detach().clone()
+    dist.all_reduce(y, op=dist.ReduceOp.SUM)
+    return y
+
+
+def sum_floats(values: list[float]) -> list[float]:
+    """Python floats summed over the ranks, in float64 (NaN stays NaN: a term no rank computes)."""
+    if not distributed():
+        return list(values)
+    return global_sum(torch.tensor(values, dtype=torch.float64)).tolist()
+
+
+def sum_gradients(model: torch.nn.Module) -> None:
+    """Sum every trainable parameter's gradient over the ranks, in one flat all-reduce. A parameter no
+    rank has a gradient for (a part the mode leaves out) keeps ``None``, so Adam skips it as one
+    process would; a rank without the gradient (one with no clip) adds zero."""
+    if not distributed():
+        return
+    params = [p for p in model.parameters() if p.requires_grad]
+    # one buffer in the parameters' dtype (all float32 here; torch.cat refuses a mix), presence last
+    have = torch.tensor([float(p.grad is not None) for p in params], dtype=params[0].dtype)
+    flat = torch.cat([(torch.zeros_like(p) if p.grad is None else p.grad).reshape(-1) for p in params] + [have])
+    dist.all_reduce(flat, op=dist.ReduceOp.SUM)
+    have, off = flat[-len(params):], 0
+    for i, p in enumerate(params):
+        n = p.numel()
+        p.grad = flat[off:off + n].view_as(p).clone() if have[i] > 0 else None
+        off += n
 
 
 def is_main() -> bool:
     return world()[0] == 0
 
 
-def one_step(rank: int, size: int, indices: list[int], init_file: str, out: str) -> None:
-    """One SGD step (lr 1, so the step *is* the gradient: Adam's first step would hide a scale error) of the tiny gt-cp model on the train clips ``indices`` (the global batch), shared over
-    ``size`` gloo processes (``size`` = 1: no process group); rank 0 saves the parameters to ``out``.
-    The check behind ``torchrun``: N processes take the same step as one on the combined batch."""
+def one_step(rank: int, size: int, indices: list[int], init_file: str, out: str, mode: str = "gt-cp") -> None:
+    """One SGD step (lr 1, so the step *is* the gradient: Adam's first step would hide a scale error)
+    of the tiny ``mode`` model through :func:`learn.train.train_step` on the train clips ``indices`` (the
+    global batch), shared over ``size`` gloo processes (``size`` = 1: no process group); rank 0 saves the
+    parameters before and after, and the step's logged numbers, to ``out``. The check behind
+    ``torchrun``: N processes take the same step as one on the combined batch."""
     from learn.config import preset
-    from learn.data import collate
-    from learn.features import batch_features
-    from learn.losses import compute_loss
-    from learn.train import build
+    from learn.train import build, train_step
 
     torch.set_num_threads(1)
     if size > 1:
+        os.environ.update(RANK=str(rank), WORLD_SIZE=str(size))  # what torchrun sets; world() reads it
         dist.init_process_group("gloo", init_method=f"file://{init_file}", rank=rank, world_size=size)
-    ctx = build(preset("tiny", "gt-cp"), None, progress=False)
-    net = wrap(ctx.model)
+    ctx = build(preset("tiny", mode), None, progress=False)
     before = {k: v.clone() for k, v in ctx.model.state_dict().items()}
     opt = torch.optim.SGD(ctx.model.parameters(), lr=1.0)
-    batch = collate([ctx.train[j] for j in share(indices, rank, size)])
-    pred = net(batch, batch_features(ctx.backbone, ctx.train_table, batch), ctx.sim)
-    compute_loss(pred, batch, ctx.sim.objects, ctx.camera, "gt-cp", ctx.config.loss).total.backward()
-    opt.step()
+    stats = train_step(ctx, opt, indices)
     if rank == 0:
-        torch.save({"before": before, "after": ctx.model.state_dict()}, out)
+        torch.save({"before": before, "after": ctx.model.state_dict(), "stats": stats}, out)
     if size > 1:
         dist.barrier()
         dist.destroy_process_group()

@@ -71,36 +71,42 @@ class LossTerms:
     n_dropped: int
 
 
-def _masked_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+def _masked_mean(x: torch.Tensor, mask: torch.Tensor, count: torch.Tensor | None = None) -> torch.Tensor:
     x = torch.where(mask, x, torch.zeros_like(x))
-    return x.sum() / mask.sum().clamp_min(1)
+    return x.sum() / (mask.sum() if count is None else count).clamp_min(1)
+
+
+def counted(pred, batch: ClipBatch, mode: str) -> torch.Tensor:
+    """(B,) bool: the clips a mode's loss averages over (finite simulation; regress: and a pseudo-label)."""
+    return pred.ok & batch.has_pseudo if mode == "regress" else pred.ok
 
 
 def compute_loss(pred, batch: ClipBatch, objects: ObjectTable, camera: Camera, mode: str,
-                 config: LossConfig, gravity: float = 9.81) -> LossTerms:
+                 config: LossConfig, gravity: float = 9.81, count: torch.Tensor | None = None) -> LossTerms:
     """The mode's training loss for a batch's :class:`learn.model.Prediction`.
 
     joint: L_kp + w·L_cp; separate: the same (the decoder saw the true contacts); gt-cp, init-pose: L_kp;
     cp-only: L_cp; regress: L_force on the clips with pseudo-labels. ``gravity``: |g|, m/s².
+    ``count``: the divisor of each mean instead of the number of :func:`counted` clips; data-parallel
+    training passes that number over the combined batch, so a rank's terms are its share of the mean
+    over the combined batch (summed over the ranks, they are that mean).
     """
-    ok = pred.ok
-    if mode == "regress":
-        ok = ok & batch.has_pseudo
+    ok = counted(pred, batch, mode)
     total = torch.zeros((), dtype=torch.float64)
     kp = cp = fl = float("nan")
     r = objects.radius[batch.object_index]
     if mode in ("joint", "separate", "gt-cp", "init-pose"):
         px = project_keypoints(pred.states, objects.keypoints[batch.object_index], camera)
-        lk = _masked_mean(kp_loss(px, batch.keypoints_px, batch.visible, config.kp), ok)
+        lk = _masked_mean(kp_loss(px, batch.keypoints_px, batch.visible, config.kp), ok, count)
         total = total + lk
         kp = float(lk.detach())
     if mode in ("joint", "separate", "cp-only"):
-        lc = _masked_mean(cp_loss(pred.contacts, batch.contacts, r), ok)
+        lc = _masked_mean(cp_loss(pred.contacts, batch.contacts, r), ok, count)
         total = total + (config.cp_weight if mode != "cp-only" else 1.0) * lc
         cp = float(lc.detach())
     if mode == "regress":
         weight = objects.mass[batch.object_index] * gravity
-        lf = _masked_mean(force_loss(pred.forces, batch.pseudo_forces, weight), ok)
+        lf = _masked_mean(force_loss(pred.forces, batch.pseudo_forces, weight), ok, count)
         total = total + lf
         fl = float(lf.detach())
     return LossTerms(total, kp, cp, fl, int(ok.sum()), int((~pred.ok).sum()))

@@ -262,6 +262,39 @@ def _selection_metric(summary: dict, mode: str) -> float:
     return float("inf") if v is None or not np.isfinite(v) else float(v)
 
 
+def train_step(ctx: Context, opt, indices: list[int], gravity: float = 9.81) -> dict:
+    """One optimiser step on the global batch ``indices`` of ``ctx.train``; returns its numbers over the
+    whole batch: ``loss``, ``kp``, ``cp``, ``force`` (means over the counted clips, NaN when unused),
+    ``used`` and ``dropped`` (clips). Under torchrun each rank takes its share and the step is the one
+    of a single process on the whole batch (:mod:`learn.distributed`); no step when no clip counts."""
+    from learn import distributed as D
+    from learn.losses import counted
+
+    cfg = ctx.config
+    rank, size = D.world()
+    mine = D.share(indices, rank, size)
+    opt.zero_grad(set_to_none=True)
+    if mine:
+        batch = collate([ctx.train[j] for j in mine])
+        pred = ctx.model(batch, batch_features(ctx.backbone, ctx.train_table, batch, cfg.data.jitter), ctx.sim)
+        ok = counted(pred, batch, cfg.mode)
+        n = D.global_sum(ok.sum())
+        terms = compute_loss(pred, batch, ctx.sim.objects, ctx.camera, cfg.mode, cfg.loss, gravity, count=n)
+        local = [float(terms.total.detach()), terms.kp, terms.cp, terms.force, terms.n_used, terms.n_dropped]
+    else:  # fewer clips than ranks: this rank adds nothing, but joins every all-reduce
+        n, terms = D.global_sum(torch.zeros((), dtype=torch.int64)), None
+        local = [0.0] * 6
+    if int(n):
+        if terms is not None:
+            terms.total.backward()
+        D.sum_gradients(ctx.model)
+        if cfg.train.max_grad_norm > 0:  # after the sum: every rank clips the same gradient
+            torch.nn.utils.clip_grad_norm_(ctx.model.parameters(), cfg.train.max_grad_norm)
+        opt.step()
+    loss, kp, cp, force, used, dropped = D.sum_floats(local)
+    return {"loss": loss, "kp": kp, "cp": cp, "force": force, "used": int(used), "dropped": int(dropped)}
+
+
 def train_stage(ctx: Context, run_dir: Path, resume: bool, progress: bool = True,
                 stop_after: int | None = None) -> dict:
     """Train ``ctx.config.train.epochs`` epochs, writing the run files into ``run_dir``; returns the best
@@ -270,9 +303,7 @@ def train_stage(ctx: Context, run_dir: Path, resume: bool, progress: bool = True
 
     cfg = ctx.config
     epochs = cfg.train.epochs
-    rank, size = D.world()
-    net = D.wrap(ctx.model)
-    main = rank == 0
+    main = D.is_main()
     run_dir.mkdir(parents=True, exist_ok=True)
     opt = make_optimizer(ctx.model, cfg.train.lr)
     start, best = 0, float("inf")
@@ -309,28 +340,19 @@ def train_stage(ctx: Context, run_dir: Path, resume: bool, progress: bool = True
         sums = {"loss": 0.0, "kp": 0.0, "cp": 0.0, "force": 0.0}
         n_batches, dropped, used = 0, 0, 0
         for i in range(0, len(order), cfg.train.batch_size):
-            batch = collate([ctx.train[j] for j in D.share(order[i:i + cfg.train.batch_size], rank, size)])
-            feats = batch_features(ctx.backbone, ctx.train_table, batch, cfg.data.jitter)
-            pred = net(batch, feats, ctx.sim)
-            terms = compute_loss(pred, batch, ctx.sim.objects, ctx.camera, cfg.mode, cfg.loss, gravity)
-            opt.zero_grad(set_to_none=True)
-            if terms.n_used or size > 1:  # every rank joins DDP's all-reduce
-                terms.total.backward()
-                if cfg.train.max_grad_norm > 0:
-                    torch.nn.utils.clip_grad_norm_(ctx.model.parameters(), cfg.train.max_grad_norm)
-                opt.step()
-            sums["loss"] += float(terms.total.detach())
-            for k in ("kp", "cp", "force"):
-                sums[k] += getattr(terms, k)
+            step = train_step(ctx, opt, order[i:i + cfg.train.batch_size], gravity)  # the combined batch's
+            for k in sums:
+                sums[k] += step[k]
             n_batches += 1
-            dropped += terms.n_dropped
-            used += terms.n_used
+            dropped += step["dropped"]
+            used += step["used"]
         row = {"epoch": epoch + 1, "dropped_nonfinite": dropped, "clips": used,
                **{f"train_{k}": v / max(n_batches, 1) for k, v in sums.items()}}
         if main and ((epoch + 1) % cfg.train.eval_every == 0 or epoch + 1 == epochs):
             summary, vdrop = evaluate_model(ctx.model, ctx.dataset, ctx.table, ctx.backbone, ctx.sim, ctx.camera)
             row.update({f"val_{k}": v for k, v in summary["overall"].items() if k != "n_clips"})
             row["val_dropped_nonfinite"] = vdrop
+            row["val_clips"] = summary["n_clips"]  # rank 0 evaluates the whole split, each clip once
             score = _selection_metric(summary, cfg.mode)
             if score < best:
                 best = score
