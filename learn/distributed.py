@@ -96,16 +96,46 @@ def one_step(rank: int, size: int, indices: list[int], init_file: str, out: str,
     from learn.config import preset
     from learn.train import build, train_step
 
-    torch.set_num_threads(1)
-    if size > 1:
-        os.environ.update(RANK=str(rank), WORLD_SIZE=str(size))  # what torchrun sets; world() reads it
-        dist.init_process_group("gloo", init_method=f"file://{init_file}", rank=rank, world_size=size)
-    ctx = build(preset("tiny", mode), None, progress=False)
-    before = {k: v.clone() for k, v in ctx.model.state_dict().items()}
-    opt = torch.optim.SGD(ctx.model.parameters(), lr=1.0)
-    stats = train_step(ctx, opt, indices)
-    if rank == 0:
-        torch.save({"before": before, "after": ctx.model.state_dict(), "stats": stats}, out)
-    if size > 1:
-        dist.barrier()
-        dist.destroy_process_group()
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # both sides alike; restored for the caller's process
+    try:
+        if size > 1:
+            os.environ.update(RANK=str(rank), WORLD_SIZE=str(size))  # what torchrun sets; world() reads it
+            dist.init_process_group("gloo", init_method=f"file://{init_file}", rank=rank, world_size=size)
+        ctx = build(preset("tiny", mode), None, progress=False)
+        before = {k: v.clone() for k, v in ctx.model.state_dict().items()}
+        opt = torch.optim.SGD(ctx.model.parameters(), lr=1.0)
+        stats = train_step(ctx, opt, indices)
+        if rank == 0:
+            torch.save({"before": before, "after": ctx.model.state_dict(), "stats": stats}, out)
+        if size > 1:
+            dist.barrier()
+            dist.destroy_process_group()
+    finally:
+        torch.set_num_threads(threads)
+
+
+def train_epochs(rank: int, size: int, init_file: str, run_dir: str, epochs: int = 1) -> None:
+    """:func:`learn.train.train_stage` of the tiny gt-cp model for ``epochs`` epochs (val after the
+    last) into ``run_dir`` over ``size`` gloo processes (``size`` = 1: no process group): the check that
+    a torchrun's ``metrics.jsonl`` is one process's (every clip, the same numbers)."""
+    import dataclasses
+    from pathlib import Path
+
+    from learn.config import preset
+    from learn.train import build, train_stage
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # both sides alike; restored for the caller's process
+    try:
+        if size > 1:
+            os.environ.update(RANK=str(rank), WORLD_SIZE=str(size))
+            dist.init_process_group("gloo", init_method=f"file://{init_file}", rank=rank, world_size=size)
+        cfg = preset("tiny", "gt-cp")
+        cfg = cfg.replace(train=dataclasses.replace(cfg.train, epochs=epochs, eval_every=epochs))
+        train_stage(build(cfg, None, progress=False), Path(run_dir), resume=False, progress=False)
+        if size > 1:
+            dist.barrier()
+            dist.destroy_process_group()
+    finally:
+        torch.set_num_threads(threads)
