@@ -10,9 +10,11 @@ last checkpoint), and once every view it is asked for has been evaluated, one re
 runs are shared between experiments (the GT-CP model of Tab. 2 is the L_kp row of Tab. 3, the model of
 Fig. 8, ...).
 
-Each experiment writes ``results/learn/<experiment>.json`` (``results/learn/tiny/`` for ``tiny``: every
-run's metrics, config digest and command), ``.md`` (mean ± 95 % t-interval over seeds, beside the zero-force / static-hold /
-pseudo-label-replay baselines in the same SI units) and ``.png``.
+Each experiment writes ``<experiment>.json`` (every run's metrics, config digest and command), ``.md``
+(mean ± 95 % t-interval over seeds, beside the zero-force / static-hold / pseudo-label-replay baselines
+in the same SI units) and ``.png`` into ``<out>/<preset>/results/`` (under ``runs/``, so a sweep leaves
+the tree clean), or into ``--results DIR``: the committed tables are regenerated with
+``--results results/learn`` (``standard``) and ``--results results/learn/tiny`` (``tiny``).
 
 Presets (:data:`PRESETS`): ``tiny`` (CI: the embedded demo data, 1 seed, a few epochs; shows the
 machinery, not the claims), ``standard`` (a generated 4-object synthetic dataset, 3 seeds, the CI
@@ -564,9 +566,9 @@ def markdown(exp: Experiment, lines: list[dict], preset: ExperimentPreset, comma
     cols = [k for k in METRICS if any(np.isfinite(line["metrics"][k][0]) for line in lines)]
     timed = exp.name == "grads"
     head = ["row", "group", "seeds"] + [HEADERS[k] for k in cols] + (["s / run"] if timed else [])
-    md = [f"### {exp.title}", "", f"Preset `{preset.name}` — `{command}`. Mean ± 95 % t-interval over seeds "
-          "(no interval with one seed); SI units; test split unless the row says otherwise. "
-          f"Paper: {exp.paper}.", ""]
+    md = [f"### {exp.title}", "", (f"Preset `{preset.name}` — `{command}`. Mean ± 95 % t-interval over seeds "
+                                   "(no interval with one seed); SI units; test split unless the row says otherwise. "
+                                   f"Paper: {exp.paper}."), ""]
     if exp.claim:
         md += [f"Claim {exp.claim}.", ""]
     md += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -629,10 +631,11 @@ def views_needed(exps) -> dict[RunSpec, set]:
 
 
 def run_preset(preset: ExperimentPreset, only: tuple[str, ...] = (), seeds: int | None = None,
-               out: Path = Path("runs/learn/experiments"), results: Path = Path("results/learn"),
+               out: Path = Path("runs/learn/experiments"), results: Path | None = None,
                progress: bool = True, command: str | None = None, train: bool = True) -> dict[str, Path]:
-    """Run (or resume) the experiments and write their JSON / MD / PNG; returns {name: json path}.
-    ``train=False``: only tabulate the runs that already have a record."""
+    """Run (or resume) the experiments and write their JSON / MD / PNG into ``results`` (default
+    ``<out>/<preset>/results``); returns {name: json path}. ``train=False``: only tabulate the runs that
+    already have a record."""
     seeds = preset.seeds if seeds is None else seeds
     if seeds < 1:
         raise ForceoptError(f"--seeds: must be >= 1, got {seeds}")
@@ -642,6 +645,7 @@ def run_preset(preset: ExperimentPreset, only: tuple[str, ...] = (), seeds: int 
         raise ForceoptError(f"--only: unknown experiments {sorted(unknown)}; choose from {', '.join(all_exps)}")
     exps = [all_exps[n] for n in (only or all_exps)]
     runner = Runner(preset, Path(out) / preset.name, progress)
+    results = runner.root / "results" if results is None else Path(results)
     command = command or f"python -m learn.experiments --preset {preset.name} --seeds {seeds}" + \
         (f" --only {','.join(only)}" if only else "")
     need = views_needed(exps)
@@ -707,8 +711,8 @@ def main(argv=None) -> int:
     p.add_argument("--only", default=None, help=f"comma-separated experiments ({', '.join(EXPERIMENTS)})")
     p.add_argument("--seeds", type=int, default=None, help="training seeds per row (default: the preset's)")
     p.add_argument("--out", default="runs/learn/experiments", help="parent of the runs and records")
-    p.add_argument("--results", default=None, help="where the tables go (default: results/learn; "
-                   "results/learn/tiny for the tiny preset)")
+    p.add_argument("--results", default=None, help="where the tables go (default: <out>/<preset>/results; "
+                   "the committed ones: results/learn for standard, results/learn/tiny for tiny)")
     p.add_argument("--tables-only", action="store_true", help="tabulate the finished runs; train nothing")
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
@@ -717,9 +721,13 @@ def main(argv=None) -> int:
         if args.preset not in PRESETS:
             raise ForceoptError(f"--preset: unknown {args.preset!r}; choose one of {', '.join(PRESETS)}")
         only = tuple(x for x in (args.only or "").split(",") if x)
-        results = Path(args.results or ("results/learn/tiny" if args.preset == "tiny" else "results/learn"))
-        written = run_preset(PRESETS[args.preset], only, args.seeds, Path(args.out), results,
-                             progress=not args.no_progress, train=not args.tables_only)
+        preset = PRESETS[args.preset]
+        seeds = preset.seeds if args.seeds is None else args.seeds
+        # the tables record the command that rewrites them, --results included
+        command = f"python -m learn.experiments --preset {preset.name} --seeds {seeds}" + \
+            (f" --only {','.join(only)}" if only else "") + (f" --results {args.results}" if args.results else "")
+        written = run_preset(preset, only, args.seeds, Path(args.out), args.results and Path(args.results),
+                             progress=not args.no_progress, command=command, train=not args.tables_only)
         print(json.dumps({k: str(v) for k, v in written.items()}, sort_keys=True))
         return 0
 

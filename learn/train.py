@@ -420,8 +420,18 @@ def plot_curves(history: list[dict], path: Path, mode: str) -> None:
     atomic_write_bytes(path, buf.getvalue())
 
 
+def gif_panels(img: np.ndarray, predicted, true) -> np.ndarray:
+    """One frame of ``forces_test.gif``: the prediction (left) beside the truth (right), each panel named
+    in its corner, since the two look alike (forceopt.viz overlays)."""
+    from forceopt import viz
+
+    return np.concatenate([viz.draw_overlay(img, dataclasses.replace(predicted, label="predicted")),
+                           viz.draw_overlay(img, dataclasses.replace(true, label="true"))], axis=1)
+
+
 def force_gif(ctx: Context, path: Path, n_clips: int = 3) -> None:
-    """A GIF of a few evaluation clips: predicted (left) vs true (right) forces drawn with forceopt.viz."""
+    """A GIF of a few evaluation clips: predicted (left) vs true (right) forces drawn with forceopt.viz, each
+    panel labelled."""
     from forceopt import viz
     from learn.data import load_frame
     from learn.evaluate import batches
@@ -445,8 +455,7 @@ def force_gif(ctx: Context, path: Path, n_clips: int = 3) -> None:
         truth = batch.gt_forces[b].numpy() if bool(batch.has_gt[b]) else None
         right = viz.overlays_for_sequence(kp, batch.poses[b].numpy(), batch.contacts[b].numpy(), ctx.camera, size,
                                           forces=truth, force_scale=0.03)
-        for t, img in enumerate(imgs):
-            frames.append(np.concatenate([viz.draw_overlay(img, left[t]), viz.draw_overlay(img, right[t])], axis=1))
+        frames += [gif_panels(img, left[t], right[t]) for t, img in enumerate(imgs)]
     viz.write_gif(path, frames, fps=5)
     del batches
 
@@ -661,14 +670,18 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
+def run_dir_of(args, cfg: C.LearnConfig) -> Path:
+    """The run folder: ``--out`` / (``--name`` or ``<mode>-<preset>-s<seed>``)."""
+    return Path(args.out) / (args.name or f"{cfg.mode}-{cfg.preset}-s{cfg.train.seed}")
+
+
 def main(argv=None) -> int:
     args = parser().parse_args(argv)
 
     def body() -> int:
         check_args(args)
         cfg = make_config(args)
-        name = args.name or f"{cfg.mode}-{cfg.preset}-s{cfg.train.seed}"
-        run_dir = Path(args.out) / name
+        run_dir = run_dir_of(args, cfg)
         test = run(cfg, args.data, run_dir, args.pseudo_labels, args.resume, args.init_from, args.shots,
                    progress=not args.no_progress, overwrite=args.overwrite)
         if test is None:  # a non-zero rank of a distributed run

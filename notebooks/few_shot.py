@@ -19,13 +19,15 @@
 # seeds of both the pre-training and the shot selection. Reads `results/learn/fig7.json`.
 
 # %%
+# %matplotlib inline
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path.cwd() / "notebooks"))
+import learn  # notebooks/ sits beside the learn package: found from any working directory
+
+sys.path.insert(0, str(Path(learn.__file__).resolve().parents[1] / "notebooks"))
 import matplotlib.pyplot as plt
-import numpy as np
-from _common import load, rows, value
+from _common import below, interval, load, rows, value
 
 fig7 = load("fig7")["fig7"]
 print("preset:", fig7["preset"], "| seeds:", fig7["seeds"], "| command:", fig7["command"])
@@ -34,8 +36,7 @@ print("not run yet:", fig7["not_run"])
 # %%
 model = rows(fig7)
 for r in model:
-    print(f"{r['label']:<32} n={r['n']}  KP {value(r, 'kp_px')[0]:8.2f} ± {value(r, 'kp_px')[1]:6.2f} px  "
-          f"net F {value(r, 'net_force_N')[0]:7.3f} N")
+    print(f"{r['label']:<32} n={r['n']}  KP {interval(r, 'kp_px')} px  net F {value(r, 'net_force_N')[0]:7.3f} N")
 
 # %%
 fig, ax = plt.subplots(figsize=(6, 3.6))
@@ -57,13 +58,11 @@ fig.tight_layout()
 
 # %% [markdown]
 # Claim (c): pre-training helps few-shot — compare the largest-shot run without pre-training with the
-# pre-trained runs (intervals overlapping = not shown at this many seeds).
+# pre-trained runs (intervals overlapping = not shown at this many seeds; one seed has no interval).
 
 # %%
 scratch = next((r for r in model if "no pre-training" in r["label"]), None)
 if scratch is not None:
-    s, sh = value(scratch, "kp_px")
     for r in pre:
-        m, h = value(r, "kp_px")
-        print(f"{r['label']:<24} {m:8.2f} ± {h:6.2f}  vs {scratch['label']} {s:8.2f} ± {sh:6.2f}: "
-              f"{'better' if m + h < s - sh else 'not separated'}")
+        print(f"{r['label']:<24} {interval(r, 'kp_px')}  vs {scratch['label']} {interval(scratch, 'kp_px')}: "
+              f"{below(r, scratch, 'kp_px', 'better')}")

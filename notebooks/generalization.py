@@ -17,17 +17,21 @@
 # (55.96 → 105.60 px) while L_force regression on pseudo-labels does not (59.86 → 185.33 px). Here the
 # same comparison on the synthetic benchmark, plus what the paper could not run: regression on the **true**
 # forces, and force errors against the truth. Numbers are mean ± 95 % t-interval over training seeds,
-# read from `results/learn/tab3.json` (written by `python -m learn.experiments`; this notebook runs the
-# preset named by `LEARN_PRESET`, default `tiny`, when the file is absent).
+# read from the committed `results/learn/tab3.json` (`LEARN_PRESET=tiny`: `results/learn/tiny/`;
+# `LEARN_RESULTS=DIR`: another sweep's tables). The notebook only reads: `python -m learn.experiments`
+# trains.
 
 # %%
+# %matplotlib inline
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path.cwd() / "notebooks"))
+import learn  # notebooks/ sits beside the learn package: found from any working directory
+
+sys.path.insert(0, str(Path(learn.__file__).resolve().parents[1] / "notebooks"))
 import matplotlib.pyplot as plt
 import numpy as np
-from _common import PRESET, RESULTS, RUNS, load, rows, value
+from _common import RUNS, interval, load, rows, value
 
 docs = load("tab3")
 tab3 = docs["tab3"]
@@ -40,9 +44,7 @@ print("runs done:", len(tab3["runs"]), "| not run yet:", len(tab3["not_run"]))
 # %%
 model = rows(tab3)
 for r in model:
-    kp, kph = value(r, "kp_px")
-    nf, nfh = value(r, "net_force_N")
-    print(f"{r['label']:<48} n={r['n']}  KP {kp:8.2f} ± {kph:6.2f} px   net F {nf:7.3f} ± {nfh:6.3f} N")
+    print(f"{r['label']:<48} n={r['n']}  KP {interval(r, 'kp_px')} px   net F {interval(r, 'net_force_N', 3)} N")
 for r in rows(tab3, "baseline"):
     print(f"{r['label']:<48} KP {value(r, 'kp_px')[0]:8.2f} px   net F {value(r, 'net_force_N')[0]:7.3f} N")
 

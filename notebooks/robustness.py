@@ -19,13 +19,16 @@
 # 95 % t-interval over training seeds. Reads `results/learn/fig8.json`.
 
 # %%
+# %matplotlib inline
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path.cwd() / "notebooks"))
+import learn  # notebooks/ sits beside the learn package: found from any working directory
+
+sys.path.insert(0, str(Path(learn.__file__).resolve().parents[1] / "notebooks"))
 import matplotlib.pyplot as plt
 import numpy as np
-from _common import load, rows, value
+from _common import below, interval, load, rows, value
 
 fig8 = load("fig8")["fig8"]
 print("preset:", fig8["preset"], "| seeds:", fig8["seeds"], "| command:", fig8["command"])
@@ -33,7 +36,7 @@ print("preset:", fig8["preset"], "| seeds:", fig8["seeds"], "| command:", fig8["
 # %%
 model = rows(fig8)
 for r in model:
-    print(f"{r['label']:<16} n={r['n']}  KP {value(r, 'kp_px')[0]:8.2f} ± {value(r, 'kp_px')[1]:6.2f} px  "
+    print(f"{r['label']:<16} n={r['n']}  KP {interval(r, 'kp_px')} px  "
           f"rot {value(r, 'rotation')[0]:.4f}  trans {value(r, 'translation_m')[0]:.4f} m")
 
 # %%
@@ -44,7 +47,7 @@ for ax, metric, unit in zip(axes, ("kp_px", "rotation", "translation_m"), ("KP e
     ax.set_xlabel("rotation noise (°), paired translation")
     ax.set_ylabel(unit)
     # every noise draw of every seed, to show the spread behind the means
-    for key, run in fig8["runs"].items():
+    for run in fig8["runs"].values():
         pts = [(v["degrees"], d[metric]) for name, v in run["views"].items() if name.startswith("noise:")
                for d in v["draws"] if metric in d]
         if pts:
@@ -57,7 +60,6 @@ fig.tight_layout()
 # %%
 if len(model) >= 2:
     lo, hi = model[0], model[-1]
-    (m0, h0), (m1, h1) = value(lo, "kp_px"), value(hi, "kp_px")
-    print(f"{lo['label']}: {m0:.2f} ± {h0:.2f} px → {hi['label']}: {m1:.2f} ± {h1:.2f} px "
-          f"({'grows, intervals separated' if m1 - h1 > m0 + h0 else 'not separated'})")
+    print(f"{lo['label']}: {interval(lo, 'kp_px')} px → {hi['label']}: {interval(hi, 'kp_px')} px "
+          f"({below(lo, hi, 'kp_px', 'grows, intervals separated')})")
     print("monotone in the means:", bool(np.all(np.diff([value(r, "kp_px")[0] for r in model]) > 0)))

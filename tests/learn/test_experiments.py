@@ -99,3 +99,20 @@ def test_tiny_preset_writes_every_file(tmp_path):
     assert [row["x"] for row in fig8["rows"] if row["kind"] == "model"] == [0.0, 10.0]
     tab3 = json.loads((results / "tab3.json").read_text())
     assert any(row["label"] == "baseline: pseudo label, train" for row in tab3["rows"])  # labels: train clips only
+
+
+def test_a_sweep_writes_under_runs_unless_results_says_otherwise(tmp_path):
+    """The tables go under ``<out>/<preset>/results`` (issue 24 §6: the tiny preset used to rewrite the
+    committed results/learn/tiny/); --tables-only, so nothing trains."""
+    r = subprocess.run([sys.executable, "-m", "learn.experiments", "--preset", "tiny", "--only", "tab4",
+                        "--tables-only", "--no-progress"], check=False, cwd=tmp_path, env=_env(),
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-2000:]
+    made = sorted(p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*") if p.is_file())
+    assert made == [f"runs/learn/experiments/tiny/results/tab4.{x}" for x in ("json", "md", "png")]
+    r = subprocess.run([sys.executable, "-m", "learn.experiments", "--preset", "tiny", "--only", "tab4",
+                        "--tables-only", "--no-progress", "--results", "tables"], check=False, cwd=tmp_path,
+                       env=_env(), capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-2000:]
+    doc = json.loads((tmp_path / "tables" / "tab4.json").read_text())
+    assert doc["command"].endswith("--only tab4 --results tables")  # the command that rewrites these tables
