@@ -36,6 +36,8 @@ import numpy as np
 from forceopt.cli.guard import OneLineParser, run_guarded
 from forceopt.data.fileio import atomic_write_bytes, atomic_write_json
 from forceopt.errors import ForceoptError
+from learn.threads import HELP as THREADS_HELP
+from learn.threads import apply as set_threads
 
 METRICS = ("cp_m", "kp_px", "rotation", "translation_m", "net_force_N", "net_torque_Nm", "finger_force_N")
 HEADERS = {"cp_m": "CP (m)", "kp_px": "KP (px)", "rotation": "rot (1-<q,q>²)", "translation_m": "trans (m)",
@@ -714,6 +716,7 @@ def main(argv=None) -> int:
     p.add_argument("--results", default=None, help="where the tables go (default: <out>/<preset>/results; "
                    "the committed ones: results/learn for standard, results/learn/tiny for tiny)")
     p.add_argument("--tables-only", action="store_true", help="tabulate the finished runs; train nothing")
+    p.add_argument("--threads", type=int, default=None, help=THREADS_HELP)
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
 
@@ -722,6 +725,10 @@ def main(argv=None) -> int:
             raise ForceoptError(f"--preset: unknown {args.preset!r}; choose one of {', '.join(PRESETS)}")
         only = tuple(x for x in (args.only or "").split(",") if x)
         preset = PRESETS[args.preset]
+        from learn.config import preset as learn_preset
+
+        widths = learn_preset(preset.learn_preset, "joint")  # every run of a sweep has the preset's widths
+        set_threads(args.threads, widths.train.batch_size, widths.model.hidden)
         seeds = preset.seeds if args.seeds is None else args.seeds
         # the tables record the command that rewrites them, --results included
         command = f"python -m learn.experiments --preset {preset.name} --seeds {seeds}" + \

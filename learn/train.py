@@ -56,6 +56,9 @@ from learn.losses import compute_loss
 from learn.metrics import finite_or_none
 from learn.model import ForceModel
 from learn.simulate import SimLayer
+from learn.threads import HELP as THREADS_HELP
+from learn.threads import apply as set_threads
+from learn.threads import check as check_threads
 
 RUNS = Path("runs/learn")
 
@@ -492,6 +495,7 @@ def check_args(args) -> None:
     name = args.name
     if name is not None and (not name or name in (".", "..") or "/" in name or "\\" in name):
         raise ForceoptError(f"--name: {name!r} must be one folder name (no '/', not '.' or '..')")
+    check_threads(args.threads)
     if args.shots < 0:
         raise ForceoptError(f"--shots: must be >= 0 (0 = every recording), got {args.shots}")
     if args.init_from is not None and not Path(args.init_from).is_file():
@@ -666,6 +670,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--surface", default=None, help="raw | soft")
     p.add_argument("--sequential-towers", action="store_true",
                    help="run the two towers' LSTMs one after the other (default: at once; the same numbers)")
+    p.add_argument("--threads", type=int, default=None, help=THREADS_HELP)
     p.add_argument("--no-progress", action="store_true")
     return p
 
@@ -681,6 +686,7 @@ def main(argv=None) -> int:
     def body() -> int:
         check_args(args)
         cfg = make_config(args)
+        set_threads(args.threads, cfg.train.batch_size, cfg.model.hidden)  # before torch's first op
         run_dir = run_dir_of(args, cfg)
         test = run(cfg, args.data, run_dir, args.pseudo_labels, args.resume, args.init_from, args.shots,
                    progress=not args.no_progress, overwrite=args.overwrite)
