@@ -9,6 +9,12 @@ per-rank gradients, which is the global mean only when every share holds as many
 demo clips in batches of 16 end with a batch of 3, shared 1 + 2), and it needs every rank to run a
 backward, which a rank with an empty share cannot. Logged numbers are summed over the ranks too
 (:func:`sum_floats`), so they cover the whole split. Only rank 0 writes files.
+
+Left: random draws (dropout, colour jitter, the authors' FD signs) come from each rank's copy of one
+seeded stream, for its own share, so they are not the draws one process makes (while the shares are
+equal, clip j of every share gets the same ones), and a checkpoint keeps rank 0's stream only, so a
+resumed run's other ranks draw anew. Keying them by the clip needs the model's dropout rewritten. A
+run with any of them says so on stderr (:func:`rank_drawn_randomness`).
 """
 
 from __future__ import annotations
@@ -81,6 +87,21 @@ def sum_gradients(model: torch.nn.Module) -> None:
         n = p.numel()
         p.grad = flat[off:off + n].view_as(p).clone() if have[i] > 0 else None
         off += n
+
+
+def rank_drawn_randomness(cfg) -> list[str]:
+    """The parts of ``cfg``'s training step that draw random numbers per clip from the torch generator
+    (or the simulator's), which every rank seeds alike and draws for its own share: under torchrun these
+    draws are not one process's, so its steps equal one process's in distribution, not draw for draw.
+    Empty for the tiny preset (no dropout, cached features, exact gradients)."""
+    parts = []
+    if cfg.model.dropout > 0:
+        parts.append(f"dropout {cfg.model.dropout:g}")
+    if cfg.data.jitter > 0 and not cfg.backbone.cache:
+        parts.append(f"colour jitter {cfg.data.jitter:g}")
+    if cfg.sim.grad == "authors":
+        parts.append("--grad authors (random FD signs)")
+    return parts
 
 
 def is_main() -> bool:

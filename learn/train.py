@@ -307,6 +307,9 @@ def train_stage(ctx: Context, run_dir: Path, resume: bool, progress: bool = True
     cfg = ctx.config
     epochs = cfg.train.epochs
     main = D.is_main()
+    if main and D.distributed() and D.rank_drawn_randomness(cfg):
+        print(f"learn.train: note: under torchrun {', '.join(D.rank_drawn_randomness(cfg))} draw per rank, "
+              "so the steps match one process's in distribution, not draw for draw", file=sys.stderr)
     run_dir.mkdir(parents=True, exist_ok=True)
     opt = make_optimizer(ctx.model, cfg.train.lr)
     start, best = 0, float("inf")

@@ -66,3 +66,17 @@ def test_two_process_metrics_cover_the_whole_split_as_one_process(tmp_path):
         # float32 rounding through 4 Adam steps and a 10-frame rollout: observed ~1e-7 relative; the
         # half-batch metrics or a misweighted step (before issue 24) differed by > 1 %
         assert two[k] == pytest.approx(one[k], rel=1e-4), (k, one[k], two[k])
+
+
+def test_per_rank_random_draws_are_named():
+    """What torchrun cannot match draw for draw is said (learn.distributed's docstring): none in tiny."""
+    import dataclasses
+
+    from learn.config import preset
+    from learn.distributed import rank_drawn_randomness
+
+    tiny = preset("tiny", "gt-cp")
+    assert rank_drawn_randomness(tiny) == []
+    assert rank_drawn_randomness(preset("paper", "gt-cp")) == ["dropout 0.3"]
+    authors = tiny.replace(sim=dataclasses.replace(tiny.sim, grad="authors"))
+    assert rank_drawn_randomness(authors) == ["--grad authors (random FD signs)"]
