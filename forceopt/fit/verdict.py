@@ -18,9 +18,11 @@ Checks (each adds a reason; thresholds are in the problem's own scales, see
   penalty-free fit's → ``suspect``: ill-conditioned. The stage should move the split, not the net force;
   where it moves the net force, the friction cones and the keypoints pull against each other along a
   nearly flat valley, its solves crawl (evaluation caps, spurious tolerance stops), and where they stop
-  is decided by rounding — measured: the same clip fitted with two BLAS kernels differs by 0.5–11 % in net
-  force where this shift is 4–33 %, and by < 0.3 % on every clip where it is below 4 %
-  (results/README.md, "BLAS kernels and threads").
+  is decided by rounding. Measured on 264 benchmark clips fitted with two BLAS kernels: the two clips
+  more than 0.6 % apart in net force (1 % and 11 %) both carry this flag under either kernel, no clip
+  without it is more than 0.54 % apart, and the flagged clips' median net-force error is 8 % against
+  2.6 % for the others on paper-length clips (21 % vs 5.6 % on short ones) — results/README.md, "BLAS
+  kernels and threads".
 """
 
 from __future__ import annotations
