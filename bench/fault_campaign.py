@@ -315,9 +315,9 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for name, args, watch in cases:
         rows.append({"case": name, **_run(args, watch)})
-    from forceopt.fit.batch import _folder_lock
+    from forceopt.data.fileio import folder_lock
 
-    with _folder_lock(locked):
+    with folder_lock(locked, "campaign", "-"):  # another run holding the batch folder
         rows.append({"case": "fit --split: folder locked by another run",
                      **_run(["fit", "--split", "train", "--data", str(micro), "--out", str(locked)], locked)})
     r, w = os.pipe()
