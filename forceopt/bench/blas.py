@@ -88,18 +88,17 @@ def _load(path: Path) -> dict:
 
 def compare(a: dict, b: dict) -> dict:
     """One clip's agreement between two settings' saved fits (:func:`forceopt.bench.fit.fit_one`)."""
-    from forceopt.fit.uncertainty import CHI2_3_95
+    from forceopt.fit.uncertainty import inside_95
 
     na, nb = a["forces"].sum(1), b["forces"].sum(1)
     scale = float(np.linalg.norm(na))
     d = na - nb
-    cov = a.get("net_force_cov", np.full((len(d), 3, 3), np.nan))  # absent in fits saved before it was
-    m2 = np.array([d[t] @ np.linalg.lstsq(c, d[t], rcond=None)[0] if np.isfinite(c).all() else np.nan
-                   for t, c in enumerate(cov)])
+    cov = a.get("net_force_cov")  # absent in fits saved before it was, NaN for a failed fit
+    # the difference against the first setting's own uncertainty: the share of frames where the other
+    # setting's net force lies outside the first one's 95 % region
+    share = float(np.mean(~inside_95(cov, d))) if cov is not None and np.isfinite(cov).all() else None
     return {"net_force_rel_diff": float(np.linalg.norm(d) / max(scale, 1e-12)),
-            # the difference against the first setting's own uncertainty: the share of frames where the
-            # other setting's net force lies outside the first one's 95 % region
-            "outside_95_share": float(np.mean(m2 > CHI2_3_95)) if np.isfinite(m2).all() else None,
+            "outside_95_share": share,
             "net_force_rel_error": [float(a["net_force_rel_error"]), float(b["net_force_rel_error"])],
             "lambda": [float(a["lambda_smooth"]), float(b["lambda_smooth"])],
             "sigma_px": [float(a["sigma_px"]), float(b["sigma_px"])],

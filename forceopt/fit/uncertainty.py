@@ -46,13 +46,14 @@ class WrenchUncertainty:
 
     def force_inside_95(self, estimate: np.ndarray, truth: np.ndarray) -> np.ndarray:
         """(T−1,) bool: the true net force (T−1, 3) lies inside the 95 % ellipsoid around the estimate."""
-        return _inside(self.net_force_cov, np.asarray(estimate) - np.asarray(truth))
+        return inside_95(self.net_force_cov, np.asarray(estimate) - np.asarray(truth))
 
     def torque_inside_95(self, estimate: np.ndarray, truth: np.ndarray) -> np.ndarray:
-        return _inside(self.net_torque_cov, np.asarray(estimate) - np.asarray(truth))
+        return inside_95(self.net_torque_cov, np.asarray(estimate) - np.asarray(truth))
 
 
-def _inside(cov: np.ndarray, d: np.ndarray) -> np.ndarray:
+def inside_95(cov: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """(T,) bool: each difference d (T, 3) lies inside the 95 % ellipsoid of its covariance cov (T, 3, 3)."""
     out = np.zeros(d.shape[0], dtype=bool)
     for t in range(d.shape[0]):
         m2 = d[t] @ np.linalg.lstsq(cov[t], d[t], rcond=None)[0]
