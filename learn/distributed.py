@@ -19,6 +19,7 @@ run with any of them says so on stderr (:func:`rank_drawn_randomness`).
 
 from __future__ import annotations
 
+import contextlib
 import os
 
 import torch
@@ -108,6 +109,24 @@ def is_main() -> bool:
     return world()[0] == 0
 
 
+@contextlib.contextmanager
+def _gloo_group(rank: int, size: int, init_file: str):
+    """The checks' process: one torch thread (both sides alike; restored for the caller's process) and,
+    for ``size`` > 1, rank ``rank`` of a gloo group through ``init_file``, left together at the end."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        if size > 1:
+            os.environ.update(RANK=str(rank), WORLD_SIZE=str(size))  # what torchrun sets; world() reads it
+            dist.init_process_group("gloo", init_method=f"file://{init_file}", rank=rank, world_size=size)
+        yield
+        if size > 1:
+            dist.barrier()
+            dist.destroy_process_group()
+    finally:
+        torch.set_num_threads(threads)
+
+
 def one_step(rank: int, size: int, indices: list[int], init_file: str, out: str, mode: str = "gt-cp") -> None:
     """One SGD step (lr 1, so the step *is* the gradient: Adam's first step would hide a scale error)
     of the tiny ``mode`` model through :func:`learn.train.train_step` on the train clips ``indices`` (the
@@ -117,23 +136,13 @@ def one_step(rank: int, size: int, indices: list[int], init_file: str, out: str,
     from learn.config import preset
     from learn.train import build, train_step
 
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # both sides alike; restored for the caller's process
-    try:
-        if size > 1:
-            os.environ.update(RANK=str(rank), WORLD_SIZE=str(size))  # what torchrun sets; world() reads it
-            dist.init_process_group("gloo", init_method=f"file://{init_file}", rank=rank, world_size=size)
+    with _gloo_group(rank, size, init_file):
         ctx = build(preset("tiny", mode), None, progress=False)
         before = {k: v.clone() for k, v in ctx.model.state_dict().items()}
         opt = torch.optim.SGD(ctx.model.parameters(), lr=1.0)
         stats = train_step(ctx, opt, indices)
         if rank == 0:
             torch.save({"before": before, "after": ctx.model.state_dict(), "stats": stats}, out)
-        if size > 1:
-            dist.barrier()
-            dist.destroy_process_group()
-    finally:
-        torch.set_num_threads(threads)
 
 
 def train_epochs(rank: int, size: int, init_file: str, run_dir: str, epochs: int = 1) -> None:
@@ -146,17 +155,7 @@ def train_epochs(rank: int, size: int, init_file: str, run_dir: str, epochs: int
     from learn.config import preset
     from learn.train import build, train_stage
 
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # both sides alike; restored for the caller's process
-    try:
-        if size > 1:
-            os.environ.update(RANK=str(rank), WORLD_SIZE=str(size))
-            dist.init_process_group("gloo", init_method=f"file://{init_file}", rank=rank, world_size=size)
+    with _gloo_group(rank, size, init_file):
         cfg = preset("tiny", "gt-cp")
         cfg = cfg.replace(train=dataclasses.replace(cfg.train, epochs=epochs, eval_every=epochs))
         train_stage(build(cfg, None, progress=False), Path(run_dir), resume=False, progress=False)
-        if size > 1:
-            dist.barrier()
-            dist.destroy_process_group()
-    finally:
-        torch.set_num_threads(threads)
