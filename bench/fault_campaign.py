@@ -24,6 +24,13 @@ ROOT = Path(__file__).resolve().parents[1]
 LIB_LINES = ("pybullet build time", "argv[0]=")
 
 
+def _variant(src: Path, dst: Path, fn) -> Path:
+    """A copy of the dataset ``src`` at ``dst``, changed in place by ``fn(dst)``: one case's bad input."""
+    shutil.copytree(src, dst)
+    fn(dst)
+    return dst
+
+
 def _snapshot(path: Path) -> dict:
     if not path.exists():
         return {}
@@ -92,10 +99,7 @@ def learn_cases(work: Path, sid: str, micro: Path) -> list[dict]:
     demo = resolve_data_root(None)
 
     def data_variant(name, fn):
-        d = work / name
-        shutil.copytree(demo, d)
-        fn(d)
-        return d
+        return _variant(demo, work / name, fn)
 
     def corrupt_frame(d):
         sorted((d / "images").rglob("*.*"))[0].write_bytes(b"not an image")
@@ -243,10 +247,7 @@ def main(argv: list[str] | None = None) -> int:
     obj_name = sid.split("-c")[0]
 
     def variant(name: str, fn) -> Path:
-        d = work / name
-        shutil.copytree(micro, d)
-        fn(d)
-        return d
+        return _variant(micro, work / name, fn)
 
     def bad_x(d):
         def f(data):
