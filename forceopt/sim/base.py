@@ -29,6 +29,8 @@ VELOCITY_CLAMP = 100.0
 # no backend here replicates. With the clamp, |ω| ≤ 100·√3, so at sim_hz ≥ 4·100·√3/π ≈ 220.5 Hz the
 # limit can never act; slower rates are refused (at 30 Hz the replicas departed from PyBullet by 0.51).
 MIN_SIM_HZ = math.ceil(4 * VELOCITY_CLAMP * math.sqrt(3) / math.pi)
+# How the authors' env built its body, which decides Bullet's inertia (forceopt.sim.compat).
+COLLISION_SHAPES = ("urdf", "hull")
 
 
 @dataclass(frozen=True)
@@ -55,8 +57,11 @@ class CompatConfig:
             nearest vertex is further than ``max_snap_distance`` gets no force.
         max_snap_distance: m, their MAXIMUM_CP_FINGER_DISTANCE (1; masked fingers sit at -100).
         bullet_inertia: the inertia Bullet computes for the convex collision shape — the box of its
-            bounding box grown by the collision margin (three times, as Bullet adds it) — instead of
-            the mesh's exact inertia.
+            bounding box grown by collision margins, as Bullet adds them — instead of the mesh's exact
+            inertia (:func:`forceopt.sim.compat.bullet_convex_inertia`).
+        collision_shape: how their env's body was built, which decides those margins: "urdf" (theirs:
+            ``loadURDF`` of the object's URDF, inertial origin at the COM; 8 margins when the COM is
+            off the mesh origin, else 6) or "hull" (``createMultiBody`` on the hull's vertices; 6).
         collision_margin: m, Bullet's convex collision margin (0.001).
     """
 
@@ -70,6 +75,7 @@ class CompatConfig:
     snap_to_vertices: bool = True
     max_snap_distance: float = 1.0
     bullet_inertia: bool = True
+    collision_shape: str = "urdf"
     collision_margin: float = 0.001
 
     def __post_init__(self):
@@ -84,6 +90,7 @@ class CompatConfig:
         if not (np.isfinite(self.max_snap_distance) and self.max_snap_distance > 0):
             raise ForceoptError(f"compat.max_snap_distance: must be a positive finite number, "
                                 f"got {self.max_snap_distance}")
+        check_choice("compat.collision_shape", self.collision_shape, COLLISION_SHAPES)
         if not (np.isfinite(self.collision_margin) and self.collision_margin >= 0):
             raise ForceoptError(f"compat.collision_margin: must be a finite number >= 0, got {self.collision_margin}")
 

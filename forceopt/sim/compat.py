@@ -6,10 +6,14 @@ public touchTorch repository and measured with pybullet where it is Bullet's doi
 
 - gravity is their raw float32 constant (the camera's direction, |g| = 1.0000128), damping Bullet's
   default 0.04f (both in :func:`forceopt.sim.params.resolve_dynamics`);
-- the mass is overridden to 0.02 kg and Bullet recomputes the inertia of the convex collision shape
-  for it: the box inertia of the shape's bounding box, each half extent grown by three collision
-  margins (local AABB, its transform and the inertia each add one; measured:
-  ``L = (max − min) + 6·margin``) — :func:`bullet_convex_inertia`;
+- the mass is overridden to 0.02 kg and Bullet recomputes the inertia of the collision shape for it:
+  the box inertia of the shape's bounding box grown by collision margins — :func:`bullet_convex_inertia`.
+  Their env loads the object's ``textured.urdf``, whose link shape is a btCompoundShape around the
+  mesh's convex hull: its OBJ vertices are read in float32, the constant is 1/12, and
+  ``L = (max − min) + 6·margin``, or ``+ 8·margin`` when the URDF's inertial origin is off the mesh
+  origin (the COM, here: ``com_in_mesh ≠ 0``; any offset, even 1e-12 m; one margin more on each side,
+  as a second compound around the first would add), measured with pybullet 3.2.7 to 2e-16. A body built from the vertices (``createMultiBody``, a btConvexHullShape)
+  gets ``+ 6·margin`` with Bullet's 0.08333333 instead (``CompatConfig.collision_shape="hull"``);
 - each contact point is snapped to the nearest vertex of the convex collision mesh, and a finger
   whose nearest vertex is further than 1 (m) gets no force — :func:`snap_contacts`;
 - the world contact points are computed in float32 from the frame-start pose,
@@ -24,7 +28,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from forceopt.errors import ForceoptError
+from forceopt.errors import ForceoptError, check_choice
+from forceopt.sim.base import COLLISION_SHAPES
 
 
 def collision_vertices(obj) -> np.ndarray:
@@ -32,16 +37,51 @@ def collision_vertices(obj) -> np.ndarray:
     return np.asarray(obj.mesh.convex_hull.vertices, float)
 
 
-def bullet_convex_inertia(vertices: np.ndarray, mass: float, margin: float = 0.001) -> np.ndarray:
-    """(3, 3) the (diagonal) inertia Bullet gives a convex hull of ``vertices`` (V, 3) with ``mass`` kg:
-    a box of the bounding box's extents grown by 6 margins, with Bullet's 0.08333333 for 1/12
-    (measured against pybullet to 1e-9)."""
+# Bullet's rounded 1/12 of btPolyhedralConvexShape::calculateLocalInertia (btCompoundShape uses 1/12.0)
+_POLYHEDRAL_TWELFTH = 0.08333333
+
+
+def bullet_convex_inertia(vertices: np.ndarray, mass: float, margin: float = 0.001, shape: str = "hull",
+                          inertial_offset: bool = False) -> np.ndarray:
+    """(3, 3) the (diagonal) inertia Bullet gives the convex hull of ``vertices`` (V, 3) with ``mass`` kg:
+    the box of the bounding box's extents grown by collision margins (measured against pybullet).
+
+    Args:
+        shape: how the body was built. "hull": ``createMultiBody`` on a ``GEOM_MESH`` of the vertices
+            (a btConvexHullShape): ``L = (max − min) + 6·margin``, Bullet's 0.08333333 for 1/12,
+            double vertices. "urdf": ``loadURDF`` of a URDF whose collision mesh is an OBJ of the
+            vertices, given here in the file's (mesh) coordinates: the OBJ loader reads them in
+            float32, the link's shape is a btCompoundShape (1/12) and ``L = (max − min) + 6·margin``,
+            or ``8·margin`` with ``inertial_offset`` (an ``<inertial><origin xyz>`` off the mesh
+            origin, by any amount: one margin more on each side, as a second compound would add).
+            An inertial origin with a rotation (rpy ≠ 0) is not modelled: this project writes none.
+        inertial_offset: the URDF's inertial origin is not the mesh origin ("urdf" only).
+    """
     v = np.asarray(vertices, float)
     if v.ndim != 2 or v.shape[1] != 3 or len(v) == 0:
         raise ForceoptError(f"vertices: expected shape (V, 3), got {v.shape}")
-    lx, ly, lz = (v.max(0) - v.min(0)) + 6.0 * margin
-    # Bullet's own rounded constant for 1/12 (btPolyhedralConvexShape::calculateLocalInertia)
-    return float(mass) * 0.08333333 * np.diag([ly * ly + lz * lz, lx * lx + lz * lz, lx * lx + ly * ly])
+    check_choice("compat.collision_shape", shape, COLLISION_SHAPES)
+    if shape == "hull":
+        if inertial_offset:
+            raise ForceoptError("inertial_offset: only a URDF (shape='urdf') has an inertial origin")
+        lx, ly, lz = (v.max(0) - v.min(0)) + 6.0 * margin
+        return float(mass) * _POLYHEDRAL_TWELFTH * np.diag([ly * ly + lz * lz, lx * lx + lz * lz,
+                                                            lx * lx + ly * ly])
+    v32 = v.astype(np.float32).astype(float)
+    lx, ly, lz = (v32.max(0) - v32.min(0)) + (8.0 if inertial_offset else 6.0) * margin
+    return float(mass) / 12.0 * np.diag([ly * ly + lz * lz, lx * lx + lz * lz, lx * lx + ly * ly])
+
+
+def object_bullet_inertia(obj, mass: float, margin: float = 0.001, shape: str = "urdf") -> np.ndarray:
+    """(3, 3) Bullet's inertia of ``obj``'s convex collision shape for ``mass`` kg, the body built as
+    ``shape`` says (:func:`bullet_convex_inertia`). "urdf" is the authors' env: the object's URDF
+    holds its mesh in mesh coordinates with the inertial origin at the COM (``com_in_mesh``), so the
+    offset is there whenever ``com_in_mesh`` is not exactly 0 (Bullet tests the transform exactly)."""
+    verts = collision_vertices(obj)
+    if shape == "urdf":
+        com = np.asarray(obj.com_in_mesh, float)
+        return bullet_convex_inertia(verts + com, mass, margin, "urdf", inertial_offset=bool(np.any(com != 0)))
+    return bullet_convex_inertia(verts, mass, margin, shape)
 
 
 def snap_contacts(vertices: np.ndarray, contacts: np.ndarray, max_distance: float = 1.0):

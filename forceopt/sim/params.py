@@ -58,9 +58,9 @@ def resolve_dynamics(obj, config: SimConfig) -> Dynamics:
             inertia = inertia * (float(compat.mass_override) / mass)
             mass = float(compat.mass_override)
         if compat.bullet_inertia:
-            from forceopt.sim.compat import bullet_convex_inertia, collision_vertices
+            from forceopt.sim.compat import object_bullet_inertia
 
-            inertia = bullet_convex_inertia(collision_vertices(obj), mass, compat.collision_margin)
+            inertia = object_bullet_inertia(obj, mass, compat.collision_margin, compat.collision_shape)
         if compat.gravity_magnitude is not None and not (
             np.isfinite(compat.gravity_magnitude) and compat.gravity_magnitude >= 0
         ):

@@ -78,6 +78,10 @@ def test_non_positive_mass(sim, box, inputs):
             SimConfig(compat=CompatConfig(mass_override=-1.0)))
 
 
+def test_unknown_collision_shape():
+    _raises(r"compat.collision_shape: expected one of urdf, hull, got 'sdf'", CompatConfig, collision_shape="sdf")
+
+
 def test_fps_must_divide_sim_rate():
     _raises(r"fps: 7 does not divide the simulation rate 240 Hz", SimConfig, fps=7)
     _raises(r"fps: must be a positive integer", SimConfig, fps=0)

@@ -78,68 +78,61 @@ def test_compat_gravity_is_the_authors_float32_vector(sim, box):
 
 
 # ------------------------------------------------------------------ the authors' environment
-def _authors_rollout(obj, state0, forces, contacts, n_frames):
-    """The authors' PhysicsEnv rebuilt from its facts with raw pybullet calls (nothing of forceopt.sim):
-    a btMultiBody with the object's convex collision mesh (Bullet computes the inertia), mass set to
-    0.02 afterwards, damping left at Bullet's default, gravity = their float32 constant, 240 Hz; per
-    frame the state is read back into float32, every contact snapped to its nearest collision vertex
-    (fingers > 1 m away dropped), turned into a float32 world point R_f32(q)·v + x, and the force ×4
-    applied there in the world frame on the first substep only; then 8 steps."""
-    import pybullet
+def _offset_box():
+    """A box whose mesh origin is not its COM: its URDF has an inertial offset."""
+    import trimesh
 
-    verts = np.asarray(obj.mesh.convex_hull.vertices, float)
-    verts32 = verts.astype(np.float32)  # their torch copy of the vertices; Bullet reads the file in double
-    cid = pybullet.connect(pybullet.DIRECT)
-    try:
-        col = pybullet.createCollisionShape(pybullet.GEOM_MESH, vertices=verts.tolist(), physicsClientId=cid)
-        uid = pybullet.createMultiBody(baseMass=float(obj.mass), baseCollisionShapeIndex=col, physicsClientId=cid)
-        pybullet.changeDynamics(uid, -1, mass=0.02, physicsClientId=cid)
-        g32 = np.array([-0.1397, 0.8652, -0.4816], dtype=np.float32)
-        pybullet.setGravity(*(float(x) for x in g32), physicsClientId=cid)
-        pybullet.setTimeStep(1 / 240.0, physicsClientId=cid)
-        pybullet.resetBasePositionAndOrientation(uid, state0[0:3].tolist(), state0[3:7].tolist(), physicsClientId=cid)
-        pybullet.resetBaseVelocity(uid, state0[7:10].tolist(), state0[10:13].tolist(), physicsClientId=cid)
-        # snapping, in float32 as their torch code does
-        d = np.linalg.norm(verts32[None] - contacts.astype(np.float32)[:, None], axis=-1)
-        idx = d.argmin(1)
-        keep = d[np.arange(len(idx)), idx] <= 1.0
-        lever_obj = verts32[idx]
-        rows = [state0]
-        for t in range(n_frames):
-            pos, quat = pybullet.getBasePositionAndOrientation(uid, physicsClientId=cid)
-            x, y, z, w = np.asarray(quat, dtype=np.float32)
-            one, two = np.float32(1), np.float32(2)
-            r32 = np.array([[one - two * (y * y + z * z), two * (x * y - z * w), two * (x * z + y * w)],
-                            [two * (x * y + z * w), one - two * (x * x + z * z), two * (y * z - x * w)],
-                            [two * (x * z - y * w), two * (y * z + x * w), one - two * (x * x + y * y)]],
-                           dtype=np.float32)
-            world32 = lever_obj @ r32.T + np.asarray(pos, dtype=np.float32)
-            for k in range(len(idx)):
-                if keep[k]:
-                    f = (forces[t, k].astype(np.float32) * np.float32(4.0)).astype(float)
-                    pybullet.applyExternalForce(uid, -1, f.tolist(), world32[k].astype(float).tolist(),
-                                                pybullet.WORLD_FRAME, physicsClientId=cid)
-            for _ in range(8):
-                pybullet.stepSimulation(physicsClientId=cid)
-            pos, quat = pybullet.getBasePositionAndOrientation(uid, physicsClientId=cid)
-            lin, ang = pybullet.getBaseVelocity(uid, physicsClientId=cid)
-            rows.append(np.concatenate([pos, quat, lin, ang]))
-        inertia = np.asarray(pybullet.getDynamicsInfo(uid, -1, physicsClientId=cid)[2])
-        return np.stack(rows), inertia
-    finally:
-        pybullet.disconnect(cid)
+    from forceopt.objects.rigid import RigidObject
+
+    mesh = trimesh.creation.box(extents=[0.03, 0.012, 0.05])
+    mesh.apply_translation([0.004, -0.0015, 0.011])
+    return RigidObject.from_mesh("offset_box", mesh, 0.3)
+
+
+def test_bullet_inertia_of_a_urdf_body_with_an_inertial_offset(box, bunny, tmp_path):
+    """Bullet's inertia after ``loadURDF`` and the mass override, from ``getDynamicsInfo``, against
+    compat's: a URDF link is a btCompoundShape (1/12, OBJ vertices in float32) grown by 6 margins, and
+    by 8 when the inertial origin is off the mesh origin (a second, nested compound). The same few
+    double operations on the same float32 vertices: equal to rounding (measured 2e-16)."""
+    from forceopt.sim.compat import bullet_convex_inertia, collision_vertices, object_bullet_inertia
+    from tests.sim.authors_env import bullet_urdf_inertia, write_urdf_body
+
+    offset_box = _offset_box()
+    assert np.all(box.com_in_mesh == 0) and np.abs(offset_box.com_in_mesh).min() > 1e-3
+    for obj in (box, bunny, offset_box):
+        urdf = write_urdf_body(obj, tmp_path / obj.name)
+        for mass in (0.02, float(obj.mass)):
+            bullet = bullet_urdf_inertia(urdf, mass)
+            assert_close(np.diag(object_bullet_inertia(obj, mass)), bullet, rtol=1e-13,
+                         what=f"{obj.name} Bullet URDF inertia, {mass} kg")
+        cfg = SimConfig(compat=CompatConfig())
+        assert_close(np.diag(resolve_dynamics(obj, cfg).inertia), bullet_urdf_inertia(urdf, 0.02), rtol=1e-13)
+        if np.any(obj.com_in_mesh != 0):  # the hull rule (6 margins) is measurably short of it
+            hull = np.diag(bullet_convex_inertia(collision_vertices(obj), 0.02))
+            assert (1 - hull / bullet_urdf_inertia(urdf, 0.02)).min() > 0.01, obj.name
+
+
+def test_bullet_inertia_of_a_body_built_from_vertices(bunny):
+    """``createMultiBody`` on a GEOM_MESH of the vertices (a btConvexHullShape): 6 margins, Bullet's
+    0.08333333, double vertices — ``collision_shape="hull"``."""
+    from tests.sim.authors_env import authors_rollout, case
+
+    s0, forces, contacts = case(bunny, 0, n_frames=1)
+    _, bullet = authors_rollout(bunny, s0, forces, contacts, 1, body="hull")
+    ours = resolve_dynamics(bunny, SimConfig(compat=CompatConfig(collision_shape="hull"))).inertia
+    assert_close(np.diag(ours), bullet, rtol=1e-13, what="hull-body inertia")
 
 
 def test_compat_reproduces_the_authors_environment(sim, box, bunny, record_property):
-    """CompatConfig() against the authors' environment rebuilt from its facts: the impulse, float32
-    gravity and damping, float32 lever arms, vertex snapping and the drop of a masked finger, and
-    Bullet's bounding-box inertia of the collision mesh. The largest state difference is recorded."""
-    from forceopt.sim.compat import bullet_convex_inertia, collision_vertices
-    from forceopt.sim.params import resolve_dynamics
+    """CompatConfig() against the authors' environment rebuilt from its facts
+    (:mod:`tests.sim.authors_env`, their URDF loaded): the impulse, float32 gravity and damping, float32
+    lever arms, vertex snapping and the drop of a masked finger, and Bullet's inertia of the URDF's
+    collision shape. The largest state difference is recorded."""
+    from tests.sim.authors_env import authors_rollout
 
     cfg = SimConfig(compat=CompatConfig())
     worst = 0.0
-    for obj, seed in ((box, 0), (bunny, 1)):
+    for obj, seed in ((box, 0), (bunny, 1), (_offset_box(), 2)):
         gen = rng(seed)
         s0 = random_state(gen, v_scale=0.05, w_scale=0.5)
         n = 20
@@ -148,10 +141,9 @@ def test_compat_reproduces_the_authors_environment(sim, box, bunny, record_prope
         contacts = np.asarray(obj.mesh.vertices, float)[gen.choice(len(obj.mesh.vertices), 5)]
         contacts = contacts + 0.003 * gen.standard_normal((5, 3))
         contacts[4] = -100.0
-        ref, bullet_inertia = _authors_rollout(obj, s0, forces, contacts, n)
-        ours_inertia = resolve_dynamics(obj, cfg).inertia
-        assert_close(ours_inertia, np.diag(bullet_inertia), rtol=1e-9, what=f"{obj.name} Bullet inertia")
-        assert_close(bullet_convex_inertia(collision_vertices(obj), 0.02), np.diag(bullet_inertia), rtol=1e-9)
+        ref, bullet_inertia = authors_rollout(obj, s0, forces, contacts, n)
+        assert_close(np.diag(resolve_dynamics(obj, cfg).inertia), bullet_inertia, rtol=1e-13,
+                     what=f"{obj.name} Bullet inertia")
         out = sim.rollout_object(obj, s0, forces, contacts, cfg)
         assert np.abs(ref[-1, 10:13] - ref[0, 10:13]).max() > 1e-3  # the forces do turn it
         d = np.abs(quat_sign_aligned(out, ref) - ref).max()
@@ -163,3 +155,13 @@ def test_compat_reproduces_the_authors_environment(sim, box, bunny, record_prope
             assert np.abs(quat_sign_aligned(alt, ref) - ref).max() > 10 * max(d, 1e-12), off
     record_property("max_state_diff_vs_authors_env", worst)
     print(f"{sim.name}: largest state difference vs the authors' env {worst:.3e}")
+
+
+def test_compat_matches_the_authors_environment_on_40_cases(sim):
+    """The 8 stand-ins at the authors' mesh scale × 5 seeds (:func:`tests.sim.authors_env.the_40_cases`;
+    every one has an inertial offset): every state within 1e-6 of their env (p and v matched before;
+    ω and q did in none with the hull rule's 6 margins)."""
+    from tests.sim.authors_env import MATCH_ATOL, state_difference, the_40_cases
+
+    d = np.array([state_difference(sim, o, s, CompatConfig()) for o, s in the_40_cases()])
+    assert (d <= MATCH_ATOL).all(), f"{(d <= MATCH_ATOL).sum()} of {len(d)} within {MATCH_ATOL}; worst {d.max():.2e}"
