@@ -104,15 +104,33 @@ def atomic_write_json(path: str | Path, obj) -> None:
     atomic_write_bytes(path, json_bytes(obj))
 
 
+class _DuplicateKey(Exception):
+    pass
+
+
+def _unique_keys(pairs: list[tuple[str, object]]) -> dict:
+    """object_pairs_hook: a key twice in one object (a time stamp listed twice) is an error, not
+    silently the last entry (``json.load``'s default)."""
+    out = dict(pairs)
+    if len(out) != len(pairs):
+        seen: set[str] = set()
+        raise _DuplicateKey(next(k for k, _ in pairs if k in seen or seen.add(k)))
+    return out
+
+
 def read_json(path: str | Path, what: str = "annotation file"):
     """Parse a JSON file; a missing file or malformed JSON is a :class:`ForceoptError` naming the file
-    (and, for malformed JSON, the line, column and character offset of the error)."""
+    (and, for malformed JSON, the line, column and character offset of the error; for a key that occurs
+    twice in one object, the key: ``json`` would keep only the last entry)."""
     path = Path(path)
     if not path.is_file():
         raise ForceoptError(f"missing {what}: {path}")
     try:
         with open(path, encoding="utf-8") as f:
-            return json.load(f)
+            return json.load(f, object_pairs_hook=_unique_keys)
+    except _DuplicateKey as e:
+        raise ForceoptError(f"malformed JSON in {path}: key {e.args[0]!r} occurs twice in one object "
+                            "(a time stamp listed twice?); only one entry would be read") from None
     except json.JSONDecodeError as e:
         raise ForceoptError(
             f"malformed JSON in {path}: {e.msg} at line {e.lineno} column {e.colno} (char {e.pos})"

@@ -58,3 +58,16 @@ def test_clean_stale_temps_removes_dead_writers_files_only(tmp_path):
     assert not dead.exists()
     assert live.exists() and other_host.exists() and dashed.exists() and unrelated.exists() and below.exists()
     assert clean_stale_temps(tmp_path / "missing") == 0
+
+
+def test_read_json_refuses_a_key_listed_twice(tmp_path):
+    """json.load keeps the last of two equal keys silently: a time stamp listed twice would lose a frame."""
+    from forceopt.errors import ForceoptError
+
+    path = tmp_path / "a.json"
+    path.write_text('{"obj": {"2020-01-01 10:00:00.000000": 1, "2020-01-01 10:00:00.000000": 2}}')
+    with pytest.raises(ForceoptError, match=r"malformed JSON in .*a.json: key '2020-01-01 10:00:00.000000' "
+                                            r"occurs twice in one object"):
+        fileio.read_json(path)
+    path.write_text('{"a": {"b": 1}, "c": [{"b": 2}, {"b": 3}]}')  # equal keys in different objects: fine
+    assert fileio.read_json(path) == {"a": {"b": 1}, "c": [{"b": 2}, {"b": 3}]}
