@@ -83,12 +83,17 @@ def add_command(subparsers, name: str, cls, run: Callable, help: str) -> argpars
     return p
 
 
-def open_reader(root, *, clip_length: int = 10, fps: int | None = None, strict: bool = False):
+def open_reader(root, *, clip_length: int = 10, fps: int | None = None, strict: bool = False,
+                sequence: str | None = None):
     """The DatasetForce reader every command uses; reports on stderr how many clip windows it dropped
-    for spanning two clip indices (``strict`` refuses them instead)."""
+    for spanning two clip indices (``strict`` refuses them instead), and the clips' time stamps
+    (:mod:`forceopt.data.timing`): for the whole dataset, how many clips ``load`` will refuse as not
+    evenly spaced and how many jitter; with ``sequence`` (a single-sequence command) only whether that
+    one jitters (its refusal is the command's one error line)."""
     import sys
 
     from forceopt.data.datasetforce import DatasetForce
+    from forceopt.data.timing import JITTER_TOLERANCE, UNEVEN_TOLERANCE
 
     if fps is not None and fps <= 0:  # 0 used to mean "not given" here, silently
         from forceopt.errors import ForceoptError
@@ -98,6 +103,21 @@ def open_reader(root, *, clip_length: int = 10, fps: int | None = None, strict: 
     if ds.n_dropped_spanning:
         print(f"forceopt: dropped {ds.n_dropped_spanning} clip window(s) spanning two clip indices "
               "(--strict refuses them)", file=sys.stderr)
+    if sequence is None:
+        uneven, jittery = ds.uneven_sequences(), ds.jittery_sequences()
+        if uneven:
+            print(f"forceopt: {len(uneven)} clip(s) have time stamps that are not evenly spaced (a dropped "
+                  f"frame, a duplicate or an interval off the median by more than {UNEVEN_TOLERANCE:.0%}) "
+                  f"and are refused (first: {uneven[0]})", file=sys.stderr)
+        if jittery:
+            worst = max(jittery, key=ds.time_jitter)
+            print(f"forceopt: warning: {len(jittery)} clip(s) have time stamps that jitter by more than "
+                  f"{JITTER_TOLERANCE:.0%} of the median interval (worst: {worst}, "
+                  f"{ds.time_jitter(worst):.1%}); they are fitted as evenly spaced", file=sys.stderr)
+    elif sequence in ds.sequence_ids() and ds.time_stamp_problem(sequence) is None \
+            and ds.time_jitter(sequence) > JITTER_TOLERANCE:
+        print(f"forceopt: warning: {sequence}: time stamps jitter by up to {ds.time_jitter(sequence):.1%} of "
+              "the median interval; fitted as evenly spaced", file=sys.stderr)
     return ds
 
 

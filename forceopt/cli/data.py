@@ -64,7 +64,7 @@ def run_show(f: ShowFlags) -> int:
         raise ForceoptError("--sequence: required (ids: `forceopt data list`)")
     cfg = ShowConfig(force_scale=f.force_scale, max_frames=f.max_frames)  # its values, before any work
     root = resolve_data_root(f.data or None)
-    ds = open_reader(root, clip_length=f.clip_length, fps=f.fps, strict=f.strict)
+    ds = open_reader(root, clip_length=f.clip_length, fps=f.fps, strict=f.strict, sequence=f.sequence)
     out = check_output_dir(out_dir(f.out, "show", f.sequence))  # before any work
     res = show_sequence(ds, f.sequence, out, cfg)
     atomic_write_json(out / "show_config.json", {**dataclasses.asdict(f), "data": str(root), "out": str(out)})

@@ -136,7 +136,7 @@ def run_fit(f: FitFlags) -> int:
     if not f.sequence:
         raise ForceoptError("--sequence: required (ids: `forceopt data list`), or --split for a batch")
     out = check_fit_output_dir(out_dir(f.out, "fit", f.sequence))  # before any work
-    ds = open_reader(root, fps=f.fps, strict=f.strict)  # opened once: it parses every annotation file
+    ds = open_reader(root, fps=f.fps, strict=f.strict, sequence=f.sequence)  # parses every annotation file
     seq = ds.load(f.sequence)  # unknown ids: one line with close matches
     result = fit_sequence(seq, cfg)
     from forceopt.data.show import clip_media

@@ -33,13 +33,14 @@ from forceopt.data.dataset_config import DatasetConfig
 from forceopt.data.fileio import read_json, read_npz
 from forceopt.data.recording import Recording
 from forceopt.data.sequence import SPLITS, Sequence
+from forceopt.data.timing import FPS_TOLERANCE, JITTER_TOLERANCE, UNEVEN_TOLERANCE, RecordingTiming, \
+    check_rate, recording_timing
 from forceopt.errors import ForceoptError
 from forceopt.objects.rigid import N_KEYPOINTS, RigidObject
 from forceopt.sim.base import SimConfig
 
 STATE0_POSES = 4  # the initial velocity from 4 poses: exact under a linearly varying force (clips.py);
 # measured on the demo data's true poses: median |v0 error| 0.0007 m/s vs 0.0034 from 3 poses
-FPS_TOLERANCE = 0.25  # relative: a median frame spacing this far from 1/fps is a different rate
 
 
 @functools.lru_cache(maxsize=2)
@@ -63,8 +64,10 @@ class DatasetForce:
         strict: refuse a dataset where a clip window spans two clip indices; by default such windows
             are dropped, as the authors' loader did, and counted in ``n_dropped_spanning`` (the CLI
             reports the count).
-    All annotation JSON is parsed (and checked) here, and every recording's timestamps are checked
-    against the frame rate (median spacing within 25 % of 1/fps); objects and arrays are built on
+    All annotation JSON is parsed (and checked) here, and every recording's time stamps are checked
+    against the frame rate (median interval within ±0.5 % of 1/fps); a clip whose own intervals are not
+    evenly spaced (a dropped frame, a duplicate or uneven time stamp) is listed but refused by
+    :meth:`load` (rules and tolerances: :mod:`forceopt.data.timing`). Objects and arrays are built on
     first use.
     """
 
@@ -100,6 +103,7 @@ class DatasetForce:
 
         # (split, object, clip_ind) -> (timestamps, image paths), chronological.
         self._rec_index: dict[tuple[str, str, int], tuple[tuple[str, ...], tuple[str, ...]]] = {}
+        self._timing: dict[tuple[str, str, int], RecordingTiming] = {}
         self._clips: dict[str, ClipWindow] = {}
         for split in self.splits:
             self._index_split(split)
@@ -148,8 +152,15 @@ class DatasetForce:
         """The Sequence ``sequence_id`` (see :class:`~forceopt.data.sequence.Sequence` for shapes).
 
         state0 is the first frame's annotated pose with the velocities of the first four poses (:func:`~forceopt.data.clips.state0_from_poses`); ground truth, when the dataset has it,
-        is the recording's ground truth over the clip's frames.
+        is the recording's ground truth over the clip's frames. ``meta["time_jitter"]`` is the largest
+        relative deviation of the clip's frame intervals from its recording's median.
+
+        Raises ForceoptError (one line, :meth:`time_stamp_problem`) for a clip whose time stamps are not
+        evenly spaced: the simulator steps every frame by 1/fps.
         """
+        problem = self.time_stamp_problem(sequence_id)
+        if problem is not None:
+            raise ForceoptError(problem)
         w = self.window(sequence_id)
         rec = self._recording(w.split, w.object_name, w.clip_ind)
         s, e = w.start, w.start + w.length
@@ -162,9 +173,56 @@ class DatasetForce:
             gt_states=None if rec.gt_states is None else rec.gt_states[s:e].copy(),
             gt_forces=None if rec.gt_forces is None else rec.gt_forces[s:e - 1].copy(),
             fingertips_px=None if rec.fingertips_px is None else rec.fingertips_px[s:e].copy(),
-            meta={"dataset_root": str(self.root), "clip_ind": w.clip_ind, "start_frame": w.start},
+            meta={"dataset_root": str(self.root), "clip_ind": w.clip_ind, "start_frame": w.start,
+                  "time_jitter": self.time_jitter(sequence_id)},
             force_frame=self.force_frame,
         )
+
+    # ------------------------------------------------------------------ time stamps (forceopt.data.timing)
+    def time_stamp_problem(self, sequence_id: str) -> str | None:
+        """Why the clip cannot be simulated as it was recorded, in one line, or None when its frames are
+        evenly spaced (within ±UNEVEN_TOLERANCE of its recording's median interval): the recording, the
+        frame index and time stamp of the first odd interval, the interval against the median, and an
+        evenly spaced clip of the same recording to fit instead."""
+        w = self.window(sequence_id)
+        key = (w.split, w.object_name, w.clip_ind)
+        timing = self._timing[key]
+        odd = timing.odd_in(w.start, w.start + w.length)
+        if not odd:
+            return None
+        o = odd[0]
+        runs = timing.even_runs()
+        alt = min((c for c in self._clips.values()
+                   if (c.split, c.object_name, c.clip_ind) == key and not timing.odd_in(c.start, c.start + c.length)),
+                  key=lambda c: abs(c.start - w.start), default=None)
+        if alt is not None:
+            a, b = next(r for r in runs if r[0] <= alt.start <= r[1])
+            instead = f"fit an evenly spaced clip of this recording instead (frames {a}-{b}, e.g. {alt.id})"
+        else:
+            spans = ", ".join(f"{a}-{b}" for a, b in runs)
+            instead = f"no {w.length}-frame clip of this recording is evenly spaced (runs: frames {spans})"
+        more = f" (and {len(odd) - 1} more odd interval(s) in the clip)" if len(odd) > 1 else ""
+        return (f"{self._file(lay.clip_index_file(w.split))}: sequence {sequence_id}: time stamps not evenly "
+                f"spaced: frame {o.frame} of {w.object_name} clip {w.clip_ind} (frame {o.frame - w.start} of "
+                f"the sequence), at {o.key}, comes {o.interval_s:.4g} s after the previous frame, "
+                f"{o.ratio:.2f}x the median interval {timing.median_s:.4g} s: {o.kind}{more}; the simulator "
+                f"steps every frame by 1/{self.fps} s, so the clip is refused: {instead}, or fix the time stamps")
+
+    def time_jitter(self, sequence_id: str) -> float:
+        """The largest relative deviation of the clip's frame intervals from its recording's median."""
+        w = self.window(sequence_id)
+        return self._timing[(w.split, w.object_name, w.clip_ind)].jitter_in(w.start, w.start + w.length)
+
+    def uneven_sequences(self) -> list[str]:
+        """Ids of the clips :meth:`load` refuses for their time stamps, in :meth:`sequence_ids` order."""
+        return [sid for sid, w in self._clips.items()
+                if self._timing[(w.split, w.object_name, w.clip_ind)].odd_in(w.start, w.start + w.length)]
+
+    def jittery_sequences(self) -> list[str]:
+        """Ids of the evenly spaced clips whose intervals still deviate from their recording's median by
+        more than JITTER_TOLERANCE (fitted as evenly spaced; the commands report them)."""
+        uneven = set(self.uneven_sequences())
+        return [sid for sid in self._clips if sid not in uneven and self.time_jitter(sid) > JITTER_TOLERANCE]
 
     def recordings(self, split: str | None = None) -> list[Recording]:
         """Every recording (of one split, or all) as a Recording, in split, object, clip order."""
@@ -235,8 +293,10 @@ class DatasetForce:
             timeline.sort(key=lambda e: e.time)
             for clip in sorted({e.clip_ind for e in timeline}):
                 entries = [e for e in timeline if e.clip_ind == clip]
-                self._check_rate(entries, f"{cfile}: {obj} clip {clip}")
                 keys = tuple(e.key for e in entries)
+                timing = recording_timing([e.time for e in entries], keys)
+                check_rate(timing, self.fps, f"{cfile}: {obj} clip {clip}")
+                self._timing[(split, obj, clip)] = timing
                 self._rec_index[(split, obj, clip)] = (keys, tuple(images[k] for k in keys))
             dropped: list[str] = []
             for w in cut_clips(obj, split, timeline, starts["timestamps"], self.clip_length,
@@ -245,17 +305,6 @@ class DatasetForce:
                     raise ForceoptError(f"{cfile}: sequence {w.id} also in split {self._clips[w.id].split}")
                 self._clips[w.id] = w
             self.dropped_spanning += [(split, obj, k) for k in dropped]
-
-    def _check_rate(self, entries: list[TimelineEntry], where: str) -> None:
-        """The recording's frames must be 1/fps apart (median spacing, so gaps are allowed)."""
-        if len(entries) < 2:
-            return
-        gaps = np.diff([e.time.timestamp() for e in entries])
-        spacing = float(np.median(gaps))
-        if not abs(spacing * self.fps - 1.0) <= FPS_TOLERANCE:
-            raise ForceoptError(f"{where}: frames are {spacing:.4g} s apart (median) but the annotation files "
-                                f"are for {self.fps} fps ({1.0 / self.fps:.4g} s); pass --fps to choose the "
-                                "right files, or fix the timestamps")
 
     def _recording(self, split: str, obj_name: str, clip: int) -> Recording:
         key = (split, obj_name, clip)

@@ -1,7 +1,9 @@
 """One recorded interaction video (a DatasetForce "clip_ind"), before it is cut into fixed-length sequences.
 
 Shapes (N = frames in the recording, 10 keypoints, 5 contacts):
-    timestamps:    N strings, ``str(datetime)`` as in DatasetForce, strictly increasing at ``fps``.
+    timestamps:    N strings, ``str(datetime)`` as in DatasetForce, in time order, nominally 1/``fps``
+                   apart; the reader checks the intervals (forceopt.data.timing) and refuses a clip
+                   across a dropped frame, a duplicate or an uneven one.
     image_paths:   N paths relative to the dataset root (``images/<OBJECT>/image_*.jpeg``).
     keypoints_px:  (N, 10, 2) px at 1920×1080, NaN where not visible.
     visible:       (N, 10) bool (DatasetForce label ≤ 2 and coordinates present).

@@ -84,7 +84,7 @@ def test_timestamps_checked_against_the_frame_rate(tmp_path):
     ann = tmp_path / ANN
     for name in ("time_to_obj_state_fps_30.json", "time_to_keypoint_fps_30.json"):
         (ann / name).rename(ann / name.replace("_30", "_60"))  # files claim 60 fps, times are 1/30 s apart
-    _raises(r"048_hammer clip 7: frames are 0.03333 s apart \(median\) but the annotation files are for 60 fps",
+    _raises(r"048_hammer clip 7: frames are 0.03333 s apart \(median, 30 fps\) but the annotation files are for 60 fps",
             _open, tmp_path)
 
 
