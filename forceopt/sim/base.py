@@ -11,7 +11,6 @@ authors' conventions instead (DESIGN.md §6) so numbers in the paper's units can
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -25,10 +24,11 @@ from forceopt.conventions import (DATASETFORCE_GRAVITY_DIR, FORCE_FRAMES, G, N_C
 
 # btMultiBody clamps every world component of v and ω to this after each substep (measured, DESIGN §4).
 VELOCITY_CLAMP = 100.0
-# Bullet also limits the rotation integrated per substep to π/4 (it scales ω·dt down beyond that), which
-# no backend here replicates. With the clamp, |ω| ≤ 100·√3, so at sim_hz ≥ 4·100·√3/π ≈ 220.5 Hz the
-# limit can never act; slower rates are refused (at 30 Hz the replicas departed from PyBullet by 0.51).
-MIN_SIM_HZ = math.ceil(4 * VELOCITY_CLAMP * math.sqrt(3) / math.pi)
+# Bullet also limits the rotation integrated per substep (|ω|·dt > π/4 sets the half-angle formula's
+# |ω| to π/(4·dt)); every replica reproduces it (forceopt.sim.torch_adjoint._ANGULAR_LIMIT), so it acts
+# alike everywhere. The conformance suite checks every backend against PyBullet at 60, 120 and 240 Hz,
+# the limit acting at 60 and 120; slower rates are refused as untested (at 30 fps, 60 Hz is 2 substeps).
+MIN_SIM_HZ = 60
 # How the authors' env built its body, which decides Bullet's inertia (forceopt.sim.compat).
 COLLISION_SHAPES = ("urdf", "hull")
 
@@ -126,8 +126,8 @@ class SimConfig:
         if not (isinstance(self.sim_hz, (int, np.integer)) and self.sim_hz > 0):
             raise ForceoptError(f"sim_hz: must be a positive integer, got {self.sim_hz!r}")
         if self.sim_hz < MIN_SIM_HZ:
-            raise ForceoptError(f"sim_hz: {self.sim_hz} Hz is below {MIN_SIM_HZ} Hz, where Bullet's per-substep "
-                                "angular-motion limit (π/4) can act and no replica reproduces it")
+            raise ForceoptError(f"sim_hz: {self.sim_hz} Hz is below {MIN_SIM_HZ} Hz, the slowest rate at which "
+                                "every backend is tested against PyBullet")
         if self.sim_hz % self.fps:
             raise ForceoptError(f"fps: {self.fps} does not divide the simulation rate {self.sim_hz} Hz")
         g = np.asarray(self.gravity, float)

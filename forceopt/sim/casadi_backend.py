@@ -3,7 +3,8 @@ Jacobians at C speed — what the fit's solvers (IPOPT, least_squares) linearise
 
 One substep of dt, in btMultiBody's order (DESIGN.md §4), the same formulas as
 :mod:`forceopt.sim.torch_backend` (body-frame gyroscopic term, Bullet's half-angle quaternion
-update with its Taylor branch and constant, damping, the ±100 clamp):
+update with its Taylor branch and constant and its π/4 angular-motion limit, damping, the ±100
+clamp):
 
 1. v ← clamp(v + (ΣF/m + g − c(1+|v|)v)·dt, ±100)
 2. ω ← clamp(ω + (R I⁻¹(τ_B − ω_B × I ω_B) − c(1+|ω|)ω)·dt, ±100),  ω_B = Rᵀω, τ_B = Σ c_i × RᵀF_i
@@ -37,7 +38,7 @@ from forceopt.sim.base import STATE_DIM, Rollout, RolloutInfo, SimConfig
 from forceopt.sim.bodies import BodyBatch, ObjectCalls, refuse_grad
 from forceopt.sim.compat import float32_lever_arms, prepare_contacts
 from forceopt.sim.params import VELOCITY_CLAMP, resolve_dynamics
-from forceopt.sim.torch_adjoint import _SMALL_ANGLE, _TAYLOR_C
+from forceopt.sim.torch_adjoint import _ANGULAR_LIMIT, _SMALL_ANGLE, _TAYLOR_C
 
 
 @dataclass(frozen=True)
@@ -89,6 +90,7 @@ def _substep(x, forces, contacts, mass, inertia, inertia_inv, gravity, spec: _Sp
     ww = ca.dot(w, w)
     small = ww < _SMALL_ANGLE ** 2
     angle = ca.sqrt(ca.if_else(small, 1.0, ww))
+    angle = ca.if_else(ca.logic_and(ca.logic_not(small), angle * dt > _ANGULAR_LIMIT), _ANGULAR_LIMIT / dt, angle)
     half = (0.5 * dt) * angle
     sinc = ca.if_else(small, 0.5 * dt - dt ** 3 * _TAYLOR_C * ww, ca.sin(half) / angle)
     cos_half = ca.if_else(small, 1.0 - (0.125 * dt * dt) * ww, ca.cos(half))

@@ -20,6 +20,7 @@ force/gravity-only on the substeps of an impulse frame that carry no force).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,6 +32,10 @@ from forceopt.sim.params import VELOCITY_CLAMP
 # so rounding matches; shared with the autograd path in forceopt.sim.torch_backend.
 _SMALL_ANGLE = 0.001
 _TAYLOR_C = 0.020833333333
+# Bullet's ANGULAR_MOTION_THRESHOLD (½·SIMD_HALF_PI = π/4): btMultiBody::integrateTransforms sets
+# |ω| to π/(4·dt) in the half-angle formula when |ω|·dt exceeds it (ω itself is kept, so dq is not unit
+# and the normalisation after the product sets the turn). Measured: replicated, PyBullet agrees to 1e-16.
+_ANGULAR_LIMIT = 0.5 * (0.5 * math.pi)
 
 
 @dataclass(frozen=True, eq=False)
@@ -105,6 +110,8 @@ def _forward_substep(p, q, v, w, acc, amat, k: AdjointConsts):
     ww = _dot(w1, w1)
     small = ww < _SMALL_ANGLE ** 2
     angle = np.sqrt(np.where(small, 1.0, ww))
+    limited = ~small & (angle * dt > _ANGULAR_LIMIT)
+    angle = np.where(limited, _ANGULAR_LIMIT / dt, angle)
     half = (0.5 * dt) * angle
     sn, cs = np.sin(half), np.cos(half)
     sinc = np.where(small, 0.5 * dt - (dt * dt * dt) * _TAYLOR_C * ww, sn / angle)
@@ -113,8 +120,8 @@ def _forward_substep(p, q, v, w, acc, amat, k: AdjointConsts):
     u = (dq[:, :, None] * q[:, None, :]).reshape(bsz, 16) @ k.qmul_map
     nu = np.sqrt(_dot(u, u))
     q1 = u / nu
-    saved = (q, vec_r, w, w_b, iw_b, alpha_b, v, nv, nw, v_pre, w_pre, w1, small, angle, sn, cs, sinc,
-             dq, nu, q1, amat)
+    saved = (q, vec_r, w, w_b, iw_b, alpha_b, v, nv, nw, v_pre, w_pre, w1, small, limited, angle, sn, cs,
+             sinc, dq, nu, q1, amat)
     return (p1, q1, v1, w1), saved
 
 
@@ -142,8 +149,8 @@ def frame_orientations(state0: np.ndarray, acc: np.ndarray, amat: np.ndarray, k:
 def _backward_substep(gp, gq1, gv1, gw1, saved, k: AdjointConsts):
     """Vector-Jacobian product of one substep: grads of (p', q', v', ω') -> grads of (p, q, v, ω),
     of the frame's acceleration a (B, 3) and of its torque matrix A (B, 3, 9) (None if unforced)."""
-    (q, vec_r, w, w_b, iw_b, alpha_b, v, nv, nw, v_pre, w_pre, w1, small, angle, sn, cs, sinc,
-     dq, nu, q1, amat) = saved
+    (q, vec_r, w, w_b, iw_b, alpha_b, v, nv, nw, v_pre, w_pre, w1, small, limited, angle, sn, cs,
+     sinc, dq, nu, q1, amat) = saved
     dt, c, bsz = k.dt, k.damping, q.shape[0]
     rot = vec_r.reshape(bsz, 3, 3)
     gv1 = gv1 + gp * dt
@@ -160,6 +167,7 @@ def _backward_substep(gp, gq1, gv1, gw1, saved, k: AdjointConsts):
     inv2a = 0.5 / angle
     ds = np.where(small, -(dt * dt * dt) * _TAYLOR_C, (0.5 * dt * cs * angle - sn) / (angle * angle) * inv2a)
     dh = np.where(small, -0.125 * dt * dt, -sn * (0.5 * dt) * inv2a)
+    ds, dh = np.where(limited, 0.0, ds), np.where(limited, 0.0, dh)  # s, h constant past the limit
     gw1 = gw1 + (2.0 * (gs * ds + gh * dh)) * w1
     # clamp (gradient passes where the bound is not exceeded, as torch.clamp's)
     gv_pre = gv1 * (np.abs(v_pre) <= VELOCITY_CLAMP)

@@ -7,7 +7,8 @@ R = R(q) and the lever arms taken at the start of the substep:
 2. ω ← clamp(ω + (I_w⁻¹(τ − ω × I_w ω) − c(1+|ω|)ω)·dt, ±100),  τ = Σ (R c_i) × F_i
 3. p ← p + v·dt
 4. q ← normalise(exp(ω·dt) ⊗ q), with Bullet's half-angle formula: axis = ω·sin(½|ω|dt)/|ω|, or its
-   Taylor expansion ω·(½dt − dt³/48·|ω|²) when |ω| < 0.001 (Bullet's constant 0.020833333333).
+   Taylor expansion ω·(½dt − dt³/48·|ω|²) when |ω| < 0.001 (Bullet's constant 0.020833333333);
+   when |ω|·dt > π/4, Bullet's angular-motion limit puts π/(4·dt) for |ω| in both (ω is kept).
 
 (c = 0 unless compat mode sets Bullet's default damping; the ±100 clamp is btMultiBody's.)
 
@@ -44,7 +45,7 @@ from forceopt.sim.base import STATE_DIM, Rollout, RolloutInfo
 from forceopt.sim.bodies import BodyBatch, ObjectCalls
 from forceopt.sim.compat import float32_lever_arms_torch, prepare_contacts
 from forceopt.sim.params import VELOCITY_CLAMP
-from forceopt.sim.torch_adjoint import _SMALL_ANGLE, _TAYLOR_C, AdjointConsts, ReplicaRollout
+from forceopt.sim.torch_adjoint import _ANGULAR_LIMIT, _SMALL_ANGLE, _TAYLOR_C, AdjointConsts, ReplicaRollout
 from forceopt.sim.validate import QUAT_NORM_TOL, check_frame_batch
 
 BACKWARDS = ("adjoint", "autograd")
@@ -278,6 +279,8 @@ class TorchSimulator(ObjectCalls):
         ww = (w * w).sum(dim=-1, keepdim=True)
         small = ww < _SMALL_ANGLE ** 2
         angle = torch.sqrt(torch.where(small, torch.ones_like(ww), ww))
+        limited = ~small & (angle * dt > _ANGULAR_LIMIT)  # Bullet's π/4 per substep (constant past it)
+        angle = torch.where(limited, torch.full_like(angle, _ANGULAR_LIMIT / dt), angle)
         half = (0.5 * dt) * angle
         sinc = torch.where(small, 0.5 * dt - (dt * dt * dt) * _TAYLOR_C * ww, torch.sin(half) / angle)
         cos_half = torch.where(small, 1.0 - (0.125 * dt * dt) * ww, torch.cos(half))

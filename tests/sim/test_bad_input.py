@@ -87,12 +87,14 @@ def test_fps_must_divide_sim_rate():
     _raises(r"fps: must be a positive integer", SimConfig, fps=0)
 
 
-def test_sim_rate_below_the_angular_limit_refused():
-    """Below 221 Hz Bullet's π/4-per-substep rotation limit can act (|ω| ≤ 100·√3 after the clamp);
-    no replica reproduces it, so such rates are refused rather than silently diverging."""
-    _raises(r"sim_hz: 220 Hz is below 221 Hz", SimConfig, fps=20, sim_hz=220)
-    _raises(r"sim_hz: 30 Hz is below 221 Hz", SimConfig, fps=30, sim_hz=30)
-    assert SimConfig(fps=13, sim_hz=221).substeps == 17
+def test_sim_rate_below_the_tested_rates_refused():
+    """Every backend is tested against PyBullet at 60, 120 and 240 Hz (Bullet's π/4 angular-motion
+    limit replicated); slower rates are refused with one line naming the input."""
+    _raises(r"sim_hz: 59 Hz is below 60 Hz, the slowest rate at which every backend is tested", SimConfig,
+            fps=59, sim_hz=59)
+    _raises(r"sim_hz: 30 Hz is below 60 Hz", SimConfig, fps=30, sim_hz=30)
+    assert SimConfig(fps=30, sim_hz=60).substeps == 2
+    assert SimConfig(fps=20, sim_hz=220).substeps == 11
 
 
 def test_rollout_that_becomes_non_finite_names_the_frame(sim, box, inputs):

@@ -181,6 +181,48 @@ def test_frame_jacobians_match_central_differences(backend, reference, any_objec
         assert err <= 1e-6, f"{backend.name} {any_object.name} {block}: rel. err {err:.2e}"
 
 
+# ------------------------------------------------------------------ simulation rates
+# ω = (90, -70, 60): |ω|·dt = 2.1, 1.07, 0.54 at 60, 120, 240 Hz, so Bullet's π/4 angular-motion limit
+# (|ω| set to π/(4·dt) in the quaternion update) acts at 60 and 120 Hz and not at 240 Hz.
+FAST_SPIN = np.array([90.0, -70.0, 60.0])
+
+
+@pytest.mark.parametrize("sim_hz", [60, 120, 240])
+def test_agrees_with_pybullet_at_60_120_240_hz(backend, reference, asymmetric_box, bunny, sim_hz):
+    """Each rate PyBullet may run at, ordinary motion over 30 frames and a fast spin over 10 (the
+    spin's rounding grows ~2.5× a frame under the clamp: 1e-14 after one frame, ≤ 2e-11 after 10)."""
+    cfg = SimConfig(fps=30, sim_hz=sim_hz)
+    objs = [asymmetric_box, bunny]
+    s, f, c = _batch(objs, N_FRAMES, 13)
+    ref = _rollout(reference, objs, cfg, s, f, c).states
+    out = _np(_rollout(backend, objs, cfg, s, f, c).states)
+    assert_states_close(out, ref, atol=1e-9, what=f"{backend.name} at {sim_hz} Hz")
+    s[:, 10:13] = FAST_SPIN
+    ref = _rollout(reference, objs, cfg, s, f[:, :10], c).states
+    out = _np(_rollout(backend, objs, cfg, s, f[:, :10], c).states)
+    acted = (np.linalg.norm(ref[:, :-1, 10:13], axis=-1) / sim_hz > np.pi / 4).any()
+    assert acted == (sim_hz < 240), "the spin must reach the limit at 60 and 120 Hz only"
+    assert_states_close(out, ref, atol=1e-9, what=f"{backend.name} fast spin at {sim_hz} Hz")
+
+
+def test_frame_jacobians_past_the_angular_limit(backend, reference, asymmetric_box):
+    """Past the limit the quaternion update's half angle is constant (π/8): every backend's frame
+    Jacobians at 60 Hz match PyBullet's central differences, as below it."""
+    cfg = SimConfig(fps=30, sim_hz=60)
+    s, f, c = _batch([asymmetric_box] * 2, 1, 17)
+    s[:, 10:13] = FAST_SPIN
+    s[1, 10:13] *= 0.3  # |ω|·dt = 0.64, below the limit
+    bodies = BodyBatch.from_objects([asymmetric_box] * 2, cfg)
+    fd = fd_frame_jacobians(reference, bodies, s, f[:, 0], c, SMALL)
+    kw = {"steps": SMALL} if backend.name == "pybullet" else {}
+    jac = backend.frame_jacobians(bodies, s, f[:, 0], c, **kw)
+    assert_close(jac.next_state, fd.next_state, atol=1e-12, what="next state")
+    for block in ("d_state", "d_force", "d_contact"):
+        a, e = getattr(jac, block), getattr(fd, block)
+        err = float(np.abs(a - e).max() / np.abs(e).max())
+        assert err <= 1e-6, f"{backend.name} {block} at 60 Hz past the limit: rel. err {err:.2e}"
+
+
 # ------------------------------------------------------------------ inputs, threads, devices
 def test_float32_inputs(backend, box, bunny):
     """float32 in: numpy backends widen exactly and compute in float64; the torch backend computes

@@ -39,6 +39,8 @@ CASES = {
     "compat": (SimConfig(compat=CompatConfig(float32=False, snap_to_vertices=False)), 0.01, None),
     "clamp": (SimConfig(), 1.0, "clamp"),
     "small_angle": (SimConfig(), 1e-6, "still"),
+    # |ω|·dt = 2.1 > π/4 at 60 Hz: Bullet's angular-motion limit, a constant half angle
+    "angular_limit": (SimConfig(fps=30, sim_hz=60), 1.0, "spin"),
 }
 
 
@@ -52,6 +54,8 @@ def test_adjoint_equals_autograd(any_object, case):
             s[1, 12] = -99.9  # ω_z just inside
         if special == "still":
             s[:, 10:13] *= 1e-5  # |ω| < 0.001: Bullet's Taylor branch of the quaternion update
+        if special == "spin":
+            s[:, 10:13] = torch.tensor([90.0, -70.0, 60.0])
     weights = torch.tensor(rng(2).standard_normal((3, 5, 13)))
     grads = {}
     for mode in ("adjoint", "autograd"):
