@@ -91,3 +91,40 @@ def test_a_batch_records_the_refused_clip_and_fits_the_rest(gap_dataset, tmp_pat
     assert (out / "items" / f"{good}.json").is_file()
     labels = json.loads((out / f"pseudo_labels_{SPLIT}.json").read_text())
     assert len(labels) == 1 and summary
+
+
+@pytest.fixture(scope="module")
+def jitter_dataset(tmp_path_factory):
+    """A copy of the embedded demo data with frame DROP of OBJECT's test recording stamped 2 % of an
+    interval late: jitter, fitted as evenly spaced, with a warning."""
+    import datetime as dt
+
+    root = tmp_path_factory.mktemp("jitter") / "demo"
+    shutil.copytree(default_data_root(), root)
+    ann = root / "annotations"
+    t = sorted(json.loads((ann / f"{SPLIT}_time_to_clip_ind.json").read_text())[OBJECT])[DROP]
+    late = (dt.datetime.fromisoformat(t) + dt.timedelta(microseconds=667)).isoformat(sep=" ")
+    for name in (f"{SPLIT}_time_to_clip_ind.json", "time_to_obj_state_fps_30.json",
+                 "time_to_keypoint_fps_30.json", "time_to_fingertip_fps_30.json"):
+        data = json.loads((ann / name).read_text())
+        data[OBJECT][late] = data[OBJECT].pop(t)
+        (ann / name).write_text(json.dumps(data))
+    starts = json.loads((ann / f"{SPLIT}_cleaned_start_states.json").read_text())
+    starts["timestamps"] = [late if s == t else s for s in starts["timestamps"]]
+    (ann / f"{SPLIT}_cleaned_start_states.json").write_text(json.dumps(starts))
+    return root
+
+
+def test_jitter_is_fitted_with_a_warning(jitter_dataset, tmp_path, capsys):
+    sid = f"{OBJECT}-c002-t0001"
+    assert main(["data", "list", "--data", str(jitter_dataset)]) == 0
+    out, err = capsys.readouterr()
+    assert sid in out
+    (note,) = [ln for ln in err.splitlines() if ln.strip() and "pybullet build" not in ln]
+    assert note.startswith(f"forceopt: warning: {DROP + 1} clip(s) have time stamps that jitter by more than 1%") \
+        and "(worst: " in note and "2.0%); they are fitted as evenly spaced" in note, note
+    assert main(["fit", "--data", str(jitter_dataset), "--sequence", sid, "--out", str(tmp_path / "f"),
+                 "--max-iter", "2"]) == 0
+    err = _err_lines(capsys)
+    assert err[0] == (f"forceopt: warning: {sid}: time stamps jitter by up to 2.0% of the median interval; "
+                      "fitted as evenly spaced"), err
