@@ -33,8 +33,7 @@ from forceopt.data.dataset_config import DatasetConfig
 from forceopt.data.fileio import read_json, read_npz
 from forceopt.data.recording import Recording
 from forceopt.data.sequence import SPLITS, Sequence
-from forceopt.data.timing import FPS_TOLERANCE, JITTER_TOLERANCE, UNEVEN_TOLERANCE, RecordingTiming, \
-    check_rate, recording_timing
+from forceopt.data.timing import JITTER_TOLERANCE, RecordingTiming, check_rate, recording_timing
 from forceopt.errors import ForceoptError
 from forceopt.objects.rigid import N_KEYPOINTS, RigidObject
 from forceopt.sim.base import SimConfig

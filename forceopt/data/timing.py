@@ -36,6 +36,7 @@ substep count through every backend and the fit); refusing is the choice until i
 from __future__ import annotations
 
 import datetime as _dt
+import itertools
 from collections.abc import Sequence as _Seq
 from dataclasses import dataclass
 
@@ -92,13 +93,13 @@ class RecordingTiming:
     def even_runs(self) -> list[tuple[int, int]]:
         """The evenly spaced runs of frames as [first, last] index pairs (split at each odd interval)."""
         cuts = [0] + [o.frame for o in self.odd] + [self.n_frames]
-        return [(a, b - 1) for a, b in zip(cuts[:-1], cuts[1:])]
+        return [(a, b - 1) for a, b in itertools.pairwise(cuts)]
 
 
 def recording_timing(times: _Seq[_dt.datetime], keys: _Seq[str]) -> RecordingTiming:
     """The intervals of a recording's chronologically sorted time stamps (``keys``: the same as in the
     files, for messages)."""
-    us = np.array([(b - a) // _US for a, b in zip(times[:-1], times[1:])], dtype=float)
+    us = np.array([(b - a) // _US for a, b in itertools.pairwise(times)], dtype=float)
     if us.size == 0:
         return RecordingTiming(len(times), float("nan"), np.zeros(0), ())
     median = float(np.median(us))
