@@ -22,6 +22,7 @@ import hashlib
 import io
 from pathlib import Path
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -119,12 +120,26 @@ def weights_digest(module: nn.Module) -> str:
     return h.hexdigest()[:16]
 
 
+ORACLE_CHANNELS = 30  # 10 keypoints × (x, y, visible)
+
+
+def oracle_table(dataset) -> torch.Tensor:
+    """(n_frames, 30, 1, 1) float32: the perception oracle's "features" of a ClipDataset's frame table —
+    each frame's annotated keypoints (x / 1920, y / 1080; 0 where invisible) and visibility."""
+    kp = dataset.keypoint_table() / np.array([1920.0, 1080.0, 1.0])
+    return torch.tensor(kp.reshape(len(kp), -1), dtype=torch.float32)[..., None, None]
+
+
 class Backbone(nn.Module):
     """A frozen backbone: ``features`` runs normalisation + the CNN in eval mode without gradient."""
 
     def __init__(self, config: BackboneConfig):
         super().__init__()
         self.config = config
+        if config.name == "oracle":
+            self.net = None
+            self.digest = "oracle"
+            return
         if config.name == "resnet18":
             torch_state = torch.random.get_rng_state()
             torch.manual_seed(config.seed)
@@ -141,7 +156,11 @@ class Backbone(nn.Module):
 
     @property
     def channels(self) -> int:
-        return self.net.channels
+        return ORACLE_CHANNELS if self.net is None else self.net.channels
+
+    def spatial(self, image_size: int) -> int:
+        """h·w of a feature map of an ``image_size`` square input."""
+        return 1 if self.net is None else (image_size // 32) ** 2
 
     def train(self, mode: bool = True):  # frozen: BN stays in eval mode whatever the caller does
         return super().train(False)

@@ -7,6 +7,7 @@ Shapes (B clips, T frames = clip_length, N = 10 keypoints, K = 5 contacts, O obj
     keypoints_px: (B, T, N, 2) px at 1920×1080; **0 where invisible**, so no NaN reaches autograd.
     visible:      (B, T, N) bool.
     state0:       (B, 13) [p, q xyzw, v, ω] world (camera) frame, SI; contacts (B, K, 3) m object frame.
+    contact_normals: (B, K, 3) unit inward mesh normals at the contacts, object frame.
     gt_forces:    (B, T-1, K, 3) N world (0 where ``has_gt`` is False); gt_states (B, T, 13).
     pseudo_forces:(B, T-1, K, 3) N world pseudo-labels joined by timestamps (0 where ``has_pseudo`` is False).
     poses:        (B, T, 7) annotated [p, q] per frame.
@@ -18,6 +19,7 @@ not reverse).
 from __future__ import annotations
 
 import hashlib
+import warnings
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
@@ -30,6 +32,7 @@ from forceopt.data.datasetforce_read import DatasetForce
 from forceopt.data.default import resolve_data_root
 from forceopt.data.pseudo_labels import read_pseudo_label_verdicts, read_pseudo_labels, verdicts_path
 from forceopt.errors import ForceoptError
+from forceopt.objects.surface import inward_normals
 from learn.config import DataConfig
 
 
@@ -89,6 +92,7 @@ class ClipBatch:
     visible: torch.Tensor
     state0: torch.Tensor
     contacts: torch.Tensor
+    contact_normals: torch.Tensor
     poses: torch.Tensor
     gt_forces: torch.Tensor
     gt_states: torch.Tensor
@@ -179,12 +183,19 @@ class ClipDataset(torch.utils.data.Dataset):
             ids = [i for i in ids if self.reader.window(i).object_name in config.objects]
         if recordings is not None:
             ids = [i for i in ids if (self.reader.window(i).object_name, self.reader.window(i).clip_ind) in recordings]
+        uneven = set(self.reader.uneven_sequences())
+        if uneven & set(ids):  # the simulator steps every frame by 1/fps: such clips cannot be trained on
+            skipped = [i for i in ids if i in uneven]
+            warnings.warn(f"split {split}: {len(skipped)} clip(s) skipped, their time stamps are not evenly "
+                          f"spaced: {self.reader.time_stamp_problem(skipped[0])}", stacklevel=2)
+            ids = [i for i in ids if i not in uneven]
         if not ids:
             raise ForceoptError(f"dataset {self.root}: no {config.clip_length}-frame clips in split {split}"
                                 + (f" for objects {', '.join(config.objects)}" if config.objects else ""))
         self.objects = objects if objects is not None else ObjectTable.build(
             [self.reader.object(n) for n in all_names])
         self.sequences = [self.reader.load(i) for i in ids]
+        self._normals: dict[int, torch.Tensor] = {}  # sequence -> contact normals, filled on first use
         self.pseudo = None
         if pseudo_labels is not None:
             path = Path(pseudo_labels)
@@ -238,6 +249,22 @@ class ClipDataset(torch.utils.data.Dataset):
             h.update(f"{p.name}:{p.stat().st_size}".encode())
         return h.hexdigest()[:16]
 
+    def keypoint_table(self) -> np.ndarray:
+        """(n_frames, N, 3) per row of the frame table: the annotated keypoints (x, y px at 1920×1080; 0
+        where invisible) and visibility (1/0) of that image."""
+        out = np.zeros((len(self.frame_paths), 10, 3))
+        for s, rows in zip(self.sequences, self._frame_rows):
+            out[rows, :, :2] = np.where(s.visible[..., None], s.keypoints_px, 0.0)
+            out[rows, :, 2] = s.visible
+        return out
+
+    def _contact_normals(self, si: int) -> torch.Tensor:
+        """(K, 3) sequence ``si``'s inward mesh normals at its contacts (computed once per sequence)."""
+        if si not in self._normals:
+            s = self.sequences[si]
+            self._normals[si] = torch.tensor(inward_normals(s.object, s.contacts), dtype=torch.float64)
+        return self._normals[si]
+
     def __getitem__(self, i: int) -> dict:
         si, rev = self.items[i]
         s = self.sequences[si]
@@ -272,6 +299,7 @@ class ClipDataset(torch.utils.data.Dataset):
             visible=torch.tensor(vis),
             state0=torch.tensor(state0, dtype=f64),
             contacts=torch.tensor(s.contacts, dtype=f64),
+            contact_normals=self._contact_normals(si),
             poses=torch.tensor(np.nan_to_num(poses), dtype=f64),
             gt_forces=torch.tensor(s.gt_forces if has_gt else np.zeros((T - 1, 5, 3)), dtype=f64),
             gt_states=torch.tensor(s.gt_states if has_gt else np.zeros((T, 13)), dtype=f64),

@@ -20,6 +20,7 @@ run with any of them says so on stderr (:func:`rank_drawn_randomness`).
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import os
 
 import torch
@@ -127,7 +128,8 @@ def _gloo_group(rank: int, size: int, init_file: str):
         torch.set_num_threads(threads)
 
 
-def one_step(rank: int, size: int, indices: list[int], init_file: str, out: str, mode: str = "gt-cp") -> None:
+def one_step(rank: int, size: int, indices: list[int], init_file: str, out: str, mode: str = "gt-cp",
+             force_head: str = "wrench") -> None:
     """One SGD step (lr 1, so the step *is* the gradient: Adam's first step would hide a scale error)
     of the tiny ``mode`` model through :func:`learn.train.train_step` on the train clips ``indices`` (the
     global batch), shared over ``size`` gloo processes (``size`` = 1: no process group); rank 0 saves the
@@ -137,7 +139,8 @@ def one_step(rank: int, size: int, indices: list[int], init_file: str, out: str,
     from learn.train import build, train_step
 
     with _gloo_group(rank, size, init_file):
-        ctx = build(preset("tiny", mode), None, progress=False)
+        cfg = preset("tiny", mode)
+        ctx = build(cfg.replace(model=dataclasses.replace(cfg.model, force_head=force_head)), None, progress=False)
         before = {k: v.clone() for k, v in ctx.model.state_dict().items()}
         opt = torch.optim.SGD(ctx.model.parameters(), lr=1.0)
         stats = train_step(ctx, opt, indices)

@@ -1,4 +1,4 @@
-"""The paper's tables as experiments: ``python -m learn.experiments --preset tiny|standard|paper
+"""The paper's tables as experiments: ``python -m learn.experiments --preset tiny|standard|converge|paper
 [--only NAME[,NAME]] [--seeds N] [--out DIR]``.
 
 An *experiment* is a table (or figure) of rows; a *row* is one :class:`RunSpec` trained with several
@@ -18,7 +18,9 @@ the tree clean), or into ``--results DIR``: the committed tables are regenerated
 
 Presets (:data:`PRESETS`): ``tiny`` (CI: the embedded demo data, 1 seed, a few epochs; shows the
 machinery, not the claims), ``standard`` (a generated 4-object synthetic dataset, 3 seeds, the CI
-widths), ``paper`` (the ``paper`` synthetic dataset and the paper's widths; several sittings).
+widths, 4 epochs), ``converge`` (the same data trained until val is flat: a cosine schedule, gradient
+clipping and early stopping), ``paper`` (the ``paper`` synthetic dataset and the paper's widths; several
+sittings).
 """
 
 from __future__ import annotations
@@ -63,7 +65,7 @@ class RunSpec:
     objects: tuple[str, ...] = ()
     seed: int = 0
     grad: str = "exact"
-    force_head: str = "raw"
+    force_head: str = "wrench"
     backbone: str = "resnet18"
     labels: str | None = None
     init_from: RunSpec | None = None
@@ -76,7 +78,8 @@ class RunSpec:
     def key(self) -> str:
         """A readable, unique directory name."""
         parts = [self.mode, "+".join(o.removeprefix(STANDIN) for o in self.objects) or "all"]
-        for name, default in (("grad", "exact"), ("force_head", "raw"), ("backbone", "resnet18"), ("labels", None),
+        # force_head is named unless it is the paper's head, the default when the older records were made
+        for name, default in (("grad", "exact"), ("force_head", "paper"), ("backbone", "resnet18"), ("labels", None),
                               ("shots", 0), ("lr", None), ("epochs", None), ("reverse", False)):
             v = getattr(self, name)
             if v != default:
@@ -129,6 +132,7 @@ class ExperimentPreset:
         noise: Fig. 8's paired (degrees, metres) levels; noise_seeds: draws per level.
         fit_config: ``forceopt.fit.FitConfig`` of the pseudo-labels (the batch caps of results/README.md);
         label_stride: label every label_stride-th clip start of each recording (see :meth:`Runner.labels`).
+        lr_schedule, patience, max_grad_norm: every run's (``learn.config.TrainConfig``).
     """
 
     name: str
@@ -150,6 +154,9 @@ class ExperimentPreset:
                                                   ("warm_max_iter", 5))
     label_stride: int = 5
     extra_grads: bool = True
+    lr_schedule: str = "constant"
+    patience: int = 0
+    max_grad_norm: float = 0.0
 
 
 def _standard_plan(train: int, val: int, test: int, frames: int) -> tuple:
@@ -167,6 +174,14 @@ PRESETS = {
         separate_epochs=2, pretrain=(PLANE,), heldout=(SKILLET, PITCHER, DRILL), shots=(1, 5, 10),
         fewshot_lr=1e-3, fewshot_epochs=4,
         noise=((0, 0), (2, 0.005), (5, 0.01), (10, 0.02), (20, 0.05), (30, 0.1)), noise_seeds=3),
+    # the standard data trained until the val curve is flat: 40 epochs on a cosine schedule, clipped,
+    # stopped after 10 evaluations without a better val KP error
+    "converge": ExperimentPreset(
+        "converge", "tiny", "runs/data/synth_standard", _standard_plan(10, 2, 3, 16), seeds=3, epochs=40,
+        label_stride=7, separate_epochs=10, pretrain=(PLANE,), heldout=(SKILLET, PITCHER, DRILL),
+        shots=(1, 5, 10), fewshot_lr=1e-3, fewshot_epochs=20,
+        noise=((0, 0), (2, 0.005), (5, 0.01), (10, 0.02), (20, 0.05), (30, 0.1)), noise_seeds=3,
+        lr_schedule="cosine", patience=10, max_grad_norm=1.0),
     "paper": ExperimentPreset(
         "paper", "paper", "data/synth_paper", (), seeds=3, epochs=30, separate_epochs=10,
         per_object=(PLANE, SKILLET, PITCHER, DRILL), pretrain=(PLANE,),
@@ -207,9 +222,11 @@ def experiments(p: ExperimentPreset) -> dict[str, Experiment]:
     if p.extra_grads:
         grads += [Row("central FD (paper eq. 2, PyBullet)", RunSpec("gt-cp", grad="central")),
                   Row("authors' one-sided FD (PyBullet)", RunSpec("gt-cp", grad="authors"))]
-    heads = [Row("free force head", gt), Row("friction-cone head", RunSpec("gt-cp", force_head="cone"))]
+    heads = [Row("net-wrench head (default)", gt), Row("paper's per-finger head", RunSpec("gt-cp", force_head="paper")),
+             Row("friction-cone head", RunSpec("gt-cp", force_head="cone"))]
     feats = [Row("random frozen ResNet18", gt),
-             Row("pretrained EfficientNet-Lite0", RunSpec("gt-cp", backbone="efficientnet_lite0"))]
+             Row("pretrained EfficientNet-Lite0", RunSpec("gt-cp", backbone="efficientnet_lite0")),
+             Row("perception oracle: the true 2D keypoints", RunSpec("gt-cp", backbone="oracle"))]
     rev = [Row("forward clips (GT-CP model)", gt), Row("+ time-reversed clips (the authors')",
                                                          RunSpec("gt-cp", reverse=True))]
     return {
@@ -233,7 +250,8 @@ def experiments(p: ExperimentPreset) -> dict[str, Experiment]:
                            "noise", tuple(fig8), "(d) error grows with initial-pose noise"),
         "grads": Experiment("grads", "Beyond: exact vs central vs authors' gradients", "not in the paper (it used "
                             "one-sided FD, 0.12 s per call)", tuple(grads)),
-        "heads": Experiment("heads", "Beyond: free vs friction-cone force head", "not in the paper", tuple(heads)),
+        "heads": Experiment("heads", "Beyond: net-wrench vs per-finger vs friction-cone force head", "not in the "
+                            "paper (its head is the per-finger one)", tuple(heads)),
         "features": Experiment("features", "Beyond: random vs pretrained frozen features", "not in the paper "
                                "(ImageNet ResNet18)", tuple(feats)),
     }
@@ -273,7 +291,8 @@ class Runner:
         cfg = C.preset(self.preset.learn_preset, spec.mode)
         train = dataclasses.replace(cfg.train, seed=spec.seed, epochs=spec.epochs or self.preset.epochs,
                                     separate_epochs=self.preset.separate_epochs, lr=spec.lr or cfg.train.lr,
-                                    eval_every=1)
+                                    eval_every=1, lr_schedule=self.preset.lr_schedule,
+                                    patience=self.preset.patience, max_grad_norm=self.preset.max_grad_norm)
         return cfg.replace(
             data=dataclasses.replace(cfg.data, objects=spec.objects, reverse=spec.reverse),
             model=dataclasses.replace(cfg.model, force_head=spec.force_head),
@@ -300,9 +319,13 @@ class Runner:
             c.append("--objects " + ",".join(spec.objects))
         if spec.reverse:
             c.append("--reverse")
-        for flag, v, d in (("--grad", spec.grad, "exact"), ("--force-head", spec.force_head, "raw"),
+        for flag, v, d in (("--grad", spec.grad, "exact"), ("--force-head", spec.force_head, "wrench"),
                            ("--backbone", spec.backbone, "resnet18"), ("--shots", spec.shots, 0),
                            ("--lr", spec.lr, None)):
+            if v != d:
+                c.append(f"{flag} {v}")
+        for flag, v, d in (("--lr-schedule", cfg.train.lr_schedule, "constant"), ("--patience", cfg.train.patience, 0),
+                           ("--max-grad-norm", cfg.train.max_grad_norm, 0.0)):
             if v != d:
                 c.append(f"{flag} {v}")
         if spec.init_from is not None:

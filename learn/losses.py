@@ -55,6 +55,25 @@ def force_loss(pred: torch.Tensor, target: torch.Tensor, weight: torch.Tensor) -
     return (((pred - target) / weight[:, None, None, None]) ** 2).sum(-1).flatten(1).mean(-1)
 
 
+def wrench_loss(pred: torch.Tensor, target: torch.Tensor, lever_arms: torch.Tensor, weight: torch.Tensor,
+                radius: torch.Tensor) -> torch.Tensor:
+    """(B,) mean over frames of the net wrench's ‖ΔF‖²/(m·|g|)² + ‖Δτ‖²/(m·|g|·r)² between forces ``pred``
+    and ``target`` (B, T-1, K, 3) N world at ``lever_arms`` (B, T-1, K, 3) m world; weight, radius (B,)."""
+    d = pred - target
+    f = d.sum(-2) / weight[:, None, None]
+    tau = torch.linalg.cross(lever_arms, d).sum(-2) / (weight * radius)[:, None, None]
+    return ((f * f).sum(-1) + (tau * tau).sum(-1)).mean(-1)
+
+
+def frame_lever_arms(batch: ClipBatch) -> torch.Tensor:
+    """(B, T-1, K, 3) m world: the contacts' lever arms at each frame a transition starts from (the
+    annotated pose; the initial state's where a frame has none)."""
+    q = batch.poses[:, :-1, 3:7]
+    q = torch.where(q.norm(dim=-1, keepdim=True) > 0.5, q, batch.state0[:, None, 3:7])
+    q = torch.cat([batch.state0[:, None, 3:7], q[:, 1:]], 1)
+    return torch.einsum("btij,bkj->btki", unitquat_to_rotmat(q), batch.contacts)
+
+
 @dataclass(frozen=True)
 class LossTerms:
     """The batch loss and its parts (means over the clips that count).
@@ -106,7 +125,11 @@ def compute_loss(pred, batch: ClipBatch, objects: ObjectTable, camera: Camera, m
         cp = float(lc.detach())
     if mode == "regress":
         weight = objects.mass[batch.object_index] * gravity
-        lf = _masked_mean(force_loss(pred.forces, batch.pseudo_forces, weight), ok, count)
+        if config.force == "finger":
+            per = force_loss(pred.forces, batch.pseudo_forces, weight)
+        else:
+            per = wrench_loss(pred.forces, batch.pseudo_forces, frame_lever_arms(batch), weight, r)
+        lf = _masked_mean(per, ok, count)
         total = total + lf
         fl = float(lf.detach())
     return LossTerms(total, kp, cp, fl, int(ok.sum()), int((~pred.ok).sum()))

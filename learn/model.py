@@ -5,7 +5,11 @@ Parameter prefixes are fixed per part, so a stage's checkpoint loads strictly in
 ``init_head.*``. Only the parts a mode uses are built.
 
 Outputs are SI (DESIGN §3): contacts = r_obj · head (object frame, m; ``soft`` puts them on the
-surface); forces = m·|g| · head (world frame, N; ``cone`` keeps them pushing inside the friction cone).
+surface). Forces (world frame, N) by ``ModelConfig.force_head``: ``wrench`` (the default) predicts each
+frame's net wrench as a residual on the static hold's (F = −m·g, τ = 0; units m·|g| and m·|g|·r_obj) and
+splits it over the contacts with :func:`learn.split.split_wrench` — minimum norm, pushing, inside the
+cones, as the static-hold baseline and the fit split it — so at initialisation the model *is* the static
+hold; ``paper`` = m·|g| · head per finger (the paper's); ``cone`` keeps those pushing inside the cones.
 The closed-loop decoder is fed the *simulated* state of the previous step (LEARN.md §1.0), through the
 :class:`learn.simulate.SimLayer`; gradients flow back through the simulator into the state input.
 """
@@ -18,6 +22,7 @@ import torch
 from torch import nn
 
 from forceopt.geometry.rotations import unitquat_to_rotmat
+from learn.concurrent import Branches
 from learn.config import ModelConfig
 from learn.data import ClipBatch, ObjectTable
 from learn.parts import (
@@ -30,8 +35,8 @@ from learn.parts import (
     embed_frames,
     soft_surface,
 )
-from learn.concurrent import Branches
 from learn.simulate import SimLayer, sanitize_state
+from learn.split import split_wrench
 
 IMAGE_WH = (1920.0, 1080.0)
 
@@ -47,6 +52,8 @@ class Prediction:
         states: (B, T, 13) simulated states (row 0 = the initial state), or None.
         ok: (B,) bool, False where the simulation went non-finite (dropped from the loss).
         state0: (B, 13) the initial state used.
+        wrenches: (B, T-1, 6) [F N; τ N·m about the COM] world: the net wrench the ``wrench`` head asked
+            for (its split reproduces it where the cones allow), or None for the per-finger heads.
     """
 
     contacts: torch.Tensor | None
@@ -55,6 +62,7 @@ class Prediction:
     states: torch.Tensor | None
     ok: torch.Tensor
     state0: torch.Tensor
+    wrenches: torch.Tensor | None = None
 
 
 def _encoder(cfg: ModelConfig, c_in: int, spatial: int) -> SequenceEncoder:
@@ -78,10 +86,11 @@ class ForceModel(nn.Module):
                                            "head": ContactHead(cfg.hidden, cfg.mlp_hidden, cfg.dropout)})
         if cfg.forces != "none":
             self.force_tower = nn.ModuleDict({"encoder": _encoder(cfg, feature_channels, feature_spatial)})
+        head = {"n_out": 6, "residual": True} if cfg.force_head == "wrench" else {}
         if cfg.forces == "decoder":
-            self.decoder = DecoderCell(cfg.hidden, cfg.state_embed, cfg.mlp_hidden, cfg.dropout)
+            self.decoder = DecoderCell(cfg.hidden, cfg.state_embed, cfg.mlp_hidden, cfg.dropout, **head)
         elif cfg.forces == "regressor":
-            self.regressor = ForceRegressor(cfg.hidden, cfg.state_embed, cfg.mlp_hidden, cfg.dropout)
+            self.regressor = ForceRegressor(cfg.hidden, cfg.state_embed, cfg.mlp_hidden, cfg.dropout, **head)
         if cfg.initial == "predicted":
             self.init_head = InitialStateHead(cfg.mlp_hidden, cfg.dropout)
         self.branches = Branches(2)  # the two towers' LSTMs at once (ModelConfig.parallel_towers)
@@ -143,12 +152,24 @@ class ForceModel(nn.Module):
                             objects.surface_normals[batch.object_index], self.cfg.surface_temperature)
         return n
 
-    def _scale_forces(self, raw, state, normals_obj, weight):
-        """raw (B, K, 3) -> N world; ``weight`` (B,) = m·|g|."""
+    def _forces(self, raw, state, contacts, normals_obj, batch, sim):
+        """The head's raw output at ``state`` (B, 13) -> (forces (B, K, 3) N world, wrench (B, 6) or None).
+
+        raw: (B, 3K) per finger (``paper``, ``cone``) or (B, 6) the wrench residual (``wrench``);
+        contacts, normals_obj (B, K, 3) object frame (m; unit inward)."""
+        o = batch.object_index
+        weight = sim.weight[o]
+        raw = raw.double()
+        if self.cfg.force_head == "paper":
+            return raw.reshape(-1, 5, 3) * weight[:, None, None], None
+        R = unitquat_to_rotmat(state[:, 3:7])
+        n_world = normals_obj @ R.transpose(-1, -2)
         if self.cfg.force_head == "cone":
-            n_world = normals_obj @ unitquat_to_rotmat(state[:, 3:7]).transpose(-1, -2)
-            raw = cone_forces(raw.double(), n_world, self.cfg.mu)
-        return raw.double() * weight[:, None, None]
+            return cone_forces(raw.reshape(-1, 5, 3), n_world, self.cfg.mu) * weight[:, None, None], None
+        r = sim.objects.radius[o]
+        wrench = static_hold_wrench(sim, o) + torch.cat([raw[:, :3] * weight[:, None],
+                                                         raw[:, 3:] * (weight * r)[:, None]], -1)
+        return split_wrench(wrench, contacts @ R.transpose(-1, -2), n_world, self.cfg.mu, weight, r), wrench
 
     # ------------------------------------------------------------------ forward
     def forward(self, batch: ClipBatch, features: torch.Tensor, sim: SimLayer) -> Prediction:
@@ -165,27 +186,49 @@ class ForceModel(nn.Module):
             normals = None
         if self.cfg.forces == "none":
             return Prediction(contacts_pred, contacts, None, None, ok0, state0)
-        if self.cfg.force_head == "cone" and normals is None:
-            normals = self._normals_at(contacts.detach(), batch, objects)
-        weight = sim.weight[batch.object_index]
+        if self.cfg.force_head != "paper" and normals is None:
+            # the true contacts' own mesh normals (the static-hold baseline's); a prediction's, smoothed
+            normals = batch.contact_normals if contacts is batch.contacts else \
+                self._normals_at(contacts.detach(), batch, objects)
         r = objects.radius[batch.object_index][:, None, None]
         enc, h, c = encoded[-1]
         hc = (h, c)
         T = features.shape[1]
+        wrenches = []
         if self.cfg.forces == "regressor":
             raw = self.regressor(enc, contacts / r)
-            forces = torch.stack([self._scale_forces(raw[:, t], batch.state0, normals, weight) for t in range(T - 1)], 1)
+            forces = []
+            for t in range(T - 1):
+                # the pose the frame's forces act at: annotated (a reversed clip's frame 0 is state0's)
+                at = batch.state0 if t == 0 else torch.cat([batch.poses[:, t], batch.state0[:, 7:]], -1)
+                at = torch.where(batch.poses[:, t, 3:7].norm(dim=-1, keepdim=True) > 0.5, at, batch.state0)
+                f, w = self._forces(raw[:, t], at, contacts, normals, batch, sim)
+                forces.append(f)
+                wrenches.append(w)
+            forces = torch.stack(forces, 1)
             with torch.no_grad():  # the authors simulate the regressed forces only to measure them
                 states, ok = sim.rollout(batch.object_index, state0.detach(), forces.detach(), contacts.detach())
-            return Prediction(contacts_pred, contacts, forces, states, ok & ok0, state0)
+            return Prediction(contacts_pred, contacts, forces, states, ok & ok0, state0, _stack(wrenches))
         state, states, forces = state0, [state0], []
         ok = ok0
         step = self.decoder.unroll(enc)
         for t in range(T - 1):
             raw, hc = step(t, state, contacts / r, hc)
-            f = self._scale_forces(raw, state, normals, weight)
+            f, w = self._forces(raw, state, contacts, normals, batch, sim)
             state, ok_t = sim.step(batch.object_index, state, f, contacts)
             ok = ok & ok_t
             forces.append(f)
+            wrenches.append(w)
             states.append(state)
-        return Prediction(contacts_pred, contacts, torch.stack(forces, 1), torch.stack(states, 1), ok, state0)
+        return Prediction(contacts_pred, contacts, torch.stack(forces, 1), torch.stack(states, 1), ok, state0,
+                          _stack(wrenches))
+
+
+def _stack(wrenches: list) -> torch.Tensor | None:
+    return None if not wrenches or wrenches[0] is None else torch.stack(wrenches, 1)
+
+
+def static_hold_wrench(sim: SimLayer, object_index: torch.Tensor) -> torch.Tensor:
+    """(B, 6) the wrench that holds each object still, as simulated: F = −m·g (N, world), τ = 0."""
+    f = -sim.bodies.mass[object_index][:, None] * sim.bodies.gravity[object_index]
+    return torch.cat([f, torch.zeros_like(f)], -1).double()

@@ -107,23 +107,36 @@ class ContactHead(nn.Module):
         return self.net(h).reshape(-1, self.k, 3)
 
 
+def zero_last(head: nn.Sequential) -> nn.Sequential:
+    """Zero a head's last Linear: it outputs exactly 0 until trained (a residual on a physical prior)."""
+    with torch.no_grad():
+        head[-1].weight.zero_()
+        head[-1].bias.zero_()
+    return head
+
+
 class DecoderCell(nn.Module):
     """One closed-loop decoder step: [MLP(state ⊕ CP/r), encoder output t+1] -> LSTMCell -> raw head.
 
-    forward(state (B, 13), contacts_r (B, K, 3), enc_next (B, H), hc) -> (raw (B, K, 3), hc).
+    forward(state (B, 13), contacts_r (B, K, 3), enc_next (B, H), hc) -> (raw (B, n_out), hc); n_out = 3K
+    per-finger vectors (the paper's head), or 6 for a net wrench (``residual``: its last layer starts at
+    zero, so the prior it corrects is the model at initialisation).
     """
 
-    def __init__(self, hidden: int, state_embed: int, mlp_hidden: int, dropout: float, k: int = 5):
+    def __init__(self, hidden: int, state_embed: int, mlp_hidden: int, dropout: float, k: int = 5,
+                 n_out: int | None = None, residual: bool = False):
         super().__init__()
         self.k = k
         self.state = mlp(13 + 3 * k, mlp_hidden, state_embed, dropout)
         self.cell = nn.LSTMCell(state_embed + hidden, hidden)
-        self.head = mlp(hidden, mlp_hidden, 3 * k, dropout)
+        self.head = mlp(hidden, mlp_hidden, 3 * k if n_out is None else n_out, dropout)
+        if residual:
+            zero_last(self.head)
 
     def forward(self, state, contacts_r, enc_next, hc):
         e = self.state(torch.cat([state.float(), contacts_r.flatten(1).float()], -1))
         h, c = self.cell(torch.cat([e, enc_next], -1), hc)
-        return self.head(h).reshape(-1, self.k, 3), (h, c)
+        return self.head(h), (h, c)
 
     def unroll(self, enc):
         """The same steps, faster, for a whole rollout over the encoder outputs ``enc`` (B, T, H):
@@ -149,7 +162,7 @@ class DecoderCell(nn.Module):
             i, f, g, o = gates.chunk(4, 1)
             c = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(g)
             h = torch.sigmoid(o) * torch.tanh(c)
-            return self.head(h).reshape(-1, self.k, 3), (h, c)
+            return self.head(h), (h, c)
 
         return step
 
@@ -157,19 +170,22 @@ class DecoderCell(nn.Module):
 class ForceRegressor(nn.Module):
     """Open loop (the L_force baseline): MLP([encoder out_t, MLP(CP/r)]) per frame t = 1..T-1.
 
-    forward(enc (B, T, H), contacts_r (B, K, 3)) -> raw (B, T-1, K, 3).
+    forward(enc (B, T, H), contacts_r (B, K, 3)) -> raw (B, T-1, n_out) (n_out, residual: as
+    :class:`DecoderCell`).
     """
 
-    def __init__(self, hidden: int, state_embed: int, mlp_hidden: int, dropout: float, k: int = 5):
+    def __init__(self, hidden: int, state_embed: int, mlp_hidden: int, dropout: float, k: int = 5,
+                 n_out: int | None = None, residual: bool = False):
         super().__init__()
         self.k = k
         self.cp = mlp(3 * k, mlp_hidden, state_embed, dropout)
-        self.head = mlp(hidden + state_embed, mlp_hidden, 3 * k, dropout)
+        self.head = mlp(hidden + state_embed, mlp_hidden, 3 * k if n_out is None else n_out, dropout)
+        if residual:
+            zero_last(self.head)
 
     def forward(self, enc, contacts_r):
         e = self.cp(contacts_r.flatten(1).float())[:, None].expand(-1, enc.shape[1] - 1, -1)
-        raw = self.head(torch.cat([enc[:, 1:], e], -1))
-        return raw.reshape(enc.shape[0], enc.shape[1] - 1, self.k, 3)
+        return self.head(torch.cat([enc[:, 1:], e], -1))
 
 
 class InitialStateHead(nn.Module):

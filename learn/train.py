@@ -47,7 +47,7 @@ from forceopt.data.fileio import (
 from forceopt.errors import ForceoptError
 from learn import config as C
 from learn import run_folder as RF
-from learn.backbone import Backbone
+from learn.backbone import Backbone, oracle_table
 from learn.baselines import train_mean_contacts
 from learn.data import ClipDataset, collate
 from learn.evaluate import evaluate_baselines, evaluate_model
@@ -99,6 +99,8 @@ class Context:
 
 
 def _features(backbone, cfg, ds, progress=True):
+    if cfg.backbone.name == "oracle":
+        return oracle_table(ds)
     if not cfg.backbone.cache:
         return None
     return FeatureCache(backbone, cfg.data.image_size).features(ds.frame_paths, progress=progress)
@@ -138,7 +140,7 @@ def build(cfg: C.LearnConfig, data, pseudo_labels=None, shots: int = 0, eval_spl
     backbone = Backbone(cfg.backbone)
     train_table = _features(backbone, cfg, train, progress)
     table = _features(backbone, cfg, dataset, progress)
-    spatial = (cfg.data.image_size // 32) ** 2
+    spatial = backbone.spatial(cfg.data.image_size)
     torch.manual_seed(cfg.train.seed)
     model = ForceModel(cfg.model, backbone.channels, spatial)
     if cfg.model.feature_norm:
@@ -339,7 +341,13 @@ def train_stage(ctx: Context, run_dir: Path, resume: bool, progress: bool = True
 
         writer = SummaryWriter(str(run_dir / "tb"))
     bar = tqdm(range(start, epochs), desc=f"train {cfg.mode}", unit="epoch", disable=not progress, leave=False)
+    stopped = None
     for epoch in bar:
+        if _stale(history, cfg.train.patience, cfg.mode):  # also on resume: an early stop stays stopped
+            stopped = epoch
+            break
+        for group in opt.param_groups:
+            group["lr"] = cfg.train.lr_at(epoch)
         ctx.model.train()
         g = torch.Generator().manual_seed(cfg.train.seed * 100003 + epoch)  # resume-safe order
         order = torch.randperm(len(ctx.train), generator=g).tolist()
@@ -352,7 +360,7 @@ def train_stage(ctx: Context, run_dir: Path, resume: bool, progress: bool = True
             n_batches += 1
             dropped += step["dropped"]
             used += step["used"]
-        row = {"epoch": epoch + 1, "dropped_nonfinite": dropped, "clips": used,
+        row = {"epoch": epoch + 1, "dropped_nonfinite": dropped, "clips": used, "lr": cfg.train.lr_at(epoch),
                **{f"train_{k}": v / max(n_batches, 1) for k, v in sums.items()}}
         if main and ((epoch + 1) % cfg.train.eval_every == 0 or epoch + 1 == epochs):
             summary, vdrop = evaluate_model(ctx.model, ctx.dataset, ctx.table, ctx.backbone, ctx.sim, ctx.camera)
@@ -379,13 +387,28 @@ def train_stage(ctx: Context, run_dir: Path, resume: bool, progress: bool = True
     bar.close()
     if writer is not None:
         writer.close()
-    if main and history and history[-1]["epoch"] == epochs and not (run_dir / "ckpt_best.pt").is_file():
+    if stopped is None and _stale(history, cfg.train.patience, cfg.mode) and history[-1]["epoch"] < epochs:
+        stopped = history[-1]["epoch"]
+    if main and history and (history[-1]["epoch"] == epochs or stopped is not None) \
+            and not (run_dir / "ckpt_best.pt").is_file():
         key = "CP" if cfg.mode == "cp-only" else "KP"
         raise ForceoptError(f"{run_dir}: the val {key} error was not finite in any of {epochs} epoch(s), so "
                             f"there is no best checkpoint (a diverged model? see {metrics_path})")
     if main:
         plot_curves(history, run_dir / "curves.png", cfg.mode)
-    return {"best_val": best, "epochs": epochs, "history": history}
+    return {"best_val": best, "epochs": epochs, "history": history, "stopped_early_at": stopped}
+
+
+def _stale(history: list[dict], patience: int, mode: str) -> bool:
+    """True when the last ``patience`` val evaluations of ``history`` all failed to improve on the best
+    before them (early stopping; 0 = never)."""
+    if patience <= 0:
+        return False
+    key = "val_cp_m" if mode == "cp-only" else "val_kp_px"
+    scores = [h[key] for h in history if isinstance(h.get(key), (int, float)) and np.isfinite(h[key])]
+    if len(scores) <= patience:
+        return False
+    return min(scores[-patience:]) >= min(scores[:-patience])
 
 
 def plot_curves(history: list[dict], path: Path, mode: str) -> None:
@@ -485,11 +508,15 @@ def make_config(args) -> C.LearnConfig:
     train = dataclasses.replace(cfg.train, seed=args.seed, lr=given(args.lr, cfg.train.lr),
                                 epochs=given(args.epochs, cfg.train.epochs),
                                 separate_epochs=given(args.separate_epochs, cfg.train.separate_epochs),
-                                batch_size=given(args.batch_size, cfg.train.batch_size))
+                                batch_size=given(args.batch_size, cfg.train.batch_size),
+                                max_grad_norm=given(args.max_grad_norm, cfg.train.max_grad_norm),
+                                lr_schedule=given(args.lr_schedule, cfg.train.lr_schedule),
+                                patience=given(args.patience, cfg.train.patience))
     backbone = dataclasses.replace(cfg.backbone, name=given(args.backbone, cfg.backbone.name),
                                    weights=args.backbone_weights, cache=cfg.backbone.cache and not args.no_cache)
     sim = dataclasses.replace(cfg.sim, grad=args.grad, fd_workers=args.fd_workers)
-    loss = dataclasses.replace(cfg.loss, kp=given(args.kp_loss, cfg.loss.kp))
+    loss = dataclasses.replace(cfg.loss, kp=given(args.kp_loss, cfg.loss.kp),
+                               force=given(args.force_loss, cfg.loss.force))
     return cfg.replace(data=data, model=model, train=train, backbone=backbone, sim=sim, loss=loss)
 
 
@@ -652,6 +679,11 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--init-from", default=None, help="checkpoint to start from (few-shot)")
     p.add_argument("--shots", type=int, default=0, help="train on K recordings per object (few-shot)")
     p.add_argument("--lr", type=finite_float, default=None, help="Adam's step size (default: the preset's)")
+    p.add_argument("--lr-schedule", default=None, help="constant | cosine (default: the preset's)")
+    p.add_argument("--max-grad-norm", type=finite_float, default=None,
+                   help="clip the gradient's norm to this (0 = off; default: the preset's)")
+    p.add_argument("--patience", type=int, default=None,
+                   help="stop after this many val evaluations without improvement (0 = never)")
     p.add_argument("--epochs", type=int, default=None, help="epochs, >= 1 (default: the preset's)")
     p.add_argument("--separate-epochs", type=int, default=None,
                    help="joint: epochs of the separate stage first, >= 1 (default: the preset's)")
@@ -669,7 +701,8 @@ def parser() -> argparse.ArgumentParser:
                    help="colour jitter, e.g. 0.05 (needs --no-cache)")
     p.add_argument("--no-cache", action="store_true", help="run the frozen backbone every step (no feature cache)")
     p.add_argument("--kp-loss", default=None, help="squared | smoothl1")
-    p.add_argument("--force-head", default=None, help="raw | cone")
+    p.add_argument("--force-head", default=None, help=f"{' | '.join(C.FORCE_HEADS)} (default: wrench)")
+    p.add_argument("--force-loss", default=None, help="regress: wrench (net wrench, default) | finger (paper)")
     p.add_argument("--surface", default=None, help="raw | soft")
     p.add_argument("--sequential-towers", action="store_true",
                    help="run the two towers' LSTMs one after the other (default: at once; the same numbers)")

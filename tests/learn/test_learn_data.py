@@ -62,8 +62,7 @@ def test_pseudo_labels_join_by_timestamps(tmp_path, train_ds):
 
 
 def test_pseudo_labels_filtered_by_their_fit_verdict(tmp_path, train_ds):
-    from forceopt.data.pseudo_labels import write_pseudo_label_verdicts
-    from forceopt.data.pseudo_labels import SEPARATOR
+    from forceopt.data.pseudo_labels import SEPARATOR, write_pseudo_label_verdicts
     from learn.config import DataConfig
 
     a, b = train_ds.sequences[3], train_ds.sequences[4]
@@ -101,3 +100,23 @@ def test_jitter_changes_each_frame_differently(train_ds):
     ratio = (y.mean((2, 3, 4)) / x.mean((2, 3, 4)))[0]
     assert ratio.std() > 1e-4  # frames got different draws
     assert (y - x).abs().max() < 0.3
+
+
+def test_clips_with_uneven_time_stamps_are_skipped_with_a_warning(tmp_path_factory):
+    """The simulator steps every frame by 1/fps: a clip across a dropped frame is left out, said once."""
+    import warnings
+
+    from learn.config import preset
+    from learn.data import ClipDataset
+    from tests.data.test_cli_timing import gap_dataset
+
+    root = gap_dataset.__wrapped__(tmp_path_factory)[0]
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        ds = ClipDataset(root, "test", preset("tiny").data, load_frames=False)
+    said = [str(w.message) for w in caught if "not evenly spaced" in str(w.message)]
+    assert len(said) == 1, said
+    whole = ClipDataset(None, "test", preset("tiny").data, load_frames=False)
+    # only the clips whose window spans the gap (at most one per start frame before it)
+    assert 0 < len(whole) - len(ds) <= preset("tiny").data.clip_length
+    assert all(s.id not in ds.reader.uneven_sequences() for s in ds.sequences)

@@ -18,15 +18,18 @@ def test_shares_cover_the_batch_once():
     assert [share([7], r, 2) for r in range(2)] == [[], [7]]  # fewer clips than ranks: one share is empty
 
 
-@pytest.mark.parametrize("mode, indices", [
-    ("gt-cp", [0, 7, 20, 33, 40, 45, 12, 49]),  # equal shares of 4, both demo objects in each
-    ("joint", [0, 33, 45]),  # shares of 1 and 2, as the demo's last batch (51 = 3·16 + 3): averaging
-                             # the two ranks' means weighs clip 0 by 1/2, not 1/3; joint: L_kp + w·L_cp
-    ("gt-cp", [33]),  # rank 0's share is empty: it adds nothing but joins every all-reduce
+@pytest.mark.parametrize("mode, indices, head", [
+    # the paper's per-finger head: every layer's gradient is non-zero at the first step
+    ("gt-cp", [0, 7, 20, 33, 40, 45, 12, 49], "paper"),  # equal shares of 4, both demo objects in each
+    ("joint", [0, 33, 45], "paper"),  # shares of 1 and 2, as the demo's last batch (51 = 3·16 + 3):
+                                      # averaging the two ranks' means weighs clip 0 by 1/2, not 1/3
+    ("gt-cp", [33], "paper"),  # rank 0's share is empty: it adds nothing but joins every all-reduce
+    # the default head: its zero last layer (the static hold at init) is all the first step moves
+    ("joint", [0, 33, 45], "wrench"),
 ])
-def test_two_processes_take_the_same_step_as_one(tmp_path, mode, indices):
-    one_step(0, 1, indices, "", str(tmp_path / "single.pt"), mode)
-    mp.spawn(one_step, args=(2, indices, str(tmp_path / "pg"), str(tmp_path / "ddp.pt"), mode), nprocs=2,
+def test_two_processes_take_the_same_step_as_one(tmp_path, mode, indices, head):
+    one_step(0, 1, indices, "", str(tmp_path / "single.pt"), mode, head)
+    mp.spawn(one_step, args=(2, indices, str(tmp_path / "pg"), str(tmp_path / "ddp.pt"), mode, head), nprocs=2,
              join=True)
     a = torch.load(tmp_path / "single.pt")
     b = torch.load(tmp_path / "ddp.pt")
@@ -47,7 +50,8 @@ def test_two_processes_take_the_same_step_as_one(tmp_path, mode, indices):
         assert torch.allclose(step_a, step_b, rtol=1e-4, atol=1e-5 * scale + 2 * ulp), \
             (k, float((step_a - step_b).abs().max()), scale)
         moved += int(scale > 1e-6)
-    assert moved > 5
+    # joint with the wrench head: the decoder's last Linear and the CP tower (through the contacts)
+    assert moved > (1 if head == "wrench" else 5), moved
 
 
 def _rows(run_dir):

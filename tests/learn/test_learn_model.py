@@ -42,6 +42,11 @@ def test_every_mode_takes_one_step_on_a_mixed_object_batch(mode, train_ds, train
     opt = torch.optim.Adam(model.parameters(), lr=1e-3)
     terms.total.backward()
     opt.step()
+    # the default wrench head's last layer starts at zero, so the layers below it move from step 2
+    opt.zero_grad()
+    pred = model(b, train_table[b.frame_index].float(), sim)
+    compute_loss(pred, b, train_ds.objects, train_ds.reader.config.camera, mode, cfg.loss).total.backward()
+    opt.step()
     changed = {n.split(".")[0] for n, p in model.named_parameters() if not torch.equal(before[n], p)}
     expect = {"joint": {"cp_tower", "force_tower", "decoder"}, "separate": {"cp_tower", "force_tower", "decoder"},
               "gt-cp": {"force_tower", "decoder"}, "cp-only": {"cp_tower"}, "regress": {"force_tower", "regressor"},

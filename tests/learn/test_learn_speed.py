@@ -54,14 +54,14 @@ def reference_forward(model: ForceModel, batch, features, sim) -> Prediction:
     contacts = batch.contacts if use_gt else contacts_pred
     if use_gt:
         normals = None
-    if cfg.force_head == "cone" and normals is None:
-        normals = model._normals_at(contacts.detach(), batch, objects)
-    weight = sim.weight[batch.object_index]
+    if cfg.force_head != "paper" and normals is None:  # the heads are today's (the reference is the towers')
+        normals = batch.contact_normals if contacts is batch.contacts else \
+            model._normals_at(contacts.detach(), batch, objects)
     enc, hc = _old_encoder(model.force_tower["encoder"], features, pose0)
     state, states, forces, ok = state0, [state0], [], ok0
     for t in range(features.shape[1] - 1):
         raw, hc = model.decoder(state, contacts / r, enc[:, t + 1], hc)
-        f = model._scale_forces(raw, state, normals, weight)
+        f, _ = model._forces(raw, state, contacts, normals, batch, sim)
         state, ok_t = sim.step(batch.object_index, state, f, contacts)
         ok = ok & ok_t
         forces.append(f)

@@ -1,0 +1,183 @@
+"""The net wrench split over the contacts, in torch, batched and differentiable.
+
+The same problem as :func:`forceopt.wrench.distribute_wrench` (DESIGN §7: motion fixes only the net
+wrench; the split is a prior): the minimum-norm forces that reproduce the wrench, every finger pushing
+inside its Coulomb cone. Posed in each contact's local frame (n, t1, t2), f_i = a_i n + b_i t1 + c_i t2,
+in units of ``force_scale`` (forces) and ``length_scale`` (lever arms), with A the grasp map of the local
+forces x and ŵ the scaled wrench:
+
+    min_x  ½‖x‖² + (ρ/2)‖A x − ŵ‖²   subject to  ‖(b_i, c_i)‖ ≤ μ a_i.
+
+The penalty ρ in place of an equality keeps the problem solvable when no cone-respecting forces reproduce
+the wrench (then the split is the best compromise, as ``distribute_wrench``'s penalty fallback); a
+reproducible wrench is matched to ~‖y‖/ρ. It is solved through its dual, an unconstrained concave
+problem in 6 numbers:
+
+    max_y  ŵᵀy − ½‖Π(Aᵀy)‖² − ‖y‖²/(2ρ),     x* = Π(Aᵀy*),
+
+Π the projection onto the cones (closed form), by semismooth Newton with a backtracking line search: a
+6×6 system per problem and step, ~10 steps, and the forces lie exactly in the cones (on their boundary
+where friction is at its limit). Written by hand because no torch library solves batches of small SOCPs
+with gradients (cvxpylayers calls a CPU solver per problem through diffcp; a log-barrier Newton on the
+primal, tried first, needed ~8× the steps).
+
+Gradient: implicit differentiation of the dual's optimality condition F(y; θ) = ŵ − AΠ(Aᵀy) − y/ρ = 0:
+dy*/dθ = H⁻¹ ∂F/∂θ with H = A J Aᵀ + I/ρ (J the projection's Jacobian at the solution). It is computed
+as one Newton step from the detached solution with a detached H, whose first derivative is exactly the
+implicit one (its value is kept at y*), then x = Π(Aᵀy) by autograd, A and ŵ carrying θ.
+"""
+
+from __future__ import annotations
+
+import torch
+
+RHO = 1e6  # wrench penalty: a reproducible wrench is matched to ~‖y‖/ρ (units of force_scale)
+# ρ is continued up to RHO: a grasp that cannot exert the wrench (early in training, contacts near the
+# centre) has a dual solution ~ρ·residual, which Newton from y = 0 reaches in hundreds of damped steps at
+# once, in a few per stage
+RHOS = (1.0, 1e2, 1e4, RHO)
+NEWTON_MAX = 60
+TOL = 1e-13  # on ‖∇‖∞ of the dual relative to 1 + ‖y‖∞ (the forces' size where no split reproduces the wrench)
+_STEPS = 0.5 ** torch.arange(0, 30, dtype=torch.float64)  # backtracking candidates
+
+
+def contact_frames(normals: torch.Tensor) -> torch.Tensor:
+    """(..., K, 3) unit inward normals -> (..., K, 3, 3) rotations whose columns are (n, t1, t2).
+
+    The tangent basis jumps where the reference axis switches, but the split does not: its problem is
+    symmetric about each normal, so the forces are the same for any tangent basis."""
+    n = normals
+    ex = torch.tensor([1.0, 0.0, 0.0], dtype=n.dtype, device=n.device)
+    ey = torch.tensor([0.0, 1.0, 0.0], dtype=n.dtype, device=n.device)
+    ref = torch.where(n[..., :1].abs() < 0.9, ex, ey)
+    t1 = torch.linalg.cross(n, ref)
+    t1 = t1 / t1.norm(dim=-1, keepdim=True)
+    t2 = torch.linalg.cross(n, t1)
+    return torch.stack([n, t1, t2], -1)
+
+
+def _skew(r: torch.Tensor) -> torch.Tensor:
+    z = torch.zeros_like(r[..., 0])
+    x, y, w = r[..., 0], r[..., 1], r[..., 2]
+    return torch.stack([torch.stack([z, -w, y], -1), torch.stack([w, z, -x], -1),
+                        torch.stack([-y, x, z], -1)], -2)
+
+
+def local_grasp_map(lever_arms: torch.Tensor, frames: torch.Tensor) -> torch.Tensor:
+    """(B, K, 3) lever arms, (B, K, 3, 3) frames -> A (B, 6, 3K): ``[F; τ] = A @ x`` for local forces x."""
+    blocks = torch.cat([frames, _skew(lever_arms) @ frames], -2)  # (B, K, 6, 3)
+    return blocks.permute(0, 2, 1, 3).reshape(blocks.shape[0], 6, -1)
+
+
+def project_to_cones(v: torch.Tensor, mu: float) -> torch.Tensor:
+    """(..., 3) local (a, b, c) -> the closest point of the cone ‖(b, c)‖ ≤ μ a (Euclidean)."""
+    a, u = v[..., :1], v[..., 1:]
+    nu = (u * u).sum(-1, keepdim=True).add(1e-300).sqrt()
+    t = (a + mu * nu) / (1 + mu * mu)  # the boundary ray's coordinate
+    edge = torch.cat([t, mu * t * u / nu], -1)
+    inside = nu <= mu * a
+    polar = mu * nu <= -a
+    return torch.where(inside, v, torch.where(polar, torch.zeros_like(v), edge))
+
+
+def _projection_jacobian(v: torch.Tensor, mu: float) -> torch.Tensor:
+    """(..., 3, 3) a generalised Jacobian of :func:`project_to_cones` at v (..., 3)."""
+    a, u = v[..., 0], v[..., 1:]
+    nu = (u * u).sum(-1).add(1e-300).sqrt()
+    uh = u / nu[..., None]
+    c = 1.0 / (1 + mu * mu)
+    t = (a + mu * nu) * c
+    eye2 = torch.eye(2, dtype=v.dtype, device=v.device)
+    uu = uh[..., :, None] * uh[..., None, :]
+    top = torch.cat([torch.full_like(a, c)[..., None], c * mu * uh], -1)  # (..., 3)
+    low = torch.cat([c * mu * uh[..., :, None], c * mu * mu * uu + (mu * t / nu)[..., None, None] * (eye2 - uu)], -1)
+    edge = torch.cat([top[..., None, :], low], -2)
+    inside = (nu <= mu * a)[..., None, None]
+    polar = (mu * nu <= -a)[..., None, None]
+    eye3 = torch.eye(3, dtype=v.dtype, device=v.device).expand_as(edge)
+    return torch.where(inside, eye3, torch.where(polar, torch.zeros_like(edge), edge))
+
+
+def _dual(y, v, w, mu, rho=RHO):
+    """The dual objective (B,) at y (B, 6) with v = Aᵀy as (B, K, 3)."""
+    x = project_to_cones(v, mu)
+    return (w * y).sum(-1) - 0.5 * (x * x).flatten(1).sum(-1) - 0.5 / rho * (y * y).sum(-1)
+
+
+def _residual(y, A, w, mu, rho=RHO):
+    """F (B, 6) = the dual's gradient ŵ − AΠ(Aᵀy) − y/ρ; differentiable in A, w (and y)."""
+    b, k = A.shape[0], A.shape[2] // 3
+    v = (A.transpose(1, 2) @ y[..., None])[..., 0].reshape(b, k, 3)
+    x = project_to_cones(v, mu)
+    return w - (A @ x.flatten(1)[..., None])[..., 0] - y / rho
+
+
+def _dual_hessian(y, A, mu, rho=RHO):
+    """(B, 6, 6) H = A J Aᵀ + I/ρ (minus the dual's generalised Hessian), positive definite."""
+    b, k = A.shape[0], A.shape[2] // 3
+    v = (A.transpose(1, 2) @ y[..., None])[..., 0].reshape(b, k, 3)
+    J = _projection_jacobian(v, mu)  # (B, K, 3, 3)
+    Ab = A.reshape(b, 6, k, 3).permute(0, 2, 1, 3)  # (B, K, 6, 3)
+    H = (Ab @ J @ Ab.transpose(-1, -2)).sum(1)
+    return H + torch.eye(6, dtype=A.dtype, device=A.device) / rho
+
+
+@torch.no_grad()
+def _solve(A, w, mu):
+    """Semismooth Newton on the dual: A (B, 6, 3K), w (B, 6) -> y* (B, 6), through :data:`RHOS`."""
+    b, k = A.shape[0], A.shape[2] // 3
+    y = torch.zeros_like(w)
+    steps = _STEPS.to(A.device)
+    for rho in RHOS:
+        for _ in range(NEWTON_MAX):
+            g = _residual(y, A, w, mu, rho)
+            if bool((g.abs().amax(-1) < TOL * (1 + y.abs().amax(-1))).all()):
+                break
+            d = torch.linalg.solve(_dual_hessian(y, A, mu, rho), g)  # ascent direction
+            v0 = (A.transpose(1, 2) @ y[..., None])[..., 0]
+            dv = (A.transpose(1, 2) @ d[..., None])[..., 0]
+            # the dual along the ray for every candidate step at once (v is linear in the step)
+            yy = y[:, None] + steps[None, :, None] * d[:, None]  # (B, S, 6)
+            vv = (v0[:, None] + steps[None, :, None] * dv[:, None]).reshape(b, -1, k, 3)
+            phi = _dual(yy.reshape(-1, 6), vv.reshape(-1, k, 3), w.repeat_interleave(len(steps), 0), mu,
+                        rho).reshape(b, -1)
+            phi0 = _dual(y, v0.reshape(b, k, 3), w, mu, rho)
+            slope = (g * d).sum(-1)
+            ok = phi >= phi0[:, None] + 1e-4 * steps[None] * slope[:, None]
+            # near the solution rounding in the dual's value decides Armijo's test: take the full step
+            ok |= (g.abs().amax(-1) < 1e-8)[:, None] & (steps[None] == 1.0)
+            first = torch.where(ok.any(1), ok.to(torch.int8).argmax(1), len(steps))
+            alpha = torch.cat([steps, steps.new_zeros(1)])[first]
+            y = y + alpha[:, None] * d
+    return y
+
+
+def split_wrench(wrench: torch.Tensor, lever_arms: torch.Tensor, normals: torch.Tensor, mu: float,
+                 force_scale: torch.Tensor, length_scale: torch.Tensor) -> torch.Tensor:
+    """Minimum-norm pushing forces inside the friction cones that exert ``wrench``.
+
+    Args:
+        wrench: (B, 6) [F N; τ N·m about the COM], world frame.
+        lever_arms: (B, K, 3) m, contact minus COM, world frame; normals (B, K, 3) unit, inward, world.
+        mu: friction coefficient; force_scale (B,) N and length_scale (B,) m: the problem's units
+            (m·|g| and the object's radius), so its tolerances mean the same for every object.
+    Returns:
+        (B, K, 3) N world. Differentiable in every tensor argument (implicit gradient, module docstring);
+        computed in float64.
+    """
+    dtype = wrench.dtype
+    wrench, lever_arms, normals = wrench.double(), lever_arms.double(), normals.double()
+    fs, ls = force_scale.double()[:, None], length_scale.double()[:, None]
+    b, k = lever_arms.shape[:2]
+    frames = contact_frames(normals)
+    A = local_grasp_map(lever_arms / ls[..., None], frames)
+    w = torch.cat([wrench[:, :3] / fs, wrench[:, 3:] / (fs * ls)], -1)
+    y = _solve(A.detach(), w.detach(), mu)
+    if torch.is_grad_enabled() and (A.requires_grad or w.requires_grad):
+        with torch.no_grad():
+            H = _dual_hessian(y, A, mu)
+        step = torch.linalg.solve(H, _residual(y, A, w, mu))
+        y = y + (step - step.detach())  # the implicit derivative; the value stays y*
+    v = (A.transpose(1, 2) @ y[..., None])[..., 0].reshape(b, k, 3)
+    x = project_to_cones(v, mu)
+    return ((frames @ x[..., None])[..., 0] * fs[..., None]).to(dtype)
