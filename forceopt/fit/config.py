@@ -186,6 +186,12 @@ class FitConfig:
         lambda_rule: "evidence" (the smoothness weight maximising the marginal likelihood per sequence,
             :mod:`forceopt.fit.evidence`; ``lambda_smooth`` then only seeds the first solve) or "fixed"
             (``lambda_smooth`` as given).
+        clean_steps: on annotations better than the prior weights' σ floor (noise-free data:
+            ``pipeline._clean_continuation``), after the refinement rounds both prior weights are cut by
+            100× up to this many times, each solve from the last kept, kept while the keypoint cost falls
+            (``pipeline._refine``); 0: off (the floored weights bias fast-changing forces: 2.3 % median
+            net-force error on 24 clean demo-preset clips, results/fit_short_clips.md). Only with the
+            data-driven weights (no explicit ``w_smooth``/``w_magnitude``, ``lambda_rule="evidence"``).
         fd_force_step, fd_state_step, fd_contact_step: the paper's central-difference steps (N, state
             units, m) for the FD-PyBullet model.
     """
@@ -219,6 +225,7 @@ class FitConfig:
     refine: bool = True
     rescue: bool = True
     lambda_rule: str = "evidence"
+    clean_steps: int = 4
     fd_force_step: float = 0.01
     fd_state_step: float = 0.01
     fd_contact_step: float = 0.05
@@ -252,6 +259,8 @@ class FitConfig:
             raise ForceoptError(f"pyramid_sides: must be >= 3, got {self.pyramid_sides}")
         if int(self.warm_window) < 1:
             raise ForceoptError(f"warm_window: must be >= 1, got {self.warm_window}")
+        if int(self.clean_steps) < 0:
+            raise ForceoptError(f"clean_steps: must be >= 0, got {self.clean_steps}")
         if int(self.max_iter) < 1:
             raise ForceoptError(f"max_iter: must be >= 1, got {self.max_iter}")
         if self.warm_max_iter is not None and int(self.warm_max_iter) < 1:

@@ -31,7 +31,10 @@ state is taken as given, as in the paper.
    it: restored (the per-frame PnP test of :mod:`forceopt.fit.scales` cannot judge a frame with 4
    points, and a click that pulls its frame's pose can make a good point look worst) — and the
    smoothness weight is re-chosen by the marginal likelihood (:mod:`forceopt.fit.evidence`) at σ̂
-   (floored at 0.5 px, as the first solve's weights). A split left outside the friction cones is then
+   (floored at 0.5 px, as the first solve's weights). On annotations better than that floor (noise-free
+   data, :func:`_clean_continuation`) both prior weights are then cut, 100× at a time (``clean_steps``),
+   each solve from the last: the floored weights bias forces that change fast (results/fit_short_clips.md).
+   A split left outside the friction cones is then
    moved in: first to the nearest split inside them with the same frame-start wrench (exact for
    body-frame forces, :func:`_split_into_cones`), else by a continuation of the cone penalty; in those
    solves the minimum-norm prior pulls towards that re-split, not towards zero (``cone_anchor``).
@@ -80,7 +83,7 @@ from forceopt.fit.solvers.result import CONVERGED, FAILED, SolverResult
 from forceopt.fit.trajectory import simulate
 from forceopt.fit.uncertainty import wrench_uncertainty
 from forceopt.fit.variables import PhysicalParams, VariableLayout
-from forceopt.fit.verdict import judge, residual_above_bound
+from forceopt.fit.verdict import LOW_RESIDUAL, judge, residual_above_bound
 from forceopt.geometry.rotations import unitquat_to_rotmat
 from forceopt.metrics import cone_violation, ground_truth_metrics, kp_error_px
 from forceopt.objects.surface import closest_surface_points
@@ -98,8 +101,19 @@ CONE_STEPS = (1e-3, 1e-2, 1e-1, 1.0)  # the cone penalty's continuation (fractio
 CONE_FIT_SLACK = 1.25  # the cone may cost the penalty-free fit's keypoint cost 25 % (plus ½σ² per coordinate)
 CONE_STEP_TOL = 1e-6
 CONE_TARGET_MG = 2e-3  # the continuation stops once every finger is this close to its cone (units of m|g|)
-CONE_SIGMA_MIN_PX = 0.1  # px: ... plus ½σ² per coordinate, σ at least this (the clean-data budget)
+CONE_SIGMA_MIN_PX = 1e-3  # px: ... plus ½σ² per coordinate, σ at least this: scales.SIGMA_FLOOR_PX, the
+# clean-data budget. On clean data 0.01 px of keypoint RMS is already ~1 % of net force: at 0.1 px the cone
+# stage took a clean duck clip from 0.07 % to 22 %, at 0.01 px a skillet clip from 0.07 % to 0.76 %
+# (results/fit_short_clips.md)
 MAX_OUTLIER_SHARE = 0.1  # more annotations than this far from the fit: the fit is off, not the clicks
+# The clean-data continuation (FitConfig.clean_steps): both prior weights cut by CLEAN_STEP per step, each
+# solve to CLEAN_TOL within CLEAN_MAX_ITER: the weak prior leaves directions of small curvature, which the
+# default 1e-8 / 50 stops early on (measured on a clean duck clip at λ = 1: 1.40 % vs 0.97 % in net force)
+CLEAN_STEP = 1e-2
+CLEAN_TOL = 1e-12
+CLEAN_MAX_ITER = 200
+CLEAN_CONE_SHIFT = 1e-3  # ... after which the cone stage may move the net force by this much (a fifth of
+# issue 23's 0.5 % bar for clean data): the penalty-free fit's is then exact where the keypoints see it
 
 
 def make_frame_model(cfg: FitConfig, obj, config: SimConfig):
@@ -332,6 +346,24 @@ def _refine(seq_all: Sequence, keep: np.ndarray, cfg: FitConfig, model, force_re
             keep = proposal
         elif not moved_w:
             break
+    # Annotations better than the σ floor the weights were scaled with: noise-free data, where the
+    # floored weights bias forces that change fast, worst at the clip's last frames, which only one
+    # frame's keypoints pin (measured, 24 clean demo clips: median net force 2.3 %, up to 16 %). From the
+    # floored fit (its basin) both prior weights are cut step by step, each solve from the last kept.
+    clean = _clean_continuation(cfg, scales.noise, _residual_rms(
+        problem.reprojection().project(objective.evaluate(res.x, jacobian=False).trajectory.states), _mask(seq_all, keep)))
+    if clean:
+        cost_now = dict(objective.evaluate(res.x, jacobian=False).term_costs()).get("reprojection", np.inf)
+        for _ in range(int(cfg.clean_steps)):
+            it, solved = solve(_mask(seq_all, keep), objective.evaluate(res.x, jacobian=False).params.forces,
+                               w_smooth=w_smooth * CLEAN_STEP, w_magnitude=rcfg.w_magnitude * CLEAN_STEP,
+                               w_cone=0.0, tol=min(cfg.tol, CLEAN_TOL), max_iter=max(cfg.max_iter, CLEAN_MAX_ITER))
+            iterations += it
+            cost = np.inf if solved is None else dict(solved[3].term_costs()).get("reprojection", np.inf)
+            if not cost < cost_now:
+                break
+            (res, objective, problem, _), w_smooth, cost_now = solved, w_smooth * CLEAN_STEP, cost
+            rcfg = dataclasses.replace(rcfg, w_magnitude=rcfg.w_magnitude * CLEAN_STEP)  # the cone stage's too
     # The rounds solve without the cone penalty: its kinks stall least_squares (measured on a clean
     # clip: 9 px residual at the evaluation cap with it, exact without it). A split outside the cones
     # is then pushed in by a continuation in the penalty weight (w_cone/1000 … w_cone), each step from
@@ -345,9 +377,18 @@ def _refine(seq_all: Sequence, keep: np.ndarray, cfg: FitConfig, model, force_re
     fit_free = dict(value.term_costs()).get("reprojection", 0.0)  # the penalty-free fit, px²
     # σ floored low, not at 0.5 px: on clean data 0.5 px of keypoint error is already a 14 % net-force
     # error (measured), so there the cone may cost almost nothing
-    budget = CONE_FIT_SLACK * fit_free + 0.5 * n_obs * max(sigma, CONE_SIGMA_MIN_PX) ** 2
+    # where the continuation ran, σ̂ is not the annotations' noise (the fit explains them better), and the
+    # cone may cost only what the fit left: the residual (measured: a clean hammer clip whose σ̂ from its
+    # keypoint tracks is 0.25 px went from 3.3 % to 47 % in net force within a σ̂ budget)
+    sigma_budget = min(sigma, _residual_rms(problem.reprojection().project(value.trajectory.states), seq)) if clean \
+        else sigma
+    budget = CONE_FIT_SLACK * fit_free + 0.5 * n_obs * max(sigma_budget, CONE_SIGMA_MIN_PX) ** 2
     def fits(v) -> bool:  # v: ObjectiveValue; within the keypoint budget
-        return dict(v.term_costs()).get("reprojection", np.inf) <= budget
+        # ... and, after the clean-data continuation, keeping the net force: its weak priors no longer
+        # hold what sparse frames (< 3 points) leave unobserved, and the cone penalty moved it freely
+        # there (measured, clean paper clips, world frame: 0.06 % → 27 %, 0.12 % → 35 % within the budget)
+        return (dict(v.term_costs()).get("reprojection", np.inf) <= budget
+                and not (clean and net_force_shift(v.params.forces, free_net) > CLEAN_CONE_SHIFT))
 
     def inside(v) -> bool:  # every finger within CONE_TARGET_MG·m|g| of its cone
         return not (cone_violation(v.params.forces, normals_obj, v.trajectory.states[:-1, 3:7], cfg.mu)
@@ -409,6 +450,21 @@ def _refine(seq_all: Sequence, keep: np.ndarray, cfg: FitConfig, model, force_re
             continue  # the next, stiffer weight from the last step kept (it may find a better way in)
         res, objective, problem, value = solved
     return res, objective, problem, keep, evidence, iterations, free_net
+
+
+def _clean_continuation(cfg: FitConfig, noise: NoiseEstimate, residual_rms_px: float) -> bool:
+    """Whether the refinement's clean-data continuation runs (``FitConfig.clean_steps``): σ̂ is below the
+    prior weights' floor (``SIGMA_PRIOR_MIN_PX``) and either at its own floor (the per-frame poses fit
+    exactly) or above twice the fit's residual RMS — the annotations are explained better than their
+    estimated noise allows, so σ̂ measured something else (the track estimate's motion curvature on a
+    clip of 3-point frames: 0.25 px on a clean clip whose fit leaves 0.05 px). Real noise of a few tenths
+    of a pixel leaves a residual near σ̂ and keeps the floored weights. Only for the data-driven weights:
+    explicit ones (``w_smooth``, ``w_magnitude``) and ``lambda_rule="fixed"`` are kept as given."""
+    if not cfg.clean_steps or not noise.sigma_px < SIGMA_PRIOR_MIN_PX:
+        return False
+    if cfg.w_smooth is not None or cfg.w_magnitude is not None or LambdaRule(cfg.lambda_rule) is LambdaRule.FIXED:
+        return False
+    return bool(noise.at_floor or residual_rms_px < LOW_RESIDUAL * noise.sigma_px)
 
 
 def _residual_rms(sim_px: np.ndarray, seq: Sequence) -> float:
