@@ -20,7 +20,7 @@ import torch
 from forceopt.geometry.rotations import unitquat_to_rotmat
 from learn.data import ClipBatch, ObjectTable
 from learn.model import static_hold_wrench
-from learn.split import split_wrench
+from learn.split import Split, split_wrench
 
 BASELINES = ("zero_force", "static_hold", "pseudo_label", "mean_cp")
 
@@ -31,21 +31,23 @@ def zero_force(batch: ClipBatch) -> torch.Tensor:
     return torch.zeros(b, t - 1, 5, 3, dtype=torch.float64)
 
 
-def static_hold_forces(state: torch.Tensor, batch: ClipBatch, sim, mu: float = 0.8) -> torch.Tensor:
-    """(B, K, 3) N world: per clip the cone-respecting minimum-norm forces at the true contacts, at the pose
-    of ``state`` (B, 13), that cancel gravity with zero torque."""
+def static_hold_forces(state: torch.Tensor, batch: ClipBatch, sim, mu: float = 0.8, warm=None) -> Split:
+    """Per clip the cone-respecting minimum-norm forces (B, K, 3) N world at the true contacts, at the pose
+    of ``state`` (B, 13), that cancel gravity with zero torque (``warm``: the previous frame's dual)."""
     o = batch.object_index
     R = unitquat_to_rotmat(state[:, 3:7].detach()).transpose(-1, -2)
     return split_wrench(static_hold_wrench(sim, o), batch.contacts @ R, batch.contact_normals @ R, mu,
-                        sim.weight[o], sim.objects.radius[o])
+                        sim.weight[o], sim.objects.radius[o], warm)
 
 
 def static_hold(batch: ClipBatch, objects: ObjectTable, sim) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Closed-loop static hold through the simulator layer: (forces (B, T-1, K, 3) N, states (B, T, 13), ok (B,))."""
     state, states, forces = batch.state0, [batch.state0], []
     ok = torch.ones(len(batch), dtype=torch.bool)
+    dual = None
     for _ in range(batch.keypoints_px.shape[1] - 1):
-        f = static_hold_forces(state, batch, sim)
+        split = static_hold_forces(state, batch, sim, warm=dual)
+        f, dual = split.forces, split.dual
         state, ok_t = sim.step(batch.object_index, state, f, batch.contacts)
         ok &= ok_t
         forces.append(f)

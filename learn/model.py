@@ -152,8 +152,9 @@ class ForceModel(nn.Module):
                             objects.surface_normals[batch.object_index], self.cfg.surface_temperature)
         return n
 
-    def _forces(self, raw, state, contacts, normals_obj, batch, sim):
-        """The head's raw output at ``state`` (B, 13) -> (forces (B, K, 3) N world, wrench (B, 6) or None).
+    def _forces(self, raw, state, contacts, normals_obj, batch, sim, warm=None):
+        """The head's raw output at ``state`` (B, 13) -> (forces (B, K, 3) N world, wrench (B, 6) or None,
+        the split's dual (B, 6) or None: the next frame's warm start ``warm``).
 
         raw: (B, 3K) per finger (``paper``, ``cone``) or (B, 6) the wrench residual (``wrench``);
         contacts, normals_obj (B, K, 3) object frame (m; unit inward)."""
@@ -161,15 +162,16 @@ class ForceModel(nn.Module):
         weight = sim.weight[o]
         raw = raw.double()
         if self.cfg.force_head == "paper":
-            return raw.reshape(-1, 5, 3) * weight[:, None, None], None
+            return raw.reshape(-1, 5, 3) * weight[:, None, None], None, None
         R = unitquat_to_rotmat(state[:, 3:7])
         n_world = normals_obj @ R.transpose(-1, -2)
         if self.cfg.force_head == "cone":
-            return cone_forces(raw.reshape(-1, 5, 3), n_world, self.cfg.mu) * weight[:, None, None], None
+            return cone_forces(raw.reshape(-1, 5, 3), n_world, self.cfg.mu) * weight[:, None, None], None, None
         r = sim.objects.radius[o]
         wrench = static_hold_wrench(sim, o) + torch.cat([raw[:, :3] * weight[:, None],
                                                          raw[:, 3:] * (weight * r)[:, None]], -1)
-        return split_wrench(wrench, contacts @ R.transpose(-1, -2), n_world, self.cfg.mu, weight, r), wrench
+        split = split_wrench(wrench, contacts @ R.transpose(-1, -2), n_world, self.cfg.mu, weight, r, warm)
+        return split.forces, wrench, split.dual
 
     # ------------------------------------------------------------------ forward
     def forward(self, batch: ClipBatch, features: torch.Tensor, sim: SimLayer) -> Prediction:
@@ -197,12 +199,12 @@ class ForceModel(nn.Module):
         wrenches = []
         if self.cfg.forces == "regressor":
             raw = self.regressor(enc, contacts / r)
-            forces = []
+            forces, dual = [], None
             for t in range(T - 1):
                 # the pose the frame's forces act at: annotated (a reversed clip's frame 0 is state0's)
                 at = batch.state0 if t == 0 else torch.cat([batch.poses[:, t], batch.state0[:, 7:]], -1)
                 at = torch.where(batch.poses[:, t, 3:7].norm(dim=-1, keepdim=True) > 0.5, at, batch.state0)
-                f, w = self._forces(raw[:, t], at, contacts, normals, batch, sim)
+                f, w, dual = self._forces(raw[:, t], at, contacts, normals, batch, sim, dual)
                 forces.append(f)
                 wrenches.append(w)
             forces = torch.stack(forces, 1)
@@ -210,11 +212,11 @@ class ForceModel(nn.Module):
                 states, ok = sim.rollout(batch.object_index, state0.detach(), forces.detach(), contacts.detach())
             return Prediction(contacts_pred, contacts, forces, states, ok & ok0, state0, _stack(wrenches))
         state, states, forces = state0, [state0], []
-        ok = ok0
+        ok, dual = ok0, None
         step = self.decoder.unroll(enc)
         for t in range(T - 1):
             raw, hc = step(t, state, contacts / r, hc)
-            f, w = self._forces(raw, state, contacts, normals, batch, sim)
+            f, w, dual = self._forces(raw, state, contacts, normals, batch, sim, dual)
             state, ok_t = sim.step(batch.object_index, state, f, contacts)
             ok = ok & ok_t
             forces.append(f)

@@ -29,16 +29,19 @@ implicit one (its value is kept at y*), then x = Π(Aᵀy) by autograd, A and ŵ
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 
 RHO = 1e6  # wrench penalty: a reproducible wrench is matched to ~‖y‖/ρ (units of force_scale)
 # ρ is continued up to RHO: a grasp that cannot exert the wrench (early in training, contacts near the
 # centre) has a dual solution ~ρ·residual, which Newton from y = 0 reaches in hundreds of damped steps at
 # once, in a few per stage
-RHOS = (1.0, 1e2, 1e4, RHO)
-NEWTON_MAX = 60
+RHOS = (1.0, 1e3, RHO)
+NEWTON_MAX = 60  # per penalty of the continuation
+DIRECT_STEPS = 10  # from a warm start
 TOL = 1e-13  # on ‖∇‖∞ of the dual relative to 1 + ‖y‖∞ (the forces' size where no split reproduces the wrench)
-_STEPS = 0.5 ** torch.arange(0, 30, dtype=torch.float64)  # backtracking candidates
+_STEPS = 0.5 ** torch.arange(0, 20, dtype=torch.float64)  # backtracking candidates
 
 
 def contact_frames(normals: torch.Tensor) -> torch.Tensor:
@@ -122,16 +125,20 @@ def _dual_hessian(y, A, mu, rho=RHO):
     return H + torch.eye(6, dtype=A.dtype, device=A.device) / rho
 
 
+def _converged(y, A, w, mu, rho):
+    g = _residual(y, A, w, mu, rho)
+    return g, g.abs().amax(-1) < TOL * (1 + y.abs().amax(-1))
+
+
 @torch.no_grad()
-def _solve(A, w, mu):
-    """Semismooth Newton on the dual: A (B, 6, 3K), w (B, 6) -> y* (B, 6), through :data:`RHOS`."""
+def _newton(y, A, w, mu, rhos, max_steps):
+    """Semismooth Newton on the dual from y (B, 6), through the penalties ``rhos``."""
     b, k = A.shape[0], A.shape[2] // 3
-    y = torch.zeros_like(w)
     steps = _STEPS.to(A.device)
-    for rho in RHOS:
-        for _ in range(NEWTON_MAX):
-            g = _residual(y, A, w, mu, rho)
-            if bool((g.abs().amax(-1) < TOL * (1 + y.abs().amax(-1))).all()):
+    for rho in rhos:
+        for _ in range(max_steps):
+            g, done = _converged(y, A, w, mu, rho)
+            if bool(done.all()):
                 break
             d = torch.linalg.solve(_dual_hessian(y, A, mu, rho), g)  # ascent direction
             v0 = (A.transpose(1, 2) @ y[..., None])[..., 0]
@@ -152,8 +159,33 @@ def _solve(A, w, mu):
     return y
 
 
+@torch.no_grad()
+def _solve(A, w, mu, y0=None):
+    """The dual's solution y* (B, 6) for A (B, 6, 3K), w (B, 6). From a warm start ``y0`` (B, 6) (a
+    nearby problem's dual, e.g. the previous frame's), Newton at RHO; the problems it leaves unconverged,
+    and all without ``y0``, through the continuation :data:`RHOS` from y = 0."""
+    todo = torch.ones(len(w), dtype=torch.bool, device=w.device)
+    y = torch.zeros_like(w)
+    if y0 is not None:
+        y = _newton(y0.clone(), A, w, mu, (RHO,), DIRECT_STEPS)
+        todo = ~_converged(y, A, w, mu, RHO)[1]
+    rows = torch.nonzero(todo).flatten()
+    if len(rows):
+        y = y.index_copy(0, rows, _newton(torch.zeros_like(w[rows]), A[rows], w[rows], mu, RHOS, NEWTON_MAX))
+    return y
+
+
+@dataclass(frozen=True, eq=False)
+class Split:
+    """forces: (B, K, 3) N world (differentiable); dual: (B, 6) the dual solution (detached), the warm
+    start of a nearby problem (the next frame's)."""
+
+    forces: torch.Tensor
+    dual: torch.Tensor
+
+
 def split_wrench(wrench: torch.Tensor, lever_arms: torch.Tensor, normals: torch.Tensor, mu: float,
-                 force_scale: torch.Tensor, length_scale: torch.Tensor) -> torch.Tensor:
+                 force_scale: torch.Tensor, length_scale: torch.Tensor, warm: torch.Tensor | None = None) -> Split:
     """Minimum-norm pushing forces inside the friction cones that exert ``wrench``.
 
     Args:
@@ -161,9 +193,11 @@ def split_wrench(wrench: torch.Tensor, lever_arms: torch.Tensor, normals: torch.
         lever_arms: (B, K, 3) m, contact minus COM, world frame; normals (B, K, 3) unit, inward, world.
         mu: friction coefficient; force_scale (B,) N and length_scale (B,) m: the problem's units
             (m·|g| and the object's radius), so its tolerances mean the same for every object.
+        warm: (B, 6) a nearby problem's :attr:`Split.dual` to start from (the same solution to the
+            solver's tolerance, in a few steps), or None.
     Returns:
-        (B, K, 3) N world. Differentiable in every tensor argument (implicit gradient, module docstring);
-        computed in float64.
+        :class:`Split`; the forces are differentiable in every tensor argument (implicit gradient, module
+        docstring) and computed in float64.
     """
     dtype = wrench.dtype
     wrench, lever_arms, normals = wrench.double(), lever_arms.double(), normals.double()
@@ -172,7 +206,8 @@ def split_wrench(wrench: torch.Tensor, lever_arms: torch.Tensor, normals: torch.
     frames = contact_frames(normals)
     A = local_grasp_map(lever_arms / ls[..., None], frames)
     w = torch.cat([wrench[:, :3] / fs, wrench[:, 3:] / (fs * ls)], -1)
-    y = _solve(A.detach(), w.detach(), mu)
+    y_star = _solve(A.detach(), w.detach(), mu, None if warm is None else warm.detach().double())
+    y = y_star
     if torch.is_grad_enabled() and (A.requires_grad or w.requires_grad):
         with torch.no_grad():
             H = _dual_hessian(y, A, mu)
@@ -180,4 +215,4 @@ def split_wrench(wrench: torch.Tensor, lever_arms: torch.Tensor, normals: torch.
         y = y + (step - step.detach())  # the implicit derivative; the value stays y*
     v = (A.transpose(1, 2) @ y[..., None])[..., 0].reshape(b, k, 3)
     x = project_to_cones(v, mu)
-    return ((frames @ x[..., None])[..., 0] * fs[..., None]).to(dtype)
+    return Split(((frames @ x[..., None])[..., 0] * fs[..., None]).to(dtype), y_star)

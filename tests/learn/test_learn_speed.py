@@ -58,10 +58,10 @@ def reference_forward(model: ForceModel, batch, features, sim) -> Prediction:
         normals = batch.contact_normals if contacts is batch.contacts else \
             model._normals_at(contacts.detach(), batch, objects)
     enc, hc = _old_encoder(model.force_tower["encoder"], features, pose0)
-    state, states, forces, ok = state0, [state0], [], ok0
+    state, states, forces, ok, dual = state0, [state0], [], ok0, None
     for t in range(features.shape[1] - 1):
         raw, hc = model.decoder(state, contacts / r, enc[:, t + 1], hc)
-        f, _ = model._forces(raw, state, contacts, normals, batch, sim)
+        f, _, dual = model._forces(raw, state, contacts, normals, batch, sim, dual)
         state, ok_t = sim.step(batch.object_index, state, f, contacts)
         ok = ok & ok_t
         forces.append(f)

@@ -33,7 +33,8 @@ def _grasps(n, seed, spread=0.5, load=0.5):
 def _split(w, pts, nrm):
     n = len(w)
     return split_wrench(torch.tensor(w), torch.tensor(pts), torch.tensor(nrm), MU,
-                        torch.full((n,), 0.3 * 9.81, dtype=torch.float64), torch.full((n,), 0.05, dtype=torch.float64))
+                        torch.full((n,), 0.3 * 9.81, dtype=torch.float64),
+                        torch.full((n,), 0.05, dtype=torch.float64)).forces
 
 
 def test_the_split_solves_the_socp_of_forceopt_wrench():
@@ -73,7 +74,7 @@ def test_the_split_is_differentiable():
     fs, ls = torch.full((3,), 0.3 * 9.81, dtype=torch.float64), torch.full((3,), 0.05, dtype=torch.float64)
 
     def f(W, P, N):
-        return split_wrench(W, P, N / N.norm(dim=-1, keepdim=True), MU, fs, ls)
+        return split_wrench(W, P, N / N.norm(dim=-1, keepdim=True), MU, fs, ls).forces
 
     # FD of a Newton solve converged to rounding: eps 1e-6 N, m leaves ~1e-8 relative; atol in N
     assert torch.autograd.gradcheck(f, (W, P, N), eps=1e-6, atol=1e-5, rtol=1e-3)
@@ -105,3 +106,17 @@ def test_the_static_hold_baseline_still_holds_the_objects(train_ds, mixed_batch)
     net = forces.sum(-2)
     hold = static_hold_wrench(sim, o)[:, None, :3]
     assert ((net - hold).norm(dim=-1) / weight).max() < 30 / RHO
+
+
+def test_a_warm_start_from_a_nearby_problem_finds_the_same_split():
+    w, pts, nrm = _grasps(16, 3)
+    fs, ls = torch.full((16,), 0.3 * 9.81, dtype=torch.float64), torch.full((16,), 0.05, dtype=torch.float64)
+    W, P, N = (torch.tensor(a) for a in (w, pts, nrm))
+    first = split_wrench(W, P, N, MU, fs, ls)
+    c, s = np.cos(0.02), np.sin(0.02)  # the next frame: the object turned by 0.02 rad, the wrench moved
+    R = torch.tensor([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]], dtype=torch.float64)
+    W2 = W + 0.02 * torch.from_numpy(np.random.default_rng(4).normal(size=(16, 6)))
+    cold = split_wrench(W2, P @ R.T, N @ R.T, MU, fs, ls)
+    warm = split_wrench(W2, P @ R.T, N @ R.T, MU, fs, ls, warm=first.dual)
+    # both converged to the dual's tolerance (1e-13 of 1 + |y|, y ~ 1e1): forces to ~1e-10 of m·|g|
+    assert torch.allclose(warm.forces, cold.forces, atol=1e-9 * 0.3 * 9.81, rtol=0)
