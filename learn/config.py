@@ -138,6 +138,9 @@ class ModelConfig:
             mean, per-channel sd) before the 1×1 conv. Not in the paper: a fixed affine map the conv could
             in principle learn, but a random frozen ResNet18's features vary across frames by ~0.07 of
             their constant pattern (measured on the demo data), which stalls the contact tower without it.
+        decoder_keypoints: the decoder's state input also holds the simulated keypoints projected into
+            the image (x / 1920, y / 1080): the state in the frames' own coordinates, so the decoder can
+            compare where the simulation puts the object with what the next frame shows.
         parallel_towers: how, not what: run the two towers' encoder LSTMs (joint, separate) at the same
             time, forward and backward, on two threads that share the intra-op threads
             (:mod:`learn.concurrent`; off without ≥ 2 threads or under DDP). The same numbers either way.
@@ -159,6 +162,7 @@ class ModelConfig:
     mu: float = 0.8
     surface_temperature: float = 0.05
     feature_norm: bool = True
+    decoder_keypoints: bool = False
     parallel_towers: bool = True
 
     def __post_init__(self):

@@ -73,6 +73,7 @@ class RunSpec:
     lr: float | None = None
     epochs: int | None = None
     reverse: bool = False
+    decoder_keypoints: bool = False
 
     @property
     def key(self) -> str:
@@ -80,7 +81,8 @@ class RunSpec:
         parts = [self.mode, "+".join(o.removeprefix(STANDIN) for o in self.objects) or "all"]
         # force_head is named unless it is the paper's head, the default when the older records were made
         for name, default in (("grad", "exact"), ("force_head", "paper"), ("backbone", "resnet18"), ("labels", None),
-                              ("shots", 0), ("lr", None), ("epochs", None), ("reverse", False)):
+                              ("shots", 0), ("lr", None), ("epochs", None), ("reverse", False),
+                              ("decoder_keypoints", False)):
             v = getattr(self, name)
             if v != default:
                 parts.append(f"{name}={v}")
@@ -226,7 +228,10 @@ def experiments(p: ExperimentPreset) -> dict[str, Experiment]:
              Row("friction-cone head", RunSpec("gt-cp", force_head="cone"))]
     feats = [Row("random frozen ResNet18", gt),
              Row("pretrained EfficientNet-Lite0", RunSpec("gt-cp", backbone="efficientnet_lite0")),
-             Row("perception oracle: the true 2D keypoints", RunSpec("gt-cp", backbone="oracle"))]
+             Row("perception oracle: the true 2D keypoints", RunSpec("gt-cp", backbone="oracle")),
+             Row("random ResNet18, decoder sees the projected keypoints", RunSpec("gt-cp", decoder_keypoints=True)),
+             Row("oracle, decoder sees the projected keypoints", RunSpec("gt-cp", backbone="oracle",
+                                                                          decoder_keypoints=True))]
     rev = [Row("forward clips (GT-CP model)", gt), Row("+ time-reversed clips (the authors')",
                                                          RunSpec("gt-cp", reverse=True))]
     return {
@@ -295,7 +300,7 @@ class Runner:
                                     patience=self.preset.patience, max_grad_norm=self.preset.max_grad_norm)
         return cfg.replace(
             data=dataclasses.replace(cfg.data, objects=spec.objects, reverse=spec.reverse),
-            model=dataclasses.replace(cfg.model, force_head=spec.force_head),
+            model=dataclasses.replace(cfg.model, force_head=spec.force_head, decoder_keypoints=spec.decoder_keypoints),
             backbone=dataclasses.replace(cfg.backbone, name=spec.backbone),
             sim=dataclasses.replace(cfg.sim, grad=spec.grad), train=train)
 
@@ -319,6 +324,8 @@ class Runner:
             c.append("--objects " + ",".join(spec.objects))
         if spec.reverse:
             c.append("--reverse")
+        if spec.decoder_keypoints:
+            c.append("--decoder-keypoints")
         for flag, v, d in (("--grad", spec.grad, "exact"), ("--force-head", spec.force_head, "wrench"),
                            ("--backbone", spec.backbone, "resnet18"), ("--shots", spec.shots, 0),
                            ("--lr", spec.lr, None)):

@@ -21,10 +21,13 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from forceopt.errors import ForceoptError
+from forceopt.geometry.camera import Camera
 from forceopt.geometry.rotations import unitquat_to_rotmat
 from learn.concurrent import Branches
 from learn.config import ModelConfig
 from learn.data import ClipBatch, ObjectTable
+from learn.losses import project_keypoints
 from learn.parts import (
     ContactHead,
     DecoderCell,
@@ -65,9 +68,14 @@ class Prediction:
     wrenches: torch.Tensor | None = None
 
 
+IMAGE_SPATIAL = 49  # h·w of a 224² input's feature map
+
+
 def _encoder(cfg: ModelConfig, c_in: int, spatial: int) -> SequenceEncoder:
-    return SequenceEncoder(c_in, spatial, cfg.embed_channels, cfg.init_embed, cfg.hidden, cfg.layers,
-                           cfg.mlp_hidden, cfg.dropout)
+    # a smaller map (the oracle's 1×1) gets more channels: every input's frame embedding is E·49 wide
+    channels = cfg.embed_channels * max(1, IMAGE_SPATIAL // spatial)
+    return SequenceEncoder(c_in, spatial, channels, cfg.init_embed, cfg.hidden, cfg.layers, cfg.mlp_hidden,
+                           cfg.dropout)
 
 
 class ForceModel(nn.Module):
@@ -78,9 +86,12 @@ class ForceModel(nn.Module):
     forward(batch, features (B, T, C, h, w) float16 or float32, sim) -> Prediction.
     """
 
-    def __init__(self, cfg: ModelConfig, feature_channels: int, feature_spatial: int):
+    def __init__(self, cfg: ModelConfig, feature_channels: int, feature_spatial: int, camera: Camera | None = None):
         super().__init__()
         self.cfg = cfg
+        if cfg.decoder_keypoints and camera is None:
+            raise ForceoptError("decoder_keypoints: the model needs the dataset's camera to project the keypoints")
+        self.camera = camera  # a frozen value (the dataset's intrinsics), not learned state
         if cfg.contacts == "tower":
             self.cp_tower = nn.ModuleDict({"encoder": _encoder(cfg, feature_channels, feature_spatial),
                                            "head": ContactHead(cfg.hidden, cfg.mlp_hidden, cfg.dropout)})
@@ -88,7 +99,8 @@ class ForceModel(nn.Module):
             self.force_tower = nn.ModuleDict({"encoder": _encoder(cfg, feature_channels, feature_spatial)})
         head = {"n_out": 6, "residual": True} if cfg.force_head == "wrench" else {}
         if cfg.forces == "decoder":
-            self.decoder = DecoderCell(cfg.hidden, cfg.state_embed, cfg.mlp_hidden, cfg.dropout, **head)
+            self.decoder = DecoderCell(cfg.hidden, cfg.state_embed, cfg.mlp_hidden, cfg.dropout, **head,
+                                       n_extra=20 if cfg.decoder_keypoints else 0)
         elif cfg.forces == "regressor":
             self.regressor = ForceRegressor(cfg.hidden, cfg.state_embed, cfg.mlp_hidden, cfg.dropout, **head)
         if cfg.initial == "predicted":
@@ -151,6 +163,14 @@ class ForceModel(nn.Module):
         _, n = soft_surface(contacts / r, objects.surface_points[batch.object_index] / r,
                             objects.surface_normals[batch.object_index], self.cfg.surface_temperature)
         return n
+
+    def _keypoints_in_image(self, state, batch, objects):
+        """(B, 2N) the object's keypoints at ``state`` (B, 13) projected, x / 1920, y / 1080; None unless
+        ``decoder_keypoints``."""
+        if not self.cfg.decoder_keypoints:
+            return None
+        px = project_keypoints(state[:, None], objects.keypoints[batch.object_index], self.camera)[:, 0]
+        return (px / torch.tensor(IMAGE_WH, dtype=px.dtype)).flatten(1)
 
     def _forces(self, raw, state, contacts, normals_obj, batch, sim, warm=None):
         """The head's raw output at ``state`` (B, 13) -> (forces (B, K, 3) N world, wrench (B, 6) or None,
@@ -215,7 +235,7 @@ class ForceModel(nn.Module):
         ok, dual = ok0, None
         step = self.decoder.unroll(enc)
         for t in range(T - 1):
-            raw, hc = step(t, state, contacts / r, hc)
+            raw, hc = step(t, state, contacts / r, hc, self._keypoints_in_image(state, batch, objects))
             f, w, dual = self._forces(raw, state, contacts, normals, batch, sim, dual)
             state, ok_t = sim.step(batch.object_index, state, f, contacts)
             ok = ok & ok_t

@@ -124,17 +124,23 @@ class DecoderCell(nn.Module):
     """
 
     def __init__(self, hidden: int, state_embed: int, mlp_hidden: int, dropout: float, k: int = 5,
-                 n_out: int | None = None, residual: bool = False):
+                 n_out: int | None = None, residual: bool = False, n_extra: int = 0):
         super().__init__()
         self.k = k
-        self.state = mlp(13 + 3 * k, mlp_hidden, state_embed, dropout)
+        self.state = mlp(13 + 3 * k + n_extra, mlp_hidden, state_embed, dropout)
         self.cell = nn.LSTMCell(state_embed + hidden, hidden)
         self.head = mlp(hidden, mlp_hidden, 3 * k if n_out is None else n_out, dropout)
         if residual:
             zero_last(self.head)
 
-    def forward(self, state, contacts_r, enc_next, hc):
-        e = self.state(torch.cat([state.float(), contacts_r.flatten(1).float()], -1))
+    @staticmethod
+    def _state_input(state, contacts_r, extra):
+        parts = [state.float(), contacts_r.flatten(1).float()]
+        return torch.cat(parts if extra is None else [*parts, extra.float()], -1)
+
+    def forward(self, state, contacts_r, enc_next, hc, extra=None):
+        """``extra`` (B, n_extra): more of the simulated state's description (the projected keypoints)."""
+        e = self.state(self._state_input(state, contacts_r, extra))
         h, c = self.cell(torch.cat([e, enc_next], -1), hc)
         return self.head(h), (h, c)
 
@@ -155,8 +161,8 @@ class DecoderCell(nn.Module):
         else:
             front, w_in = self.state, w_e
 
-        def step(t, state, contacts_r, hc):
-            a = front(torch.cat([state.float(), contacts_r.flatten(1).float()], -1))
+        def step(t, state, contacts_r, hc, extra=None):
+            a = front(self._state_input(state, contacts_r, extra))
             h, c = hc
             gates = torch.addmm(torch.addmm(pre[:, t], a, w_in.t()), h, cell.weight_hh.t())
             i, f, g, o = gates.chunk(4, 1)

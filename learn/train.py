@@ -142,7 +142,7 @@ def build(cfg: C.LearnConfig, data, pseudo_labels=None, shots: int = 0, eval_spl
     table = _features(backbone, cfg, dataset, progress)
     spatial = backbone.spatial(cfg.data.image_size)
     torch.manual_seed(cfg.train.seed)
-    model = ForceModel(cfg.model, backbone.channels, spatial)
+    model = ForceModel(cfg.model, backbone.channels, spatial, train.reader.config.camera)
     if cfg.model.feature_norm:
         if train_table is None:
             from learn.evaluate import batches
@@ -504,6 +504,7 @@ def make_config(args) -> C.LearnConfig:
                                pseudo_verdicts=tuple(v for v in (args.pseudo_verdicts or "").split(",") if v))
     model = dataclasses.replace(cfg.model, force_head=given(args.force_head, cfg.model.force_head),
                                 surface=given(args.surface, cfg.model.surface),
+                                decoder_keypoints=cfg.model.decoder_keypoints or args.decoder_keypoints,
                                 parallel_towers=cfg.model.parallel_towers and not args.sequential_towers)
     train = dataclasses.replace(cfg.train, seed=args.seed, lr=given(args.lr, cfg.train.lr),
                                 epochs=given(args.epochs, cfg.train.epochs),
@@ -704,6 +705,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--force-head", default=None, help=f"{' | '.join(C.FORCE_HEADS)} (default: wrench)")
     p.add_argument("--force-loss", default=None, help="regress: wrench (net wrench, default) | finger (paper)")
     p.add_argument("--surface", default=None, help="raw | soft")
+    p.add_argument("--decoder-keypoints", action="store_true",
+                   help="the decoder also sees the simulated keypoints projected into the image")
     p.add_argument("--sequential-towers", action="store_true",
                    help="run the two towers' LSTMs one after the other (default: at once; the same numbers)")
     p.add_argument("--threads", type=int, default=None, help=THREADS_HELP)

@@ -11,6 +11,7 @@ from forceopt.errors import ForceoptError
 from learn import train as T
 from learn.config import BackboneConfig, TrainConfig, preset
 from learn.features import batch_features
+from learn.losses import project_keypoints
 
 
 def test_the_oracle_feeds_the_true_keypoints_of_every_frame():
@@ -52,3 +53,26 @@ def test_early_stopping_counts_evaluations_without_improvement():
     assert T._stale(rows, 2, "gt-cp")  # two since 40
     assert not T._stale(rows + [{"epoch": 5, "val_kp_px": 39.0}], 2, "gt-cp")
     assert not T._stale([{"epoch": 1, "train_loss": 1.0}] * 5, 2, "gt-cp")  # no evaluation yet
+
+
+def test_the_decoder_can_see_the_simulated_keypoints_in_the_image():
+    from forceopt.geometry.camera import Camera
+    from learn.model import ForceModel
+
+    cfg = preset("tiny", "gt-cp")
+    cfg = cfg.replace(model=dataclasses.replace(cfg.model, decoder_keypoints=True))
+    with pytest.raises(ForceoptError, match="camera"):
+        ForceModel(cfg.model, 512, 49)
+    ctx = T.build(cfg, None, progress=False)
+    from learn.data import collate
+
+    batch = collate([ctx.train[i] for i in range(3)])
+    seen = ctx.model._keypoints_in_image(batch.state0, batch, ctx.sim.objects)
+    wh = torch.tensor([1920.0, 1080.0], dtype=torch.float64)
+    px = project_keypoints(batch.state0[:, None], ctx.sim.objects.keypoints[batch.object_index], ctx.camera)[:, 0]
+    assert seen.shape == (3, 20) and isinstance(ctx.model.camera, Camera)
+    assert torch.equal(seen, (px / wh).flatten(1))
+    # frame 0's state is the annotated pose: its keypoints land on frame 0's annotations (their noise)
+    vis = batch.visible[:, 0]
+    assert float((px - batch.keypoints_px[:, 0]).norm(dim=-1)[vis].median()) < 20
+    assert ctx.model.decoder.state[0].in_features == 13 + 15 + 20

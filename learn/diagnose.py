@@ -1,0 +1,164 @@
+"""``python -m learn.diagnose``: why a model does or does not learn (issue 19's diagnosis), as JSON.
+
+Two measurements on one batch of train clips, through the same model, simulator layer and loss as
+training (``learn.train.build``):
+
+- **overfit**: Adam on that one batch until its KP error is ≤ ``--target`` × the static hold's on the same
+  clips (or ``--steps`` steps): can the model fit anything at all?
+- **gradients** through the rollout, after the overfit: per simulated step t, ‖∂L/∂(head output)_t‖ and
+  ‖∂L/∂state_t‖, and per parameter group ‖∂L/∂θ‖, with the exact gradient (the torch replica) and with
+  central finite differences of PyBullet (the paper's eq. 2), and their relative difference.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from forceopt.cli.guard import OneLineParser, run_guarded
+from learn import baselines as bl
+from learn.config import BACKBONES, FORCE_HEADS, SimLayerConfig, preset
+from learn.data import collate
+from learn.features import batch_features
+from learn.losses import compute_loss, project_keypoints
+from learn.simulate import SimLayer
+from learn.threads import HELP as THREADS_HELP
+from learn.threads import apply as set_threads
+
+
+@dataclass(frozen=True)
+class Diagnosis:
+    """What :func:`diagnose` measured (px at 1920×1080; gradient norms in the loss's units)."""
+
+    static_hold_kp_px: float
+    start_kp_px: float
+    kp_px_by_step: list[tuple[int, float]]
+    reached_target_at: int | None
+    grad_per_step: dict[str, list[float]]
+    grad_per_group: dict[str, dict[str, float]]
+    exact_vs_central_rel: float
+
+
+def _kp_px(states, batch, objects, camera) -> float:
+    """Mean over the batch's visible keypoints of frames 1.. of the reprojection error, px."""
+    px = project_keypoints(states, objects.keypoints[batch.object_index], camera)
+    err = (px - batch.keypoints_px).norm(dim=-1)[:, 1:]
+    vis = batch.visible[:, 1:]
+    return float((err * vis).sum() / vis.sum())
+
+
+def _rollout_grads(ctx, batch, features, grad: str) -> tuple[dict[str, list[float]], dict[str, float], torch.Tensor]:
+    """‖∂L/∂raw_t‖ and ‖∂L/∂state_t‖ per step, ‖∂L/∂θ‖ per parameter group, the flat parameter gradient."""
+    sim = SimLayer(dataclasses.replace(ctx.config.sim, grad=grad, h_force=1e-3, h_contact=1e-3, h_state=1e-4),
+                   ctx.sim.objects, ctx.sim.sim_config)
+    model = ctx.model
+    model.zero_grad()
+    raws, states = [], []
+    unroll = model.decoder.unroll
+
+    def watched(enc):
+        step = unroll(enc)
+
+        def s(t, state, contacts_r, hc):
+            if state.requires_grad:  # the initial state is data
+                state.retain_grad()
+            states.append(state)
+            raw, hc = step(t, state, contacts_r, hc)
+            raw.retain_grad()
+            raws.append(raw)
+            return raw, hc
+        return s
+
+    model.decoder.unroll = watched
+    try:
+        pred = model(batch, features, sim)
+    finally:
+        del model.decoder.unroll
+    compute_loss(pred, batch, sim.objects, ctx.camera, ctx.config.mode, ctx.config.loss).total.backward()
+    per_step = {"head_output": [float(r.grad.norm()) if r.grad is not None else 0.0 for r in raws],
+                "state": [float(s.grad.norm()) if s.grad is not None else 0.0 for s in states]}
+    groups: dict[str, float] = {}
+    for name, p in model.named_parameters():
+        if p.grad is not None:
+            key = ".".join(name.split(".")[:2])
+            groups[key] = float(np.hypot(groups.get(key, 0.0), float(p.grad.norm())))
+    flat = torch.cat([p.grad.flatten().double() for p in model.parameters() if p.grad is not None])
+    return per_step, groups, flat
+
+
+def diagnose(mode: str = "gt-cp", force_head: str = "wrench", backbone: str = "resnet18", data=None,
+             clips: int = 16, steps: int = 300, target: float = 0.25, lr: float = 3e-3, seed: int = 0) -> Diagnosis:
+    """The two measurements (module docstring) on the first ``clips`` train clips of ``data``."""
+    from learn import train as T
+
+    cfg = preset("tiny", mode)
+    cfg = cfg.replace(model=dataclasses.replace(cfg.model, force_head=force_head),
+                      backbone=dataclasses.replace(cfg.backbone, name=backbone),
+                      train=dataclasses.replace(cfg.train, seed=seed))
+    ctx = T.build(cfg, data, progress=False)
+    g = torch.Generator().manual_seed(seed)
+    rows = torch.randperm(len(ctx.train), generator=g)[:clips].tolist()
+    batch = collate([ctx.train[i] for i in rows])
+    features = batch_features(ctx.backbone, ctx.train_table, batch).float()
+    with torch.no_grad():
+        _, sh_states, _ = bl.static_hold(batch, ctx.sim.objects, ctx.sim)
+    hold = _kp_px(sh_states, batch, ctx.sim.objects, ctx.camera)
+    opt = torch.optim.Adam(ctx.model.parameters(), lr=lr)
+    ctx.model.train()
+    history, reached = [], None
+    for step in range(steps + 1):
+        pred = ctx.model(batch, features, ctx.sim)
+        kp = _kp_px(pred.states.detach(), batch, ctx.sim.objects, ctx.camera)
+        if step % 10 == 0 or kp <= target * hold:
+            history.append((step, kp))
+        if kp <= target * hold:
+            reached = step
+            break
+        if step == steps:
+            break
+        opt.zero_grad()
+        compute_loss(pred, batch, ctx.sim.objects, ctx.camera, mode, cfg.loss).total.backward()
+        opt.step()
+    ctx.model.eval()
+    per_step, groups, flats = {}, {}, {}
+    for grad in ("exact", "central"):
+        ps, gr, flats[grad] = _rollout_grads(ctx, batch, features, grad)
+        per_step.update({f"{k}_{grad}": v for k, v in ps.items()})
+        groups[grad] = gr
+    rel = float((flats["exact"] - flats["central"]).norm() / flats["exact"].norm().clamp_min(1e-300))
+    return Diagnosis(hold, history[0][1], history, reached, per_step, groups, rel)
+
+
+def main(argv=None) -> int:
+    p = OneLineParser(prog="python -m learn.diagnose", description=__doc__.split("\n\n")[0])
+    p.add_argument("--mode", default="gt-cp", help="gt-cp | joint")
+    p.add_argument("--force-head", default="wrench", help=" | ".join(FORCE_HEADS))
+    p.add_argument("--backbone", default="resnet18", help=" | ".join(BACKBONES))
+    p.add_argument("--data", default=None, help="dataset root (default: the embedded demo data)")
+    p.add_argument("--clips", type=int, default=16)
+    p.add_argument("--steps", type=int, default=300)
+    p.add_argument("--target", type=float, default=0.25, help="stop at this fraction of the static hold's KP")
+    p.add_argument("--threads", type=int, default=None, help=THREADS_HELP)
+    args = p.parse_args(argv)
+
+    def body() -> int:
+        if args.mode not in ("gt-cp", "joint"):
+            from forceopt.errors import ForceoptError
+
+            raise ForceoptError(f"--mode: {args.mode!r}; the diagnosis trains the closed-loop decoder: gt-cp or joint")
+        set_threads(args.threads, 16, 64)
+        d = diagnose(args.mode, args.force_head, args.backbone, args.data, args.clips, args.steps, args.target)
+        print(json.dumps({"mode": args.mode, "force_head": args.force_head, "backbone": args.backbone,
+                          **dataclasses.asdict(d)}, sort_keys=True))
+        return 0
+
+    return run_guarded("learn.diagnose", body)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
