@@ -249,6 +249,9 @@ class TrainConfig:
         lr_schedule: ``constant`` (the authors') or ``cosine`` (lr · ½(1 + cos(π·e/epochs)) in epoch e, down
             to ``lr_min_factor`` · lr): a function of the epoch alone, so a resumed run follows it exactly.
         patience: stop once the val score has not improved for this many evaluations (0 = never).
+        select_initial: the untrained model (epoch 0) is a candidate for the best checkpoint too. With
+            the wrench head it is the static hold, so the selected model is never worse than physics
+            without learning on val.
     """
 
     epochs: int = 30
@@ -261,6 +264,7 @@ class TrainConfig:
     lr_schedule: str = "constant"
     lr_min_factor: float = 0.05
     patience: int = 0
+    select_initial: bool = True
 
     def __post_init__(self):
         _choice("lr_schedule", self.lr_schedule, ("constant", "cosine"))

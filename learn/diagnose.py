@@ -22,7 +22,7 @@ import torch
 
 from forceopt.cli.guard import OneLineParser, run_guarded
 from learn import baselines as bl
-from learn.config import BACKBONES, FORCE_HEADS, SimLayerConfig, preset
+from learn.config import BACKBONES, FORCE_HEADS, preset
 from learn.data import collate
 from learn.features import batch_features
 from learn.losses import compute_loss, project_keypoints

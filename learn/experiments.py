@@ -184,6 +184,13 @@ PRESETS = {
         shots=(1, 5, 10), fewshot_lr=1e-3, fewshot_epochs=20,
         noise=((0, 0), (2, 0.005), (5, 0.01), (10, 0.02), (20, 0.05), (30, 0.1)), noise_seeds=3,
         lr_schedule="cosine", patience=10, max_grad_norm=1.0),
+    # the same recipe on 4× the recordings: does more data move the test error?
+    "converge-large": ExperimentPreset(
+        "converge-large", "tiny", "runs/data/synth_large", _standard_plan(40, 4, 6, 16), seeds=3, epochs=40,
+        label_stride=7, separate_epochs=10, pretrain=(PLANE,), heldout=(SKILLET, PITCHER, DRILL),
+        shots=(1, 5, 10), fewshot_lr=1e-3, fewshot_epochs=20,
+        noise=((0, 0), (2, 0.005), (5, 0.01), (10, 0.02), (20, 0.05), (30, 0.1)), noise_seeds=3,
+        lr_schedule="cosine", patience=10, max_grad_norm=1.0),
     "paper": ExperimentPreset(
         "paper", "paper", "data/synth_paper", (), seeds=3, epochs=30, separate_epochs=10,
         per_object=(PLANE, SKILLET, PITCHER, DRILL), pretrain=(PLANE,),
@@ -232,9 +239,16 @@ def experiments(p: ExperimentPreset) -> dict[str, Experiment]:
              Row("random ResNet18, decoder sees the projected keypoints", RunSpec("gt-cp", decoder_keypoints=True)),
              Row("oracle, decoder sees the projected keypoints", RunSpec("gt-cp", backbone="oracle",
                                                                           decoder_keypoints=True))]
+    learns = [Row("joint (default head)", RunSpec("joint"), "test"), Row("GT-CP (default head)", gt),
+              Row("GT-CP, the paper's per-finger head", RunSpec("gt-cp", force_head="paper")),
+              Row("GT-CP, perception oracle (true 2D keypoints)", RunSpec("gt-cp", backbone="oracle")),
+              Row("regress on forceopt-fit pseudo-labels (default head)", RunSpec("regress", labels="fit"))]
     rev = [Row("forward clips (GT-CP model)", gt), Row("+ time-reversed clips (the authors')",
                                                          RunSpec("gt-cp", reverse=True))]
     return {
+        "learns": Experiment("learns", "Issue 19: does the model beat physics without learning?",
+                             "the paper reports no baseline", tuple(learns),
+                             "the model beats the static hold (KP, net force, net torque) on held-out clips"),
         "reverse": Experiment("reverse", "Beyond: time-reversed training clips (the authors' augmentation)",
                               "not in the paper (the authors' release adds them; the paper does not say)",
                               tuple(rev)),

@@ -332,6 +332,12 @@ def train_stage(ctx: Context, run_dir: Path, resume: bool, progress: bool = True
         random.seed(cfg.train.seed)
         if metrics_path.exists() and main:
             metrics_path.unlink()
+        if main and cfg.train.select_initial:
+            summary, _ = evaluate_model(ctx.model, ctx.dataset, ctx.table, ctx.backbone, ctx.sim, ctx.camera)
+            score = _selection_metric(summary, cfg.mode)
+            if np.isfinite(score):
+                best = score
+                save_checkpoint(run_dir / "ckpt_best.pt", ctx, opt, 0, best)
     if main:
         atomic_write_bytes(metrics_path, "".join(json.dumps(h, sort_keys=True) + "\n" for h in history).encode())
     gravity = float(np.linalg.norm(ctx.sim.sim_config.effective_gravity()))
