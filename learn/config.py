@@ -138,6 +138,9 @@ class ModelConfig:
             mean, per-channel sd) before the 1×1 conv. Not in the paper: a fixed affine map the conv could
             in principle learn, but a random frozen ResNet18's features vary across frames by ~0.07 of
             their constant pattern (measured on the demo data), which stalls the contact tower without it.
+        contact_prior: ``mean`` (the default): the contact head predicts a residual on the train split's
+            mean contacts of the clip's object, its last layer zero at initialisation, so an untrained
+            tower is the mean-CP baseline; ``none``: the paper's, contacts = r · head.
         decoder_keypoints: the decoder's state input also holds the simulated keypoints projected into
             the image (x / 1920, y / 1080): the state in the frames' own coordinates, so the decoder can
             compare where the simulation puts the object with what the next frame shows.
@@ -162,6 +165,7 @@ class ModelConfig:
     mu: float = 0.8
     surface_temperature: float = 0.05
     feature_norm: bool = True
+    contact_prior: str = "mean"
     decoder_keypoints: bool = False
     parallel_towers: bool = True
 
@@ -174,6 +178,7 @@ class ModelConfig:
             object.__setattr__(self, "force_head", "paper")
         _choice("force_head", self.force_head, FORCE_HEADS)
         _choice("surface", self.surface, ("raw", "soft"))
+        _choice("contact_prior", self.contact_prior, ("mean", "none"))
         if self.forces == "none" and self.contacts != "tower":
             raise ForceoptError("mode: forces=none predicts nothing unless contacts=tower")
         if not 0 <= self.dropout < 1:
@@ -384,14 +389,17 @@ def preset(name: str, mode: str = "joint") -> LearnConfig:
     """The preset ``name`` configured for ``mode``.
 
     ``paper``: the paper's widths (3×512 LSTMs, MLPs [·, 100, ·], 1×1 conv to 64, dropout 0.3), batch 64,
-    Adam 1e-3, clips of 10 at 224².
+    Adam 1e-3, clips of 10 at 224², pretrained EfficientNet-Lite0 features.
     ``tiny`` (CI): 1×1 conv to 8, one LSTM layer of 64, MLP 64, embeddings 64, dropout 0, batch 16,
     jitter off (features cached), a random frozen ResNet18.
     """
     _choice("preset", name, PRESETS)
     parts = mode_parts(mode)
     if name == "paper":
-        return LearnConfig(mode=mode, preset=name, model=ModelConfig(**parts))
+        # pretrained features: no ImageNet ResNet18 weights can be had here, EfficientNet-Lite0's ship
+        # in a wheel (their pose probe R² is 0.16 against a random network's 0.05, results/learn)
+        return LearnConfig(mode=mode, preset=name, model=ModelConfig(**parts),
+                           backbone=BackboneConfig(name="efficientnet_lite0"))
     return LearnConfig(
         mode=mode, preset=name,
         model=ModelConfig(embed_channels=8, hidden=64, layers=1, mlp_hidden=64, init_embed=32,

@@ -239,9 +239,10 @@ def experiments(p: ExperimentPreset) -> dict[str, Experiment]:
              Row("random ResNet18, decoder sees the projected keypoints", RunSpec("gt-cp", decoder_keypoints=True)),
              Row("oracle, decoder sees the projected keypoints", RunSpec("gt-cp", backbone="oracle",
                                                                           decoder_keypoints=True))]
-    learns = [Row("joint (default head)", RunSpec("joint"), "test"), Row("GT-CP (default head)", gt),
-              Row("GT-CP, the paper's per-finger head", RunSpec("gt-cp", force_head="paper")),
+    learns = [Row("GT-CP (default head)", gt),
               Row("GT-CP, perception oracle (true 2D keypoints)", RunSpec("gt-cp", backbone="oracle")),
+              Row("joint (default heads)", RunSpec("joint"), "test"),
+              Row("GT-CP, the paper's per-finger head", RunSpec("gt-cp", force_head="paper")),
               Row("regress on forceopt-fit pseudo-labels (default head)", RunSpec("regress", labels="fit"))]
     rev = [Row("forward clips (GT-CP model)", gt), Row("+ time-reversed clips (the authors')",
                                                          RunSpec("gt-cp", reverse=True))]

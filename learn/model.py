@@ -37,6 +37,7 @@ from learn.parts import (
     cone_forces,
     embed_frames,
     soft_surface,
+    zero_last,
 )
 from learn.simulate import SimLayer, sanitize_state
 from learn.split import split_wrench
@@ -95,6 +96,10 @@ class ForceModel(nn.Module):
         if cfg.contacts == "tower":
             self.cp_tower = nn.ModuleDict({"encoder": _encoder(cfg, feature_channels, feature_spatial),
                                            "head": ContactHead(cfg.hidden, cfg.mlp_hidden, cfg.dropout)})
+            if cfg.contact_prior == "mean":
+                zero_last(self.cp_tower["head"].net)
+                # (O, K, 3) m object frame: the train split's mean contacts per object (set_contact_prior)
+                self.register_buffer("contact_mean", torch.zeros(0, 5, 3, dtype=torch.float64))
         if cfg.forces != "none":
             self.force_tower = nn.ModuleDict({"encoder": _encoder(cfg, feature_channels, feature_spatial)})
         head = {"n_out": 6, "residual": True} if cfg.force_head == "wrench" else {}
@@ -109,6 +114,10 @@ class ForceModel(nn.Module):
         side = int(round(feature_spatial ** 0.5))
         self.register_buffer("feature_mean", torch.zeros(feature_channels, side, side))
         self.register_buffer("feature_std", torch.ones(feature_channels, 1, 1))
+
+    def set_contact_prior(self, mean_contacts: torch.Tensor) -> None:
+        """(O, K, 3) m object frame: the train split's mean contacts of each object of the table."""
+        self.contact_mean = mean_contacts.double().clone()
 
     def set_feature_stats(self, table: torch.Tensor) -> None:
         """Standardisation of the features (``ModelConfig.feature_norm``) from the train split's cached
@@ -152,6 +161,11 @@ class ForceModel(nn.Module):
         or None)."""
         raw = self.cp_tower["head"](last).double()
         r = objects.radius[batch.object_index][:, None, None]
+        if self.cfg.contact_prior == "mean":
+            if len(self.contact_mean) != len(objects.names):
+                raise ForceoptError("contact_prior mean: the model has no mean contacts for this object table "
+                                    "(set_contact_prior from the train split)")
+            raw = self.contact_mean[batch.object_index] / r + raw
         if self.cfg.surface == "soft":
             pts, nrm = soft_surface(raw, objects.surface_points[batch.object_index] / r,
                                     objects.surface_normals[batch.object_index], self.cfg.surface_temperature)

@@ -152,11 +152,16 @@ def build(cfg: C.LearnConfig, data, pseudo_labels=None, shots: int = 0, eval_spl
             train_table = None
         else:
             model.set_feature_stats(train_table)
+    train_contacts = train_mean_contacts(train)
+    if cfg.model.contacts == "tower" and cfg.model.contact_prior == "mean":
+        # an object without train clips (few-shot's held-out ones) starts at its COM
+        model.set_contact_prior(torch.tensor(np.stack([train_contacts.get(n, np.zeros((5, 3)))
+                                                       for n in train.objects.names])))
     if cfg.model.initial == "predicted":
         model.init_head.set_stats(torch.stack([train[i]["state0"] for i in range(len(train))]))
     sim = SimLayer.for_dataset(cfg.sim, train, seed=cfg.train.seed)  # the dataset's force frame, fps, gravity
     return Context(cfg, train, dataset, backbone, table, train_table, model, sim, train.reader.config.camera,
-                   train_mean_contacts(train))
+                   train_contacts)
 
 
 MAX_LABEL_WEIGHTS = 100.0  # a finger pushing with 100 object weights is no grasp (the demo's truth: < 4)

@@ -15,11 +15,18 @@ from learn.parts import cone_forces, soft_surface
 from learn.simulate import SimLayer
 
 
-def _model(mode, **model_kw):
+def _model(mode, train_ds=None, **model_kw):
+    """The tiny model of ``mode``; with ``train_ds``, its contact tower's prior is that split's mean."""
     cfg = preset("tiny", mode)
     cfg = cfg.replace(model=dataclasses.replace(cfg.model, **model_kw))
     torch.manual_seed(0)
-    return cfg, ForceModel(cfg.model, 512, 49)
+    model = ForceModel(cfg.model, 512, 49)
+    if train_ds is not None:
+        from learn.baselines import train_mean_contacts
+
+        means = train_mean_contacts(train_ds)
+        model.set_contact_prior(torch.tensor(np.stack([means[n] for n in train_ds.objects.names])))
+    return cfg, model
 
 
 def _grads(model, prefix):
@@ -29,7 +36,7 @@ def _grads(model, prefix):
 
 @pytest.mark.parametrize("mode", MODES)
 def test_every_mode_takes_one_step_on_a_mixed_object_batch(mode, train_ds, train_table, mixed_batch):
-    cfg, model = _model(mode)
+    cfg, model = _model(mode, train_ds)
     if mode == "init-pose":
         model.init_head.set_stats(mixed_batch.state0)
     sim = SimLayer(cfg.sim, train_ds.objects, train_ds.reader.config.sim)
@@ -58,7 +65,7 @@ def test_every_mode_takes_one_step_on_a_mixed_object_batch(mode, train_ds, train
 
 def test_joint_sends_the_keypoint_loss_into_the_contact_tower_and_separate_does_not(train_ds, train_table, mixed_batch):
     for mode, flows in (("joint", True), ("separate", False)):
-        cfg, model = _model(mode)
+        cfg, model = _model(mode, train_ds)
         model.train()
         sim = SimLayer(cfg.sim, train_ds.objects, train_ds.reader.config.sim)
         pred = model(mixed_batch, train_table[mixed_batch.frame_index].float(), sim)
@@ -86,7 +93,7 @@ def test_exact_and_central_gradients_of_the_loss_agree_on_two_clips(train_ds, tr
     b = mixed_batch.select([0, 2])
     grads = {}
     for grad in ("exact", "central"):
-        cfg, model = _model("joint")
+        cfg, model = _model("joint", train_ds)
         model.eval()  # no dropout in tiny anyway; the same network for both
         sim = SimLayer(SimLayerConfig(grad=grad, h_force=1e-3, h_contact=1e-3, h_state=1e-4),
                        train_ds.objects, train_ds.reader.config.sim)
@@ -115,3 +122,18 @@ def test_cone_head_pushes_inside_the_cone_and_soft_contacts_lie_near_the_surface
     d = closest_surface_points(obj.objects[1], (p[0] * r).numpy()).distances
     assert d.max() < 0.02 * float(r), d
     assert torch.allclose(nrm.norm(dim=-1), torch.ones(1, 5, dtype=torch.float64))
+
+
+def test_an_untrained_contact_tower_predicts_the_mean_contacts():
+    """contact_prior mean: the tower is a residual on the train split's mean contacts of the object."""
+    from learn import train as T
+    from learn.baselines import mean_contacts
+    from learn.data import collate
+
+    ctx = T.build(preset("tiny", "joint"), None, progress=False)
+    batch = collate([ctx.train[i] for i in (0, 40)])
+    with torch.no_grad():
+        pred = ctx.model(batch, T.batch_features(ctx.backbone, ctx.train_table, batch), ctx.sim)
+    mean = mean_contacts(ctx.train_contacts, batch, ctx.sim.objects)
+    assert torch.allclose(pred.contacts, mean, rtol=0, atol=1e-12)  # m; r·(mean/r) rounds
+    assert len(set(batch.object_index.tolist())) == 2

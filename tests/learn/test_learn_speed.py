@@ -10,16 +10,17 @@ from __future__ import annotations
 
 import dataclasses
 
+import numpy as np
 import pytest
 import torch
 from torch.nn import functional as F
 
 from forceopt.errors import ForceoptError
+from learn.baselines import train_mean_contacts
 from learn.concurrent import Branches
 from learn.config import preset
 from learn.losses import compute_loss
 from learn.model import ForceModel, Prediction
-from learn.parts import soft_surface
 from learn.simulate import SimLayer, sanitize_state
 
 
@@ -41,15 +42,8 @@ def reference_forward(model: ForceModel, batch, features, sim) -> Prediction:
     state0, ok0 = sanitize_state(model.initial_state(batch, objects))
     pose0 = state0[:, :7]
     out, _ = _old_encoder(model.cp_tower["encoder"], features, pose0)
-    raw = model.cp_tower["head"](out[:, -1]).double()
     r = objects.radius[batch.object_index][:, None, None]
-    normals = None
-    if cfg.surface == "soft":
-        pts, normals = soft_surface(raw, objects.surface_points[batch.object_index] / r,
-                                    objects.surface_normals[batch.object_index], cfg.surface_temperature)
-        contacts_pred = pts * r
-    else:
-        contacts_pred = raw * r
+    contacts_pred, normals = model.predict_contacts(out[:, -1], batch, objects)  # today's contact head
     use_gt = cfg.coupling == "detached" and model.training
     contacts = batch.contacts if use_gt else contacts_pred
     if use_gt:
@@ -126,6 +120,8 @@ def _setup(preset_name, mode, train_ds, **model_kw):
     cfg = cfg.replace(model=dataclasses.replace(cfg.model, **model_kw))
     torch.manual_seed(0)
     model = ForceModel(cfg.model, 512, 49)
+    means = train_mean_contacts(train_ds)
+    model.set_contact_prior(torch.tensor(np.stack([means[n] for n in train_ds.objects.names])))
     sim = SimLayer(cfg.sim, train_ds.objects, train_ds.reader.config.sim)
     return cfg, model, sim
 

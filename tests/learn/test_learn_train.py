@@ -25,8 +25,9 @@ def _history(run_dir):
 
 
 def test_tiny_joint_learns_and_beats_the_baselines_on_train(tmp_path):
-    """The CI-sized run: the separate stage then joint on the demo data (< 3 min on 2 cores)."""
-    cfg = _cfg("joint", 25, separate_epochs=15)
+    """The CI-sized run: the separate stage then joint on the demo data (< 3 min on 2 cores). The
+    default head starts at the static hold, so it must end below it on the clips it trained on."""
+    cfg = _cfg("joint", 15, separate_epochs=10)
     run_dir = tmp_path / "joint"
     test = T.run(cfg, None, run_dir, progress=False)
     sep, joint = _history(run_dir / "separate"), _history(run_dir)
