@@ -242,8 +242,7 @@ def experiments(p: ExperimentPreset) -> dict[str, Experiment]:
     learns = [Row("GT-CP (default head)", gt),
               Row("GT-CP, perception oracle (true 2D keypoints)", RunSpec("gt-cp", backbone="oracle")),
               Row("joint (default heads)", RunSpec("joint"), "test"),
-              Row("GT-CP, the paper's per-finger head", RunSpec("gt-cp", force_head="paper")),
-              Row("regress on forceopt-fit pseudo-labels (default head)", RunSpec("regress", labels="fit"))]
+              Row("GT-CP, the paper's per-finger head", RunSpec("gt-cp", force_head="paper"))]
     rev = [Row("forward clips (GT-CP model)", gt), Row("+ time-reversed clips (the authors')",
                                                          RunSpec("gt-cp", reverse=True))]
     return {
