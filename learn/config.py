@@ -138,9 +138,11 @@ class ModelConfig:
             mean, per-channel sd) before the 1×1 conv. Not in the paper: a fixed affine map the conv could
             in principle learn, but a random frozen ResNet18's features vary across frames by ~0.07 of
             their constant pattern (measured on the demo data), which stalls the contact tower without it.
-        contact_prior: ``mean`` (the default): the contact head predicts a residual on the train split's
-            mean contacts of the clip's object, its last layer zero at initialisation, so an untrained
-            tower is the mean-CP baseline; ``none``: the paper's, contacts = r · head.
+        contact_prior: ``none`` (the default, the paper's): contacts = r · head; ``mean``: the head
+            predicts a residual on the train split's mean contacts of the clip's object, its last layer
+            zero at initialisation, so an untrained tower is the mean-CP baseline. The mean of grasps
+            from different sides lies inside the object, and the split there cannot hold it: on the demo
+            data the tiny joint model then ends at 220 px on its train clips (8 px with ``none``).
         decoder_keypoints: the decoder's state input also holds the simulated keypoints projected into
             the image (x / 1920, y / 1080): the state in the frames' own coordinates, so the decoder can
             compare where the simulation puts the object with what the next frame shows.
@@ -165,7 +167,7 @@ class ModelConfig:
     mu: float = 0.8
     surface_temperature: float = 0.05
     feature_norm: bool = True
-    contact_prior: str = "mean"
+    contact_prior: str = "none"
     decoder_keypoints: bool = False
     parallel_towers: bool = True
 

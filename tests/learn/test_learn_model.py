@@ -130,7 +130,8 @@ def test_an_untrained_contact_tower_predicts_the_mean_contacts():
     from learn.baselines import mean_contacts
     from learn.data import collate
 
-    ctx = T.build(preset("tiny", "joint"), None, progress=False)
+    cfg = preset("tiny", "joint")
+    ctx = T.build(cfg.replace(model=dataclasses.replace(cfg.model, contact_prior="mean")), None, progress=False)
     batch = collate([ctx.train[i] for i in (0, 40)])
     with torch.no_grad():
         pred = ctx.model(batch, T.batch_features(ctx.backbone, ctx.train_table, batch), ctx.sim)
