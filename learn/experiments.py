@@ -166,6 +166,17 @@ def _standard_plan(train: int, val: int, test: int, frames: int) -> tuple:
                  for s, n in (("train", train), ("val", val), ("test", test)))
 
 
+def _converge(name: str, data: str, train: int, val: int, test: int) -> ExperimentPreset:
+    """The standard plan's objects and sweeps with `train`/`val`/`test` recordings per object, trained
+    until val is flat."""
+    return ExperimentPreset(
+        name, "tiny", data, _standard_plan(train, val, test, 16), seeds=3, epochs=40, label_stride=7,
+        separate_epochs=10, pretrain=(PLANE,), heldout=(SKILLET, PITCHER, DRILL), shots=(1, 5, 10),
+        fewshot_lr=1e-3, fewshot_epochs=20,
+        noise=((0, 0), (2, 0.005), (5, 0.01), (10, 0.02), (20, 0.05), (30, 0.1)), noise_seeds=3,
+        lr_schedule="cosine", patience=10, max_grad_norm=1.0)
+
+
 PRESETS = {
     "tiny": ExperimentPreset("tiny", "tiny", None, seeds=1, epochs=1, separate_epochs=1, shots=(1,),
                              fewshot_epochs=1, noise=((0, 0), (10, 0.02)), noise_seeds=2, label_stride=8,
@@ -178,19 +189,9 @@ PRESETS = {
         noise=((0, 0), (2, 0.005), (5, 0.01), (10, 0.02), (20, 0.05), (30, 0.1)), noise_seeds=3),
     # the standard data trained until the val curve is flat: 40 epochs on a cosine schedule, clipped,
     # stopped after 10 evaluations without a better val KP error
-    "converge": ExperimentPreset(
-        "converge", "tiny", "runs/data/synth_standard", _standard_plan(10, 2, 3, 16), seeds=3, epochs=40,
-        label_stride=7, separate_epochs=10, pretrain=(PLANE,), heldout=(SKILLET, PITCHER, DRILL),
-        shots=(1, 5, 10), fewshot_lr=1e-3, fewshot_epochs=20,
-        noise=((0, 0), (2, 0.005), (5, 0.01), (10, 0.02), (20, 0.05), (30, 0.1)), noise_seeds=3,
-        lr_schedule="cosine", patience=10, max_grad_norm=1.0),
+    "converge": _converge("converge", "runs/data/synth_standard", 10, 2, 3),
     # the same recipe on 4× the recordings: does more data move the test error?
-    "converge-large": ExperimentPreset(
-        "converge-large", "tiny", "runs/data/synth_large", _standard_plan(40, 4, 6, 16), seeds=3, epochs=40,
-        label_stride=7, separate_epochs=10, pretrain=(PLANE,), heldout=(SKILLET, PITCHER, DRILL),
-        shots=(1, 5, 10), fewshot_lr=1e-3, fewshot_epochs=20,
-        noise=((0, 0), (2, 0.005), (5, 0.01), (10, 0.02), (20, 0.05), (30, 0.1)), noise_seeds=3,
-        lr_schedule="cosine", patience=10, max_grad_norm=1.0),
+    "converge-large": _converge("converge-large", "runs/data/synth_large", 40, 4, 6),
     "paper": ExperimentPreset(
         "paper", "paper", "data/synth_paper", (), seeds=3, epochs=30, separate_epochs=10,
         per_object=(PLANE, SKILLET, PITCHER, DRILL), pretrain=(PLANE,),

@@ -170,15 +170,20 @@ def test_frame_jacobians_match_central_differences(backend, reference, any_objec
     cfg = SimConfig(compat=compat, force_frame=force_frame)
     s, f, c = _batch([any_object] * 2, 1, 21, force_scale=0.1 if compat else 1.0)
     bodies = BodyBatch.from_objects([any_object] * 2, cfg)
+    _assert_jacobians_match(backend, reference, bodies, s, f, c, any_object.name)
+
+
+def _assert_jacobians_match(backend, reference, bodies, s, f, c, what):
+    """The backend's frame Jacobians of the first frame against PyBullet's central differences."""
     fd = fd_frame_jacobians(reference, bodies, s, f[:, 0], c, SMALL)
     kw = {"steps": SMALL} if backend.name == "pybullet" else {}
     jac = backend.frame_jacobians(bodies, s, f[:, 0], c, **kw)
     assert_close(jac.next_state, fd.next_state, atol=1e-12, what="next state")
     for block in ("d_state", "d_force", "d_contact"):
         a, e = getattr(jac, block), getattr(fd, block)
-        assert a.shape == e.shape == (2, 13, 13 if block == "d_state" else 15)
+        assert a.shape == e.shape == (len(s), 13, 13 if block == "d_state" else 15)
         err = float(np.abs(a - e).max() / np.abs(e).max())
-        assert err <= 1e-6, f"{backend.name} {any_object.name} {block}: rel. err {err:.2e}"
+        assert err <= 1e-6, f"{backend.name} {what} {block}: rel. err {err:.2e}"
 
 
 # ------------------------------------------------------------------ simulation rates
@@ -213,14 +218,7 @@ def test_frame_jacobians_past_the_angular_limit(backend, reference, asymmetric_b
     s[:, 10:13] = FAST_SPIN
     s[1, 10:13] *= 0.3  # |ω|·dt = 0.64, below the limit
     bodies = BodyBatch.from_objects([asymmetric_box] * 2, cfg)
-    fd = fd_frame_jacobians(reference, bodies, s, f[:, 0], c, SMALL)
-    kw = {"steps": SMALL} if backend.name == "pybullet" else {}
-    jac = backend.frame_jacobians(bodies, s, f[:, 0], c, **kw)
-    assert_close(jac.next_state, fd.next_state, atol=1e-12, what="next state")
-    for block in ("d_state", "d_force", "d_contact"):
-        a, e = getattr(jac, block), getattr(fd, block)
-        err = float(np.abs(a - e).max() / np.abs(e).max())
-        assert err <= 1e-6, f"{backend.name} {block} at 60 Hz past the limit: rel. err {err:.2e}"
+    _assert_jacobians_match(backend, reference, bodies, s, f, c, "at 60 Hz past the limit")
 
 
 # ------------------------------------------------------------------ inputs, threads, devices
