@@ -21,6 +21,7 @@ import numpy as np
 import torch
 
 from forceopt.cli.guard import OneLineParser, run_guarded
+from forceopt.metrics import kp_error_px
 from learn import baselines as bl
 from learn.config import BACKBONES, FORCE_HEADS, preset
 from learn.data import collate
@@ -45,11 +46,14 @@ class Diagnosis:
 
 
 def _kp_px(states, batch, objects, camera) -> float:
-    """Mean over the batch's visible keypoints of frames 1.. of the reprojection error, px."""
+    """Mean over the batch's visible keypoints of frames 1.. of the reprojection error, px (the batch's
+    clips side by side as one clip's keypoints, for :func:`forceopt.metrics.kp_error_px`)."""
     px = project_keypoints(states, objects.keypoints[batch.object_index], camera)
-    err = (px - batch.keypoints_px).norm(dim=-1)[:, 1:]
-    vis = batch.visible[:, 1:]
-    return float((err * vis).sum() / vis.sum())
+
+    def frames_first(x):
+        return x.transpose(0, 1).reshape(x.shape[1], -1, *x.shape[3:]).numpy()
+
+    return kp_error_px(frames_first(px), frames_first(batch.keypoints_px), frames_first(batch.visible))
 
 
 def _rollout_grads(ctx, batch, features, grad: str) -> tuple[dict[str, list[float]], dict[str, float], torch.Tensor]:
@@ -64,11 +68,11 @@ def _rollout_grads(ctx, batch, features, grad: str) -> tuple[dict[str, list[floa
     def watched(enc):
         step = unroll(enc)
 
-        def s(t, state, contacts_r, hc):
+        def s(t, state, contacts_r, hc, extra=None):
             if state.requires_grad:  # the initial state is data
                 state.retain_grad()
             states.append(state)
-            raw, hc = step(t, state, contacts_r, hc)
+            raw, hc = step(t, state, contacts_r, hc, extra)
             raw.retain_grad()
             raws.append(raw)
             return raw, hc
