@@ -12,6 +12,7 @@ from torch.nn import functional as F
 
 from learn.lstm import lstm_layer
 from learn.pointwise import pointwise_conv
+from learn.split import contact_frames
 
 
 def mlp(n_in: int, hidden: int, n_out: int, dropout: float) -> nn.Sequential:
@@ -246,12 +247,8 @@ def cone_forces(raw, normals_world, mu: float):
     vector b in the contact's tangent plane with magnitude μ·softplus(a)·tanh(|b|) < μ·normal.
     normals_world (..., 3) unit inward. Returns (..., 3), in the raw head's units.
     """
-    n = normals_world
-    ref = torch.where(n[..., :1].abs() < 0.9, torch.tensor([1.0, 0.0, 0.0], dtype=n.dtype, device=n.device),
-                      torch.tensor([0.0, 1.0, 0.0], dtype=n.dtype, device=n.device))
-    t1 = torch.linalg.cross(n, ref)
-    t1 = t1 / t1.norm(dim=-1, keepdim=True)
-    t2 = torch.linalg.cross(n, t1)
+    frames = contact_frames(normals_world)
+    n, t1, t2 = frames[..., 0], frames[..., 1], frames[..., 2]
     fn = F.softplus(raw[..., 0:1])
     b = raw[..., 1:3]
     bn = (b * b).sum(-1, keepdim=True).add(1e-12).sqrt()

@@ -59,17 +59,16 @@ def contact_frames(normals: torch.Tensor) -> torch.Tensor:
     return torch.stack([n, t1, t2], -1)
 
 
-def _skew(r: torch.Tensor) -> torch.Tensor:
-    z = torch.zeros_like(r[..., 0])
-    x, y, w = r[..., 0], r[..., 1], r[..., 2]
-    return torch.stack([torch.stack([z, -w, y], -1), torch.stack([w, z, -x], -1),
-                        torch.stack([-y, x, z], -1)], -2)
-
-
 def local_grasp_map(lever_arms: torch.Tensor, frames: torch.Tensor) -> torch.Tensor:
     """(B, K, 3) lever arms, (B, K, 3, 3) frames -> A (B, 6, 3K): ``[F; τ] = A @ x`` for local forces x."""
-    blocks = torch.cat([frames, _skew(lever_arms) @ frames], -2)  # (B, K, 6, 3)
+    torques = torch.linalg.cross(lever_arms[..., :, None].expand_as(frames), frames, dim=-2)  # r × each axis
+    blocks = torch.cat([frames, torques], -2)  # (B, K, 6, 3)
     return blocks.permute(0, 2, 1, 3).reshape(blocks.shape[0], 6, -1)
+
+
+def _cone_coords(A: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """(B, K, 3) v = Aᵀy, the point each contact's cone projection starts from, for A (B, 6, 3K), y (B, 6)."""
+    return (A.transpose(1, 2) @ y[..., None])[..., 0].reshape(A.shape[0], -1, 3)
 
 
 def project_to_cones(v: torch.Tensor, mu: float) -> torch.Tensor:
@@ -109,17 +108,14 @@ def _dual(y, v, w, mu, rho=RHO):
 
 def _residual(y, A, w, mu, rho=RHO):
     """F (B, 6) = the dual's gradient ŵ − AΠ(Aᵀy) − y/ρ; differentiable in A, w (and y)."""
-    b, k = A.shape[0], A.shape[2] // 3
-    v = (A.transpose(1, 2) @ y[..., None])[..., 0].reshape(b, k, 3)
-    x = project_to_cones(v, mu)
+    x = project_to_cones(_cone_coords(A, y), mu)
     return w - (A @ x.flatten(1)[..., None])[..., 0] - y / rho
 
 
 def _dual_hessian(y, A, mu, rho=RHO):
     """(B, 6, 6) H = A J Aᵀ + I/ρ (minus the dual's generalised Hessian), positive definite."""
     b, k = A.shape[0], A.shape[2] // 3
-    v = (A.transpose(1, 2) @ y[..., None])[..., 0].reshape(b, k, 3)
-    J = _projection_jacobian(v, mu)  # (B, K, 3, 3)
+    J = _projection_jacobian(_cone_coords(A, y), mu)  # (B, K, 3, 3)
     Ab = A.reshape(b, 6, k, 3).permute(0, 2, 1, 3)  # (B, K, 6, 3)
     H = (Ab @ J @ Ab.transpose(-1, -2)).sum(1)
     return H + torch.eye(6, dtype=A.dtype, device=A.device) / rho
@@ -141,14 +137,13 @@ def _newton(y, A, w, mu, rhos, max_steps):
             if bool(done.all()):
                 break
             d = torch.linalg.solve(_dual_hessian(y, A, mu, rho), g)  # ascent direction
-            v0 = (A.transpose(1, 2) @ y[..., None])[..., 0]
-            dv = (A.transpose(1, 2) @ d[..., None])[..., 0]
+            v0, dv = _cone_coords(A, y), _cone_coords(A, d)
             # the dual along the ray for every candidate step at once (v is linear in the step)
             yy = y[:, None] + steps[None, :, None] * d[:, None]  # (B, S, 6)
-            vv = (v0[:, None] + steps[None, :, None] * dv[:, None]).reshape(b, -1, k, 3)
+            vv = v0[:, None] + steps[None, :, None, None] * dv[:, None]  # (B, S, K, 3)
             phi = _dual(yy.reshape(-1, 6), vv.reshape(-1, k, 3), w.repeat_interleave(len(steps), 0), mu,
                         rho).reshape(b, -1)
-            phi0 = _dual(y, v0.reshape(b, k, 3), w, mu, rho)
+            phi0 = _dual(y, v0, w, mu, rho)
             slope = (g * d).sum(-1)
             ok = phi >= phi0[:, None] + 1e-4 * steps[None] * slope[:, None]
             # near the solution rounding in the dual's value decides Armijo's test: take the full step
@@ -202,7 +197,6 @@ def split_wrench(wrench: torch.Tensor, lever_arms: torch.Tensor, normals: torch.
     dtype = wrench.dtype
     wrench, lever_arms, normals = wrench.double(), lever_arms.double(), normals.double()
     fs, ls = force_scale.double()[:, None], length_scale.double()[:, None]
-    b, k = lever_arms.shape[:2]
     frames = contact_frames(normals)
     A = local_grasp_map(lever_arms / ls[..., None], frames)
     w = torch.cat([wrench[:, :3] / fs, wrench[:, 3:] / (fs * ls)], -1)
@@ -213,6 +207,5 @@ def split_wrench(wrench: torch.Tensor, lever_arms: torch.Tensor, normals: torch.
             H = _dual_hessian(y, A, mu)
         step = torch.linalg.solve(H, _residual(y, A, w, mu))
         y = y + (step - step.detach())  # the implicit derivative; the value stays y*
-    v = (A.transpose(1, 2) @ y[..., None])[..., 0].reshape(b, k, 3)
-    x = project_to_cones(v, mu)
+    x = project_to_cones(_cone_coords(A, y), mu)
     return Split(((frames @ x[..., None])[..., 0] * fs[..., None]).to(dtype), y_star)
