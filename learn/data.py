@@ -106,6 +106,14 @@ class ClipBatch:
     def __len__(self) -> int:
         return len(self.ids)
 
+    def frame_start_states(self) -> torch.Tensor:
+        """(B, T-1, 13) the state each transition's forces act from (regress, which does not simulate):
+        frame 0's is ``state0``; a later frame's is its annotated pose with ``state0``'s velocities, or
+        ``state0`` where the frame has no pose (its zeroed quaternion)."""
+        later = torch.cat([self.poses[:, 1:-1], self.state0[:, None, 7:].expand(-1, self.poses.shape[1] - 2, -1)], -1)
+        later = torch.where(self.poses[:, 1:-1, 3:7].norm(dim=-1, keepdim=True) > 0.5, later, self.state0[:, None])
+        return torch.cat([self.state0[:, None], later], 1)
+
     def with_(self, **kw) -> ClipBatch:
         return replace(self, **kw)
 

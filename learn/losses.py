@@ -66,12 +66,10 @@ def wrench_loss(pred: torch.Tensor, target: torch.Tensor, lever_arms: torch.Tens
 
 
 def frame_lever_arms(batch: ClipBatch) -> torch.Tensor:
-    """(B, T-1, K, 3) m world: the contacts' lever arms at each frame a transition starts from (the
-    annotated pose; the initial state's where a frame has none)."""
-    q = batch.poses[:, :-1, 3:7]
-    q = torch.where(q.norm(dim=-1, keepdim=True) > 0.5, q, batch.state0[:, None, 3:7])
-    q = torch.cat([batch.state0[:, None, 3:7], q[:, 1:]], 1)
-    return torch.einsum("btij,bkj->btki", unitquat_to_rotmat(q), batch.contacts)
+    """(B, T-1, K, 3) m world: the contacts' lever arms at each frame a transition starts from
+    (:meth:`ClipBatch.frame_start_states`)."""
+    R = unitquat_to_rotmat(batch.frame_start_states()[..., 3:7])
+    return torch.einsum("btij,bkj->btki", R, batch.contacts)
 
 
 @dataclass(frozen=True)

@@ -234,11 +234,9 @@ class ForceModel(nn.Module):
         if self.cfg.forces == "regressor":
             raw = self.regressor(enc, contacts / r)
             forces, dual = [], None
+            starts = batch.frame_start_states()  # the annotated poses the forces act at
             for t in range(T - 1):
-                # the pose the frame's forces act at: annotated (a reversed clip's frame 0 is state0's)
-                at = batch.state0 if t == 0 else torch.cat([batch.poses[:, t], batch.state0[:, 7:]], -1)
-                at = torch.where(batch.poses[:, t, 3:7].norm(dim=-1, keepdim=True) > 0.5, at, batch.state0)
-                f, w, dual = self._forces(raw[:, t], at, contacts, normals, batch, sim, dual)
+                f, w, dual = self._forces(raw[:, t], starts[:, t], contacts, normals, batch, sim, dual)
                 forces.append(f)
                 wrenches.append(w)
             forces = torch.stack(forces, 1)
