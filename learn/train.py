@@ -266,9 +266,13 @@ def load_optimizer(opt: torch.optim.Adam, state: dict) -> None:
         g["fused"], g["foreach"] = True, None
 
 
+def _selection_key(mode: str) -> str:
+    """The val metric that picks the best checkpoint (and stops early)."""
+    return "cp_m" if mode == "cp-only" else "kp_px"
+
+
 def _selection_metric(summary: dict, mode: str) -> float:
-    key = "cp_m" if mode == "cp-only" else "kp_px"
-    v = summary["overall"].get(key)
+    v = summary["overall"].get(_selection_key(mode))
     return float("inf") if v is None or not np.isfinite(v) else float(v)
 
 
@@ -398,8 +402,6 @@ def train_stage(ctx: Context, run_dir: Path, resume: bool, progress: bool = True
     bar.close()
     if writer is not None:
         writer.close()
-    if stopped is None and _stale(history, cfg.train.patience, cfg.mode) and history[-1]["epoch"] < epochs:
-        stopped = history[-1]["epoch"]
     if main and history and (history[-1]["epoch"] == epochs or stopped is not None) \
             and not (run_dir / "ckpt_best.pt").is_file():
         key = "CP" if cfg.mode == "cp-only" else "KP"
@@ -415,7 +417,7 @@ def _stale(history: list[dict], patience: int, mode: str) -> bool:
     before them (early stopping; 0 = never)."""
     if patience <= 0:
         return False
-    key = "val_cp_m" if mode == "cp-only" else "val_kp_px"
+    key = "val_" + _selection_key(mode)
     scores = [h[key] for h in history if isinstance(h.get(key), (int, float)) and np.isfinite(h[key])]
     if len(scores) <= patience:
         return False
