@@ -350,19 +350,20 @@ def _refine(seq_all: Sequence, keep: np.ndarray, cfg: FitConfig, model, force_re
     # floored weights bias forces that change fast, worst at the clip's last frames, which only one
     # frame's keypoints pin (measured, 24 clean demo clips: median net force 2.3 %, up to 16 %). From the
     # floored fit (its basin) both prior weights are cut step by step, each solve from the last kept.
+    value = objective.evaluate(res.x, jacobian=False)  # the fit as it stands, for the steps below
     clean = _clean_continuation(cfg, scales.noise, _residual_rms(
-        problem.reprojection().project(objective.evaluate(res.x, jacobian=False).trajectory.states), _mask(seq_all, keep)))
+        problem.reprojection().project(value.trajectory.states), _mask(seq_all, keep)))
     if clean:
-        cost_now = dict(objective.evaluate(res.x, jacobian=False).term_costs()).get("reprojection", np.inf)
+        cost_now = dict(value.term_costs()).get("reprojection", np.inf)
         for _ in range(int(cfg.clean_steps)):
-            it, solved = solve(_mask(seq_all, keep), objective.evaluate(res.x, jacobian=False).params.forces,
+            it, solved = solve(_mask(seq_all, keep), value.params.forces,
                                w_smooth=w_smooth * CLEAN_STEP, w_magnitude=rcfg.w_magnitude * CLEAN_STEP,
                                w_cone=0.0, tol=min(cfg.tol, CLEAN_TOL), max_iter=max(cfg.max_iter, CLEAN_MAX_ITER))
             iterations += it
             cost = np.inf if solved is None else dict(solved[3].term_costs()).get("reprojection", np.inf)
             if not cost < cost_now:
                 break
-            (res, objective, problem, _), w_smooth, cost_now = solved, w_smooth * CLEAN_STEP, cost
+            (res, objective, problem, value), w_smooth, cost_now = solved, w_smooth * CLEAN_STEP, cost
             rcfg = dataclasses.replace(rcfg, w_magnitude=rcfg.w_magnitude * CLEAN_STEP)  # the cone stage's too
     # The rounds solve without the cone penalty: its kinks stall least_squares (measured on a clean
     # clip: 9 px residual at the evaluation cap with it, exact without it). A split outside the cones
@@ -371,7 +372,6 @@ def _refine(seq_all: Sequence, keep: np.ndarray, cfg: FitConfig, model, force_re
     # is not kept (if none is, the verdict reports the violation) — measured: one jump to the full
     # weight from an exact fit diverged to 49 px.
     seq = _mask(seq_all, keep)
-    value = objective.evaluate(res.x, jacobian=False)
     free_net = value.params.forces.sum(1)
     n_obs = 2 * int(seq.visible[1:].sum())
     fit_free = dict(value.term_costs()).get("reprojection", 0.0)  # the penalty-free fit, px²
