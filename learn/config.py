@@ -34,6 +34,7 @@ from forceopt.errors import ForceoptError
 
 MODES = ("joint", "separate", "gt-cp", "cp-only", "regress", "init-pose")
 PRESETS = ("tiny", "paper")
+MOTION_INPUTS = ("none", "add", "only")
 BACKBONES = ("resnet18", "efficientnet_lite0", "oracle")
 GRADS = ("exact", "central", "authors")
 FORCE_HEADS = ("wrench", "paper", "cone")
@@ -146,6 +147,13 @@ class ModelConfig:
         decoder_keypoints: the decoder's state input also holds the simulated keypoints projected into
             the image (x / 1920, y / 1080): the state in the frames' own coordinates, so the decoder can
             compare where the simulation puts the object with what the next frame shows.
+        motion: ``none`` (the paper's): the encoder reads the features; ``add``: also each frame's
+            feature differences to the previous frame and the second differences (velocity- and
+            acceleration-like channels), each standardised by its own train-split scale and soft-clipped
+            at ±MOTION_CLIP (:func:`learn.parts.motion_channels`); ``only``: the differences alone. A
+            frame's forces decide the next frame's pose through its acceleration, which the standardised
+            features carry only as a difference far below their own spread; ``only`` also withholds
+            where the object is, which identifies a recording.
         parallel_towers: how, not what: run the two towers' encoder LSTMs (joint, separate) at the same
             time, forward and backward, on two threads that share the intra-op threads
             (:mod:`learn.concurrent`; off without ≥ 2 threads or under DDP). The same numbers either way.
@@ -169,6 +177,7 @@ class ModelConfig:
     feature_norm: bool = True
     contact_prior: str = "none"
     decoder_keypoints: bool = False
+    motion: str = "none"
     parallel_towers: bool = True
 
     def __post_init__(self):
@@ -181,6 +190,7 @@ class ModelConfig:
         _choice("force_head", self.force_head, FORCE_HEADS)
         _choice("surface", self.surface, ("raw", "soft"))
         _choice("contact_prior", self.contact_prior, ("mean", "none"))
+        _choice("motion", self.motion, MOTION_INPUTS)
         if self.forces == "none" and self.contacts != "tower":
             raise ForceoptError("mode: forces=none predicts nothing unless contacts=tower")
         if not 0 <= self.dropout < 1:

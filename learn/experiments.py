@@ -74,6 +74,7 @@ class RunSpec:
     epochs: int | None = None
     reverse: bool = False
     decoder_keypoints: bool = False
+    motion: str = "none"
 
     @property
     def key(self) -> str:
@@ -82,7 +83,7 @@ class RunSpec:
         # force_head is named unless it is the paper's head, the default when the older records were made
         for name, default in (("grad", "exact"), ("force_head", "paper"), ("backbone", "resnet18"), ("labels", None),
                               ("shots", 0), ("lr", None), ("epochs", None), ("reverse", False),
-                              ("decoder_keypoints", False)):
+                              ("decoder_keypoints", False), ("motion", "none")):
             v = getattr(self, name)
             if v != default:
                 parts.append(f"{name}={v}")
@@ -242,6 +243,9 @@ def experiments(p: ExperimentPreset) -> dict[str, Experiment]:
                                                                           decoder_keypoints=True))]
     learns = [Row("GT-CP (default head)", gt),
               Row("GT-CP, perception oracle (true 2D keypoints)", RunSpec("gt-cp", backbone="oracle")),
+              Row("GT-CP, oracle, motion channels only", RunSpec("gt-cp", backbone="oracle", motion="only")),
+              Row("GT-CP, motion channels only", RunSpec("gt-cp", motion="only")),
+              Row("joint, motion channels only", RunSpec("joint", motion="only"), "test"),
               Row("joint (default heads)", RunSpec("joint"), "test"),
               Row("GT-CP, the paper's per-finger head", RunSpec("gt-cp", force_head="paper"))]
     rev = [Row("forward clips (GT-CP model)", gt), Row("+ time-reversed clips (the authors')",
@@ -315,7 +319,8 @@ class Runner:
                                     patience=self.preset.patience, max_grad_norm=self.preset.max_grad_norm)
         return cfg.replace(
             data=dataclasses.replace(cfg.data, objects=spec.objects, reverse=spec.reverse),
-            model=dataclasses.replace(cfg.model, force_head=spec.force_head, decoder_keypoints=spec.decoder_keypoints),
+            model=dataclasses.replace(cfg.model, force_head=spec.force_head, decoder_keypoints=spec.decoder_keypoints,
+                                      motion=spec.motion),
             backbone=dataclasses.replace(cfg.backbone, name=spec.backbone),
             sim=dataclasses.replace(cfg.sim, grad=spec.grad), train=train)
 
@@ -343,7 +348,7 @@ class Runner:
             c.append("--decoder-keypoints")
         for flag, v, d in (("--grad", spec.grad, "exact"), ("--force-head", spec.force_head, "wrench"),
                            ("--backbone", spec.backbone, "resnet18"), ("--shots", spec.shots, 0),
-                           ("--lr", spec.lr, None)):
+                           ("--lr", spec.lr, None), ("--motion", spec.motion, "none")):
             if v != d:
                 c.append(f"{flag} {v}")
         for flag, v, d in (("--lr-schedule", cfg.train.lr_schedule, "constant"), ("--patience", cfg.train.patience, 0),

@@ -36,6 +36,8 @@ from learn.parts import (
     SequenceEncoder,
     cone_forces,
     embed_frames,
+    motion_channels,
+    motion_scale,
     soft_surface,
     zero_last,
 )
@@ -93,6 +95,9 @@ class ForceModel(nn.Module):
         if cfg.decoder_keypoints and camera is None:
             raise ForceoptError("decoder_keypoints: the model needs the dataset's camera to project the keypoints")
         self.camera = camera  # a frozen value (the dataset's intrinsics), not learned state
+        c_backbone = feature_channels
+        if cfg.motion != "none":  # the encoders read [features, Δ, Δ²] or [Δ, Δ²] (parts.motion_channels)
+            feature_channels = (3 if cfg.motion == "add" else 2) * c_backbone
         if cfg.contacts == "tower":
             self.cp_tower = nn.ModuleDict({"encoder": _encoder(cfg, feature_channels, feature_spatial),
                                            "head": ContactHead(cfg.hidden, cfg.mlp_hidden, cfg.dropout)})
@@ -112,8 +117,10 @@ class ForceModel(nn.Module):
             self.init_head = InitialStateHead(cfg.mlp_hidden, cfg.dropout)
         self.branches = Branches(2)  # the two towers' LSTMs at once (ModelConfig.parallel_towers)
         side = int(round(feature_spatial ** 0.5))
-        self.register_buffer("feature_mean", torch.zeros(feature_channels, side, side))
-        self.register_buffer("feature_std", torch.ones(feature_channels, 1, 1))
+        self.register_buffer("feature_mean", torch.zeros(c_backbone, side, side))
+        self.register_buffer("feature_std", torch.ones(c_backbone, 1, 1))
+        if cfg.motion != "none":
+            self.register_buffer("motion_scale", torch.ones(2 * c_backbone, 1, 1))
 
     def set_contact_prior(self, mean_contacts: torch.Tensor) -> None:
         """(O, K, 3) m object frame: the train split's mean contacts of each object of the table."""
@@ -125,6 +132,8 @@ class ForceModel(nn.Module):
         t = table.float()
         self.feature_mean.copy_(t.mean(0))
         self.feature_std.copy_((t - self.feature_mean).std(dim=(0, 2, 3)).clamp_min(1e-4)[:, None, None])
+        if self.cfg.motion != "none":  # its rows run in time order within each recording (the frame table's)
+            self.motion_scale.copy_(motion_scale(t, 1e-2 * self.feature_std))
 
     # ------------------------------------------------------------------ pieces
     def initial_state(self, batch: ClipBatch, objects: ObjectTable) -> torch.Tensor:
@@ -142,6 +151,13 @@ class ForceModel(nn.Module):
         ≥ 2 intra-op threads."""
         encs = [t["encoder"] for t in (getattr(self, "cp_tower", None), getattr(self, "force_tower", None)) if t is not None]
         norm = (self.feature_mean, self.feature_std) if self.cfg.feature_norm else ()
+        if self.cfg.motion != "none":
+            keep = self.cfg.motion == "add"
+            features = motion_channels(features, self.motion_scale, keep)
+            if norm:  # the motion channels are standardised already
+                z = torch.zeros_like(self.motion_scale)
+                norm = (torch.cat([self.feature_mean, z.expand(-1, *self.feature_mean.shape[1:])])[-features.shape[2]:],
+                        torch.cat([self.feature_std, z + 1])[-features.shape[2]:])
         frames = embed_frames([e.frame for e in encs], features, *norm)
         xs = [e.lstm_input(f, pose0) for e, f in zip(encs, frames)]
         if len(encs) > 1 and self._parallel(features):

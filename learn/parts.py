@@ -51,6 +51,38 @@ def embed_frames(embeds: list[FrameEmbed], feats, mean=None, std=None) -> list[t
     return [e.drop(F.leaky_relu(yi, 0.01)).reshape(b, t, -1) for e, yi in zip(embeds, y)]
 
 
+MOTION_CLIP = 10.0  # soft clip of the standardised motion channels: a dropped keypoint or a cut is a jump
+
+
+def motion_scale(table: torch.Tensor, floor: torch.Tensor) -> torch.Tensor:
+    """(2C, 1, 1) the robust scale (1.4826 · median absolute deviation, per channel) of the first and
+    second differences of consecutive rows of a frame table (N, C, h, w) whose rows run in time order
+    within each recording (the few differences across recordings are what the robust scale ignores),
+    floored at ``floor`` (C, 1, 1) per channel (a channel that rarely changes, e.g. a visibility flag)."""
+    t = table.float()
+    scales = []
+    for d in (t[1:] - t[:-1], t[2:] - 2 * t[1:-1] + t[:-2]):
+        d = d.transpose(0, 1).flatten(1)  # (C, ·)
+        mad = (d - d.median(1, keepdim=True).values).abs().median(1).values
+        scales.append(torch.maximum(1.4826 * mad, floor.flatten()))
+    return torch.cat(scales)[:, None, None]
+
+
+def motion_channels(feats: torch.Tensor, scale: torch.Tensor, keep: bool = True) -> torch.Tensor:
+    """Features (B, T, C, h, w) -> (B, T, 3C, h, w): the features (unless not ``keep``: (B, T, 2C, h, w)),
+    their difference to the previous frame and their second difference (zero where a frame has no predecessor), the differences divided by
+    ``scale`` (2C, 1, 1) (:func:`motion_scale`) and soft-clipped at ±MOTION_CLIP. Frame t's second
+    difference x_t − 2x_{t−1} + x_{t−2} is the acceleration of frame t − 1, which the force of that frame
+    causes: the decoder's step t − 1 reads the encoder's output at t."""
+    x = feats.float()
+    d1 = torch.zeros_like(x)
+    d1[:, 1:] = x[:, 1:] - x[:, :-1]
+    d2 = torch.zeros_like(x)
+    d2[:, 2:] = d1[:, 2:] - d1[:, 1:-1]
+    d = MOTION_CLIP * torch.tanh(torch.cat([d1, d2], 2) / scale / MOTION_CLIP)
+    return torch.cat([x, d], 2) if keep else d
+
+
 class SequenceEncoder(nn.Module):
     """Frame embedding ⊕ initial-pose embedding (repeated over T) -> LSTM.
 

@@ -518,6 +518,7 @@ def make_config(args) -> C.LearnConfig:
     model = dataclasses.replace(cfg.model, force_head=given(args.force_head, cfg.model.force_head),
                                 surface=given(args.surface, cfg.model.surface),
                                 decoder_keypoints=cfg.model.decoder_keypoints or args.decoder_keypoints,
+                                motion=given(args.motion, cfg.model.motion),
                                 parallel_towers=cfg.model.parallel_towers and not args.sequential_towers)
     train = dataclasses.replace(cfg.train, seed=args.seed, lr=given(args.lr, cfg.train.lr),
                                 epochs=given(args.epochs, cfg.train.epochs),
@@ -720,6 +721,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--surface", default=None, help="raw | soft")
     p.add_argument("--decoder-keypoints", action="store_true",
                    help="the decoder also sees the simulated keypoints projected into the image")
+    p.add_argument("--motion", default=None, choices=C.MOTION_INPUTS,
+                   help="add: the encoder also reads the features' first and second differences over time; "
+                        "only: the differences alone (default: none)")
     p.add_argument("--sequential-towers", action="store_true",
                    help="run the two towers' LSTMs one after the other (default: at once; the same numbers)")
     p.add_argument("--threads", type=int, default=None, help=THREADS_HELP)

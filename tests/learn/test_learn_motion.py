@@ -1,0 +1,56 @@
+"""The motion channels: the features' differences over time."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+import torch
+
+from learn import baselines as bl
+from learn.config import ModelConfig, preset
+from learn.model import ForceModel
+from learn.parts import MOTION_CLIP, motion_channels, motion_scale
+from learn.simulate import SimLayer
+
+
+def test_the_second_difference_is_the_acceleration_of_the_frame_before():
+    t = torch.arange(6, dtype=torch.float64)
+    x = (0.5 * 0.3 * t ** 2 + 0.1 * t)[None, :, None, None, None]  # (1, 6, 1, 1, 1): a = 0.3 per frame²
+    out = motion_channels(x, torch.ones(2, 1, 1))
+    assert out.shape == (1, 6, 3, 1, 1) and torch.equal(out[:, :, 0], x.float()[:, :, 0])
+    d1, d2 = out[0, :, 1, 0, 0], out[0, :, 2, 0, 0]
+    assert d1[0] == 0 and d2[0] == 0 and d2[1] == 0  # no predecessor: no difference
+    # tanh's soft clip shrinks d by at most d²/(3·CLIP²) relative
+    tol = 1.01 * float(d1.abs().max()) ** 2 / (3 * MOTION_CLIP ** 2) + 1e-6  # + float32 rounding
+    assert torch.allclose(d1[1:], (x[0, 1:] - x[0, :-1]).flatten().float(), rtol=tol)
+    assert torch.allclose(d2[2:], torch.full((4,), 0.3), rtol=tol)
+    only = motion_channels(x, torch.ones(2, 1, 1), keep=False)
+    assert torch.equal(only, out[:, :, 1:])
+    jump = motion_channels(torch.tensor([0.0, 0.0, 1e6])[None, :, None, None, None], torch.ones(2, 1, 1))
+    assert float(jump[:, :, 1:].abs().max()) <= MOTION_CLIP  # a dropped keypoint's jump is clipped
+
+
+def test_the_motion_scale_is_robust_to_a_jump_between_recordings():
+    ramp = torch.cat([torch.arange(50.0) * 0.01, 100 + torch.arange(50.0) * 0.03])  # two recordings
+    table = torch.stack([ramp, torch.zeros(100)], 1)[..., None, None]  # (100, 2, 1, 1)
+    s = motion_scale(table, torch.full((2, 1, 1), 1e-3))
+    # channel 0's steps are 0.01 and 0.03 (and one jump of 100): its MAD is half their spread
+    assert s.shape == (4, 1, 1) and 0.005 < float(s[0]) < 0.04
+    assert float(s[1]) == pytest.approx(1e-3)  # a constant channel: the floor
+
+
+@pytest.mark.parametrize("motion", ["add", "only"])
+def test_with_motion_channels_the_model_still_starts_at_the_static_hold(motion, train_ds, train_table, mixed_batch):
+    cfg = preset("tiny", "gt-cp")
+    mcfg = dataclasses.replace(cfg.model, motion=motion)
+    torch.manual_seed(0)
+    model = ForceModel(mcfg, 512, 49)
+    model.set_feature_stats(train_table[:200])
+    assert model.force_tower["encoder"].frame.conv.in_channels == (3 if motion == "add" else 2) * 512
+    sim = SimLayer(cfg.sim, train_ds.objects, train_ds.reader.config.sim)
+    pred = model(mixed_batch, train_table[mixed_batch.frame_index].float(), sim)
+    forces, states, ok = bl.static_hold(mixed_batch, train_ds.objects, sim)
+    assert torch.equal(pred.forces.detach(), forces) and torch.equal(pred.states.detach(), states)
+    with pytest.raises(Exception, match="motion"):
+        ModelConfig(motion="both")
