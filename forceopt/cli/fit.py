@@ -1,12 +1,15 @@
 """``forceopt fit``: fit one sequence's fingertip forces through the simulator (or a whole split).
 
-    forceopt fit --sequence ID [--data DIR] [--solver casadi|scipy] [--sim casadi|pybullet]
+    forceopt fit --sequence ID [--data DIR] [--sim casadi|pybullet]
                  [--fit-contacts] [--fit-velocity] [--prior minnorm|smooth|minnorm+smooth] [--mu 0.8]
                  [--out DIR] [--json]
     forceopt fit --split S [--jobs N] [--backend loky|ray|dask] ...   (batch pseudo-labelling)
 
 Exit codes: 0 fitted (converged or stopped at the iteration cap: see ``status``), 1 the solver failed
 (recorded in the outputs), 2 a user error (one line on stderr).
+
+The CLI fits with SciPy's least_squares only: IPOPT (``FitConfig(solver="casadi")``) does not reach its
+error at the default objective (results/fit_entry_points.md), so it stays a Python-API expert option.
 """
 
 from __future__ import annotations
@@ -28,7 +31,9 @@ DATA_HELP = "dataset root in the DatasetForce layout (default: the embedded demo
 class FitFlags:
     sequence: str = flag("", "sequence id (see `forceopt data list`)")
     data: str = flag("", DATA_HELP)
-    solver: str = flag("scipy", "optimiser", choices=[s.value for s in Solver])
+    # no argparse choices: "casadi" gets the one line of fit_config, which says what to use instead
+    solver: str = flag(Solver.SCIPY.value, "optimiser: scipy (least_squares) only; IPOPT is an expert option "
+                                           "of the Python API (FitConfig.solver)")
     sim: str = flag("casadi", "dynamics model: the exact CasADi model or FD-PyBullet (the paper's)",
                     choices=[s.value for s in SimModel])
     fit_contacts: bool = flag(False, "also fit the contact points (kept on the mesh surface)")
@@ -75,6 +80,12 @@ class FitFlags:
     ids: str = flag("", "batch: fit only the sequence ids listed in this file (one per line)")
 
     def fit_config(self) -> FitConfig:
+        if self.solver.lower() == Solver.CASADI.value:
+            raise ForceoptError(f"--solver {self.solver}: not a CLI choice (IPOPT misses scipy's error at the default "
+                                "objective: results/fit_entry_points.md); use --solver scipy, the default, or "
+                                "FitConfig(solver='casadi') from Python")
+        if self.solver.lower() != Solver.SCIPY.value:
+            raise ForceoptError(f"--solver {self.solver}: unknown; the only choice is scipy (the default)")
         return FitConfig(solver=self.solver, sim=self.sim, prior=self.prior, mu=self.mu,
                          w_magnitude=self.w_magnitude, w_smooth=self.w_smooth,
                          fit_contacts=self.fit_contacts, fit_velocity=self.fit_velocity, cone=self.cone,

@@ -137,8 +137,10 @@ class FitConfig:
     """Resolved configuration of one per-sequence fit (saved next to every output).
 
     Attributes:
-        solver: "scipy" (least_squares, friction pyramid as bounds) or "casadi" (IPOPT, cone as
-            constraints).
+        solver: "scipy" (least_squares; the default estimator and the only one of ``forceopt fit``) or
+            "casadi" (IPOPT, cone as constraints): an expert option, not the default estimator — it needs
+            explicit prior weights, skips the refinement stage, and at the default objective does not
+            reach least_squares' error (results/fit_entry_points.md).
         sim: "casadi" (the exact model, exact derivatives) or "pybullet" (FD-PyBullet, the paper's way).
         prior: which prior splits the net wrench (see :class:`Prior`).
         mu: friction coefficient of every finger (≥ 0).
