@@ -141,10 +141,12 @@ class FitConfig:
             "casadi" (IPOPT, cone as constraints): an expert option, not the default estimator — it needs
             explicit prior weights, skips the refinement stage, and at the default objective does not
             reach least_squares' error (results/fit_entry_points.md).
-        sim: "casadi" (the exact model, exact derivatives) or "pybullet" (FD-PyBullet, the paper's way).
+        sim: "casadi" (the exact model, exact derivatives) or "pybullet" (FD-PyBullet, the paper's way;
+            the same stages, refinement included, with central-difference Jacobians: slower per solve).
         prior: which prior splits the net wrench (see :class:`Prior`).
         mu: friction coefficient of every finger (≥ 0).
-        fit_contacts: also fit the contact points (tangent offsets, re-projected onto the surface).
+        fit_contacts: also fit the contact points (tangent offsets, re-projected onto the surface); the
+            refinement then runs with the contacts held at those the contact solve found.
         fit_velocity: also fit the initial velocity (v0, ω0).
         robust_loss: per-keypoint robust loss of the reprojection error.
         robust_scale_px: px, scale of the robust loss.
@@ -175,8 +177,8 @@ class FitConfig:
         tol: relative tolerance on the cost (scipy ftol/xtol, IPOPT tol).
         refine: after the full solve, the refinement stage of :mod:`forceopt.fit.pipeline` (Cauchy loss,
             outliers judged against the fitted trajectory, and — with ``lambda_rule="evidence"`` — the
-            smoothness weight re-chosen by the marginal likelihood, ≤ ``REFINE_ROUNDS`` rounds). Only on
-            the default path: solver scipy, sim casadi, contacts given (``pipeline._refines``).
+            smoothness weight re-chosen by the marginal likelihood, ≤ ``REFINE_ROUNDS`` rounds). With
+            solver scipy, either ``sim``, contacts given or fitted (``pipeline._refines``); IPOPT skips it.
         rescue: a fit whose residual RMS exceeds the verdict's bound (3·max(σ̂, 1 px)) is fitted again
             without the annotations their own keypoint tracks reject, and the refit kept when its residual
             is lower (``pipeline._rescue``; clicks in frames of 3–4 points that no pose can judge).

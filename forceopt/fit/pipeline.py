@@ -259,12 +259,33 @@ def _solve(problem: _Problem, forces: np.ndarray, contacts: np.ndarray, normals_
 
 
 def _refines(cfg: FitConfig) -> bool:
-    """Whether the refinement stage runs: on the default path (least_squares through the exact CasADi
-    model, contacts given). IPOPT keeps its cone as constraints and needs explicit weights anyway, the
-    FD-PyBullet model is the paper's reference path (87 rollouts per frame and Jacobian: four more
-    solves are minutes), and fitted contacts move the data the outlier test judges."""
-    return (cfg.refine and Solver(cfg.solver) is Solver.SCIPY and SimModel(cfg.sim) is SimModel.CASADI
-            and not cfg.fit_contacts)
+    """Whether the refinement stage runs: with least_squares, through either frame model, contacts given
+    or fitted (then it refines at the contacts the contact solve found, :func:`_fixed_contacts`), so every
+    ``forceopt fit`` entry point is the same estimator. IPOPT keeps its cone as constraints and needs
+    explicit weights, so it is left out (an expert option, :class:`FitConfig`)."""
+    return cfg.refine and Solver(cfg.solver) is Solver.SCIPY
+
+
+def _fixed_contacts(seq: Sequence, seq_all: Sequence, cfg: FitConfig, model, force_reference,
+                    scales: ProblemScales, velocity0: np.ndarray, value):
+    """With ``fit_contacts``: the refinement's start at the contacts the contact solve found, held fixed,
+    so that its outlier test judges one model, not one whose contacts move with the points it keeps.
+
+    ``seq``: the sequence fitted (``seq_all`` with the per-frame outliers set aside); ``value``: the
+    contact solve's ObjectiveValue. Returns ((seq_all, cfg, normals_obj, res, objective,
+    problem) for :func:`_refine` — ``seq_all`` with those (K, 3) object-frame contacts, ``cfg`` without
+    ``fit_contacts``, one solve from the found forces at them — or None when that solve fails or ends
+    non-finite (the contact fit is then kept unrefined), and its iterations)."""
+    contacts = value.params.contacts
+    seq_fixed = dataclasses.replace(seq_all, contacts=contacts)
+    cfg_fixed = dataclasses.replace(cfg, fit_contacts=False)
+    normals = closest_surface_points(seq_all.object, contacts).normals
+    problem = _Problem(dataclasses.replace(seq, contacts=contacts), dataclasses.replace(cfg_fixed, w_cone=0.0),
+                       model, force_reference, scales)
+    res, objective, it = _solve(problem, value.params.forces, contacts, normals, velocity0)
+    if res.status == FAILED or not _finite(objective.evaluate(res.x, jacobian=False)):
+        return None, it
+    return (seq_fixed, cfg_fixed, normals, res, objective, problem), it
 
 
 def _finite(value) -> bool:
@@ -602,9 +623,11 @@ def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | N
     weight_N = float(seq.object.mass * np.linalg.norm(seq.gravity))
     scales = ProblemScales(noise, weight_N)
     # With the refinement on, the cone penalty waits for its last step (see _refine): the net wrench is
-    # fitted first, without the penalty's kinks
-    problem = _Problem(seq, dataclasses.replace(cfg, w_cone=0.0) if _refines(cfg) else cfg, model,
-                       force_reference, scales)
+    # fitted first, without the penalty's kinks. A contact solve keeps it: only the cones (and the weak
+    # anchor) hold moving contacts near the grasp; without them they slide across the object
+    # (results/fit_entry_points.md)
+    problem = _Problem(seq, dataclasses.replace(cfg, w_cone=0.0) if _refines(cfg) and not cfg.fit_contacts
+                       else cfg, model, force_reference, scales)
     reproj = problem.reprojection()
 
     def kp_of(forces, v0=velocity0):
@@ -657,10 +680,15 @@ def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | N
         iterations += it
         value = objective.evaluate(res.x, jacobian=False)
     evidence, free_net = None, None
-    if _refines(cfg) and res.status != FAILED and _finite(value):
+    refine_at = (seq_all, cfg, normals_obj, res, objective, problem)  # what _refine starts from
+    if cfg.fit_contacts and _refines(cfg) and res.status != FAILED and _finite(value):
+        refine_at, it = _fixed_contacts(seq, seq_all, cfg, model, force_reference, scales, velocity0, value)
+        iterations += it
+    if refine_at is not None and _refines(cfg) and res.status != FAILED and _finite(value):
         keep = seq.visible.copy()
+        r_seq, r_cfg, r_normals, res, objective, problem = refine_at
         res, objective, problem, keep, evidence, it, free_net = _refine(
-            seq_all, keep, cfg, model, force_reference, scales, normals_obj, velocity0, res, objective, problem)
+            r_seq, keep, r_cfg, model, force_reference, scales, r_normals, velocity0, res, objective, problem)
         iterations += it
         seq = _mask(seq_all, keep)
         reproj = problem.reprojection()
