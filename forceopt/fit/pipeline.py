@@ -623,8 +623,8 @@ def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | N
     weight_N = float(seq.object.mass * np.linalg.norm(seq.gravity))
     scales = ProblemScales(noise, weight_N)
     # With the refinement on, the cone penalty waits for its last step (see _refine): the net wrench is
-    # fitted first, without the penalty's kinks. A contact solve keeps it: only the cones (and the weak
-    # anchor) hold moving contacts near the grasp; without them they slide across the object
+    # fitted first, without the penalty's kinks. A contact solve keeps it: with the contacts free, the
+    # cones are what keeps the split physical, and without them it can end in a wrong basin
     # (results/fit_entry_points.md)
     problem = _Problem(seq, dataclasses.replace(cfg, w_cone=0.0) if _refines(cfg) and not cfg.fit_contacts
                        else cfg, model, force_reference, scales)
