@@ -293,7 +293,7 @@ def main(argv: list[str] | None = None) -> int:
          work / "o5"),
         ("fit: missing --data", ["fit", "--sequence", sid, "--data", str(work / "absent"), "--out",
                                  str(work / "o6")], work / "o6"),
-        ("fit: --solver casadi at defaults", fit + ["--solver", "casadi", "--out", str(work / "o7")], work / "o7"),
+        ("fit: --solver casadi (not a CLI choice)", fit + ["--solver", "casadi", "--out", str(work / "o7")], work / "o7"),
         ("fit: --fps 24 (no such files)", fit + ["--fps", "24", "--out", str(work / "o8")], work / "o8"),
         ("fit: non-numeric keypoint x", ["fit", "--sequence", sid, "--data", str(variant("bad_x", bad_x)), "--out",
                                          str(work / "o9")], work / "o9"),

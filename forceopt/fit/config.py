@@ -274,8 +274,8 @@ class FitConfig:
             # At the data-driven weights (tiny on clean data) IPOPT stops at its iteration cap far from
             # least_squares' answer (measured: 10–66 px off, once worse than its start): refuse rather
             # than return that with exit 0.
-            raise ForceoptError("solver casadi: needs explicit prior weights (--w-magnitude, and --w-smooth for "
-                                "a smooth prior; e.g. --prior minnorm --w-magnitude 1e-5); at the data-driven "
+            raise ForceoptError("solver casadi: needs explicit prior weights (w_magnitude, and w_smooth for "
+                                "a smooth prior; e.g. prior='minnorm', w_magnitude=1e-5); at the data-driven "
                                 "defaults it does not match the scipy solver, which is the default")
         check_positive("tol", self.tol)
         for name in ("fd_force_step", "fd_state_step", "fd_contact_step"):

@@ -39,7 +39,9 @@ state is taken as given, as in the paper.
    body-frame forces, :func:`_split_into_cones`), else by a continuation of the cone penalty; in those
    solves the minimum-norm prior pulls towards that re-split, not towards zero (``cone_anchor``).
 5. With ``fit_contacts``: the contacts move in their tangent planes during a solve, are then projected
-   onto the mesh, and the solve is repeated from there (≤ 3 rounds), so they end on the surface.
+   onto the mesh, and the solve is repeated from there (≤ 3 rounds), so they end on the surface; the
+   refinement (4) then runs with the contacts held where they ended. Every frame model (CasADi,
+   FD-PyBullet) runs the refinement; IPOPT (``solver="casadi"``, not a CLI choice) does not.
 6. **Rescue** (``FitConfig.rescue``, default on; :func:`_rescue`): a fit that does not explain its
    annotations (residual RMS above the verdict's 3·max(σ̂, 1 px)) is fitted again from the start
    without the clicks their own keypoint tracks reject (:func:`forceopt.fit.scales.track_outliers`),

@@ -48,7 +48,7 @@ def test_casadi_model_and_fd_pybullet_reach_the_same_forces():
     optimum, once both converge tightly (tol 1e-12; at the default 1e-8 they stop ~1e-3 apart along
     the prior-only directions). A 6-frame clip keeps the FD-PyBullet solve short."""
     seq = make_sequence(3, n_frames=6)
-    # a well-conditioned split; the refinement stage runs on the CasADi model only (pipeline._refines)
+    # a well-conditioned split; without the refinement, the solve alone is compared
     cfg = {"tol": 1e-12, "max_iter": 200, "prior": "minnorm", "w_magnitude": 1e-8, "refine": False}
     r_rep = fit_sequence(seq, FitConfig(sim="casadi", **cfg))
     r_pb = fit_sequence(seq, FitConfig(sim="pybullet", **cfg))
