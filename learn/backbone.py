@@ -75,9 +75,12 @@ class ResNet18(nn.Module):
                 nn.init.ones_(m.weight)
                 nn.init.zeros_(m.bias)
 
-    def features(self, x):
+    def features(self, x, layer: int = 4):
+        """(B, 3, H, W) -> the output of ``layer`` (1–4): (B, 64·2^(layer−1), H/2^(layer+1), W/2^(layer+1))."""
         x = self.maxpool(self.relu(self.bn1(self.conv1(x))))
-        return self.layer4(self.layer3(self.layer2(self.layer1(x))))
+        for i in range(1, layer + 1):
+            x = getattr(self, f"layer{i}")(x)
+        return x
 
     @staticmethod
     def normalize(x):
@@ -156,24 +159,28 @@ class Backbone(nn.Module):
 
     @property
     def channels(self) -> int:
-        return ORACLE_CHANNELS if self.net is None else self.net.channels
+        if self.net is None:
+            return ORACLE_CHANNELS
+        return self.net.channels >> (4 - self.config.layer)
 
     def spatial(self, image_size: int) -> int:
         """h·w of a feature map of an ``image_size`` square input."""
-        return 1 if self.net is None else (image_size // 32) ** 2
+        return 1 if self.net is None else (image_size // (32 >> (4 - self.config.layer))) ** 2
 
     def train(self, mode: bool = True):  # frozen: BN stays in eval mode whatever the caller does
         return super().train(False)
 
     @torch.no_grad()
     def features(self, x: torch.Tensor) -> torch.Tensor:
-        """(B, 3, H, W) RGB in [0, 1] -> (B, C, H/32, W/32) float32."""
-        return self.net.features(self.net.normalize(x.float()))
+        """(B, 3, H, W) RGB in [0, 1] -> (B, C, H/32, W/32) float32 (ResNet18's ``layer`` < 4: finer)."""
+        x = self.net.normalize(x.float())
+        return self.net.features(x) if self.config.layer == 4 else self.net.features(x, self.config.layer)
 
     def preprocessing(self, image_size: int) -> str:
         """What the cache key records about the input pipeline."""
         norm = "imagenet" if self.config.name == "resnet18" else "tflite127"
-        return f"pil-bilinear-{image_size}-{norm}"
+        layer = "" if self.config.layer == 4 else f"-layer{self.config.layer}"
+        return f"pil-bilinear-{image_size}-{norm}{layer}"
 
 
 def load_resnet18_weights(net: ResNet18, path: str | Path) -> None:

@@ -99,17 +99,24 @@ class BackboneConfig:
         cache: compute features once into the on-disk cache (frozen backbone); False runs the backbone
             on every step (needed for colour jitter).
         seed: init seed of a random backbone (part of its digest).
+        layer: ResNet18's stage whose map is the feature (4, the paper's: 512 × 7 × 7 at 224 px; 3: 256 ×
+            14 × 14; 2: 128 × 28 × 28): a finer map places a small object more precisely.
     """
 
     name: str = "resnet18"
     weights: str | None = None
     cache: bool = True
     seed: int = 0
+    layer: int = 4
 
     def __post_init__(self):
         _choice("backbone", self.name, BACKBONES)
         if self.name == "oracle" and not self.cache:
             raise ForceoptError("backbone oracle: reads the annotations, not the frames; --no-cache has no frames to run")
+        if self.layer not in (2, 3, 4):
+            raise ForceoptError(f"backbone layer: must be 2, 3 or 4, got {self.layer}")
+        if self.layer != 4 and self.name != "resnet18":
+            raise ForceoptError("backbone layer: a finer map is supported for resnet18 only")
         if self.weights is not None and self.name != "resnet18":
             raise ForceoptError("backbone-weights: a weight file is supported for resnet18 only")
 

@@ -528,6 +528,7 @@ def make_config(args) -> C.LearnConfig:
                                 lr_schedule=given(args.lr_schedule, cfg.train.lr_schedule),
                                 patience=given(args.patience, cfg.train.patience))
     backbone = dataclasses.replace(cfg.backbone, name=given(args.backbone, cfg.backbone.name),
+                                   layer=given(args.backbone_layer, cfg.backbone.layer),
                                    weights=args.backbone_weights, cache=cfg.backbone.cache and not args.no_cache)
     sim = dataclasses.replace(cfg.sim, grad=args.grad, fd_workers=args.fd_workers)
     loss = dataclasses.replace(cfg.loss, kp=given(args.kp_loss, cfg.loss.kp),
@@ -721,6 +722,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--surface", default=None, help="raw | soft")
     p.add_argument("--decoder-keypoints", action="store_true",
                    help="the decoder also sees the simulated keypoints projected into the image")
+    p.add_argument("--backbone-layer", type=int, default=None, choices=(2, 3, 4),
+                   help="resnet18's stage whose map is the feature (default 4: 7×7 at 224 px; 3: 14×14; 2: 28×28)")
     p.add_argument("--motion", default=None, choices=C.MOTION_INPUTS,
                    help="add: the encoder also reads the features' first and second differences over time; "
                         "only: the differences alone (default: none)")

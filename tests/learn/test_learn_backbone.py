@@ -76,3 +76,21 @@ def test_uncached_features_match_the_cache_and_jitter_changes_them(train_ds, bac
     torch.manual_seed(0)
     jittered = batch_features(backbone, None, b, jitter=0.05)
     assert not torch.allclose(jittered, plain, atol=1e-3)
+
+
+def test_a_finer_resnet18_stage_is_the_same_network_cut_earlier():
+    x = torch.rand(2, 3, 224, 224)
+    full = Backbone(BackboneConfig(name="resnet18"))
+    for layer, (c, side) in {2: (128, 28), 3: (256, 14)}.items():
+        b = Backbone(BackboneConfig(name="resnet18", layer=layer))
+        f = b.features(x)
+        assert f.shape == (2, c, side, side) and b.channels == c and b.spatial(224) == side ** 2
+        assert b.digest == full.digest  # the same weights
+        assert b.preprocessing(224) != full.preprocessing(224)  # ... in another cache
+        net = full.net
+        ref = net.features(net.normalize(x), layer)
+        assert torch.equal(f, ref)
+    with pytest.raises(ForceoptError, match="layer"):
+        BackboneConfig(name="efficientnet_lite0", layer=3)
+    with pytest.raises(ForceoptError, match="layer"):
+        BackboneConfig(layer=5)
