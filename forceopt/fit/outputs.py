@@ -75,6 +75,9 @@ def _trust(result: FitResult) -> dict:
     return {
         "verdict": None if result.verdict is None else result.verdict.label,
         "reasons": [] if result.verdict is None else list(result.verdict.reasons),
+        "notes": [] if result.verdict is None else list(result.verdict.notes),
+        "diagnostics": (None if result.verdict is None or result.verdict.diagnostics is None
+                        else result.verdict.diagnostics.to_dict()),
         "sigma_px": None if result.noise is None else result.noise.sigma_px,
         "sigma_at_floor": None if result.noise is None else result.noise.at_floor,
         "sigma_estimated": None if result.noise is None else result.noise.estimated,

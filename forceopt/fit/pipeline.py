@@ -728,7 +728,11 @@ def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | N
                     sigma_at_floor=noise.at_floor, visible=seq.visible, forces=params.forces,
                     weight_N=weight_N, cone_violation_N=cone_v, n_outliers=noise.n_outliers,
                     n_annotations=n_annotated, sigma_estimated=noise.estimated,
-                    cone_shift=net_force_shift(params.forces, free_net) if finite else float("nan"))
+                    cone_shift=net_force_shift(params.forces, free_net) if finite else float("nan"),
+                    status=status, residual_px=sim_px - seq.keypoints_px,
+                    net_force_cov=None if uncertainty is None else uncertainty.net_force_cov,
+                    lambda_smooth=float("nan") if evidence is None else evidence.lambda_smooth,
+                    evidence_sigma_px=float("nan") if evidence is None else evidence.sigma_px)
     if noise.n_outliers:
         notes.append(f"{noise.n_outliers} outlier annotation(s) set aside")
     if notes:

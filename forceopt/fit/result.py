@@ -166,6 +166,9 @@ class FitResult:
                 out.pop(k)
         out["message"] = self.message
         out["verdict_reasons"] = [] if self.verdict is None else list(self.verdict.reasons)
+        out["verdict_notes"] = [] if self.verdict is None else list(self.verdict.notes)
+        if self.verdict is not None and self.verdict.diagnostics is not None:
+            out["verdict_diagnostics"] = self.verdict.diagnostics.to_dict()
         if self.evidence is not None:
             out["lambda_smooth"] = self.evidence.lambda_smooth  # the marginal likelihood's choice
         if np.isfinite(self.cone_shift):

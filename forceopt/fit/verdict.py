@@ -27,9 +27,12 @@ Checks (each adds a reason; thresholds are in the problem's own scales, see
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
+
+from forceopt.fit.evidence import LAMBDA_GRID
 
 OK, SUSPECT, FAILED = "ok", "suspect", "failed"
 LOW_RESIDUAL = 0.5
@@ -49,20 +52,138 @@ def residual_above_bound(residual_rms_px: float, sigma_px: float) -> bool:
 
 
 @dataclass(frozen=True)
+class Diagnostics:
+    """The scalars a verdict is decided from (NaN where a fit has none); reported with the verdict.
+
+    Attributes:
+        kp_gain: final ÷ initial keypoint error (< 1: the fit gained).
+        residual_ratio: residual RMS per coordinate ÷ σ̂.
+        residual_max_ratio: the largest residual coordinate of an annotation kept, ÷ σ̂.
+        residual_lag1: correlation of each keypoint coordinate's residual with its own in the next
+            frame (visible pairs, frames 1..T−1): ≈ 0 for white noise, towards 1 for a motion the fit
+            does not follow.
+        net_force_rel_std: the fit's own predicted net-force error, √(Σ_t tr Cov_t) ÷ ‖ΣF̂‖ over all
+            frames (:mod:`forceopt.fit.uncertainty`), the counterpart of ``net_force_rel_error``.
+        lambda_smooth: the evidence's smoothness λ; lambda_edge: −1 / +1 when it is within one grid step
+            of the grid's low / high end (:data:`forceopt.fit.evidence.LAMBDA_GRID`), else 0.
+        evidence_sigma_ratio: the evidence's σ ÷ σ̂.
+        cone_violation_mg: friction-cone violation ÷ m|g|; cone_shift: see :func:`judge`.
+        max_force_mg: largest finger force ÷ m|g|.
+        n_few_frames: simulated frames with fewer than MIN_VISIBLE visible keypoints.
+        outlier_fraction: annotations set aside ÷ annotations.
+        capped: the solver stopped at its iteration cap; sigma_px, sigma_at_floor, sigma_estimated: σ̂.
+    """
+
+    kp_gain: float = float("nan")
+    residual_ratio: float = float("nan")
+    residual_lag1: float = float("nan")
+    residual_max_ratio: float = float("nan")
+    net_force_rel_std: float = float("nan")
+    lambda_smooth: float = float("nan")
+    lambda_edge: int = 0
+    evidence_sigma_ratio: float = float("nan")
+    cone_violation_mg: float = float("nan")
+    cone_shift: float = float("nan")
+    max_force_mg: float = float("nan")
+    n_few_frames: int = 0
+    first_few_frame: int = -1
+    outlier_fraction: float = 0.0
+    capped: bool = False
+    sigma_px: float = float("nan")
+    residual_rms_px: float = float("nan")
+    sigma_at_floor: bool = False
+    sigma_estimated: bool = True
+
+    def to_dict(self) -> dict:
+        """Strict-JSON scalars (NaN → None)."""
+        out = {}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            out[f.name] = None if isinstance(v, float) and not np.isfinite(v) else v
+        return out
+
+
+def residual_lag1(residual_px: np.ndarray, visible: np.ndarray) -> float:
+    """Lag-1 correlation in time of the keypoint residuals: residual_px (T, N, 2) px (simulated −
+    annotated), visible (T, N) bool; pairs of frames t, t+1 ≥ 1 where the keypoint is visible in both.
+    NaN without such pairs."""
+    r = np.where(visible[..., None], residual_px, np.nan)[1:]
+    a, b = r[:-1], r[1:]
+    both = np.isfinite(a) & np.isfinite(b)
+    if not both.any():
+        return float("nan")
+    a, b = a[both], b[both]
+    den = float(np.sqrt(np.sum(a * a) * np.sum(b * b)))
+    return float(np.sum(a * b) / den) if den > 0 else float("nan")
+
+
+def _rel_std(net_force_cov: np.ndarray | None, forces: np.ndarray) -> float:
+    if net_force_cov is None or not np.isfinite(net_force_cov).all() or not forces.size:
+        return float("nan")
+    net = float(np.linalg.norm(forces.sum(1)))
+    return float(np.sqrt(np.einsum("tii->", net_force_cov)) / net) if net > 0 else float("nan")
+
+
+def _lambda_edge(lam: float) -> int:
+    if not np.isfinite(lam):
+        return 0
+    lg = np.log10(np.asarray(LAMBDA_GRID))
+    step = float(np.min(np.diff(lg)))
+    x = np.log10(lam)
+    return -1 if x < lg[0] + step * (1 + 1e-6) else (1 if x > lg[-1] - step * (1 + 1e-6) else 0)
+
+
+@dataclass(frozen=True)
 class Verdict:
-    """label: "ok" | "suspect" | "failed"; reasons: one short sentence per failed check."""
+    """label: "ok" | "suspect" | "failed"; reasons: one short sentence per failed check; notes: findings
+    reported without making the fit suspect; diagnostics: what it was decided from (None: not given)."""
 
     label: str
     reasons: tuple[str, ...] = ()
+    notes: tuple[str, ...] = ()
+    diagnostics: Diagnostics | None = None
 
     def to_dict(self) -> dict:
-        return {"verdict": self.label, "reasons": list(self.reasons)}
+        out = {"verdict": self.label, "reasons": list(self.reasons), "notes": list(self.notes)}
+        if self.diagnostics is not None:
+            out["diagnostics"] = self.diagnostics.to_dict()
+        return out
+
+
+def diagnose(*, kp_error_px: float, kp_error_init_px: float, residual_rms_px: float, sigma_px: float,
+             sigma_at_floor: bool, visible: np.ndarray, forces: np.ndarray, weight_N: float,
+             cone_violation_N: float, n_outliers: int = 0, n_annotations: int = 0, sigma_estimated: bool = True,
+             cone_shift: float = float("nan"), status: str = "", residual_px: np.ndarray | None = None,
+             net_force_cov: np.ndarray | None = None, lambda_smooth: float = float("nan"),
+             evidence_sigma_px: float = float("nan")) -> Diagnostics:
+    """The :class:`Diagnostics` of a fit (arguments as :func:`judge`'s)."""
+    few = np.flatnonzero(visible[1:].sum(axis=1) < MIN_VISIBLE) + 1
+    fmax = float(np.linalg.norm(forces, axis=-1).max()) if forces.size else 0.0
+    lam = float("nan") if lambda_smooth is None else float(lambda_smooth)
+    return Diagnostics(
+        kp_gain=(kp_error_px / kp_error_init_px if np.isfinite(kp_error_init_px) and kp_error_init_px > 0
+                 else float("nan")),
+        residual_ratio=residual_rms_px / sigma_px,
+        residual_lag1=float("nan") if residual_px is None else residual_lag1(residual_px, visible),
+        residual_max_ratio=(float("nan") if residual_px is None or not visible[1:].any()
+                            else float(np.abs(residual_px[1:][visible[1:]]).max()) / sigma_px),
+        net_force_rel_std=_rel_std(net_force_cov, forces),
+        lambda_smooth=lam, lambda_edge=_lambda_edge(lam),
+        evidence_sigma_ratio=(float("nan") if evidence_sigma_px is None else float(evidence_sigma_px) / sigma_px),
+        cone_violation_mg=cone_violation_N / weight_N, cone_shift=float(cone_shift),
+        max_force_mg=fmax / weight_N, n_few_frames=int(few.size),
+        first_few_frame=int(few[0]) if few.size else -1,
+        outlier_fraction=n_outliers / n_annotations if n_annotations else 0.0,
+        capped=status == "max_iter", sigma_px=float(sigma_px), residual_rms_px=float(residual_rms_px),
+        sigma_at_floor=bool(sigma_at_floor), sigma_estimated=bool(sigma_estimated))
 
 
 def judge(*, solver_failed: bool, message: str, finite: bool, kp_error_px: float, kp_error_init_px: float,
           residual_rms_px: float, sigma_px: float, sigma_at_floor: bool, visible: np.ndarray,
           forces: np.ndarray, weight_N: float, cone_violation_N: float, n_outliers: int = 0,
-          n_annotations: int = 0, sigma_estimated: bool = True, cone_shift: float = float("nan")) -> Verdict:
+          n_annotations: int = 0, sigma_estimated: bool = True, cone_shift: float = float("nan"),
+          status: str = "", residual_px: np.ndarray | None = None, net_force_cov: np.ndarray | None = None,
+          lambda_smooth: float = float("nan"), evidence_sigma_px: float = float("nan")) -> Verdict:
     """The verdict of the module docstring.
 
     Args:
@@ -72,35 +193,52 @@ def judge(*, solver_failed: bool, message: str, finite: bool, kp_error_px: float
         visible: (T, N) bool; forces: (T−1, K, 3) N; weight_N: m|g|.
         cone_shift: how far the cone stage moved the net force, relative (NaN: it did not run;
             :attr:`forceopt.fit.result.FitResult.cone_shift`).
+        status: the solver's ("max_iter": stopped at its cap); residual_px: (T, N, 2) simulated −
+            annotated keypoints, px; net_force_cov: (T−1, 3, 3) N² (:mod:`forceopt.fit.uncertainty`);
+            lambda_smooth, evidence_sigma_px: the evidence's choice (NaN: no evidence).
     """
     if solver_failed or not finite:
         return Verdict(FAILED, (f"solver failed: {message}" if solver_failed else "non-finite trajectory",))
-    reasons = []
-    if np.isfinite(kp_error_init_px) and not kp_error_px < kp_error_init_px:
-        reasons.append(f"keypoint error {kp_error_px:.3g} px is not below the initialisation's "
-                       f"{kp_error_init_px:.3g} px")
-    if not sigma_estimated:
+    d = diagnose(kp_error_px=kp_error_px, kp_error_init_px=kp_error_init_px, residual_rms_px=residual_rms_px,
+                 sigma_px=sigma_px, sigma_at_floor=sigma_at_floor, visible=visible, forces=forces,
+                 weight_N=weight_N, cone_violation_N=cone_violation_N, n_outliers=n_outliers,
+                 n_annotations=n_annotations, sigma_estimated=sigma_estimated, cone_shift=cone_shift,
+                 status=status, residual_px=residual_px, net_force_cov=net_force_cov,
+                 lambda_smooth=lambda_smooth, evidence_sigma_px=evidence_sigma_px)
+    reasons, notes = decide(d, kp_error_px=kp_error_px, kp_error_init_px=kp_error_init_px,
+                            n_outliers=n_outliers, n_annotations=n_annotations, cone_violation_N=cone_violation_N,
+                            weight_N=weight_N)
+    return Verdict(SUSPECT if reasons else OK, tuple(reasons), tuple(notes), d)
+
+
+def decide(d: Diagnostics, **said) -> tuple[list[str], list[str]]:
+    """(reasons, notes) of the module docstring's checks on ``d``; ``said``: raw values the sentences
+    quote (kp_error_px, kp_error_init_px, n_outliers, n_annotations, cone_violation_N, weight_N)."""
+    reasons, notes = [], []
+    kp, kp0 = said.get("kp_error_px", float("nan")), said.get("kp_error_init_px", float("nan"))
+    if np.isfinite(d.kp_gain) and not d.kp_gain < 1:
+        reasons.append(f"keypoint error {kp:.3g} px is not below the initialisation's {kp0:.3g} px")
+    if not d.sigma_estimated:
         reasons.append(f"annotation noise not measurable (no frame with 4 keypoints, no track of 4 frames): "
-                       f"assumed {sigma_px:.3g} px (set it with --noise-px)")
-    elif not sigma_at_floor and residual_rms_px < LOW_RESIDUAL * sigma_px:
-        reasons.append(f"residual {residual_rms_px:.3g} px is below {LOW_RESIDUAL:g}× the estimated noise "
-                       f"{sigma_px:.3g} px (fitting the noise)")
-    if residual_above_bound(residual_rms_px, sigma_px):
-        reasons.append(f"residual {residual_rms_px:.3g} px is above {HIGH_RESIDUAL:g}× the estimated noise "
-                       f"{sigma_px:.3g} px")
-    few = np.flatnonzero(visible[1:].sum(axis=1) < MIN_VISIBLE) + 1
-    if few.size:
-        reasons.append(f"{few.size} frame(s) with fewer than {MIN_VISIBLE} visible keypoints "
-                       f"(first: frame {int(few[0])})")
-    fmax = float(np.linalg.norm(forces, axis=-1).max()) if forces.size else 0.0
-    if fmax > MAX_FORCE_MG * weight_N:
-        reasons.append(f"finger force {fmax:.3g} N is above {MAX_FORCE_MG:g}× the object's weight "
-                       f"({weight_N:.3g} N)")
-    if n_annotations and n_outliers > MAX_OUTLIER_FRACTION * n_annotations:
-        reasons.append(f"{n_outliers} of {n_annotations} annotations set aside as outliers")
-    if cone_violation_N > CONE_TOL_MG * weight_N:
-        reasons.append(f"friction-cone violation {cone_violation_N:.3g} N")
-    if cone_shift > CONE_SHIFT_MAX:
-        reasons.append(f"ill-conditioned: the friction cones moved the net force by {100 * cone_shift:.3g} % "
+                       f"assumed {d.sigma_px:.3g} px (set it with --noise-px)")
+    elif not d.sigma_at_floor and d.residual_ratio < LOW_RESIDUAL:
+        reasons.append(f"residual {d.residual_rms_px:.3g} px is below {LOW_RESIDUAL:g}× the estimated noise "
+                       f"{d.sigma_px:.3g} px (fitting the noise)")
+    if residual_above_bound(d.residual_rms_px, d.sigma_px):
+        reasons.append(f"residual {d.residual_rms_px:.3g} px is above {HIGH_RESIDUAL:g}× the estimated noise "
+                       f"{d.sigma_px:.3g} px")
+    if d.n_few_frames:
+        reasons.append(f"{d.n_few_frames} frame(s) with fewer than {MIN_VISIBLE} visible keypoints "
+                       f"(first: frame {d.first_few_frame})")
+    w = said.get("weight_N", float("nan"))
+    if d.max_force_mg > MAX_FORCE_MG:
+        reasons.append(f"finger force {d.max_force_mg * w:.3g} N is above {MAX_FORCE_MG:g}× the object's weight "
+                       f"({w:.3g} N)")
+    if d.outlier_fraction > MAX_OUTLIER_FRACTION:
+        reasons.append(f"{said.get('n_outliers')} of {said.get('n_annotations')} annotations set aside as outliers")
+    if d.cone_violation_mg > CONE_TOL_MG:
+        reasons.append(f"friction-cone violation {said.get('cone_violation_N', float('nan')):.3g} N")
+    if d.cone_shift > CONE_SHIFT_MAX:
+        reasons.append(f"ill-conditioned: the friction cones moved the net force by {100 * d.cone_shift:.3g} % "
                        f"(the cones and the keypoints disagree, and rounding decides where the fit stops)")
-    return Verdict(SUSPECT if reasons else OK, tuple(reasons))
+    return reasons, notes
