@@ -1,28 +1,32 @@
-"""A fit's verdict: ``ok``, ``suspect`` or ``failed``, with the reasons, from checks any user would make.
+"""A fit's verdict: ``ok``, ``suspect`` or ``failed``, with the reasons, notes and the diagnostics it rests on.
 
-Checks (each adds a reason; thresholds are in the problem's own scales, see
-:mod:`forceopt.fit.scales`):
+``suspect`` means "expect a larger net-force error than the fits called ``ok``": its checks are those that
+predict a large error on the noisy benchmark rows, and its one measured threshold is taken from there
+(results/fit_verdict.md). Thresholds are in the problem's own scales (:mod:`forceopt.fit.scales`).
+
+Reasons (each makes the fit ``suspect``):
 - the solver failed or the trajectory is not finite → ``failed``;
-- the final keypoint error is not below the initialisation's → ``suspect`` (nothing was gained);
-- the residual RMS per coordinate is below ``LOW_RESIDUAL`` × σ̂ (the fit follows the noise — too
-  few keypoints to pin the pose, or too weak a prior) or above ``HIGH_RESIDUAL`` × σ̂ (it does not
-  explain the annotations) → ``suspect``; σ̂ is the sequence's estimated annotation noise, and the
-  low check is skipped on noise-free data (σ̂ at its floor: there the residual *should* vanish);
-- a simulated frame with fewer than 3 visible keypoints (its pose is not pinned by its own
-  annotations; only the dynamics tie it to its neighbours) → ``suspect``;
-- a finger force above ``MAX_FORCE_MG`` × m|g| (far beyond what holds a hand-held object) → ``suspect``;
-- a friction-cone violation above ``CONE_TOL_MG`` × m|g| → ``suspect``;
-- more than ``MAX_OUTLIER_FRACTION`` of the annotations set aside as outliers → ``suspect``;
-- the annotation noise could not be estimated (no redundancy in the clip) and was assumed → ``suspect``;
+- the evidence chose a smoothness λ below ``LAMBDA_SMOOTH_MIN`` on annotations with σ̂ ≥
+  ``SIGMA_RESOLVED_PX``: the data ask for forces that change within the clip, and what such a force does
+  between frames is pinned by second differences of noisy poses. The measured predictor of a large
+  error; the test is skipped on sub-pixel annotations, which pin such forces;
 - the cone stage moved the net force by more than ``CONE_SHIFT_MAX`` (relative, all frames) from the
-  penalty-free fit's → ``suspect``: ill-conditioned. The stage should move the split, not the net force;
-  where it moves the net force, the friction cones and the keypoints pull against each other along a
-  nearly flat valley, its solves crawl (evaluation caps, spurious tolerance stops), and where they stop
-  is decided by rounding. Measured on 264 benchmark clips fitted with two BLAS kernels: the two clips
-  more than 0.6 % apart in net force (1 % and 11 %) both carry this flag under either kernel, no clip
-  without it is more than 0.54 % apart, and the flagged clips' median net-force error is 8 % against
-  2.6 % for the others on paper-length clips (21 % vs 5.6 % on short ones) — results/README.md, "BLAS
-  kernels and threads".
+  penalty-free fit's: ill-conditioned. The stage should move the split, not the net force; where it
+  moves the net force, the friction cones and the keypoints pull against each other along a nearly flat
+  valley, its solves crawl, and rounding decides where they stop (results/README.md, "BLAS kernels and
+  threads");
+- checks that the fit did its job, too rare on the benchmark to measure, kept for the failures they
+  catch (a wrong basin, a runaway finger): the final keypoint error is not below the initialisation's;
+  the residual RMS per coordinate is below ``LOW_RESIDUAL`` × σ̂ (the fit follows the noise; skipped at
+  σ̂'s floor, where the residual *should* vanish) or above ``HIGH_RESIDUAL`` × max(σ̂, 1 px) (it does not
+  explain the annotations); a finger force above ``MAX_FORCE_MG`` × m|g|.
+
+Notes (reported, not reasons: none predicts a large net-force error):
+- a simulated frame with fewer than ``MIN_VISIBLE`` visible keypoints (its pose is pinned only by the
+  dynamics);
+- a friction-cone violation above ``CONE_TOL_MG`` × m|g|;
+- more than ``MAX_OUTLIER_FRACTION`` of the annotations set aside as outliers;
+- the annotation noise could not be estimated (no redundancy in the clip) and was assumed.
 """
 
 from __future__ import annotations
@@ -42,13 +46,17 @@ CONE_TOL_MG = 5e-2  # a penalty leaves small violations (measured ~2 % of m|g| a
 MIN_VISIBLE = 3
 MAX_OUTLIER_FRACTION = 0.1  # more outliers than this: the annotations themselves are doubtful
 CONE_SHIFT_MAX = 0.05  # ~1.5× the median net-force error at 5 px on the paper benchmark
+# the evidence's λ on noisy clips is bimodal, at its grid's top step or well inside the grid: two steps
+# below the top lies in the gap between the two (results/fit_verdict.md)
+LAMBDA_SMOOTH_MIN = float(LAMBDA_GRID[-3])
+SIGMA_RESOLVED_PX = 1.0  # annotations this precise resolve what the fit needs: σ̂ below it is not a limit
 
 
 def residual_above_bound(residual_rms_px: float, sigma_px: float) -> bool:
     """The fit does not explain its annotations: residual RMS per coordinate above HIGH_RESIDUAL ×
     max(σ̂, 1 px) (px; a NaN residual is not above). The verdict's check, which the fit's cone stage and
     its rescue also use."""
-    return bool(residual_rms_px > HIGH_RESIDUAL * max(sigma_px, 1.0))
+    return bool(residual_rms_px > HIGH_RESIDUAL * max(sigma_px, SIGMA_RESOLVED_PX))
 
 
 @dataclass(frozen=True)
@@ -72,6 +80,8 @@ class Diagnostics:
         n_few_frames: simulated frames with fewer than MIN_VISIBLE visible keypoints.
         outlier_fraction: annotations set aside ÷ annotations.
         capped: the solver stopped at its iteration cap; sigma_px, sigma_at_floor, sigma_estimated: σ̂.
+        kp_error_px, kp_error_init_px, weight_N (m|g|, N), n_outliers, n_annotations: the values the
+            reasons quote.
     """
 
     kp_gain: float = float("nan")
@@ -93,6 +103,17 @@ class Diagnostics:
     residual_rms_px: float = float("nan")
     sigma_at_floor: bool = False
     sigma_estimated: bool = True
+    kp_error_px: float = float("nan")
+    kp_error_init_px: float = float("nan")
+    weight_N: float = float("nan")
+    n_outliers: int = 0
+    n_annotations: int = 0
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Diagnostics:
+        """The inverse of :meth:`to_dict` (None → NaN; keys it does not know are ignored)."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        return cls(**{k: float("nan") if v is None else v for k, v in d.items() if k in names})
 
     def to_dict(self) -> dict:
         """Strict-JSON scalars (NaN → None)."""
@@ -175,7 +196,9 @@ def diagnose(*, kp_error_px: float, kp_error_init_px: float, residual_rms_px: fl
         first_few_frame=int(few[0]) if few.size else -1,
         outlier_fraction=n_outliers / n_annotations if n_annotations else 0.0,
         capped=status == "max_iter", sigma_px=float(sigma_px), residual_rms_px=float(residual_rms_px),
-        sigma_at_floor=bool(sigma_at_floor), sigma_estimated=bool(sigma_estimated))
+        sigma_at_floor=bool(sigma_at_floor), sigma_estimated=bool(sigma_estimated),
+        kp_error_px=float(kp_error_px), kp_error_init_px=float(kp_error_init_px), weight_N=float(weight_N),
+        n_outliers=int(n_outliers), n_annotations=int(n_annotations))
 
 
 def judge(*, solver_failed: bool, message: str, finite: bool, kp_error_px: float, kp_error_init_px: float,
@@ -199,46 +222,44 @@ def judge(*, solver_failed: bool, message: str, finite: bool, kp_error_px: float
     """
     if solver_failed or not finite:
         return Verdict(FAILED, (f"solver failed: {message}" if solver_failed else "non-finite trajectory",))
-    d = diagnose(kp_error_px=kp_error_px, kp_error_init_px=kp_error_init_px, residual_rms_px=residual_rms_px,
-                 sigma_px=sigma_px, sigma_at_floor=sigma_at_floor, visible=visible, forces=forces,
-                 weight_N=weight_N, cone_violation_N=cone_violation_N, n_outliers=n_outliers,
-                 n_annotations=n_annotations, sigma_estimated=sigma_estimated, cone_shift=cone_shift,
-                 status=status, residual_px=residual_px, net_force_cov=net_force_cov,
-                 lambda_smooth=lambda_smooth, evidence_sigma_px=evidence_sigma_px)
-    reasons, notes = decide(d, kp_error_px=kp_error_px, kp_error_init_px=kp_error_init_px,
-                            n_outliers=n_outliers, n_annotations=n_annotations, cone_violation_N=cone_violation_N,
-                            weight_N=weight_N)
-    return Verdict(SUSPECT if reasons else OK, tuple(reasons), tuple(notes), d)
+    return decide(diagnose(
+        kp_error_px=kp_error_px, kp_error_init_px=kp_error_init_px, residual_rms_px=residual_rms_px,
+        sigma_px=sigma_px, sigma_at_floor=sigma_at_floor, visible=visible, forces=forces, weight_N=weight_N,
+        cone_violation_N=cone_violation_N, n_outliers=n_outliers, n_annotations=n_annotations,
+        sigma_estimated=sigma_estimated, cone_shift=cone_shift, status=status, residual_px=residual_px,
+        net_force_cov=net_force_cov, lambda_smooth=lambda_smooth, evidence_sigma_px=evidence_sigma_px))
 
 
-def decide(d: Diagnostics, **said) -> tuple[list[str], list[str]]:
-    """(reasons, notes) of the module docstring's checks on ``d``; ``said``: raw values the sentences
-    quote (kp_error_px, kp_error_init_px, n_outliers, n_annotations, cone_violation_N, weight_N)."""
+def decide(d: Diagnostics) -> Verdict:
+    """The ``ok`` / ``suspect`` verdict of a finite fit from its diagnostics (the module docstring's checks)."""
     reasons, notes = [], []
-    kp, kp0 = said.get("kp_error_px", float("nan")), said.get("kp_error_init_px", float("nan"))
     if np.isfinite(d.kp_gain) and not d.kp_gain < 1:
-        reasons.append(f"keypoint error {kp:.3g} px is not below the initialisation's {kp0:.3g} px")
+        reasons.append(f"keypoint error {d.kp_error_px:.3g} px is not below the initialisation's "
+                       f"{d.kp_error_init_px:.3g} px")
     if not d.sigma_estimated:
-        reasons.append(f"annotation noise not measurable (no frame with 4 keypoints, no track of 4 frames): "
-                       f"assumed {d.sigma_px:.3g} px (set it with --noise-px)")
+        notes.append(f"annotation noise not measurable (no frame with 4 keypoints, no track of 4 frames): "
+                     f"assumed {d.sigma_px:.3g} px (set it with --noise-px)")
     elif not d.sigma_at_floor and d.residual_ratio < LOW_RESIDUAL:
         reasons.append(f"residual {d.residual_rms_px:.3g} px is below {LOW_RESIDUAL:g}× the estimated noise "
                        f"{d.sigma_px:.3g} px (fitting the noise)")
     if residual_above_bound(d.residual_rms_px, d.sigma_px):
         reasons.append(f"residual {d.residual_rms_px:.3g} px is above {HIGH_RESIDUAL:g}× the estimated noise "
                        f"{d.sigma_px:.3g} px")
-    if d.n_few_frames:
-        reasons.append(f"{d.n_few_frames} frame(s) with fewer than {MIN_VISIBLE} visible keypoints "
-                       f"(first: frame {d.first_few_frame})")
-    w = said.get("weight_N", float("nan"))
     if d.max_force_mg > MAX_FORCE_MG:
-        reasons.append(f"finger force {d.max_force_mg * w:.3g} N is above {MAX_FORCE_MG:g}× the object's weight "
-                       f"({w:.3g} N)")
+        reasons.append(f"finger force {d.max_force_mg * d.weight_N:.3g} N is above {MAX_FORCE_MG:g}× the "
+                       f"object's weight ({d.weight_N:.3g} N)")
     if d.outlier_fraction > MAX_OUTLIER_FRACTION:
-        reasons.append(f"{said.get('n_outliers')} of {said.get('n_annotations')} annotations set aside as outliers")
-    if d.cone_violation_mg > CONE_TOL_MG:
-        reasons.append(f"friction-cone violation {said.get('cone_violation_N', float('nan')):.3g} N")
+        notes.append(f"{d.n_outliers} of {d.n_annotations} annotations set aside as outliers")
     if d.cone_shift > CONE_SHIFT_MAX:
         reasons.append(f"ill-conditioned: the friction cones moved the net force by {100 * d.cone_shift:.3g} % "
                        f"(the cones and the keypoints disagree, and rounding decides where the fit stops)")
-    return reasons, notes
+    if d.lambda_smooth < LAMBDA_SMOOTH_MIN and d.sigma_px >= SIGMA_RESOLVED_PX:
+        reasons.append(f"the evidence chose a smoothness λ of {d.lambda_smooth:.3g}, below {LAMBDA_SMOOTH_MIN:.3g}: "
+                       f"forces that change within the clip, which keypoints with {d.sigma_px:.3g} px of noise "
+                       f"pin poorly")
+    if d.n_few_frames:
+        notes.append(f"{d.n_few_frames} frame(s) with fewer than {MIN_VISIBLE} visible keypoints "
+                     f"(first: frame {d.first_few_frame})")
+    if d.cone_violation_mg > CONE_TOL_MG:
+        notes.append(f"friction-cone violation {d.cone_violation_mg * d.weight_N:.3g} N")
+    return Verdict(SUSPECT if reasons else OK, tuple(reasons), tuple(notes), d)

@@ -183,7 +183,8 @@ def sleepy_task(item_id):
     raise AssertionError("outlived its parent")
 
 
-def test_verdict_flags_frames_with_few_keypoints(box_sequence):
+def test_verdict_notes_frames_with_few_keypoints(box_sequence):
+    """Reported as a note, not a reason: such clips are no less accurate (results/fit_verdict.md)."""
     from forceopt.fit import FitConfig, fit_sequence
 
     vis = box_sequence.visible.copy()
@@ -191,5 +192,6 @@ def test_verdict_flags_frames_with_few_keypoints(box_sequence):
     seq = dataclasses.replace(box_sequence, visible=vis,
                               keypoints_px=np.where(vis[..., None], box_sequence.keypoints_px, np.nan))
     r = fit_sequence(seq, FitConfig(max_iter=5))
-    assert r.verdict.label == "suspect"
-    assert any("fewer than 3 visible keypoints (first: frame 4)" in x for x in r.verdict.reasons)
+    assert any("fewer than 3 visible keypoints (first: frame 4)" in x for x in r.verdict.notes)
+    assert not any("visible keypoints" in x for x in r.verdict.reasons)
+    assert r.summary_dict()["verdict_notes"] == list(r.verdict.notes)

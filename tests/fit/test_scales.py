@@ -7,7 +7,7 @@ from scipy.spatial.transform import Rotation
 
 from forceopt.fit.scales import (SIGMA_ASSUMED_PX, SIGMA_FLOOR_PX, SIGMA_PRIOR_MIN_PX, NoiseEstimate, ProblemScales,
                                  estimate_noise_px)
-from forceopt.fit.verdict import SUSPECT, judge
+from forceopt.fit.verdict import judge
 from forceopt.geometry.camera import DATASETFORCE_CAMERA
 from forceopt.geometry.projection import state_to_keypoints_px
 
@@ -66,7 +66,7 @@ def test_a_clip_without_redundancy_is_assumed_noisy_not_taken_for_noise_free():
     v = judge(solver_failed=False, message="", finite=True, kp_error_px=1.0, kp_error_init_px=5.0,
               residual_rms_px=3.0, sigma_px=SIGMA_ASSUMED_PX, sigma_at_floor=False, visible=np.ones_like(vis),
               forces=forces, weight_N=1.0, cone_violation_N=0.0, sigma_estimated=False)
-    assert v.label == SUSPECT and any("not measurable" in r for r in v.reasons)
+    assert any("not measurable" in n for n in v.notes)  # a note: such fits are not less accurate
 
 
 def test_weights_follow_noise_and_weight():
