@@ -1,4 +1,4 @@
-"""A fit's verdict: ``ok``, ``suspect`` or ``failed``, with the reasons, notes and the diagnostics it rests on.
+"""A fit's verdict: ``ok``, ``suspect`` or ``failed``, with reasons, notes and the diagnostics it rests on.
 
 ``suspect`` means "expect a larger net-force error than the fits called ``ok``": its checks are those that
 predict a large error on the noisy benchmark rows, and its one measured threshold is taken from there
@@ -173,10 +173,10 @@ class Verdict:
 
 def diagnose(*, kp_error_px: float, kp_error_init_px: float, residual_rms_px: float, sigma_px: float,
              sigma_at_floor: bool, visible: np.ndarray, forces: np.ndarray, weight_N: float,
-             cone_violation_N: float, n_outliers: int = 0, n_annotations: int = 0, sigma_estimated: bool = True,
-             cone_shift: float = float("nan"), status: str = "", residual_px: np.ndarray | None = None,
-             net_force_cov: np.ndarray | None = None, lambda_smooth: float = float("nan"),
-             evidence_sigma_px: float = float("nan")) -> Diagnostics:
+             cone_violation_N: float, n_outliers: int = 0, n_annotations: int = 0,
+             sigma_estimated: bool = True, cone_shift: float = float("nan"), status: str = "",
+             residual_px: np.ndarray | None = None, net_force_cov: np.ndarray | None = None,
+             lambda_smooth: float = float("nan"), evidence_sigma_px: float = float("nan")) -> Diagnostics:
     """The :class:`Diagnostics` of a fit (arguments as :func:`judge`'s)."""
     few = np.flatnonzero(visible[1:].sum(axis=1) < MIN_VISIBLE) + 1
     fmax = float(np.linalg.norm(forces, axis=-1).max()) if forces.size else 0.0
@@ -190,7 +190,8 @@ def diagnose(*, kp_error_px: float, kp_error_init_px: float, residual_rms_px: fl
                             else float(np.abs(residual_px[1:][visible[1:]]).max()) / sigma_px),
         net_force_rel_std=_rel_std(net_force_cov, forces),
         lambda_smooth=lam, lambda_edge=_lambda_edge(lam),
-        evidence_sigma_ratio=(float("nan") if evidence_sigma_px is None else float(evidence_sigma_px) / sigma_px),
+        evidence_sigma_ratio=(float("nan") if evidence_sigma_px is None
+                              else float(evidence_sigma_px) / sigma_px),
         cone_violation_mg=cone_violation_N / weight_N, cone_shift=float(cone_shift),
         max_force_mg=fmax / weight_N, n_few_frames=int(few.size),
         first_few_frame=int(few[0]) if few.size else -1,
@@ -231,7 +232,7 @@ def judge(*, solver_failed: bool, message: str, finite: bool, kp_error_px: float
 
 
 def decide(d: Diagnostics) -> Verdict:
-    """The ``ok`` / ``suspect`` verdict of a finite fit from its diagnostics (the module docstring's checks)."""
+    """The ``ok`` / ``suspect`` verdict of a finite fit from its diagnostics (the module docstring)."""
     reasons, notes = [], []
     if np.isfinite(d.kp_gain) and not d.kp_gain < 1:
         reasons.append(f"keypoint error {d.kp_error_px:.3g} px is not below the initialisation's "
@@ -251,12 +252,13 @@ def decide(d: Diagnostics) -> Verdict:
     if d.outlier_fraction > MAX_OUTLIER_FRACTION:
         notes.append(f"{d.n_outliers} of {d.n_annotations} annotations set aside as outliers")
     if d.cone_shift > CONE_SHIFT_MAX:
-        reasons.append(f"ill-conditioned: the friction cones moved the net force by {100 * d.cone_shift:.3g} % "
+        reasons.append(f"ill-conditioned: the friction cones moved the net force by "
+                       f"{100 * d.cone_shift:.3g} % "
                        f"(the cones and the keypoints disagree, and rounding decides where the fit stops)")
     if d.lambda_smooth < LAMBDA_SMOOTH_MIN and d.sigma_px >= SIGMA_RESOLVED_PX:
-        reasons.append(f"the evidence chose a smoothness λ of {d.lambda_smooth:.3g}, below {LAMBDA_SMOOTH_MIN:.3g}: "
-                       f"forces that change within the clip, which keypoints with {d.sigma_px:.3g} px of noise "
-                       f"pin poorly")
+        reasons.append(f"the evidence chose a smoothness λ of {d.lambda_smooth:.3g}, below "
+                       f"{LAMBDA_SMOOTH_MIN:.3g}: forces that change within the clip, which keypoints with "
+                       f"{d.sigma_px:.3g} px of noise pin poorly")
     if d.n_few_frames:
         notes.append(f"{d.n_few_frames} frame(s) with fewer than {MIN_VISIBLE} visible keypoints "
                      f"(first: frame {d.first_few_frame})")

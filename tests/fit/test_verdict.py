@@ -103,7 +103,8 @@ def test_the_diagnostics_values():
     forces = np.zeros((T - 1, 5, 3))
     forces[..., 2] = 1.0  # net force (0, 0, 5) N every frame
     cov = np.tile(np.diag([0.5, 0.5, 1.5]), (T - 1, 1, 1))  # trace 2.5 N² a frame
-    d = diagnose(kp_error_px=2.0, kp_error_init_px=8.0, residual_rms_px=1.5, sigma_px=3.0, sigma_at_floor=False,
+    d = diagnose(kp_error_px=2.0, kp_error_init_px=8.0, residual_rms_px=1.5, sigma_px=3.0,
+                 sigma_at_floor=False,
                  visible=np.ones((T, N), bool), forces=forces, weight_N=2.0, cone_violation_N=0.1,
                  net_force_cov=cov, lambda_smooth=float(LAMBDA_GRID[0]), evidence_sigma_px=6.0,
                  residual_px=np.full((T, N, 2), 3.0))
