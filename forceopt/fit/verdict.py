@@ -6,10 +6,9 @@ predict a large error on the noisy benchmark rows, and its one measured threshol
 
 Reasons (each makes the fit ``suspect``):
 - the solver failed or the trajectory is not finite → ``failed``;
-- the evidence chose a smoothness λ below ``LAMBDA_SMOOTH_MIN`` on annotations with σ̂ ≥
-  ``SIGMA_RESOLVED_PX``: the data ask for forces that change within the clip, and what such a force does
-  between frames is pinned by second differences of noisy poses. The measured predictor of a large
-  error; the test is skipped on sub-pixel annotations, which pin such forces;
+- the evidence chose a smoothness λ below ``LAMBDA_SMOOTH_MIN`` on noisy annotations: the data ask for
+  forces that change within the clip, and what such a force does between frames is pinned by second
+  differences of noisy poses. The measured predictor of a large error;
 - the cone stage moved the net force by more than ``CONE_SHIFT_MAX`` (relative, all frames) from the
   penalty-free fit's: ill-conditioned. The stage should move the split, not the net force; where it
   moves the net force, the friction cones and the keypoints pull against each other along a nearly flat
@@ -17,9 +16,13 @@ Reasons (each makes the fit ``suspect``):
   threads");
 - checks that the fit did its job, too rare on the benchmark to measure, kept for the failures they
   catch (a wrong basin, a runaway finger): the final keypoint error is not below the initialisation's;
-  the residual RMS per coordinate is below ``LOW_RESIDUAL`` × σ̂ (the fit follows the noise; skipped at
-  σ̂'s floor, where the residual *should* vanish) or above ``HIGH_RESIDUAL`` × max(σ̂, 1 px) (it does not
-  explain the annotations); a finger force above ``MAX_FORCE_MG`` × m|g|.
+  the residual RMS per coordinate is below ``LOW_RESIDUAL`` × σ̂ on noisy annotations (the fit follows
+  the noise) or above ``HIGH_RESIDUAL`` × max(σ̂, 1 px) (it does not explain the annotations); a finger
+  force above ``MAX_FORCE_MG`` × m|g|.
+
+"Noisy" is σ̂ ≥ ``SIGMA_PRIOR_MIN_PX`` (0.5 px): below it the fit treats the annotations as clean (its
+clean-data continuation, :func:`forceopt.fit.pipeline._clean_continuation`) and fits them near exactly,
+whatever λ the evidence chose, so a vanishing residual is right there.
 
 Notes (reported, not reasons: none predicts a large net-force error):
 - a simulated frame with fewer than ``MIN_VISIBLE`` visible keypoints (its pose is pinned only by the
@@ -37,6 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from forceopt.fit.evidence import LAMBDA_GRID
+from forceopt.fit.scales import SIGMA_PRIOR_MIN_PX
 
 OK, SUSPECT, FAILED = "ok", "suspect", "failed"
 LOW_RESIDUAL = 0.5
@@ -49,14 +53,13 @@ CONE_SHIFT_MAX = 0.05  # ~1.5× the median net-force error at 5 px on the paper 
 # the evidence's λ on noisy clips is bimodal, at its grid's top step or well inside the grid: two steps
 # below the top lies in the gap between the two (results/fit_verdict.md)
 LAMBDA_SMOOTH_MIN = float(LAMBDA_GRID[-3])
-SIGMA_RESOLVED_PX = 1.0  # annotations this precise resolve what the fit needs: σ̂ below it is not a limit
 
 
 def residual_above_bound(residual_rms_px: float, sigma_px: float) -> bool:
     """The fit does not explain its annotations: residual RMS per coordinate above HIGH_RESIDUAL ×
     max(σ̂, 1 px) (px; a NaN residual is not above). The verdict's check, which the fit's cone stage and
     its rescue also use."""
-    return bool(residual_rms_px > HIGH_RESIDUAL * max(sigma_px, SIGMA_RESOLVED_PX))
+    return bool(residual_rms_px > HIGH_RESIDUAL * max(sigma_px, 1.0))
 
 
 @dataclass(frozen=True)
@@ -240,7 +243,7 @@ def decide(d: Diagnostics) -> Verdict:
     if not d.sigma_estimated:
         notes.append(f"annotation noise not measurable (no frame with 4 keypoints, no track of 4 frames): "
                      f"assumed {d.sigma_px:.3g} px (set it with --noise-px)")
-    elif not d.sigma_at_floor and d.residual_ratio < LOW_RESIDUAL:
+    elif d.sigma_px >= SIGMA_PRIOR_MIN_PX and d.residual_ratio < LOW_RESIDUAL:
         reasons.append(f"residual {d.residual_rms_px:.3g} px is below {LOW_RESIDUAL:g}× the estimated noise "
                        f"{d.sigma_px:.3g} px (fitting the noise)")
     if residual_above_bound(d.residual_rms_px, d.sigma_px):
@@ -255,7 +258,7 @@ def decide(d: Diagnostics) -> Verdict:
         reasons.append(f"ill-conditioned: the friction cones moved the net force by "
                        f"{100 * d.cone_shift:.3g} % "
                        f"(the cones and the keypoints disagree, and rounding decides where the fit stops)")
-    if d.lambda_smooth < LAMBDA_SMOOTH_MIN and d.sigma_px >= SIGMA_RESOLVED_PX:
+    if d.lambda_smooth < LAMBDA_SMOOTH_MIN and d.sigma_px >= SIGMA_PRIOR_MIN_PX:
         reasons.append(f"the evidence chose a smoothness λ of {d.lambda_smooth:.3g}, below "
                        f"{LAMBDA_SMOOTH_MIN:.3g}: forces that change within the clip, which keypoints with "
                        f"{d.sigma_px:.3g} px of noise pin poorly")

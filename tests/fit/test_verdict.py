@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 from forceopt.fit.evidence import LAMBDA_GRID
-from forceopt.fit.verdict import (LAMBDA_SMOOTH_MIN, OK, SIGMA_RESOLVED_PX, SUSPECT, Diagnostics, decide,
-                                  diagnose, judge, residual_lag1)
+from forceopt.fit.scales import SIGMA_PRIOR_MIN_PX
+from forceopt.fit.verdict import (LAMBDA_SMOOTH_MIN, OK, SUSPECT, Diagnostics, decide, diagnose, judge,
+                                  residual_lag1)
 
 T, N = 10, 10
 
@@ -35,7 +36,7 @@ def test_a_plain_noisy_fit_is_ok():
     (LAMBDA_SMOOTH_MIN * 1.01, 3.0, False),
     (LAMBDA_SMOOTH_MIN * 0.99, 3.0, True),       # the data asked for forces that change within the clip
     (1e3, 5.0, True),
-    (1e3, 0.25, False),                          # sub-pixel annotations resolve such forces
+    (1e3, 0.25, False),                          # σ̂ from a clean clip's tracks: the fit is near exact
     (float("nan"), 3.0, False),                  # no evidence (fixed λ): no test
 ])
 def test_a_rough_smoothness_choice_on_noisy_keypoints_is_suspect(lam, sigma, flagged):
@@ -44,8 +45,15 @@ def test_a_rough_smoothness_choice_on_noisy_keypoints_is_suspect(lam, sigma, fla
     assert any(r.startswith("the evidence chose a smoothness λ") for r in v.reasons) == flagged
 
 
-def test_the_lambda_threshold_lies_inside_the_grid_with_the_one_px_scale():
-    assert LAMBDA_GRID[0] < LAMBDA_SMOOTH_MIN < LAMBDA_GRID[-1] and SIGMA_RESOLVED_PX == 1.0
+def test_the_lambda_threshold_lies_inside_the_grid():
+    assert LAMBDA_GRID[0] < LAMBDA_SMOOTH_MIN < LAMBDA_GRID[-1] and SIGMA_PRIOR_MIN_PX == 0.5
+
+
+@pytest.mark.parametrize("sigma, flagged", [(3.0, True), (0.27, False), (1e-3, False)])
+def test_a_residual_far_below_the_noise_is_suspect_only_on_noisy_annotations(sigma, flagged):
+    """On a clean clip (σ̂ at its floor, or from tracks at a few tenths of a px) an exact fit is right."""
+    v = judge(**_inputs(sigma_px=sigma, sigma_at_floor=sigma == 1e-3, residual_rms_px=1e-7))
+    assert any("fitting the noise" in r for r in v.reasons) == flagged and (v.label == SUSPECT) == flagged
 
 
 def test_few_keypoints_and_a_cone_violation_are_notes_not_reasons():
