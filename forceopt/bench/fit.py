@@ -256,6 +256,14 @@ def floor_one(seq, noise_px: float) -> dict:
             "floor_lambda": float(lam), "status": "floor", "verdict": ""}
 
 
+def few_keypoints_noted(rec: dict) -> bool:
+    """Whether a clip's verdict notes its frames with too few keypoints (a note, not a reason to suspect:
+    results/fit_verdict.md)."""
+    from forceopt.fit.verdict import MIN_VISIBLE
+
+    return any(f"fewer than {MIN_VISIBLE} visible keypoints" in n for n in rec.get("verdict_notes") or [])
+
+
 def _stats(records: list[dict], keys) -> dict:
     out = {}
     for k in keys:
@@ -270,7 +278,7 @@ def _entry(recs: list[dict], noisy: bool, noise_px: float) -> dict:
              "verdict": dict(sorted(Counter(r.get("verdict", "") for r in recs).items())),
              **_stats(recs, METRICS)}
     few = [r for r in recs if r.get("few_visible")]
-    entry["few_visible"] = {"n": len(few), "flagged_suspect": sum(r.get("verdict") == "suspect" for r in few)}
+    entry["few_visible"] = {"n": len(few), "noted": sum(few_keypoints_noted(r) for r in few)}
     cov = [r["net_force_coverage_95"] for r in recs if r.get("net_force_coverage_95") is not None]
     if cov:
         entry["net_force_coverage_95_mean"] = float(np.mean(cov))

@@ -3,7 +3,7 @@
 One row per object class × noise level × setting: median (p90) net-force error, its ratio to the floor
 row of the same class and level, to the best fixed-λ row (``lambda:L``), max finger force ÷ the true
 maximum, the median per-finger force error, how many clips end with a finger more than CONE_TOL_N
-outside its friction cone, verdicts, few-keypoint clips flagged, the 95 % coverage and seconds per fit. Below the table:
+outside its friction cone, verdicts, few-keypoint clips noted, the 95 % coverage and seconds per fit. Below the table:
 how sure those two ratios are (a bootstrap over clips, :func:`ratio_intervals`), and the coverage pooled
 over every noisy clip of the default setting (:func:`pooled_coverage`).
 
@@ -17,9 +17,11 @@ from collections import defaultdict
 
 import numpy as np
 
+from forceopt.bench.fit import few_keypoints_noted
+
 HEADER = ("| objects | noise | setting | n | net force median (p90) | ÷ floor | ÷ best fixed λ | max finger force "
           "÷ true max | per-finger error median | clips outside a cone | verdicts ok/suspect/failed | "
-          "few-keypoint clips flagged | 95 % coverage | s / fit |\n"
+          "few-keypoint clips noted | 95 % coverage | s / fit |\n"
           "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
 CONE_TOL_N = 0.05  # N: a violation counted in "clips outside a cone" (a penalty leaves ~1e-2 N)
 
@@ -68,7 +70,7 @@ def rows(clips: list[dict]) -> list[str]:
                    f" | {_ratio(f, floor)} | {_ratio(f, best_fixed)} | {max(mr):.2f} | "
                    f"{np.median(finger) if finger else float('nan'):.2f} | {outside} | "
                    f"{verdicts.count('ok')}/{verdicts.count('suspect')}/{verdicts.count('failed')} | "
-                   f"{sum(r.get('verdict') == 'suspect' for r in few)}/{len(few)} | "
+                   f"{sum(few_keypoints_noted(r) for r in few)}/{len(few)} | "
                    f"{100 * np.mean(cov):.0f} % | {np.median([r['seconds'] for r in v]):.1f} |")
     return out
 
