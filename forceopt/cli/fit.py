@@ -161,6 +161,10 @@ def run_fit(f: FitFlags) -> int:
         print(f"{result.sequence}: {result.status}, kp error {result.kp_error_px:.3f} px "
               f"(initialisation {result.kp_error_init_px:.3f} px), {result.timings.total:.2f} s -> {out}",
               file=sys.stderr)
+        if not result.net_torque_observable:
+            print(f"{result.sequence}: forces in the {result.force_frame} frame: the net force is observable, the net "
+                  "torque is not (it depends on the finger split, which the prior sets); no torque uncertainty "
+                  "is reported", file=sys.stderr)
     return 1 if result.status == "failed" else 0
 
 

@@ -4,12 +4,13 @@ Layout of ``out_dir``:
     pseudo_label.json  the authors' format {"t0__t1__…__t9": [T−1][5][3]} (N, world frame);
                        not written for a failed fit.
     pseudo_label.meta.json  its sidecar: verdict and reasons, σ̂, prior weights, per-frame net
-                       force/torque covariances (N², (N·m)²) and standard deviations.
+                       force/torque covariances (N², (N·m)²) and standard deviations — the torque's
+                       only where the fit's forces are held in the body frame (``net_torque_observable``).
     result.json        summary (the ``--json`` object), resolved config, prior weights, per-term
                        costs, timings, per-frame keypoint errors, solver history, forces and contacts.
     result.npz         arrays: forces, contacts, velocity0, states, keypoints_px, observed_px,
-                       kp_errors_px, init_forces, init_states, net_force_cov, net_torque_cov (and
-                       force_reference, when one was given).
+                       kp_errors_px, init_forces, init_states, net_force_cov, net_torque_cov (body
+                       frame only; and force_reference, when one was given).
 The folder is written as one set (:func:`write_fit_outputs`).
     fit.png            per-frame keypoint error of the fit and per-finger (and net) force magnitudes,
                        the ground truth dashed when the caller passes it.
@@ -85,9 +86,12 @@ def _trust(result: FitResult) -> dict:
         "residual_rms_px": _finite_or_none(float(result.residual_rms_px)),
         "weight_N": _finite_or_none(float(result.weight_N)),
         "net_force_cov_N2": None if u is None else _finite_or_none(u.net_force_cov),
-        "net_torque_cov_Nm2": None if u is None else _finite_or_none(u.net_torque_cov),
         "net_force_std_N": None if u is None else _finite_or_none(u.net_force_std()),
-        "net_torque_std_Nm": None if u is None else _finite_or_none(u.net_torque_std()),
+        # world-frame forces: the keypoints do not determine the net torque (FitResult.net_torque_observable),
+        # so no uncertainty is claimed for it
+        "net_torque_observable": result.net_torque_observable,
+        "net_torque_cov_Nm2": None if u is None or not result.net_torque_observable else _finite_or_none(u.net_torque_cov),
+        "net_torque_std_Nm": None if u is None or not result.net_torque_observable else _finite_or_none(u.net_torque_std()),
     }
 
 
@@ -220,8 +224,9 @@ def write_fit_outputs(result: FitResult, out_dir: str | Path, images: list[np.nd
         "kp_errors_px": result.kp_errors_px, "init_forces": result.init_forces,
         "init_states": result.init_states,
         **({} if result.force_reference is None else {"force_reference": result.force_reference}),
-        **({} if result.uncertainty is None else {"net_force_cov": result.uncertainty.net_force_cov,
-                                                   "net_torque_cov": result.uncertainty.net_torque_cov})})
+        **({} if result.uncertainty is None else {"net_force_cov": result.uncertainty.net_force_cov}),
+        **({} if result.uncertainty is None or not result.net_torque_observable
+           else {"net_torque_cov": result.uncertainty.net_torque_cov})})
     files["fit.png"] = plot_png(result, media)
     if np.isfinite(result.states).all():
         from forceopt.viz import gif_bytes

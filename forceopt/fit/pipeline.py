@@ -764,7 +764,7 @@ def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | N
         timings=Timings(t_init - t_start, t_warm - t_init, t_solve - t_warm, t_end - t_start),
         ground_truth=gt, force_reference=force_reference,
         noise=noise, weight_N=weight_N, residual_rms_px=residual_rms, robust_scale_px=problem.robust_scale_px,
-        verdict=verdict, uncertainty=uncertainty, evidence=evidence, free_net_force=free_net,
+        verdict=verdict, uncertainty=uncertainty, evidence=evidence, free_net_force=free_net, force_frame=force_frame,
     )
 
 

@@ -105,6 +105,8 @@ class FitResult:
             (:mod:`forceopt.fit.evidence`), or None (fixed weight, no smoothness prior, no refinement).
         free_net_force: (T−1, 3) N, the net force of the refinement's penalty-free rounds, before the cone
             stage moved the split (None without the refinement); see :attr:`cone_shift`.
+        force_frame: the simulator's force frame the fit ran in (``SimConfig.force_frame``); see
+            :attr:`net_torque_observable`.
     """
 
     sequence: str
@@ -140,6 +142,15 @@ class FitResult:
     uncertainty: WrenchUncertainty | None = None
     evidence: EvidenceChoice | None = None
     free_net_force: np.ndarray | None = None
+    force_frame: str = "world"
+
+    @property
+    def net_torque_observable(self) -> bool:
+        """Whether the keypoints determine the net torque: with forces held in the body frame the squeeze
+        forces are an exact null space of the motion; held in the world frame, the lever arms turn under
+        them during a frame, so the torque also depends on the squeeze split, which only the prior sets
+        (DESIGN.md §7, :func:`forceopt.metrics.net_torque`). The net force is observable in both."""
+        return self.force_frame == "body"
 
     @property
     def cone_shift(self) -> float:
@@ -173,4 +184,6 @@ class FitResult:
             out["lambda_smooth"] = self.evidence.lambda_smooth  # the marginal likelihood's choice
         if np.isfinite(self.cone_shift):
             out["cone_shift"] = self.cone_shift
+        out["force_frame"] = self.force_frame
+        out["net_torque_observable"] = self.net_torque_observable
         return out

@@ -87,3 +87,22 @@ def test_the_benchmark_floor_linearises_in_the_data_force_frame(micro_dataset, m
     rec = floor_one(seq, 0.0)
     assert frames == ["body"] == [seq.force_frame]
     assert np.isfinite(rec["net_force_rel_error"]) and rec["net_force_rel_error"] < 1e-2
+
+
+def test_a_world_frame_fit_reports_no_torque_uncertainty():
+    """Held in the world frame the net torque depends on the unobservable split: the outputs say so and
+    claim no uncertainty for it; in the body frame they report both."""
+    import numpy as np
+
+    from forceopt.fit import FitConfig, fit_sequence
+    from forceopt.fit.outputs import sidecar_record
+    from tests.fit.synthetic import make_sequence
+
+    seq = make_sequence(2, n_frames=6)
+    for frame, observable in (("world", False), ("body", True)):
+        r = fit_sequence(seq, FitConfig(), force_frame=frame)
+        assert r.force_frame == frame and r.net_torque_observable is observable
+        side = sidecar_record(r)
+        assert side["net_torque_observable"] is observable and r.summary_dict()["net_torque_observable"] is observable
+        assert np.isfinite(side["net_force_std_N"]).all()
+        assert (side["net_torque_std_Nm"] is None) is not observable
