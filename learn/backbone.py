@@ -114,6 +114,44 @@ class EfficientNetLite0(nn.Module):
         return (x * 255.0 - 127.0) / 128.0
 
 
+class SilhouetteMoments(nn.Module):
+    """Image moments of the object's silhouette: no learned weights, sub-pixel by construction.
+
+    A frame's forces show in the next frame through the second difference of the pose, a fraction of a
+    pixel at 224 px; a moment is a weighted sum over every object pixel, so it moves continuously with the
+    object. It reads the renders' plain light background: the mask is how far a pixel is from white,
+    m = max(0, 1 − mean RGB − 0.05) (the offset drops compression noise), which real footage with clutter
+    does not give. ``features``: (B, 3, H, W) RGB in [0, 1] -> (B, 10, 1, 1): log Σm, the centroid
+    (x̄, ȳ in [−1, 1] of the image), the central moments μ20, μ11, μ02 (their square roots' scale, signed)
+    and μ30, μ21, μ12, μ03 (cube roots), all in the centroid's units.
+    """
+
+    channels = 10
+
+    def features(self, x):
+        m = (1.0 - x.mean(1) - 0.05).clamp_min(0.0)  # (B, H, W)
+        h, w = m.shape[-2:]
+        ys = torch.linspace(-1.0, 1.0, h, dtype=x.dtype, device=x.device)[:, None]
+        xs = torch.linspace(-1.0, 1.0, w, dtype=x.dtype, device=x.device)[None, :]
+        mass = m.sum((-2, -1)).clamp_min(1e-6)
+        cx, cy = (m * xs).sum((-2, -1)) / mass, (m * ys).sum((-2, -1)) / mass
+        dx, dy = xs - cx[:, None, None], ys - cy[:, None, None]
+
+        def mu(p, q):
+            return (m * dx ** p * dy ** q).sum((-2, -1)) / mass
+
+        def root(v, k):
+            return v.sign() * v.abs().pow(1.0 / k)
+
+        out = [mass.log(), cx, cy] + [root(mu(p, q), 2) for p, q in ((2, 0), (1, 1), (0, 2))] + \
+              [root(mu(p, q), 3) for p, q in ((3, 0), (2, 1), (1, 2), (0, 3))]
+        return torch.stack(out, 1)[..., None, None]
+
+    @staticmethod
+    def normalize(x):
+        return x
+
+
 def weights_digest(module: nn.Module) -> str:
     """sha256 (16 hex) over the state dict's names and bytes: which weights made a feature."""
     h = hashlib.sha256()
@@ -150,6 +188,8 @@ class Backbone(nn.Module):
             torch.random.set_rng_state(torch_state)  # the backbone's init must not shift the run's RNG
             if config.weights is not None:
                 load_resnet18_weights(self.net, config.weights)
+        elif config.name == "moments":
+            self.net = SilhouetteMoments()
         else:
             self.net = EfficientNetLite0()
         self.net.eval()
@@ -165,7 +205,9 @@ class Backbone(nn.Module):
 
     def spatial(self, image_size: int) -> int:
         """h·w of a feature map of an ``image_size`` square input."""
-        return 1 if self.net is None else (image_size // (32 >> (4 - self.config.layer))) ** 2
+        if self.net is None or isinstance(self.net, SilhouetteMoments):
+            return 1
+        return (image_size // (32 >> (4 - self.config.layer))) ** 2
 
     def train(self, mode: bool = True):  # frozen: BN stays in eval mode whatever the caller does
         return super().train(False)
@@ -178,7 +220,7 @@ class Backbone(nn.Module):
 
     def preprocessing(self, image_size: int) -> str:
         """What the cache key records about the input pipeline."""
-        norm = "imagenet" if self.config.name == "resnet18" else "tflite127"
+        norm = {"resnet18": "imagenet", "moments": "moments-v1"}.get(self.config.name, "tflite127")
         layer = "" if self.config.layer == 4 else f"-layer{self.config.layer}"
         return f"pil-bilinear-{image_size}-{norm}{layer}"
 

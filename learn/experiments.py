@@ -245,6 +245,10 @@ def experiments(p: ExperimentPreset) -> dict[str, Experiment]:
               Row("GT-CP, perception oracle (true 2D keypoints)", RunSpec("gt-cp", backbone="oracle")),
               Row("GT-CP, oracle, motion channels only", RunSpec("gt-cp", backbone="oracle", motion="only")),
               Row("GT-CP, motion channels only", RunSpec("gt-cp", motion="only")),
+              Row("GT-CP, silhouette moments, motion channels only", RunSpec("gt-cp", backbone="moments",
+                                                                             motion="only")),
+              Row("joint, silhouette moments, motion channels only", RunSpec("joint", backbone="moments",
+                                                                             motion="only"), "test"),
               Row("joint (default heads)", RunSpec("joint"), "test"),
               Row("GT-CP, the paper's per-finger head", RunSpec("gt-cp", force_head="paper"))]
     rev = [Row("forward clips (GT-CP model)", gt), Row("+ time-reversed clips (the authors')",

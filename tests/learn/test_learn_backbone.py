@@ -94,3 +94,25 @@ def test_a_finer_resnet18_stage_is_the_same_network_cut_earlier():
         BackboneConfig(name="efficientnet_lite0", layer=3)
     with pytest.raises(ForceoptError, match="layer"):
         BackboneConfig(layer=5)
+
+
+def test_the_silhouette_moments_follow_the_object_to_a_fraction_of_a_pixel():
+    b = Backbone(BackboneConfig(name="moments"))
+    assert b.channels == 10 and b.spatial(224) == 1
+
+    def frame(x0: float) -> torch.Tensor:  # a blue box on white, its left edge at x0 px (anti-aliased)
+        img = torch.ones(1, 3, 224, 224)
+        i, frac = int(x0), x0 - int(x0)
+        img[:, :, 90:130, i + 1:i + 24] = torch.tensor([0.1, 0.1, 0.6])[:, None, None]
+        img[:, :, 90:130, i] = 1 - (1 - frac) * (1 - torch.tensor([0.1, 0.1, 0.6]))[:, None]
+        img[:, :, 90:130, i + 24] = 1 - frac * (1 - torch.tensor([0.1, 0.1, 0.6]))[:, None]
+        return img
+
+    f = torch.cat([b.features(frame(60 + 0.25 * k)) for k in range(5)])[:, :, 0, 0].double()
+    # the centroid moves by 0.25 px per step, in [−1, 1] units of the 224 px image (2 / 223 per px), to
+    # 0.05 px: the mask's 0.05 offset bends an edge pixel's weight by ≤ 0.05 of 40 rows × 2 edges, ~12 px
+    # from the centroid, against a mass of 40 × 23 × 0.73
+    px = (f[:, 1] - f[0, 1]) * 223 / 2
+    assert torch.allclose(px, 0.25 * torch.arange(5, dtype=torch.float64), atol=0.05)
+    assert torch.allclose(f[:, 2], f[:1, 2].expand(5), atol=1e-6)  # ... and not up or down
+    assert torch.allclose(f[:, 0], f[:1, 0].expand(5), atol=6e-3)  # the same mass, to the offset's 80 × 0.05 / 670
