@@ -8,6 +8,8 @@ frame by frame at the rotation each frame starts with); keypoints are the exact 
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from forceopt.data.sequence import Sequence
@@ -71,3 +73,15 @@ def make_sequence(seed: int = 0, n_frames: int = 10, noise_px: float = 0.0, wobb
     return Sequence(seq_id or f"test_box_{seed}", obj, DATASETFORCE_CAMERA, g, config.fps, frames, kp,
                     visible, state0, contacts, split="test", gt_states=states, gt_forces=forces,
                     meta={"clean_keypoints_px": clean, "wrench_status": sol.status})
+
+
+def with_far_click(seq: Sequence, frame: int = 5, keep: int = 4, shift=(45.0, -30.0)):
+    """``seq`` with frame ``frame`` cut to ``keep`` visible points, one of them clicked ``shift`` px off:
+    too few points for the per-frame PnP test to judge it (4 points leave 2 residual degrees of freedom);
+    only the fitted trajectory can. Returns it and the (frame, point) of the click."""
+    vis = seq.visible.copy()
+    idx = np.flatnonzero(vis[frame])
+    vis[frame, idx[keep:]] = False
+    kp = np.where(vis[..., None], seq.keypoints_px, np.nan)
+    kp[frame, idx[0]] += shift
+    return dataclasses.replace(seq, visible=vis, keypoints_px=kp), (frame, int(idx[0]))

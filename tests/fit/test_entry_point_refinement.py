@@ -7,30 +7,16 @@ choice of the smoothness weight on noisy data.
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
 
 from forceopt.fit import FitConfig, fit_sequence
 from forceopt.objects.surface import closest_surface_points
-from tests.fit.synthetic import make_sequence
-
-
-def _far_click(seq, frame: int = 4, keep: int = 4, shift=(45.0, -30.0)):
-    """``seq`` with frame ``frame`` cut to ``keep`` visible points, one clicked ``shift`` px off: too few
-    points for the per-frame PnP test to judge; only the fitted trajectory can. Returns it and the
-    (frame, point) of the click."""
-    vis = seq.visible.copy()
-    idx = np.flatnonzero(vis[frame])
-    vis[frame, idx[keep:]] = False
-    kp = np.where(vis[..., None], seq.keypoints_px, np.nan)
-    kp[frame, idx[0]] += shift
-    return dataclasses.replace(seq, visible=vis, keypoints_px=kp), (frame, int(idx[0]))
+from tests.fit.synthetic import make_sequence, with_far_click
 
 
 def test_fit_contacts_refines_at_the_contacts_it_found():
-    seq, where = _far_click(make_sequence(2, n_frames=7))
+    seq, where = with_far_click(make_sequence(2, n_frames=7), frame=4)
     r = fit_sequence(seq, FitConfig(fit_contacts=True, rescue=False))
     assert r.config.fit_contacts and r.free_net_force is not None  # the refinement ran
     assert r.noise.outliers[where]  # its outlier test judged the click against the trajectory

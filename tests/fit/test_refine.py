@@ -3,7 +3,6 @@ the fitted trajectory, the cone penalty last."""
 
 from __future__ import annotations
 
-import dataclasses
 from types import SimpleNamespace
 
 import numpy as np
@@ -12,7 +11,7 @@ import pytest
 from forceopt.fit import FitConfig, fit_sequence
 from forceopt.fit.costs.base import Residual
 from forceopt.fit.evidence import choose_smoothness
-from tests.fit.synthetic import make_sequence
+from tests.fit.synthetic import make_sequence, with_far_click
 
 
 def _linear_gaussian(lam_true: float, seed: int, n_frames: int = 60, n_obs: int = 90):
@@ -60,19 +59,8 @@ def test_no_smoothness_prior_no_choice():
     assert choose_smoothness(value, dp, 1.0, 1.0, 1.0) is None
 
 
-def _with_far_click(seq, frame: int = 5, keep: int = 4, shift=(45.0, -30.0)):
-    """Frame ``frame`` keeps only ``keep`` visible points, one of them clicked ``shift`` px off: the
-    per-frame PnP test cannot judge it (4 points leave 2 residual degrees of freedom)."""
-    vis = seq.visible.copy()
-    idx = np.flatnonzero(vis[frame])
-    vis[frame, idx[keep:]] = False
-    kp = np.where(vis[..., None], seq.keypoints_px, np.nan)
-    kp[frame, idx[0]] += shift
-    return dataclasses.replace(seq, visible=vis, keypoints_px=kp), (frame, int(idx[0]))
-
-
 def test_a_far_click_in_a_four_point_frame_is_set_aside_by_the_trajectory():
-    seq, where = _with_far_click(make_sequence(2))
+    seq, where = with_far_click(make_sequence(2))
     refined = fit_sequence(seq, FitConfig())
     plain = fit_sequence(seq, FitConfig(refine=False, rescue=False))
     assert refined.noise.outliers[where]
