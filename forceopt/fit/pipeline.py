@@ -274,10 +274,10 @@ def _fixed_contacts(seq: Sequence, seq_all: Sequence, cfg: FitConfig, model, for
     so that its outlier test judges one model, not one whose contacts move with the points it keeps.
 
     ``seq``: the sequence fitted (``seq_all`` with the per-frame outliers set aside); ``value``: the
-    contact solve's ObjectiveValue. Returns ((seq_all, cfg, normals_obj, res, objective,
-    problem) for :func:`_refine` — ``seq_all`` with those (K, 3) object-frame contacts, ``cfg`` without
-    ``fit_contacts``, one solve from the found forces at them — or None when that solve fails or ends
-    non-finite (the contact fit is then kept unrefined), and its iterations)."""
+    contact solve's ObjectiveValue. Returns (start, iterations): ``start`` = (seq_all with those (K, 3)
+    object-frame contacts, cfg without ``fit_contacts``, their normals, and the res, objective and
+    problem of one solve from the found forces at them), the first arguments of :func:`_refine`; None
+    when that solve fails or ends non-finite (the contact fit is then kept unrefined)."""
     contacts = value.params.contacts
     seq_fixed = dataclasses.replace(seq_all, contacts=contacts)
     cfg_fixed = dataclasses.replace(cfg, fit_contacts=False)
@@ -682,11 +682,13 @@ def _fit_sequence(seq: Sequence, cfg: FitConfig, force_reference: np.ndarray | N
         iterations += it
         value = objective.evaluate(res.x, jacobian=False)
     evidence, free_net = None, None
-    refine_at = (seq_all, cfg, normals_obj, res, objective, problem)  # what _refine starts from
-    if cfg.fit_contacts and _refines(cfg) and res.status != FAILED and _finite(value):
-        refine_at, it = _fixed_contacts(seq, seq_all, cfg, model, force_reference, scales, velocity0, value)
-        iterations += it
-    if refine_at is not None and _refines(cfg) and res.status != FAILED and _finite(value):
+    refine_at = None  # what _refine starts from
+    if _refines(cfg) and res.status != FAILED and _finite(value):
+        refine_at = (seq_all, cfg, normals_obj, res, objective, problem)
+        if cfg.fit_contacts:
+            refine_at, it = _fixed_contacts(seq, seq_all, cfg, model, force_reference, scales, velocity0, value)
+            iterations += it
+    if refine_at is not None:
         keep = seq.visible.copy()
         r_seq, r_cfg, r_normals, res, objective, problem = refine_at
         res, objective, problem, keep, evidence, it, free_net = _refine(
