@@ -78,7 +78,7 @@ class Diagnostics:
         lambda_smooth: the evidence's smoothness λ; lambda_edge: −1 / +1 when it is within one grid step
             of the grid's low / high end (:data:`forceopt.fit.evidence.LAMBDA_GRID`), else 0.
         evidence_sigma_ratio: the evidence's σ ÷ σ̂.
-        cone_violation_mg: friction-cone violation ÷ m|g|; cone_shift: see :func:`judge`.
+        cone_violation_mg: friction-cone violation ÷ m|g|; cone_shift: see :func:`diagnose`.
         max_force_mg: largest finger force ÷ m|g|.
         n_few_frames: simulated frames with fewer than MIN_VISIBLE visible keypoints.
         outlier_fraction: annotations set aside ÷ annotations.
@@ -180,7 +180,19 @@ def diagnose(*, kp_error_px: float, kp_error_init_px: float, residual_rms_px: fl
              sigma_estimated: bool = True, cone_shift: float = float("nan"), status: str = "",
              residual_px: np.ndarray | None = None, net_force_cov: np.ndarray | None = None,
              lambda_smooth: float = float("nan"), evidence_sigma_px: float = float("nan")) -> Diagnostics:
-    """The :class:`Diagnostics` of a fit (arguments as :func:`judge`'s)."""
+    """The :class:`Diagnostics` of a fit.
+
+    Args:
+        residual_rms_px: RMS of the per-coordinate keypoint residuals over visible points of frames 1..T−1.
+        sigma_px: estimated annotation noise σ̂ (px per coordinate); sigma_at_floor: σ̂ is the floor;
+        sigma_estimated: False when σ̂ was assumed because the clip carries no redundancy to measure it.
+        visible: (T, N) bool; forces: (T−1, K, 3) N; weight_N: m|g|.
+        cone_shift: how far the cone stage moved the net force, relative (NaN: it did not run;
+            :attr:`forceopt.fit.result.FitResult.cone_shift`).
+        status: the solver's ("max_iter": stopped at its cap); residual_px: (T, N, 2) simulated −
+            annotated keypoints, px; net_force_cov: (T−1, 3, 3) N² (:mod:`forceopt.fit.uncertainty`);
+            lambda_smooth, evidence_sigma_px: the evidence's choice (NaN: no evidence).
+    """
     few = np.flatnonzero(visible[1:].sum(axis=1) < MIN_VISIBLE) + 1
     fmax = float(np.linalg.norm(forces, axis=-1).max()) if forces.size else 0.0
     lam = float("nan") if lambda_smooth is None else float(lambda_smooth)
@@ -205,33 +217,12 @@ def diagnose(*, kp_error_px: float, kp_error_init_px: float, residual_rms_px: fl
         n_outliers=int(n_outliers), n_annotations=int(n_annotations))
 
 
-def judge(*, solver_failed: bool, message: str, finite: bool, kp_error_px: float, kp_error_init_px: float,
-          residual_rms_px: float, sigma_px: float, sigma_at_floor: bool, visible: np.ndarray,
-          forces: np.ndarray, weight_N: float, cone_violation_N: float, n_outliers: int = 0,
-          n_annotations: int = 0, sigma_estimated: bool = True, cone_shift: float = float("nan"),
-          status: str = "", residual_px: np.ndarray | None = None, net_force_cov: np.ndarray | None = None,
-          lambda_smooth: float = float("nan"), evidence_sigma_px: float = float("nan")) -> Verdict:
-    """The verdict of the module docstring.
-
-    Args:
-        residual_rms_px: RMS of the per-coordinate keypoint residuals over visible points of frames 1..T−1.
-        sigma_px: estimated annotation noise σ̂ (px per coordinate); sigma_at_floor: σ̂ is the floor;
-        sigma_estimated: False when σ̂ was assumed because the clip carries no redundancy to measure it.
-        visible: (T, N) bool; forces: (T−1, K, 3) N; weight_N: m|g|.
-        cone_shift: how far the cone stage moved the net force, relative (NaN: it did not run;
-            :attr:`forceopt.fit.result.FitResult.cone_shift`).
-        status: the solver's ("max_iter": stopped at its cap); residual_px: (T, N, 2) simulated −
-            annotated keypoints, px; net_force_cov: (T−1, 3, 3) N² (:mod:`forceopt.fit.uncertainty`);
-            lambda_smooth, evidence_sigma_px: the evidence's choice (NaN: no evidence).
-    """
+def judge(*, solver_failed: bool, message: str, finite: bool, **fit) -> Verdict:
+    """The verdict of the module docstring: ``failed`` on a solver failure (``message``) or a non-finite
+    trajectory, else :func:`decide` on the :func:`diagnose` of ``fit`` (its keyword arguments)."""
     if solver_failed or not finite:
         return Verdict(FAILED, (f"solver failed: {message}" if solver_failed else "non-finite trajectory",))
-    return decide(diagnose(
-        kp_error_px=kp_error_px, kp_error_init_px=kp_error_init_px, residual_rms_px=residual_rms_px,
-        sigma_px=sigma_px, sigma_at_floor=sigma_at_floor, visible=visible, forces=forces, weight_N=weight_N,
-        cone_violation_N=cone_violation_N, n_outliers=n_outliers, n_annotations=n_annotations,
-        sigma_estimated=sigma_estimated, cone_shift=cone_shift, status=status, residual_px=residual_px,
-        net_force_cov=net_force_cov, lambda_smooth=lambda_smooth, evidence_sigma_px=evidence_sigma_px))
+    return decide(diagnose(**fit))
 
 
 def decide(d: Diagnostics) -> Verdict:
