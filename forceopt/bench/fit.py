@@ -258,10 +258,8 @@ def floor_one(seq, noise_px: float) -> dict:
 
 def few_keypoints_noted(rec: dict) -> bool:
     """Whether a clip's verdict notes its frames with too few keypoints (a note, not a reason to suspect:
-    results/fit_verdict.md)."""
-    from forceopt.fit.verdict import MIN_VISIBLE
-
-    return any(f"fewer than {MIN_VISIBLE} visible keypoints" in n for n in rec.get("verdict_notes") or [])
+    results/fit_verdict.md): read from the diagnostics the verdict decided from, not its wording."""
+    return bool((rec.get("verdict_diagnostics") or {}).get("n_few_frames"))
 
 
 def _stats(records: list[dict], keys) -> dict:

@@ -129,3 +129,15 @@ def test_residual_lag1_is_near_zero_for_white_noise_and_skips_hidden_pairs():
     slow = np.cumsum(rng.normal(0, 1, (60, N, 2)), axis=0)  # a drift the fit does not follow
     assert residual_lag1(slow, vis) > 0.8
     assert np.isnan(residual_lag1(np.ones((3, N, 2)), np.eye(3, N, dtype=bool)))
+
+
+def test_the_benchmark_counts_the_few_keypoint_note_from_the_diagnostics():
+    from forceopt.bench.fit import few_keypoints_noted
+    from forceopt.fit.verdict import Diagnostics, decide
+
+    for n_few in (0, 2):
+        d = Diagnostics(kp_gain=0.1, residual_ratio=1.0, sigma_px=3.0, residual_rms_px=3.0, lambda_smooth=1e7,
+                        n_few_frames=n_few, first_few_frame=3 if n_few else -1, weight_N=5.0)
+        noted = any("visible keypoints" in n for n in decide(d).notes)
+        assert noted is bool(n_few) and few_keypoints_noted({"verdict_diagnostics": d.to_dict()}) is noted
+    assert not few_keypoints_noted({})  # a record from before the diagnostics
