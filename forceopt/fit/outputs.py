@@ -73,6 +73,9 @@ def result_record(result: FitResult) -> dict:
 def _trust(result: FitResult) -> dict:
     """Verdict, noise scale and net-wrench uncertainty: what a user of the pseudo-label filters on."""
     u = result.uncertainty
+    # world-frame forces: the keypoints do not determine the net torque (FitResult.net_torque_observable),
+    # so no uncertainty is claimed for it
+    u_torque = u if result.net_torque_observable else None
     return {
         "verdict": None if result.verdict is None else result.verdict.label,
         "reasons": [] if result.verdict is None else list(result.verdict.reasons),
@@ -87,11 +90,9 @@ def _trust(result: FitResult) -> dict:
         "weight_N": _finite_or_none(float(result.weight_N)),
         "net_force_cov_N2": None if u is None else _finite_or_none(u.net_force_cov),
         "net_force_std_N": None if u is None else _finite_or_none(u.net_force_std()),
-        # world-frame forces: the keypoints do not determine the net torque (FitResult.net_torque_observable),
-        # so no uncertainty is claimed for it
         "net_torque_observable": result.net_torque_observable,
-        "net_torque_cov_Nm2": None if u is None or not result.net_torque_observable else _finite_or_none(u.net_torque_cov),
-        "net_torque_std_Nm": None if u is None or not result.net_torque_observable else _finite_or_none(u.net_torque_std()),
+        "net_torque_cov_Nm2": None if u_torque is None else _finite_or_none(u_torque.net_torque_cov),
+        "net_torque_std_Nm": None if u_torque is None else _finite_or_none(u_torque.net_torque_std()),
     }
 
 
