@@ -150,19 +150,25 @@ class ForceModel(nn.Module):
         run as one; their LSTMs run at once (:mod:`learn.concurrent`) when ``parallel_towers`` and there are
         ≥ 2 intra-op threads."""
         encs = [t["encoder"] for t in (getattr(self, "cp_tower", None), getattr(self, "force_tower", None)) if t is not None]
-        norm = (self.feature_mean, self.feature_std) if self.cfg.feature_norm else ()
         if self.cfg.motion != "none":
-            keep = self.cfg.motion == "add"
-            features = motion_channels(features, self.motion_scale, keep)
-            if norm:  # the motion channels are standardised already
-                z = torch.zeros_like(self.motion_scale)
-                norm = (torch.cat([self.feature_mean, z.expand(-1, *self.feature_mean.shape[1:])])[-features.shape[2]:],
-                        torch.cat([self.feature_std, z + 1])[-features.shape[2]:])
-        frames = embed_frames([e.frame for e in encs], features, *norm)
+            features = motion_channels(features, self.motion_scale, keep=self.cfg.motion == "add")
+        frames = embed_frames([e.frame for e in encs], features, *self._input_norm())
         xs = [e.lstm_input(f, pose0) for e, f in zip(encs, frames)]
         if len(encs) > 1 and self._parallel(features):
             return self.branches.run([e.recur for e in encs], xs)
         return [e.recur(*x) for e, x in zip(encs, xs)]
+
+    def _input_norm(self) -> tuple:
+        """The encoders' input standardisation (mean (C', h, w), std (C', 1, 1)) for :func:`embed_frames`,
+        or () for none: the features' (``feature_norm``); the motion channels come standardised
+        (:func:`learn.parts.motion_channels`), so ``only`` needs none and ``add`` pads with mean 0, sd 1."""
+        if not self.cfg.feature_norm or self.cfg.motion == "only":
+            return ()
+        if self.cfg.motion == "none":
+            return self.feature_mean, self.feature_std
+        n = self.motion_scale.shape[0]
+        return (torch.cat([self.feature_mean, self.feature_mean.new_zeros(n, *self.feature_mean.shape[1:])]),
+                torch.cat([self.feature_std, torch.ones_like(self.motion_scale)]))
 
     def _parallel(self, features) -> bool:
         if not self.cfg.parallel_towers or torch.get_num_threads() < 2 or features.device.type != "cpu":
