@@ -143,7 +143,7 @@ def build(cfg: C.LearnConfig, data, pseudo_labels=None, shots: int = 0, eval_spl
     spatial = backbone.spatial(cfg.data.image_size)
     torch.manual_seed(cfg.train.seed)
     model = ForceModel(cfg.model, backbone.channels, spatial, train.reader.config.camera)
-    if cfg.model.feature_norm:
+    if cfg.model.feature_norm or cfg.model.motion != "none":  # the motion channels' scales come from there too
         if train_table is None:
             from learn.evaluate import batches
 

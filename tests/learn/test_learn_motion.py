@@ -54,3 +54,12 @@ def test_with_motion_channels_the_model_still_starts_at_the_static_hold(motion, 
     assert torch.equal(pred.forces.detach(), forces) and torch.equal(pred.states.detach(), states)
     with pytest.raises(Exception, match="motion"):
         ModelConfig(motion="both")
+
+
+def test_the_motion_scales_are_measured_without_feature_standardisation_too():
+    from learn import train as T
+
+    cfg = preset("tiny", "gt-cp")
+    cfg = cfg.replace(model=dataclasses.replace(cfg.model, motion="only", feature_norm=False))
+    ctx = T.build(cfg, None, progress=False)
+    assert not torch.equal(ctx.model.motion_scale, torch.ones_like(ctx.model.motion_scale))
