@@ -171,6 +171,16 @@ def oracle_table(dataset) -> torch.Tensor:
     return torch.tensor(kp.reshape(len(kp), -1), dtype=torch.float32)[..., None, None]
 
 
+FINGERTIP_CHANNELS = 15  # 5 fingertips × (x, y, visible)
+
+
+def fingertip_table(dataset) -> torch.Tensor:
+    """(n_frames, 15, 1, 1) float32: each frame's annotated fingertips (x / 1920, y / 1080; 0 where not
+    visible) and visibility, appended to a 1×1 feature (``BackboneConfig.fingertips``)."""
+    ft = dataset.fingertip_table() / np.array([1920.0, 1080.0, 1.0])
+    return torch.tensor(ft.reshape(len(ft), -1), dtype=torch.float32)[..., None, None]
+
+
 class Backbone(nn.Module):
     """A frozen backbone: ``features`` runs normalisation + the CNN in eval mode without gradient."""
 
@@ -199,9 +209,10 @@ class Backbone(nn.Module):
 
     @property
     def channels(self) -> int:
+        hand = FINGERTIP_CHANNELS if self.config.fingertips else 0
         if self.net is None:
-            return ORACLE_CHANNELS
-        return self.net.channels >> (4 - self.config.layer)
+            return ORACLE_CHANNELS + hand
+        return (self.net.channels >> (4 - self.config.layer)) + hand
 
     def spatial(self, image_size: int) -> int:
         """h·w of a feature map of an ``image_size`` square input."""

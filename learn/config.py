@@ -103,6 +103,10 @@ class BackboneConfig:
         seed: init seed of a random backbone (part of its digest).
         layer: ResNet18's stage whose map is the feature (4, the paper's: 512 × 7 × 7 at 224 px; 3: 256 ×
             14 × 14; 2: 128 × 28 × 28): a finer map places a small object more precisely.
+        fingertips: append each frame's annotated 2D fingertips (x / 1920, y / 1080 and visibility per
+            finger, 15 channels; 0 where not visible) to a 1×1 feature (``moments``, ``oracle``): what a
+            hand-keypoint detector gives, the annotations standing in for it, so that the contact tower
+            sees where the fingers are.
     """
 
     name: str = "resnet18"
@@ -110,6 +114,7 @@ class BackboneConfig:
     cache: bool = True
     seed: int = 0
     layer: int = 4
+    fingertips: bool = False
 
     def __post_init__(self):
         _choice("backbone", self.name, BACKBONES)
@@ -119,6 +124,8 @@ class BackboneConfig:
             raise ForceoptError(f"backbone layer: must be 2, 3 or 4, got {self.layer}")
         if self.layer != 4 and self.name != "resnet18":
             raise ForceoptError("backbone layer: a finer map is supported for resnet18 only")
+        if self.fingertips and self.name not in ("moments", "oracle"):
+            raise ForceoptError(f"fingertips: appended to a 1×1 feature (moments or oracle) only, not {self.name}")
         if self.weights is not None and self.name != "resnet18":
             raise ForceoptError("backbone-weights: a weight file is supported for resnet18 only")
 
@@ -252,13 +259,19 @@ class LossConfig:
             mean ‖ΔF‖²/(m·|g|)² + ‖Δτ‖²/(m·|g|·r)², the only part of the forces the motion shows,
             DESIGN §7) or ``finger`` (the paper's L_force = mean ‖F − F_pseudo‖² / (m·|g|)² over fingers
             and frames).
+        torque_prior: weight of a zero-mean prior on the ``wrench`` head's torque residual, mean over
+            frames of ‖τ − τ_hold‖² / (m·|g|·r)² (τ_hold = 0): keeps the torque where the keypoints do not
+            pin it down (0 = off, the default).
     """
 
     kp: str = "squared"
     cp_weight: float = 5.0
     force: str = "wrench"
+    torque_prior: float = 0.0
 
     def __post_init__(self):
+        if not (math.isfinite(self.torque_prior) and self.torque_prior >= 0):
+            raise ForceoptError(f"torque_prior: must be a finite number >= 0, got {self.torque_prior}")
         _choice("kp loss", self.kp, ("squared", "smoothl1"))
         _choice("force loss", self.force, ("wrench", "finger"))
 

@@ -266,6 +266,19 @@ class ClipDataset(torch.utils.data.Dataset):
             out[rows, :, 2] = s.visible
         return out
 
+    def fingertip_table(self) -> np.ndarray:
+        """(n_frames, 5, 3) per row of the frame table: the annotated fingertips (x, y px at 1920×1080; 0
+        where not visible) and visibility (1/0) of that image (thumb .. pinky)."""
+        out = np.zeros((len(self.frame_paths), 5, 3))
+        for s, rows in zip(self.sequences, self._frame_rows):
+            if s.fingertips_px is None:
+                raise ForceoptError(f"fingertips: {s.id} of {self.root} has no fingertip annotations "
+                                    "(annotations/time_to_fingertip_fps_*.json)")
+            vis = np.isfinite(s.fingertips_px).all(-1)
+            out[rows, :, :2] = np.where(vis[..., None], np.nan_to_num(s.fingertips_px), 0.0)
+            out[rows, :, 2] = vis
+        return out
+
     def _contact_normals(self, si: int) -> torch.Tensor:
         """(K, 3) sequence ``si``'s inward mesh normals at its contacts (computed once per sequence)."""
         if si not in self._normals:

@@ -75,6 +75,9 @@ class RunSpec:
     reverse: bool = False
     decoder_keypoints: bool = False
     motion: str = "none"
+    contact_prior: str = "none"
+    fingertips: bool = False
+    torque_prior: float = 0.0
 
     @property
     def key(self) -> str:
@@ -83,7 +86,8 @@ class RunSpec:
         # force_head is named unless it is the paper's head, the default when the older records were made
         for name, default in (("grad", "exact"), ("force_head", "paper"), ("backbone", "resnet18"), ("labels", None),
                               ("shots", 0), ("lr", None), ("epochs", None), ("reverse", False),
-                              ("decoder_keypoints", False), ("motion", "none")):
+                              ("decoder_keypoints", False), ("motion", "none"), ("contact_prior", "none"),
+                              ("fingertips", False), ("torque_prior", 0.0)):
             v = getattr(self, name)
             if v != default:
                 parts.append(f"{name}={v}")
@@ -249,6 +253,14 @@ def experiments(p: ExperimentPreset) -> dict[str, Experiment]:
                                                                              motion="only")),
               Row("joint, silhouette moments, motion channels only", RunSpec("joint", backbone="moments",
                                                                              motion="only"), "test"),
+              Row("joint, moments, motion only, mean-contact prior",
+                  RunSpec("joint", backbone="moments", motion="only", contact_prior="mean"), "test"),
+              Row("joint, moments + annotated fingertips, motion only, mean-contact prior",
+                  RunSpec("joint", backbone="moments", motion="only", contact_prior="mean", fingertips=True), "test"),
+              Row("GT-CP, moments, motion only, torque prior 0.01",
+                  RunSpec("gt-cp", backbone="moments", motion="only", torque_prior=0.01)),
+              Row("GT-CP, moments, motion only, torque prior 0.1",
+                  RunSpec("gt-cp", backbone="moments", motion="only", torque_prior=0.1)),
               Row("joint (default heads)", RunSpec("joint"), "test"),
               Row("GT-CP, the paper's per-finger head", RunSpec("gt-cp", force_head="paper"))]
     rev = [Row("forward clips (GT-CP model)", gt), Row("+ time-reversed clips (the authors')",
@@ -323,8 +335,9 @@ class Runner:
         return cfg.replace(
             data=dataclasses.replace(cfg.data, objects=spec.objects, reverse=spec.reverse),
             model=dataclasses.replace(cfg.model, force_head=spec.force_head, decoder_keypoints=spec.decoder_keypoints,
-                                      motion=spec.motion),
-            backbone=dataclasses.replace(cfg.backbone, name=spec.backbone),
+                                      motion=spec.motion, contact_prior=spec.contact_prior),
+            backbone=dataclasses.replace(cfg.backbone, name=spec.backbone, fingertips=spec.fingertips),
+            loss=dataclasses.replace(cfg.loss, torque_prior=spec.torque_prior),
             sim=dataclasses.replace(cfg.sim, grad=spec.grad), train=train)
 
     def run_dir(self, spec: RunSpec) -> Path:
@@ -349,9 +362,12 @@ class Runner:
             c.append("--reverse")
         if spec.decoder_keypoints:
             c.append("--decoder-keypoints")
+        if spec.fingertips:
+            c.append("--fingertips")
         for flag, v, d in (("--grad", spec.grad, "exact"), ("--force-head", spec.force_head, "wrench"),
                            ("--backbone", spec.backbone, "resnet18"), ("--shots", spec.shots, 0),
-                           ("--lr", spec.lr, None), ("--motion", spec.motion, "none")):
+                           ("--lr", spec.lr, None), ("--motion", spec.motion, "none"),
+                           ("--contact-prior", spec.contact_prior, "none"), ("--torque-prior", spec.torque_prior, 0.0)):
             if v != d:
                 c.append(f"{flag} {v}")
         for flag, v, d in (("--lr-schedule", cfg.train.lr_schedule, "constant"), ("--patience", cfg.train.patience, 0),

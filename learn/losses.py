@@ -65,6 +65,14 @@ def wrench_loss(pred: torch.Tensor, target: torch.Tensor, lever_arms: torch.Tens
     return ((f * f).sum(-1) + (tau * tau).sum(-1)).mean(-1)
 
 
+def torque_prior(wrenches: torch.Tensor, objects: ObjectTable, batch: ClipBatch, gravity: float) -> torch.Tensor:
+    """(B,) mean over frames of ‖τ‖² / (m·|g|·r)² of the net wrenches (B, T-1, 6) [F N; τ N·m] the
+    ``wrench`` head asked for: the static hold's torque is 0, so this is its residual's."""
+    scale = objects.mass[batch.object_index] * gravity * objects.radius[batch.object_index]
+    tau = wrenches[..., 3:] / scale[:, None, None]
+    return (tau * tau).sum(-1).mean(-1)
+
+
 def frame_lever_arms(batch: ClipBatch) -> torch.Tensor:
     """(B, T-1, K, 3) m world: the contacts' lever arms at each frame a transition starts from
     (:meth:`ClipBatch.frame_start_states`)."""
@@ -103,6 +111,7 @@ def compute_loss(pred, batch: ClipBatch, objects: ObjectTable, camera: Camera, m
     """The mode's training loss for a batch's :class:`learn.model.Prediction`.
 
     joint: L_kp + w·L_cp; separate: the same (the decoder saw the true contacts); gt-cp, init-pose: L_kp;
+    each with ``torque_prior`` · :func:`torque_prior` added when set and the head is ``wrench``;
     cp-only: L_cp; regress: L_force on the clips with pseudo-labels. ``gravity``: |g|, m/s².
     ``count``: the divisor of each mean instead of the number of :func:`counted` clips; data-parallel
     training passes that number over the combined batch, so a rank's terms are its share of the mean
@@ -117,6 +126,9 @@ def compute_loss(pred, batch: ClipBatch, objects: ObjectTable, camera: Camera, m
         lk = _masked_mean(kp_loss(px, batch.keypoints_px, batch.visible, config.kp), ok, count)
         total = total + lk
         kp = float(lk.detach())
+        if config.torque_prior > 0 and pred.wrenches is not None:
+            total = total + config.torque_prior * _masked_mean(torque_prior(pred.wrenches, objects, batch, gravity),
+                                                               ok, count)
     if mode in ("joint", "separate", "cp-only"):
         lc = _masked_mean(cp_loss(pred.contacts, batch.contacts, r), ok, count)
         total = total + (config.cp_weight if mode != "cp-only" else 1.0) * lc

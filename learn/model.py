@@ -96,10 +96,10 @@ class ForceModel(nn.Module):
             raise ForceoptError("decoder_keypoints: the model needs the dataset's camera to project the keypoints")
         self.camera = camera  # a frozen value (the dataset's intrinsics), not learned state
         c_backbone = feature_channels
-        if cfg.motion != "none":  # the encoders read [features, Δ, Δ²] or [Δ, Δ²] (parts.motion_channels)
+        if cfg.motion != "none":  # the force tower reads [features, Δ, Δ²] or [Δ, Δ²] (parts.motion_channels)
             feature_channels = (3 if cfg.motion == "add" else 2) * c_backbone
         if cfg.contacts == "tower":
-            self.cp_tower = nn.ModuleDict({"encoder": _encoder(cfg, feature_channels, feature_spatial),
+            self.cp_tower = nn.ModuleDict({"encoder": _encoder(cfg, c_backbone, feature_spatial),
                                            "head": ContactHead(cfg.hidden, cfg.mlp_hidden, cfg.dropout)})
             if cfg.contact_prior == "mean":
                 zero_last(self.cp_tower["head"].net)
@@ -149,23 +149,35 @@ class ForceModel(nn.Module):
         h (B, H), c (B, H))] for the CP tower (if any), then the force tower (if any). Both towers' 1×1 convs
         run as one; their LSTMs run at once (:mod:`learn.concurrent`) when ``parallel_towers`` and there are
         ≥ 2 intra-op threads."""
-        encs = [t["encoder"] for t in (getattr(self, "cp_tower", None), getattr(self, "force_tower", None)) if t is not None]
-        if self.cfg.motion != "none":
-            features = motion_channels(features, self.motion_scale, keep=self.cfg.motion == "add")
-        frames = embed_frames([e.frame for e in encs], features, *self._input_norm())
+        cp = getattr(self, "cp_tower", None)
+        force = getattr(self, "force_tower", None)
+        encs = [t["encoder"] for t in (cp, force) if t is not None]
+        if self.cfg.motion == "none":
+            frames = embed_frames([e.frame for e in encs], features, *self._input_norm())
+        else:
+            # where the fingers are is in the frames, not in their differences: the contact tower reads
+            # the features themselves, the force tower the motion channels
+            moving = motion_channels(features, self.motion_scale, keep=self.cfg.motion == "add")
+            frames = [] if cp is None else embed_frames([cp["encoder"].frame], features, *self._feature_norm())
+            if force is not None:
+                frames += embed_frames([force["encoder"].frame], moving, *self._input_norm())
         xs = [e.lstm_input(f, pose0) for e, f in zip(encs, frames)]
         if len(encs) > 1 and self._parallel(features):
             return self.branches.run([e.recur for e in encs], xs)
         return [e.recur(*x) for e, x in zip(encs, xs)]
 
+    def _feature_norm(self) -> tuple:
+        """The features' standardisation (mean (C, h, w), std (C, 1, 1)), or () without ``feature_norm``."""
+        return (self.feature_mean, self.feature_std) if self.cfg.feature_norm else ()
+
     def _input_norm(self) -> tuple:
-        """The encoders' input standardisation (mean (C', h, w), std (C', 1, 1)) for :func:`embed_frames`,
+        """The force tower's input standardisation (mean (C', h, w), std (C', 1, 1)) for :func:`embed_frames`,
         or () for none: the features' (``feature_norm``); the motion channels come standardised
         (:func:`learn.parts.motion_channels`), so ``only`` needs none and ``add`` pads with mean 0, sd 1."""
+        if self.cfg.motion == "none":
+            return self._feature_norm()
         if not self.cfg.feature_norm or self.cfg.motion == "only":
             return ()
-        if self.cfg.motion == "none":
-            return self.feature_mean, self.feature_std
         n = self.motion_scale.shape[0]
         return (torch.cat([self.feature_mean, self.feature_mean.new_zeros(n, *self.feature_mean.shape[1:])]),
                 torch.cat([self.feature_std, torch.ones_like(self.motion_scale)]))

@@ -47,7 +47,7 @@ from forceopt.data.fileio import (
 from forceopt.errors import ForceoptError
 from learn import config as C
 from learn import run_folder as RF
-from learn.backbone import Backbone, oracle_table
+from learn.backbone import Backbone, fingertip_table, oracle_table
 from learn.baselines import train_mean_contacts
 from learn.data import ClipDataset, collate
 from learn.evaluate import evaluate_baselines, evaluate_model
@@ -100,10 +100,14 @@ class Context:
 
 def _features(backbone, cfg, ds, progress=True):
     if cfg.backbone.name == "oracle":
-        return oracle_table(ds)
-    if not cfg.backbone.cache:
+        table = oracle_table(ds)
+    elif not cfg.backbone.cache:
         return None
-    return FeatureCache(backbone, cfg.data.image_size).features(ds.frame_paths, progress=progress)
+    else:
+        table = FeatureCache(backbone, cfg.data.image_size).features(ds.frame_paths, progress=progress)
+    if cfg.backbone.fingertips:
+        table = torch.cat([table.float(), fingertip_table(ds)], 1)
+    return table
 
 
 def build(cfg: C.LearnConfig, data, pseudo_labels=None, shots: int = 0, eval_split: str = "val",
@@ -519,6 +523,7 @@ def make_config(args) -> C.LearnConfig:
                                 surface=given(args.surface, cfg.model.surface),
                                 decoder_keypoints=cfg.model.decoder_keypoints or args.decoder_keypoints,
                                 motion=given(args.motion, cfg.model.motion),
+                                contact_prior=given(args.contact_prior, cfg.model.contact_prior),
                                 parallel_towers=cfg.model.parallel_towers and not args.sequential_towers)
     train = dataclasses.replace(cfg.train, seed=args.seed, lr=given(args.lr, cfg.train.lr),
                                 epochs=given(args.epochs, cfg.train.epochs),
@@ -529,10 +534,12 @@ def make_config(args) -> C.LearnConfig:
                                 patience=given(args.patience, cfg.train.patience))
     backbone = dataclasses.replace(cfg.backbone, name=given(args.backbone, cfg.backbone.name),
                                    layer=given(args.backbone_layer, cfg.backbone.layer),
-                                   weights=args.backbone_weights, cache=cfg.backbone.cache and not args.no_cache)
+                                   weights=args.backbone_weights, cache=cfg.backbone.cache and not args.no_cache,
+                                   fingertips=cfg.backbone.fingertips or args.fingertips)
     sim = dataclasses.replace(cfg.sim, grad=args.grad, fd_workers=args.fd_workers)
     loss = dataclasses.replace(cfg.loss, kp=given(args.kp_loss, cfg.loss.kp),
-                               force=given(args.force_loss, cfg.loss.force))
+                               force=given(args.force_loss, cfg.loss.force),
+                               torque_prior=given(args.torque_prior, cfg.loss.torque_prior))
     return cfg.replace(data=data, model=model, train=train, backbone=backbone, sim=sim, loss=loss)
 
 
@@ -727,6 +734,15 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--motion", default=None, choices=C.MOTION_INPUTS,
                    help="add: the encoder also reads the features' first and second differences over time; "
                         "only: the differences alone (default: none)")
+    p.add_argument("--contact-prior", default=None, choices=("none", "mean"),
+                   help="mean: the contact tower predicts a residual on the train split's mean contacts "
+                        "of the object (default: none, the paper's)")
+    p.add_argument("--torque-prior", type=finite_float, default=None,
+                   help="weight of a zero-mean prior on the wrench head's torque, in units of m·|g|·r "
+                        "(default 0: off)")
+    p.add_argument("--fingertips", action="store_true",
+                   help="append each frame's annotated 2D fingertips to a 1×1 feature (moments, oracle): "
+                        "a hand-keypoint detector's output, so the contact tower sees the fingers")
     p.add_argument("--sequential-towers", action="store_true",
                    help="run the two towers' LSTMs one after the other (default: at once; the same numbers)")
     p.add_argument("--threads", type=int, default=None, help=THREADS_HELP)

@@ -1,0 +1,97 @@
+"""What the contact tower sees: the frames' features (not their differences), the annotated fingertips,
+the mean-contact prior; and the torque prior of the wrench head."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from learn import baselines as bl
+from learn.backbone import FINGERTIP_CHANNELS, Backbone, fingertip_table
+from learn.config import BackboneConfig, LossConfig, preset
+from learn.losses import compute_loss, torque_prior
+from learn.model import ForceModel
+from learn.simulate import SimLayer
+
+
+def test_the_fingertip_table_is_the_annotations_of_each_frame(train_ds):
+    table = fingertip_table(train_ds)
+    assert table.shape == (len(train_ds.frame_paths), FINGERTIP_CHANNELS, 1, 1)
+    s, rows = train_ds.sequences[0], train_ds._frame_rows[0]
+    ft = table[rows, :, 0, 0].numpy().reshape(len(rows), 5, 3)
+    vis = np.isfinite(s.fingertips_px).all(-1)
+    assert vis.any() and np.array_equal(ft[..., 2], vis.astype(np.float32))
+    np.testing.assert_allclose(ft[vis][:, :2] * [1920.0, 1080.0], s.fingertips_px[vis], rtol=1e-6)
+    assert (ft[~vis][:, :2] == 0).all()
+
+
+def test_fingertips_append_to_a_one_by_one_feature_only():
+    assert Backbone(BackboneConfig(name="oracle", fingertips=True)).channels == 30 + FINGERTIP_CHANNELS
+    assert Backbone(BackboneConfig(name="moments", fingertips=True)).channels == 10 + FINGERTIP_CHANNELS
+    with pytest.raises(Exception, match="fingertips"):
+        BackboneConfig(name="resnet18", fingertips=True)
+
+
+def _joint_model(motion: str, channels: int = 512, spatial: int = 49):
+    cfg = preset("tiny", "joint")
+    torch.manual_seed(0)
+    return cfg, ForceModel(dataclasses.replace(cfg.model, motion=motion), channels, spatial)
+
+
+def test_with_motion_channels_the_contact_tower_reads_the_features_themselves(train_table, mixed_batch):
+    cfg, model = _joint_model("only")
+    model.set_feature_stats(train_table[:200])
+    assert model.cp_tower["encoder"].frame.conv.in_channels == 512
+    assert model.force_tower["encoder"].frame.conv.in_channels == 2 * 512
+    feats = train_table[mixed_batch.frame_index].float()
+    pose0 = mixed_batch.state0[:, :7]
+    model.eval()
+    (cp, _, _), (force, _, _) = model.encode(feats, pose0)
+    (cp2, _, _), (force2, _, _) = model.encode(feats + 0.5, pose0)
+    # a constant offset moves where things are, not how they move
+    assert not torch.allclose(cp, cp2) and torch.allclose(force, force2, atol=1e-5)
+
+
+def test_the_mean_contact_prior_starts_at_the_mean_contacts(train_ds, train_table, mixed_batch):
+    cfg, model = _joint_model("none")
+    model = ForceModel(dataclasses.replace(cfg.model, contact_prior="mean"), 512, 49)
+    mean = torch.randn(len(train_ds.objects.names), 5, 3, dtype=torch.float64) * 0.01
+    model.set_contact_prior(mean)
+    model.set_feature_stats(train_table[:200])
+    sim = SimLayer(cfg.sim, train_ds.objects, train_ds.reader.config.sim)
+    pred = model(mixed_batch, train_table[mixed_batch.frame_index].float(), sim)
+    # (c / r + 0) · r: two roundings of float64
+    torch.testing.assert_close(pred.contacts, mean[mixed_batch.object_index], rtol=4 * 2.0 ** -52, atol=0.0)
+
+
+def test_the_torque_prior_adds_the_mean_squared_torque_in_units_of_the_weight_times_the_radius(
+        train_ds, train_table, mixed_batch):
+    cfg = preset("tiny", "gt-cp")
+    torch.manual_seed(0)
+    model = ForceModel(cfg.model, 512, 49)
+    model.set_feature_stats(train_table[:200])
+    with torch.no_grad():  # a non-zero torque residual
+        model.decoder.head[-1].bias.copy_(torch.tensor([0.0, 0.0, 0.0, 0.03, -0.02, 0.01]))
+    sim = SimLayer(cfg.sim, train_ds.objects, train_ds.reader.config.sim)
+    pred = model(mixed_batch, train_table[mixed_batch.frame_index].float(), sim)
+    objects, g = train_ds.objects, 9.81
+    plain = compute_loss(pred, mixed_batch, objects, train_ds.reader.config.camera, "gt-cp", LossConfig(), g)
+    w = 0.5
+    with_prior = compute_loss(pred, mixed_batch, objects, train_ds.reader.config.camera, "gt-cp",
+                              LossConfig(torque_prior=w), g)
+    scale = objects.mass[mixed_batch.object_index] * g * objects.radius[mixed_batch.object_index]
+    expect = ((pred.wrenches.detach()[..., 3:] / scale[:, None, None]) ** 2).sum(-1).mean(-1).mean()
+    assert float(expect) > 1e-5
+    assert float((with_prior.total - plain.total).detach()) == pytest.approx(w * float(expect), rel=1e-9)
+    # the static hold asks for no torque: the prior is zero there
+    model0 = ForceModel(cfg.model, 512, 49)
+    model0.set_feature_stats(train_table[:200])
+    pred0 = model0(mixed_batch, train_table[mixed_batch.frame_index].float(), sim)
+    assert float(torque_prior(pred0.wrenches, objects, mixed_batch, g).abs().max()) == 0.0
+    forces, _, _ = bl.static_hold(mixed_batch, objects, sim)
+    assert torch.equal(pred0.forces.detach(), forces)
+    with pytest.raises(Exception, match="torque_prior"):
+        LossConfig(torque_prior=-1.0)
