@@ -160,6 +160,11 @@ class ModelConfig:
             zero at initialisation, so an untrained tower is the mean-CP baseline. The mean of grasps
             from different sides lies inside the object, and the split there cannot hold it: on the demo
             data the tiny joint model then ends at 220 px on its train clips (8 px with ``none``).
+            ``fingertips``: a residual on the contacts fitted to the clip's annotated 2D fingertips in
+            its first three frames (the ones the initial state comes from) under their annotated poses
+            (:meth:`learn.data.ClipDataset.fit_fingertip_contacts`, the supplementary's eq. 1); a finger
+            not seen there starts at the mean contact. The fingertips stand in for a hand-keypoint
+            detector.
         decoder_keypoints: the decoder's state input also holds the simulated keypoints projected into
             the image (x / 1920, y / 1080): the state in the frames' own coordinates, so the decoder can
             compare where the simulation puts the object with what the next frame shows.
@@ -205,7 +210,7 @@ class ModelConfig:
             object.__setattr__(self, "force_head", "paper")
         _choice("force_head", self.force_head, FORCE_HEADS)
         _choice("surface", self.surface, ("raw", "soft"))
-        _choice("contact_prior", self.contact_prior, ("mean", "none"))
+        _choice("contact_prior", self.contact_prior, ("mean", "fingertips", "none"))
         _choice("motion", self.motion, MOTION_INPUTS)
         if self.forces == "none" and self.contacts != "tower":
             raise ForceoptError("mode: forces=none predicts nothing unless contacts=tower")

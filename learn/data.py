@@ -102,6 +102,7 @@ class ClipBatch:
     reversed: torch.Tensor
     frames: torch.Tensor | None = None
     features: torch.Tensor | None = None
+    fingertip_contacts: torch.Tensor | None = None
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -156,6 +157,9 @@ def load_frame(path: Path, size: int) -> torch.Tensor:
         raise ForceoptError(f"frame {path}: not a readable image ({e.__class__.__name__}: "
                             f"{str(e).splitlines()[0] if str(e) else 'no detail'})") from None
     return torch.from_numpy(arr).permute(2, 0, 1).float() / 255.0
+
+
+FINGERTIP_CONTACT_FRAMES = 3  # the frames the initial state is estimated from (forceopt.data.clips)
 
 
 class ClipDataset(torch.utils.data.Dataset):
@@ -230,6 +234,7 @@ class ClipDataset(torch.utils.data.Dataset):
             raise ForceoptError(f"dataset {self.root}: frame image {missing} does not exist "
                                 "(learn needs the video frames; regenerate the dataset with images)")
         self.load_frames = load_frames
+        self._fingertip_contacts: dict | None = None  # item -> (K, 3), by fit_fingertip_contacts
         self.items = [(i, False) for i in range(len(self.sequences))]
         if config.reverse:
             self.items += [(i, True) for i in range(len(self.sequences))]
@@ -278,6 +283,33 @@ class ClipDataset(torch.utils.data.Dataset):
             out[rows, :, :2] = np.where(vis[..., None], np.nan_to_num(s.fingertips_px), 0.0)
             out[rows, :, 2] = vis
         return out
+
+    def fit_fingertip_contacts(self, frames: int = FINGERTIP_CONTACT_FRAMES, progress: bool = False) -> None:
+        """Fit every item's contacts to its annotated fingertips (:func:`forceopt.annotate.contacts.
+        fingertips_px_to_contacts`, the paper's supplementary eq. 1) in its first ``frames`` frames under
+        their annotated poses — the frames the initial state is estimated from, so no later pose enters;
+        afterwards each item carries ``fingertip_contacts`` (K, 3) m object frame, NaN for a finger not
+        seen there."""
+        from tqdm import tqdm
+
+        from forceopt.annotate.contacts import fingertips_px_to_contacts
+
+        camera = self.reader.config.camera
+        out = {}
+        for si, rev in tqdm(self.items, desc=f"contacts from fingertips ({self.split})", unit="clip",
+                            disable=not progress, leave=False):
+            s = self.sequences[si]
+            if s.fingertips_px is None or s.poses is None:
+                raise ForceoptError(f"contact_prior fingertips: {s.id} of {self.root} has no fingertip "
+                                    "annotations or no poses")
+            order = (np.arange(s.n_frames)[::-1] if rev else np.arange(s.n_frames))[:frames]
+            tips, poses = s.fingertips_px[order], s.poses[order]
+            c = np.full((5, 3), np.nan)
+            if np.isfinite(tips).all(-1).any() and np.isfinite(poses).all():
+                fit = fingertips_px_to_contacts(s.object, camera, poses, tips)
+                c[fit.solved] = fit.contacts[fit.solved]
+            out[(si, rev)] = c
+        self._fingertip_contacts = out
 
     def _contact_normals(self, si: int) -> torch.Tensor:
         """(K, 3) sequence ``si``'s inward mesh normals at its contacts (computed once per sequence)."""
@@ -330,6 +362,8 @@ class ClipDataset(torch.utils.data.Dataset):
             reversed=torch.tensor(rev),
             frames=frames,
             features=None,
+            fingertip_contacts=None if self._fingertip_contacts is None else
+            torch.tensor(self._fingertip_contacts[(si, rev)], dtype=f64),
         )
 
 

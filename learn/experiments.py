@@ -171,11 +171,11 @@ def _standard_plan(train: int, val: int, test: int, frames: int) -> tuple:
                  for s, n in (("train", train), ("val", val), ("test", test)))
 
 
-def _converge(name: str, data: str, train: int, val: int, test: int) -> ExperimentPreset:
+def _converge(name: str, data: str, train: int, val: int, test: int, **kw) -> ExperimentPreset:
     """The standard plan's objects and sweeps with `train`/`val`/`test` recordings per object, trained
     until val is flat."""
     return ExperimentPreset(
-        name, "tiny", data, _standard_plan(train, val, test, 16), seeds=3, epochs=40, label_stride=7,
+        name, "tiny", data, _standard_plan(train, val, test, 16), seeds=3, epochs=40, label_stride=7, **kw,
         separate_epochs=10, pretrain=(PLANE,), heldout=(SKILLET, PITCHER, DRILL), shots=(1, 5, 10),
         fewshot_lr=1e-3, fewshot_epochs=20,
         noise=((0, 0), (2, 0.005), (5, 0.01), (10, 0.02), (20, 0.05), (30, 0.1)), noise_seeds=3,
@@ -196,7 +196,8 @@ PRESETS = {
     # stopped after 10 evaluations without a better val KP error
     "converge": _converge("converge", "runs/data/synth_standard", 10, 2, 3),
     # the same recipe on 4× the recordings: does more data move the test error?
-    "converge-large": _converge("converge-large", "runs/data/synth_large", 40, 4, 6),
+    # (its pseudo-labels are `forceopt fit`'s defaults: 1–3 s a 10-frame clip here, no caps needed)
+    "converge-large": _converge("converge-large", "runs/data/synth_large", 40, 4, 6, fit_config=()),
     "paper": ExperimentPreset(
         "paper", "paper", "data/synth_paper", (), seeds=3, epochs=30, separate_epochs=10,
         per_object=(PLANE, SKILLET, PITCHER, DRILL), pretrain=(PLANE,),
@@ -257,10 +258,19 @@ def experiments(p: ExperimentPreset) -> dict[str, Experiment]:
                   RunSpec("joint", backbone="moments", motion="only", contact_prior="mean"), "test"),
               Row("joint, moments + annotated fingertips, motion only, mean-contact prior",
                   RunSpec("joint", backbone="moments", motion="only", contact_prior="mean", fingertips=True), "test"),
+              Row("joint, moments, motion only, fingertip-contact prior",
+                  RunSpec("joint", backbone="moments", motion="only", contact_prior="fingertips"), "test"),
+              Row("joint, moments, motion only, fingertip-contact prior, the paper's per-finger head",
+                  RunSpec("joint", backbone="moments", motion="only", contact_prior="fingertips",
+                          force_head="paper"), "test"),
               Row("GT-CP, moments, motion only, torque prior 0.01",
                   RunSpec("gt-cp", backbone="moments", motion="only", torque_prior=0.01)),
               Row("GT-CP, moments, motion only, torque prior 0.1",
                   RunSpec("gt-cp", backbone="moments", motion="only", torque_prior=0.1)),
+              Row("regress on forceopt-fit pseudo-labels, moments, motion only",
+                  RunSpec("regress", labels="fit", backbone="moments", motion="only")),
+              Row("regress on the true forces, moments, motion only",
+                  RunSpec("regress", labels="true", backbone="moments", motion="only")),
               Row("joint (default heads)", RunSpec("joint"), "test"),
               Row("GT-CP, the paper's per-finger head", RunSpec("gt-cp", force_head="paper"))]
     rev = [Row("forward clips (GT-CP model)", gt), Row("+ time-reversed clips (the authors')",

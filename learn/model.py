@@ -101,7 +101,7 @@ class ForceModel(nn.Module):
         if cfg.contacts == "tower":
             self.cp_tower = nn.ModuleDict({"encoder": _encoder(cfg, c_backbone, feature_spatial),
                                            "head": ContactHead(cfg.hidden, cfg.mlp_hidden, cfg.dropout)})
-            if cfg.contact_prior == "mean":
+            if cfg.contact_prior != "none":
                 zero_last(self.cp_tower["head"].net)
                 # (O, K, 3) m object frame: the train split's mean contacts per object (set_contact_prior)
                 self.register_buffer("contact_mean", torch.zeros(0, 5, 3, dtype=torch.float64))
@@ -195,11 +195,17 @@ class ForceModel(nn.Module):
         or None)."""
         raw = self.cp_tower["head"](last).double()
         r = objects.radius[batch.object_index][:, None, None]
-        if self.cfg.contact_prior == "mean":
+        if self.cfg.contact_prior != "none":
             if len(self.contact_mean) != len(objects.names):
-                raise ForceoptError("contact_prior mean: the model has no mean contacts for this object table "
-                                    "(set_contact_prior from the train split)")
-            raw = self.contact_mean[batch.object_index] / r + raw
+                raise ForceoptError(f"contact_prior {self.cfg.contact_prior}: the model has no mean contacts "
+                                    "for this object table (set_contact_prior from the train split)")
+            prior = self.contact_mean[batch.object_index]
+            if self.cfg.contact_prior == "fingertips":
+                if batch.fingertip_contacts is None:
+                    raise ForceoptError("contact_prior fingertips: the batch has no fingertip contacts "
+                                        "(ClipDataset.fit_fingertip_contacts)")
+                prior = torch.where(torch.isfinite(batch.fingertip_contacts), batch.fingertip_contacts, prior)
+            raw = prior / r + raw
         if self.cfg.surface == "soft":
             pts, nrm = soft_surface(raw, objects.surface_points[batch.object_index] / r,
                                     objects.surface_normals[batch.object_index], self.cfg.surface_temperature)

@@ -157,7 +157,10 @@ def build(cfg: C.LearnConfig, data, pseudo_labels=None, shots: int = 0, eval_spl
         else:
             model.set_feature_stats(train_table)
     train_contacts = train_mean_contacts(train)
-    if cfg.model.contacts == "tower" and cfg.model.contact_prior == "mean":
+    if cfg.model.contacts == "tower" and cfg.model.contact_prior == "fingertips":
+        for ds in (train, dataset):
+            ds.fit_fingertip_contacts(progress=progress)
+    if cfg.model.contacts == "tower" and cfg.model.contact_prior != "none":
         # an object without train clips (few-shot's held-out ones) starts at its COM
         model.set_contact_prior(torch.tensor(np.stack([train_contacts.get(n, np.zeros((5, 3)))
                                                        for n in train.objects.names])))
@@ -734,9 +737,10 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--motion", default=None, choices=C.MOTION_INPUTS,
                    help="add: the encoder also reads the features' first and second differences over time; "
                         "only: the differences alone (default: none)")
-    p.add_argument("--contact-prior", default=None, choices=("none", "mean"),
+    p.add_argument("--contact-prior", default=None, choices=("none", "mean", "fingertips"),
                    help="mean: the contact tower predicts a residual on the train split's mean contacts "
-                        "of the object (default: none, the paper's)")
+                        "of the object; fingertips: on the contacts fitted to the annotated fingertips of "
+                        "the first three frames (default: none, the paper's)")
     p.add_argument("--torque-prior", type=finite_float, default=None,
                    help="weight of a zero-mean prior on the wrench head's torque, in units of m·|g|·r "
                         "(default 0: off)")

@@ -95,3 +95,32 @@ def test_the_torque_prior_adds_the_mean_squared_torque_in_units_of_the_weight_ti
     assert torch.equal(pred0.forces.detach(), forces)
     with pytest.raises(Exception, match="torque_prior"):
         LossConfig(torque_prior=-1.0)
+
+
+def test_the_fingertip_prior_starts_at_the_contacts_fitted_to_the_first_frames_fingertips(train_ds, train_table):
+    from forceopt.annotate.contacts import fingertips_px_to_contacts
+    from learn.data import ClipDataset, collate
+
+    ds = ClipDataset(None, "train", preset("tiny").data, objects=train_ds.objects, load_frames=False)
+    ds.fit_fingertip_contacts()
+    items = list(range(min(4, len(ds))))
+    batch = collate([ds[i] for i in items])
+    s = ds.sequences[0]
+    fit = fingertips_px_to_contacts(s.object, ds.reader.config.camera, s.poses[:3], s.fingertips_px[:3])
+    assert fit.solved.any()
+    torch.testing.assert_close(batch.fingertip_contacts[0][torch.tensor(fit.solved)],
+                               torch.tensor(fit.contacts[fit.solved]), rtol=0.0, atol=0.0)
+    cfg = preset("tiny", "joint")
+    torch.manual_seed(0)
+    model = ForceModel(dataclasses.replace(cfg.model, contact_prior="fingertips"), 512, 49)
+    mean = torch.randn(len(train_ds.objects.names), 5, 3, dtype=torch.float64) * 0.01
+    model.set_contact_prior(mean)
+    model.set_feature_stats(train_table[:200])
+    sim = SimLayer(cfg.sim, train_ds.objects, train_ds.reader.config.sim)
+    feats = train_table[batch.frame_index].float()  # the same split: the same frame table
+    pred = model(batch, feats, sim)
+    expect = torch.where(torch.isfinite(batch.fingertip_contacts), batch.fingertip_contacts,
+                         mean[batch.object_index])
+    torch.testing.assert_close(pred.contacts, expect, rtol=4 * 2.0 ** -52, atol=0.0)
+    with pytest.raises(Exception, match="fingertip contacts"):
+        model(batch.with_(fingertip_contacts=None), feats, sim)
