@@ -165,6 +165,11 @@ class ModelConfig:
             (:meth:`learn.data.ClipDataset.fit_fingertip_contacts`, the supplementary's eq. 1); a finger
             not seen there starts at the mean contact. The fingertips stand in for a hand-keypoint
             detector.
+        cone_slack: the ``wrench`` head's split: 0 (the default) keeps every force inside its friction
+            cone, so a wrench the contacts cannot exert is not exerted; s ∈ (0, 1] makes the cones soft
+            (the part of a force outside its cone costs 1/s − 1 times more than inside,
+            :func:`learn.split.split_wrench`), so forces at contacts predicted a little off still exert
+            the wrench. The static-hold baseline keeps hard cones at the true contacts.
         decoder_keypoints: the decoder's state input also holds the simulated keypoints projected into
             the image (x / 1920, y / 1080): the state in the frames' own coordinates, so the decoder can
             compare where the simulation puts the object with what the next frame shows.
@@ -197,6 +202,7 @@ class ModelConfig:
     surface_temperature: float = 0.05
     feature_norm: bool = True
     contact_prior: str = "none"
+    cone_slack: float = 0.0
     decoder_keypoints: bool = False
     motion: str = "none"
     parallel_towers: bool = True
@@ -211,6 +217,8 @@ class ModelConfig:
         _choice("force_head", self.force_head, FORCE_HEADS)
         _choice("surface", self.surface, ("raw", "soft"))
         _choice("contact_prior", self.contact_prior, ("mean", "fingertips", "none"))
+        if not (math.isfinite(self.cone_slack) and 0.0 <= self.cone_slack <= 1.0):
+            raise ForceoptError(f"cone_slack: must be in [0, 1] (0 = hard cones), got {self.cone_slack}")
         _choice("motion", self.motion, MOTION_INPUTS)
         if self.forces == "none" and self.contacts != "tower":
             raise ForceoptError("mode: forces=none predicts nothing unless contacts=tower")

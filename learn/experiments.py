@@ -78,6 +78,7 @@ class RunSpec:
     contact_prior: str = "none"
     fingertips: bool = False
     torque_prior: float = 0.0
+    cone_slack: float = 0.0
 
     @property
     def key(self) -> str:
@@ -87,7 +88,7 @@ class RunSpec:
         for name, default in (("grad", "exact"), ("force_head", "paper"), ("backbone", "resnet18"), ("labels", None),
                               ("shots", 0), ("lr", None), ("epochs", None), ("reverse", False),
                               ("decoder_keypoints", False), ("motion", "none"), ("contact_prior", "none"),
-                              ("fingertips", False), ("torque_prior", 0.0)):
+                              ("fingertips", False), ("torque_prior", 0.0), ("cone_slack", 0.0)):
             v = getattr(self, name)
             if v != default:
                 parts.append(f"{name}={v}")
@@ -260,6 +261,12 @@ def experiments(p: ExperimentPreset) -> dict[str, Experiment]:
                   RunSpec("joint", backbone="moments", motion="only", contact_prior="mean", fingertips=True), "test"),
               Row("joint, moments, motion only, fingertip-contact prior",
                   RunSpec("joint", backbone="moments", motion="only", contact_prior="fingertips"), "test"),
+              Row("joint, moments, motion only, fingertip-contact prior, torque prior 0.01",
+                  RunSpec("joint", backbone="moments", motion="only", contact_prior="fingertips",
+                          torque_prior=0.01), "test"),
+              Row("joint, moments, motion only, fingertip-contact prior, soft cones 0.01",
+                  RunSpec("joint", backbone="moments", motion="only", contact_prior="fingertips",
+                          cone_slack=0.01), "test"),
               Row("joint, moments, motion only, fingertip-contact prior, the paper's per-finger head",
                   RunSpec("joint", backbone="moments", motion="only", contact_prior="fingertips",
                           force_head="paper"), "test"),
@@ -267,6 +274,8 @@ def experiments(p: ExperimentPreset) -> dict[str, Experiment]:
                   RunSpec("gt-cp", backbone="moments", motion="only", torque_prior=0.01)),
               Row("GT-CP, moments, motion only, torque prior 0.1",
                   RunSpec("gt-cp", backbone="moments", motion="only", torque_prior=0.1)),
+              Row("GT-CP, moments, motion only, torque prior 1",
+                  RunSpec("gt-cp", backbone="moments", motion="only", torque_prior=1.0)),
               Row("regress on forceopt-fit pseudo-labels, moments, motion only",
                   RunSpec("regress", labels="fit", backbone="moments", motion="only")),
               Row("regress on the true forces, moments, motion only",
@@ -345,7 +354,8 @@ class Runner:
         return cfg.replace(
             data=dataclasses.replace(cfg.data, objects=spec.objects, reverse=spec.reverse),
             model=dataclasses.replace(cfg.model, force_head=spec.force_head, decoder_keypoints=spec.decoder_keypoints,
-                                      motion=spec.motion, contact_prior=spec.contact_prior),
+                                      motion=spec.motion, contact_prior=spec.contact_prior,
+                                      cone_slack=spec.cone_slack),
             backbone=dataclasses.replace(cfg.backbone, name=spec.backbone, fingertips=spec.fingertips),
             loss=dataclasses.replace(cfg.loss, torque_prior=spec.torque_prior),
             sim=dataclasses.replace(cfg.sim, grad=spec.grad), train=train)
@@ -377,7 +387,8 @@ class Runner:
         for flag, v, d in (("--grad", spec.grad, "exact"), ("--force-head", spec.force_head, "wrench"),
                            ("--backbone", spec.backbone, "resnet18"), ("--shots", spec.shots, 0),
                            ("--lr", spec.lr, None), ("--motion", spec.motion, "none"),
-                           ("--contact-prior", spec.contact_prior, "none"), ("--torque-prior", spec.torque_prior, 0.0)):
+                           ("--contact-prior", spec.contact_prior, "none"), ("--torque-prior", spec.torque_prior, 0.0),
+                           ("--cone-slack", spec.cone_slack, 0.0)):
             if v != d:
                 c.append(f"{flag} {v}")
         for flag, v, d in (("--lr-schedule", cfg.train.lr_schedule, "constant"), ("--patience", cfg.train.patience, 0),

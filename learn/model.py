@@ -244,7 +244,8 @@ class ForceModel(nn.Module):
         r = sim.objects.radius[o]
         wrench = static_hold_wrench(sim, o) + torch.cat([raw[:, :3] * weight[:, None],
                                                          raw[:, 3:] * (weight * r)[:, None]], -1)
-        split = split_wrench(wrench, contacts @ R.transpose(-1, -2), n_world, self.cfg.mu, weight, r, warm)
+        split = split_wrench(wrench, contacts @ R.transpose(-1, -2), n_world, self.cfg.mu, weight, r, warm,
+                             self.cfg.cone_slack)
         return split.forces, wrench, split.dual
 
     # ------------------------------------------------------------------ forward

@@ -21,6 +21,12 @@ where friction is at its limit). Written by hand because no torch library solves
 with gradients (cvxpylayers calls a CPU solver per problem through diffcp; a log-barrier Newton on the
 primal, tried first, needed ~8× the steps).
 
+Soft cones (``slack`` s ∈ (0, 1]): the cone constraint becomes a penalty κ/2·d(x, cones)² with s = 1/(1+κ),
+so any wrench a grasp map of full rank can exert is reproduced, the forces leaving their cones only as far
+as it needs (a contact predicted a little off still holds the object). The dual keeps its form with
+x*(v) = Π(v) + s·(v − Π(v)) (the prox of ½‖x‖² + κ/2·d², closed form because Π(x*) = Π(v)) and the conjugate
+½‖Π(v)‖² + s/2·‖v − Π(v)‖²; s = 0 is the hard cones above, s = 1 no cones at all (pulling allowed).
+
 Gradient: implicit differentiation of the dual's optimality condition F(y; θ) = ŵ − AΠ(Aᵀy) − y/ρ = 0:
 dy*/dθ = H⁻¹ ∂F/∂θ with H = A J Aᵀ + I/ρ (J the projection's Jacobian at the solution). It is computed
 as one Newton step from the detached solution with a detached H, whose first derivative is exactly the
@@ -100,50 +106,62 @@ def _projection_jacobian(v: torch.Tensor, mu: float) -> torch.Tensor:
     return torch.where(inside, eye3, torch.where(polar, torch.zeros_like(edge), edge))
 
 
-def _dual(y, v, w, mu, rho=RHO):
+def _forces_at(v, mu, slack):
+    """(..., 3) the split's local forces x*(v): the cone projection, plus ``slack`` of the rest."""
+    x = project_to_cones(v, mu)
+    return x if slack == 0 else x + slack * (v - x)
+
+
+def _dual(y, v, w, mu, rho=RHO, slack=0.0):
     """The dual objective (B,) at y (B, 6) with v = Aᵀy as (B, K, 3)."""
     x = project_to_cones(v, mu)
-    return (w * y).sum(-1) - 0.5 * (x * x).flatten(1).sum(-1) - 0.5 / rho * (y * y).sum(-1)
+    conj = 0.5 * (x * x).flatten(1).sum(-1)
+    if slack:
+        conj = conj + 0.5 * slack * ((v - x) ** 2).flatten(1).sum(-1)
+    return (w * y).sum(-1) - conj - 0.5 / rho * (y * y).sum(-1)
 
 
-def _residual(y, A, w, mu, rho=RHO):
-    """F (B, 6) = the dual's gradient ŵ − AΠ(Aᵀy) − y/ρ; differentiable in A, w (and y)."""
-    x = project_to_cones(_cone_coords(A, y), mu)
+def _residual(y, A, w, mu, rho=RHO, slack=0.0):
+    """F (B, 6) = the dual's gradient ŵ − A x*(Aᵀy) − y/ρ; differentiable in A, w (and y)."""
+    x = _forces_at(_cone_coords(A, y), mu, slack)
     return w - (A @ x.flatten(1)[..., None])[..., 0] - y / rho
 
 
-def _dual_hessian(y, A, mu, rho=RHO):
-    """(B, 6, 6) H = A J Aᵀ + I/ρ (minus the dual's generalised Hessian), positive definite."""
+def _dual_hessian(y, A, mu, rho=RHO, slack=0.0):
+    """(B, 6, 6) H = A J Aᵀ + I/ρ (minus the dual's generalised Hessian), positive definite; J the
+    Jacobian of x*, J_Π + s·(I − J_Π)."""
     b, k = A.shape[0], A.shape[2] // 3
     J = _projection_jacobian(_cone_coords(A, y), mu)  # (B, K, 3, 3)
+    if slack:
+        J = J + slack * (torch.eye(3, dtype=J.dtype, device=J.device) - J)
     Ab = A.reshape(b, 6, k, 3).permute(0, 2, 1, 3)  # (B, K, 6, 3)
     H = (Ab @ J @ Ab.transpose(-1, -2)).sum(1)
     return H + torch.eye(6, dtype=A.dtype, device=A.device) / rho
 
 
-def _converged(y, A, w, mu, rho):
-    g = _residual(y, A, w, mu, rho)
+def _converged(y, A, w, mu, rho, slack=0.0):
+    g = _residual(y, A, w, mu, rho, slack)
     return g, g.abs().amax(-1) < TOL * (1 + y.abs().amax(-1))
 
 
 @torch.no_grad()
-def _newton(y, A, w, mu, rhos, max_steps):
+def _newton(y, A, w, mu, rhos, max_steps, slack=0.0):
     """Semismooth Newton on the dual from y (B, 6), through the penalties ``rhos``."""
     b, k = A.shape[0], A.shape[2] // 3
     steps = _STEPS.to(A.device)
     for rho in rhos:
         for _ in range(max_steps):
-            g, done = _converged(y, A, w, mu, rho)
+            g, done = _converged(y, A, w, mu, rho, slack)
             if bool(done.all()):
                 break
-            d = torch.linalg.solve(_dual_hessian(y, A, mu, rho), g)  # ascent direction
+            d = torch.linalg.solve(_dual_hessian(y, A, mu, rho, slack), g)  # ascent direction
             v0, dv = _cone_coords(A, y), _cone_coords(A, d)
             # the dual along the ray for every candidate step at once (v is linear in the step)
             yy = y[:, None] + steps[None, :, None] * d[:, None]  # (B, S, 6)
             vv = v0[:, None] + steps[None, :, None, None] * dv[:, None]  # (B, S, K, 3)
             phi = _dual(yy.reshape(-1, 6), vv.reshape(-1, k, 3), w.repeat_interleave(len(steps), 0), mu,
-                        rho).reshape(b, -1)
-            phi0 = _dual(y, v0, w, mu, rho)
+                        rho, slack).reshape(b, -1)
+            phi0 = _dual(y, v0, w, mu, rho, slack)
             slope = (g * d).sum(-1)
             ok = phi >= phi0[:, None] + 1e-4 * steps[None] * slope[:, None]
             # near the solution rounding in the dual's value decides Armijo's test: take the full step
@@ -155,18 +173,19 @@ def _newton(y, A, w, mu, rhos, max_steps):
 
 
 @torch.no_grad()
-def _solve(A, w, mu, y0=None):
+def _solve(A, w, mu, y0=None, slack=0.0):
     """The dual's solution y* (B, 6) for A (B, 6, 3K), w (B, 6). From a warm start ``y0`` (B, 6) (a
     nearby problem's dual, e.g. the previous frame's), Newton at RHO; the problems it leaves unconverged,
     and all without ``y0``, through the continuation :data:`RHOS` from y = 0."""
     todo = torch.ones(len(w), dtype=torch.bool, device=w.device)
     y = torch.zeros_like(w)
     if y0 is not None:
-        y = _newton(y0.clone(), A, w, mu, (RHO,), DIRECT_STEPS)
-        todo = ~_converged(y, A, w, mu, RHO)[1]
+        y = _newton(y0.clone(), A, w, mu, (RHO,), DIRECT_STEPS, slack)
+        todo = ~_converged(y, A, w, mu, RHO, slack)[1]
     rows = torch.nonzero(todo).flatten()
     if len(rows):
-        y = y.index_copy(0, rows, _newton(torch.zeros_like(w[rows]), A[rows], w[rows], mu, RHOS, NEWTON_MAX))
+        y = y.index_copy(0, rows, _newton(torch.zeros_like(w[rows]), A[rows], w[rows], mu, RHOS, NEWTON_MAX,
+                                          slack))
     return y
 
 
@@ -180,7 +199,8 @@ class Split:
 
 
 def split_wrench(wrench: torch.Tensor, lever_arms: torch.Tensor, normals: torch.Tensor, mu: float,
-                 force_scale: torch.Tensor, length_scale: torch.Tensor, warm: torch.Tensor | None = None) -> Split:
+                 force_scale: torch.Tensor, length_scale: torch.Tensor, warm: torch.Tensor | None = None,
+                 slack: float = 0.0) -> Split:
     """Minimum-norm pushing forces inside the friction cones that exert ``wrench``.
 
     Args:
@@ -190,6 +210,8 @@ def split_wrench(wrench: torch.Tensor, lever_arms: torch.Tensor, normals: torch.
             (m·|g| and the object's radius), so its tolerances mean the same for every object.
         warm: (B, 6) a nearby problem's :attr:`Split.dual` to start from (the same solution to the
             solver's tolerance, in a few steps), or None.
+        slack: 0 (hard cones) or s ∈ (0, 1]: soft cones, a force's part outside its cone weighted 1/s
+            (module docstring).
     Returns:
         :class:`Split`; the forces are differentiable in every tensor argument (implicit gradient, module
         docstring) and computed in float64.
@@ -200,12 +222,14 @@ def split_wrench(wrench: torch.Tensor, lever_arms: torch.Tensor, normals: torch.
     frames = contact_frames(normals)
     A = local_grasp_map(lever_arms / ls[..., None], frames)
     w = torch.cat([wrench[:, :3] / fs, wrench[:, 3:] / (fs * ls)], -1)
-    y_star = _solve(A.detach(), w.detach(), mu, None if warm is None else warm.detach().double())
+    if not 0.0 <= slack <= 1.0:
+        raise ValueError(f"slack: must be in [0, 1], got {slack}")
+    y_star = _solve(A.detach(), w.detach(), mu, None if warm is None else warm.detach().double(), slack)
     y = y_star
     if torch.is_grad_enabled() and (A.requires_grad or w.requires_grad):
         with torch.no_grad():
-            H = _dual_hessian(y, A, mu)
-        step = torch.linalg.solve(H, _residual(y, A, w, mu))
+            H = _dual_hessian(y, A, mu, RHO, slack)
+        step = torch.linalg.solve(H, _residual(y, A, w, mu, RHO, slack))
         y = y + (step - step.detach())  # the implicit derivative; the value stays y*
-    x = project_to_cones(_cone_coords(A, y), mu)
+    x = _forces_at(_cone_coords(A, y), mu, slack)
     return Split(((frames @ x[..., None])[..., 0] * fs[..., None]).to(dtype), y_star)

@@ -110,6 +110,12 @@ def _features(backbone, cfg, ds, progress=True):
     return table
 
 
+def _prepare(ds: ClipDataset, cfg: C.LearnConfig, progress: bool = False) -> None:
+    """What a split needs beyond its annotations: the fingertip-fitted contacts of ``contact_prior``."""
+    if cfg.model.contacts == "tower" and cfg.model.contact_prior == "fingertips":
+        ds.fit_fingertip_contacts(progress=progress)
+
+
 def build(cfg: C.LearnConfig, data, pseudo_labels=None, shots: int = 0, eval_split: str = "val",
           progress: bool = True) -> Context:
     """Datasets, cached features, model and simulator layer of a config (validates the inputs first)."""
@@ -157,9 +163,8 @@ def build(cfg: C.LearnConfig, data, pseudo_labels=None, shots: int = 0, eval_spl
         else:
             model.set_feature_stats(train_table)
     train_contacts = train_mean_contacts(train)
-    if cfg.model.contacts == "tower" and cfg.model.contact_prior == "fingertips":
-        for ds in (train, dataset):
-            ds.fit_fingertip_contacts(progress=progress)
+    for ds in (train, dataset):
+        _prepare(ds, cfg, progress)
     if cfg.model.contacts == "tower" and cfg.model.contact_prior != "none":
         # an object without train clips (few-shot's held-out ones) starts at its COM
         model.set_contact_prior(torch.tensor(np.stack([train_contacts.get(n, np.zeros((5, 3)))
@@ -527,6 +532,7 @@ def make_config(args) -> C.LearnConfig:
                                 decoder_keypoints=cfg.model.decoder_keypoints or args.decoder_keypoints,
                                 motion=given(args.motion, cfg.model.motion),
                                 contact_prior=given(args.contact_prior, cfg.model.contact_prior),
+                                cone_slack=given(args.cone_slack, cfg.model.cone_slack),
                                 parallel_towers=cfg.model.parallel_towers and not args.sequential_towers)
     train = dataclasses.replace(cfg.train, seed=args.seed, lr=given(args.lr, cfg.train.lr),
                                 epochs=given(args.epochs, cfg.train.epochs),
@@ -661,6 +667,7 @@ def evaluate_split(ctx: Context, split: str) -> dict:
     ds = ClipDataset(ctx.train.root, split, dataclasses.replace(ctx.config.data, reverse=False), objects=ctx.train.objects,
                      load_frames=not ctx.config.backbone.cache)
     ds.pseudo = ctx.train.pseudo  # the same labels, already read (pseudo-label replay baseline)
+    _prepare(ds, ctx.config)
     table = _features(ctx.backbone, ctx.config, ds, progress=False)
     ctx.dataset, ctx.table = ds, table
     kept: dict = {}
@@ -741,6 +748,9 @@ def parser() -> argparse.ArgumentParser:
                    help="mean: the contact tower predicts a residual on the train split's mean contacts "
                         "of the object; fingertips: on the contacts fitted to the annotated fingertips of "
                         "the first three frames (default: none, the paper's)")
+    p.add_argument("--cone-slack", type=finite_float, default=None,
+                   help="the wrench head's split: 0 = hard friction cones (default); s in (0, 1]: soft cones "
+                        "whose outside costs 1/s - 1 times more, so contacts a little off still exert the wrench")
     p.add_argument("--torque-prior", type=finite_float, default=None,
                    help="weight of a zero-mean prior on the wrench head's torque, in units of m·|g|·r "
                         "(default 0: off)")

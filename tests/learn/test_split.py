@@ -120,3 +120,69 @@ def test_a_warm_start_from_a_nearby_problem_finds_the_same_split():
     warm = split_wrench(W2, P @ R.T, N @ R.T, MU, fs, ls, warm=first.dual)
     # both converged to the dual's tolerance (1e-13 of 1 + |y|, y ~ 1e1): forces to ~1e-10 of m·|g|
     assert torch.allclose(warm.forces, cold.forces, atol=1e-9 * 0.3 * 9.81, rtol=0)
+
+
+def _split_soft(w, pts, nrm, slack):
+    n = len(w)
+    return split_wrench(torch.tensor(w), torch.tensor(pts), torch.tensor(nrm), MU,
+                        torch.full((n,), 0.3 * 9.81, dtype=torch.float64),
+                        torch.full((n,), 0.05, dtype=torch.float64), slack=slack).forces.numpy()
+
+
+def test_soft_cones_reproduce_a_wrench_the_hard_cones_cannot():
+    w, pts, nrm = _grasps(32, 1, spread=0.9, load=5.0)
+    # half of them with every finger on one side (x > 0), asked to push the object towards +x: only
+    # pulling fingers could
+    rng = np.random.default_rng(7)
+    th, z = rng.uniform(-0.6, 0.6, (16, 5)), rng.uniform(-0.5, 0.5, (16, 5))
+    unit = np.stack([np.sqrt(1 - z ** 2) * np.cos(th), np.sqrt(1 - z ** 2) * np.sin(th), z], -1)
+    pts[:16], nrm[:16] = 0.05 * unit, -unit
+    w[:16, 0] = 2.0
+    weight = 0.3 * 9.81
+    hard = distribute_wrench(w, pts, nrm, mu=MU).exact
+    assert (~hard).sum() >= 8
+    f = _split_soft(w, pts, nrm, 0.05)
+    resid = np.abs(contact_forces_to_wrench(f, pts) - w).max(-1) / weight
+    # the dual y grows as 1/s where the cones cannot exert the wrench: the penalty's bias ‖y‖/ρ with it
+    assert (resid < 30 / RHO / 0.05).all(), resid
+    assert (friction_cone_margin(f[~hard], nrm[~hard], MU) < -1e-3 * weight).any(-1).all()
+    # where the hard split exists it is a candidate of the soft problem (min ½‖x‖² + κ/2·d², κ = 1/s − 1):
+    # κ/2·Σd² ≤ ½‖x_hard‖², d the distance outside a cone, −margin/√(1+μ²) where it is positive
+    f_hard = _split(w, pts, nrm).numpy()
+    d = np.clip(-friction_cone_margin(f, nrm, MU), 0, None) / np.sqrt(1 + MU ** 2)
+    kappa = 1 / 0.05 - 1
+    lhs = 0.5 * (f ** 2).sum((1, 2)) + 0.5 * kappa * (d ** 2).sum(-1)
+    assert (lhs[hard] <= 0.5 * (f_hard ** 2).sum((1, 2))[hard] * (1 + 1e-9)).all()
+
+
+def test_without_cones_the_split_is_the_minimum_norm_solution():
+    w, pts, nrm = _grasps(8, 5, load=2.0)
+    f = _split_soft(w, pts, nrm, 1.0)
+    for i in range(len(w)):
+        skew = [np.array([[0, -z, y], [z, 0, -x], [-y, x, 0]]) for x, y, z in pts[i]]  # r × f = [r]× f
+        A = np.concatenate([np.tile(np.eye(3), (1, 5)), np.concatenate(skew, 1)])
+        ref = np.linalg.lstsq(A, w[i], rcond=None)[0].reshape(5, 3)  # min-norm: A has full row rank
+        # the penalty's bias (≲ 30/ρ of m·|g|, as above) separates it from the exact pseudo-inverse
+        np.testing.assert_allclose(f[i], ref, atol=30 / RHO * 0.3 * 9.81, rtol=0)
+
+
+def test_a_small_slack_approaches_the_hard_cones():
+    w, pts, nrm = _grasps(16, 0)
+    exact = distribute_wrench(w, pts, nrm, mu=MU).exact
+    assert exact.sum() >= 12
+    hard = _split(w, pts, nrm).numpy()[exact]
+    gaps = [np.abs(_split_soft(w, pts, nrm, s)[exact] - hard).max() / np.abs(hard).max() for s in (1e-2, 1e-4, 1e-6)]
+    # where the cones can exert the wrench the soft optimum leaves them by O(s · the cone multipliers)
+    assert gaps[0] > gaps[1] > gaps[2] and gaps[2] < 1e-3, gaps
+
+
+def test_the_soft_split_is_differentiable():
+    w, pts, nrm = _grasps(3, 1, spread=0.9, load=5.0)
+    W, P, N = (torch.tensor(a, requires_grad=True) for a in (w, pts, nrm))
+    fs, ls = torch.full((3,), 0.3 * 9.81, dtype=torch.float64), torch.full((3,), 0.05, dtype=torch.float64)
+
+    def f(W, P, N):
+        return split_wrench(W, P, N / N.norm(dim=-1, keepdim=True), MU, fs, ls, slack=0.1).forces
+
+    # large loads put forces near their cone's boundary: a smaller step than above keeps FD off the kink
+    assert torch.autograd.gradcheck(f, (W, P, N), eps=1e-7, atol=1e-5, rtol=1e-3)
