@@ -165,6 +165,8 @@ class ModelConfig:
             (:meth:`learn.data.ClipDataset.fit_fingertip_contacts`, the supplementary's eq. 1); a finger
             not seen there starts at the mean contact. The fingertips stand in for a hand-keypoint
             detector.
+        contact_residual: the contact tower learns a residual on the prior (the default); False keeps
+            the prior alone (no tower: it memorises the train split's few grasps whatever it reads).
         cone_slack: the ``wrench`` head's split: 0 (the default) keeps every force inside its friction
             cone, so a wrench the contacts cannot exert is not exerted; s ∈ (0, 1] makes the cones soft
             (the part of a force outside its cone costs 1/s − 1 times more than inside,
@@ -202,6 +204,7 @@ class ModelConfig:
     surface_temperature: float = 0.05
     feature_norm: bool = True
     contact_prior: str = "none"
+    contact_residual: bool = True
     cone_slack: float = 0.0
     decoder_keypoints: bool = False
     motion: str = "none"
@@ -217,6 +220,9 @@ class ModelConfig:
         _choice("force_head", self.force_head, FORCE_HEADS)
         _choice("surface", self.surface, ("raw", "soft"))
         _choice("contact_prior", self.contact_prior, ("mean", "fingertips", "none"))
+        if not self.contact_residual and self.contact_prior == "none":
+            raise ForceoptError("contact_residual off: the contacts would be the prior alone, and contact_prior "
+                                "is none (choose mean or fingertips)")
         if not (math.isfinite(self.cone_slack) and 0.0 <= self.cone_slack <= 1.0):
             raise ForceoptError(f"cone_slack: must be in [0, 1] (0 = hard cones), got {self.cone_slack}")
         _choice("motion", self.motion, MOTION_INPUTS)

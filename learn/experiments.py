@@ -79,6 +79,7 @@ class RunSpec:
     fingertips: bool = False
     torque_prior: float = 0.0
     cone_slack: float = 0.0
+    contact_residual: bool = True
 
     @property
     def key(self) -> str:
@@ -88,7 +89,8 @@ class RunSpec:
         for name, default in (("grad", "exact"), ("force_head", "paper"), ("backbone", "resnet18"), ("labels", None),
                               ("shots", 0), ("lr", None), ("epochs", None), ("reverse", False),
                               ("decoder_keypoints", False), ("motion", "none"), ("contact_prior", "none"),
-                              ("fingertips", False), ("torque_prior", 0.0), ("cone_slack", 0.0)):
+                              ("fingertips", False), ("torque_prior", 0.0), ("cone_slack", 0.0),
+                              ("contact_residual", True)):
             v = getattr(self, name)
             if v != default:
                 parts.append(f"{name}={v}")
@@ -248,7 +250,8 @@ def experiments(p: ExperimentPreset) -> dict[str, Experiment]:
              Row("oracle, decoder sees the projected keypoints", RunSpec("gt-cp", backbone="oracle",
                                                                           decoder_keypoints=True))]
     mom = {"backbone": "moments", "motion": "only"}
-    recipe = {**mom, "contact_prior": "fingertips", "cone_slack": 0.01, "torque_prior": 0.1}
+    recipe = {**mom, "contact_prior": "fingertips", "contact_residual": False, "cone_slack": 0.01,
+              "torque_prior": 0.1}
     learns = [Row("joint: moments, motion only, fingertip contacts, soft cones, torque prior",
                   RunSpec("joint", **recipe), "test"),
               # the per-finger head has no split and no wrench: soft cones and the torque prior do not apply
@@ -256,7 +259,6 @@ def experiments(p: ExperimentPreset) -> dict[str, Experiment]:
                   RunSpec("joint", **mom, contact_prior="fingertips", force_head="paper"), "test"),
               Row("regress on forceopt-fit pseudo-labels, moments, motion only",
                   RunSpec("regress", labels="fit", **mom)),
-              Row("regress on the true forces, moments, motion only", RunSpec("regress", labels="true", **mom)),
               Row("GT-CP, moments, motion only, torque prior 0.1", RunSpec("gt-cp", **mom, torque_prior=0.1)),
               Row("GT-CP, silhouette moments, motion channels only", RunSpec("gt-cp", **mom)),
               Row("GT-CP, oracle, motion channels only", RunSpec("gt-cp", backbone="oracle", motion="only")),
@@ -273,6 +275,9 @@ def experiments(p: ExperimentPreset) -> dict[str, Experiment]:
               Row("+ fingertip-contact prior", RunSpec("joint", **mom, contact_prior="fingertips"), "test"),
               Row("+ fingertip-contact prior, soft cones 0.01",
                   RunSpec("joint", **mom, contact_prior="fingertips", cone_slack=0.01), "test"),
+              Row("+ fingertip-contact prior, soft cones 0.01, torque prior 0.1 (a residual tower on the prior)",
+                  RunSpec("joint", **mom, contact_prior="fingertips", cone_slack=0.01, torque_prior=0.1), "test"),
+              Row("regress on the true forces, moments, motion only", RunSpec("regress", labels="true", **mom)),
               Row("GT-CP, moments, motion only, torque prior 0.01", RunSpec("gt-cp", **mom, torque_prior=0.01)),
               Row("GT-CP, moments, motion only, torque prior 1", RunSpec("gt-cp", **mom, torque_prior=1.0))]
     rev = [Row("forward clips (GT-CP model)", gt), Row("+ time-reversed clips (the authors')",
@@ -351,7 +356,7 @@ class Runner:
             data=dataclasses.replace(cfg.data, objects=spec.objects, reverse=spec.reverse),
             model=dataclasses.replace(cfg.model, force_head=spec.force_head, decoder_keypoints=spec.decoder_keypoints,
                                       motion=spec.motion, contact_prior=spec.contact_prior,
-                                      cone_slack=spec.cone_slack),
+                                      cone_slack=spec.cone_slack, contact_residual=spec.contact_residual),
             backbone=dataclasses.replace(cfg.backbone, name=spec.backbone, fingertips=spec.fingertips),
             loss=dataclasses.replace(cfg.loss, torque_prior=spec.torque_prior),
             sim=dataclasses.replace(cfg.sim, grad=spec.grad), train=train)
@@ -380,6 +385,8 @@ class Runner:
             c.append("--decoder-keypoints")
         if spec.fingertips:
             c.append("--fingertips")
+        if not spec.contact_residual:
+            c.append("--no-contact-residual")
         for flag, v, d in (("--grad", spec.grad, "exact"), ("--force-head", spec.force_head, "wrench"),
                            ("--backbone", spec.backbone, "resnet18"), ("--shots", spec.shots, 0),
                            ("--lr", spec.lr, None), ("--motion", spec.motion, "none"),

@@ -98,13 +98,14 @@ class ForceModel(nn.Module):
         c_backbone = feature_channels
         if cfg.motion != "none":  # the force tower reads [features, Δ, Δ²] or [Δ, Δ²] (parts.motion_channels)
             feature_channels = (3 if cfg.motion == "add" else 2) * c_backbone
-        if cfg.contacts == "tower":
+        if cfg.contacts == "tower" and cfg.contact_residual:
             self.cp_tower = nn.ModuleDict({"encoder": _encoder(cfg, c_backbone, feature_spatial),
                                            "head": ContactHead(cfg.hidden, cfg.mlp_hidden, cfg.dropout)})
             if cfg.contact_prior != "none":
                 zero_last(self.cp_tower["head"].net)
-                # (O, K, 3) m object frame: the train split's mean contacts per object (set_contact_prior)
-                self.register_buffer("contact_mean", torch.zeros(0, 5, 3, dtype=torch.float64))
+        if cfg.contacts == "tower" and cfg.contact_prior != "none":
+            # (O, K, 3) m object frame: the train split's mean contacts per object (set_contact_prior)
+            self.register_buffer("contact_mean", torch.zeros(0, 5, 3, dtype=torch.float64))
         if cfg.forces != "none":
             self.force_tower = nn.ModuleDict({"encoder": _encoder(cfg, feature_channels, feature_spatial)})
         head = {"n_out": 6, "residual": True} if cfg.force_head == "wrench" else {}
@@ -191,10 +192,10 @@ class ForceModel(nn.Module):
         return not (dist.is_available() and dist.is_initialized())
 
     def predict_contacts(self, last, batch: ClipBatch, objects: ObjectTable):
-        """(B, K, 3) m object frame from the CP tower's last output ``last`` (B, H) (and the normals there,
-        or None)."""
-        raw = self.cp_tower["head"](last).double()
+        """(B, K, 3) m object frame from the CP tower's last output ``last`` (B, H), or the prior alone
+        when there is no tower (``last`` None; and the normals there, or None)."""
         r = objects.radius[batch.object_index][:, None, None]
+        raw = 0.0 if last is None else self.cp_tower["head"](last).double()
         if self.cfg.contact_prior != "none":
             if len(self.contact_mean) != len(objects.names):
                 raise ForceoptError(f"contact_prior {self.cfg.contact_prior}: the model has no mean contacts "
@@ -256,7 +257,8 @@ class ForceModel(nn.Module):
         encoded = self.encode(features, pose0)
         contacts_pred, normals = None, None
         if self.cfg.contacts == "tower":
-            contacts_pred, normals = self.predict_contacts(encoded[0][0][:, -1], batch, objects)
+            last = encoded[0][0][:, -1] if hasattr(self, "cp_tower") else None
+            contacts_pred, normals = self.predict_contacts(last, batch, objects)
         use_gt = self.cfg.contacts == "gt" or (self.cfg.coupling == "detached" and self.training)
         contacts = batch.contacts if use_gt else contacts_pred
         if use_gt and self.cfg.contacts == "tower":

@@ -533,6 +533,7 @@ def make_config(args) -> C.LearnConfig:
                                 motion=given(args.motion, cfg.model.motion),
                                 contact_prior=given(args.contact_prior, cfg.model.contact_prior),
                                 cone_slack=given(args.cone_slack, cfg.model.cone_slack),
+                                contact_residual=cfg.model.contact_residual and not args.no_contact_residual,
                                 parallel_towers=cfg.model.parallel_towers and not args.sequential_towers)
     train = dataclasses.replace(cfg.train, seed=args.seed, lr=given(args.lr, cfg.train.lr),
                                 epochs=given(args.epochs, cfg.train.epochs),
@@ -748,6 +749,8 @@ def parser() -> argparse.ArgumentParser:
                    help="mean: the contact tower predicts a residual on the train split's mean contacts "
                         "of the object; fingertips: on the contacts fitted to the annotated fingertips of "
                         "the first three frames (default: none, the paper's)")
+    p.add_argument("--no-contact-residual", action="store_true",
+                   help="the contacts are the --contact-prior alone: no tower learns a residual on it")
     p.add_argument("--cone-slack", type=finite_float, default=None,
                    help="the wrench head's split: 0 = hard friction cones (default); s in (0, 1]: soft cones "
                         "whose outside costs 1/s - 1 times more, so contacts a little off still exert the wrench")

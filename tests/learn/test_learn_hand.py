@@ -124,3 +124,19 @@ def test_the_fingertip_prior_starts_at_the_contacts_fitted_to_the_first_frames_f
     torch.testing.assert_close(pred.contacts, expect, rtol=4 * 2.0 ** -52, atol=0.0)
     with pytest.raises(Exception, match="fingertip contacts"):
         model(batch.with_(fingertip_contacts=None), feats, sim)
+
+
+def test_without_a_contact_residual_the_contacts_are_the_prior_and_no_tower_is_built(train_ds, train_table,
+                                                                                      mixed_batch):
+    cfg = preset("tiny", "joint")
+    mcfg = dataclasses.replace(cfg.model, contact_prior="mean", contact_residual=False)
+    model = ForceModel(mcfg, 512, 49)
+    assert not hasattr(model, "cp_tower")
+    mean = torch.randn(len(train_ds.objects.names), 5, 3, dtype=torch.float64) * 0.01
+    model.set_contact_prior(mean)
+    model.set_feature_stats(train_table[:200])
+    sim = SimLayer(cfg.sim, train_ds.objects, train_ds.reader.config.sim)
+    pred = model(mixed_batch, train_table[mixed_batch.frame_index].float(), sim)
+    torch.testing.assert_close(pred.contacts, mean[mixed_batch.object_index], rtol=4 * 2.0 ** -52, atol=0.0)
+    with pytest.raises(Exception, match="contact_residual"):
+        dataclasses.replace(cfg.model, contact_residual=False)
