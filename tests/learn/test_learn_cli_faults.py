@@ -61,6 +61,10 @@ def one_line(err, *words):
      ["--pseudo-labels: /no/such.json does not exist"]),
     (["--resume", "--overwrite"], ["--resume and --overwrite: choose one"]),
     (["--kp-loss", ""], ["kp loss: unknown value ''"]),
+    (["--cone-slack", "2"], ["cone_slack: must be in [0, 1]", "2.0"]),
+    (["--torque-prior", "-1"], ["torque_prior: must be a finite number >= 0", "-1.0"]),
+    (["--no-contact-residual"], ["contact_residual off", "contact_prior"]),
+    (["--fingertips"], ["fingertips: appended to a 1×1 feature", "resnet18"]),
     (["--no-such-flag"], ["unrecognized arguments: --no-such-flag"]),
 ])
 def test_train_flags_are_checked_before_any_work(tmp_path, capsys, argv, words):
