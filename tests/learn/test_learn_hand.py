@@ -35,14 +35,10 @@ def test_fingertips_append_to_a_one_by_one_feature_only():
         BackboneConfig(name="resnet18", fingertips=True)
 
 
-def _joint_model(motion: str, channels: int = 512, spatial: int = 49):
+def test_with_motion_channels_the_contact_tower_reads_the_features_themselves(train_table, mixed_batch):
     cfg = preset("tiny", "joint")
     torch.manual_seed(0)
-    return cfg, ForceModel(dataclasses.replace(cfg.model, motion=motion), channels, spatial)
-
-
-def test_with_motion_channels_the_contact_tower_reads_the_features_themselves(train_table, mixed_batch):
-    cfg, model = _joint_model("only")
+    model = ForceModel(dataclasses.replace(cfg.model, motion="only"), 512, 49)
     model.set_feature_stats(train_table[:200])
     assert model.cp_tower["encoder"].frame.conv.in_channels == 512
     assert model.force_tower["encoder"].frame.conv.in_channels == 2 * 512
@@ -55,9 +51,12 @@ def test_with_motion_channels_the_contact_tower_reads_the_features_themselves(tr
     assert not torch.allclose(cp, cp2) and torch.allclose(force, force2, atol=1e-5)
 
 
-def test_the_mean_contact_prior_starts_at_the_mean_contacts(train_ds, train_table, mixed_batch):
-    cfg, model = _joint_model("none")
-    model = ForceModel(dataclasses.replace(cfg.model, contact_prior="mean"), 512, 49)
+@pytest.mark.parametrize("residual", [True, False])
+def test_the_mean_contact_prior_starts_at_the_mean_contacts(residual, train_ds, train_table, mixed_batch):
+    cfg = preset("tiny", "joint")
+    torch.manual_seed(0)
+    model = ForceModel(dataclasses.replace(cfg.model, contact_prior="mean", contact_residual=residual), 512, 49)
+    assert hasattr(model, "cp_tower") == residual  # without a residual there is no tower to train
     mean = torch.randn(len(train_ds.objects.names), 5, 3, dtype=torch.float64) * 0.01
     model.set_contact_prior(mean)
     model.set_feature_stats(train_table[:200])
@@ -65,6 +64,8 @@ def test_the_mean_contact_prior_starts_at_the_mean_contacts(train_ds, train_tabl
     pred = model(mixed_batch, train_table[mixed_batch.frame_index].float(), sim)
     # (c / r + 0) · r: two roundings of float64
     torch.testing.assert_close(pred.contacts, mean[mixed_batch.object_index], rtol=4 * 2.0 ** -52, atol=0.0)
+    with pytest.raises(Exception, match="contact_residual"):
+        dataclasses.replace(cfg.model, contact_residual=False)
 
 
 def test_the_torque_prior_adds_the_mean_squared_torque_in_units_of_the_weight_times_the_radius(
@@ -90,7 +91,7 @@ def test_the_torque_prior_adds_the_mean_squared_torque_in_units_of_the_weight_ti
     model0 = ForceModel(cfg.model, 512, 49)
     model0.set_feature_stats(train_table[:200])
     pred0 = model0(mixed_batch, train_table[mixed_batch.frame_index].float(), sim)
-    assert float(torque_prior(pred0.wrenches, objects, mixed_batch, g).abs().max()) == 0.0
+    assert float(torque_prior(pred0.wrenches.detach(), objects, mixed_batch, g).abs().max()) == 0.0
     forces, _, _ = bl.static_hold(mixed_batch, objects, sim)
     assert torch.equal(pred0.forces.detach(), forces)
     with pytest.raises(Exception, match="torque_prior"):
@@ -125,18 +126,3 @@ def test_the_fingertip_prior_starts_at_the_contacts_fitted_to_the_first_frames_f
     with pytest.raises(Exception, match="fingertip contacts"):
         model(batch.with_(fingertip_contacts=None), feats, sim)
 
-
-def test_without_a_contact_residual_the_contacts_are_the_prior_and_no_tower_is_built(train_ds, train_table,
-                                                                                      mixed_batch):
-    cfg = preset("tiny", "joint")
-    mcfg = dataclasses.replace(cfg.model, contact_prior="mean", contact_residual=False)
-    model = ForceModel(mcfg, 512, 49)
-    assert not hasattr(model, "cp_tower")
-    mean = torch.randn(len(train_ds.objects.names), 5, 3, dtype=torch.float64) * 0.01
-    model.set_contact_prior(mean)
-    model.set_feature_stats(train_table[:200])
-    sim = SimLayer(cfg.sim, train_ds.objects, train_ds.reader.config.sim)
-    pred = model(mixed_batch, train_table[mixed_batch.frame_index].float(), sim)
-    torch.testing.assert_close(pred.contacts, mean[mixed_batch.object_index], rtol=4 * 2.0 ** -52, atol=0.0)
-    with pytest.raises(Exception, match="contact_residual"):
-        dataclasses.replace(cfg.model, contact_residual=False)
