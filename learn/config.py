@@ -167,6 +167,9 @@ class ModelConfig:
             detector.
         contact_residual: the contact tower learns a residual on the prior (the default); False keeps
             the prior alone (no tower: it memorises the train split's few grasps whatever it reads).
+        decoder_contacts: the decoder's state input holds the contacts (the paper's, which its per-finger
+            head needs to tell the fingers apart); the ``wrench`` head's net wrench does not depend on them,
+            and a decoder trained on one kind of contacts meets another at evaluation (separate, joint).
         cone_slack: the ``wrench`` head's split: 0 (the default) keeps every force inside its friction
             cone, so a wrench the contacts cannot exert is not exerted; s ∈ (0, 1] makes the cones soft
             (the part of a force outside its cone costs 1/s − 1 times more than inside,
@@ -205,6 +208,7 @@ class ModelConfig:
     feature_norm: bool = True
     contact_prior: str = "none"
     contact_residual: bool = True
+    decoder_contacts: bool = True
     cone_slack: float = 0.0
     decoder_keypoints: bool = False
     motion: str = "none"

@@ -80,6 +80,7 @@ class RunSpec:
     torque_prior: float = 0.0
     cone_slack: float = 0.0
     contact_residual: bool = True
+    decoder_contacts: bool = True
 
     @property
     def key(self) -> str:
@@ -90,7 +91,7 @@ class RunSpec:
                               ("shots", 0), ("lr", None), ("epochs", None), ("reverse", False),
                               ("decoder_keypoints", False), ("motion", "none"), ("contact_prior", "none"),
                               ("fingertips", False), ("torque_prior", 0.0), ("cone_slack", 0.0),
-                              ("contact_residual", True)):
+                              ("contact_residual", True), ("decoder_contacts", True)):
             v = getattr(self, name)
             if v != default:
                 parts.append(f"{name}={v}")
@@ -250,13 +251,10 @@ def experiments(p: ExperimentPreset) -> dict[str, Experiment]:
              Row("oracle, decoder sees the projected keypoints", RunSpec("gt-cp", backbone="oracle",
                                                                           decoder_keypoints=True))]
     mom = {"backbone": "moments", "motion": "only"}
-    recipe = {**mom, "contact_prior": "fingertips", "contact_residual": False, "cone_slack": 0.01,
-              "torque_prior": 0.1}
+    tips = {**mom, "contact_prior": "fingertips", "contact_residual": False}
+    recipe = {**tips, "decoder_contacts": False, "cone_slack": 0.01, "torque_prior": 0.1}
     learns = [Row("joint: moments, motion only, fingertip contacts, soft cones, torque prior",
                   RunSpec("joint", **recipe), "test"),
-              # the per-finger head has no split and no wrench: soft cones and the torque prior do not apply
-              Row("joint, the same with the paper's per-finger head",
-                  RunSpec("joint", **mom, contact_prior="fingertips", force_head="paper"), "test"),
               Row("regress on forceopt-fit pseudo-labels, moments, motion only",
                   RunSpec("regress", labels="fit", **mom)),
               Row("GT-CP, moments, motion only, torque prior 0.1", RunSpec("gt-cp", **mom, torque_prior=0.1)),
@@ -277,6 +275,11 @@ def experiments(p: ExperimentPreset) -> dict[str, Experiment]:
                   RunSpec("joint", **mom, contact_prior="fingertips", cone_slack=0.01), "test"),
               Row("+ fingertip-contact prior, soft cones 0.01, torque prior 0.1 (a residual tower on the prior)",
                   RunSpec("joint", **mom, contact_prior="fingertips", cone_slack=0.01, torque_prior=0.1), "test"),
+              Row("the prior alone (no residual tower), soft cones 0.01, torque prior 0.1; the decoder reads the "
+                  "contacts", RunSpec("joint", **tips, cone_slack=0.01, torque_prior=0.1), "test"),
+              # the per-finger head has no split and no wrench: soft cones and the torque prior do not apply
+              Row("the prior alone, the paper's per-finger head", RunSpec("joint", **tips, force_head="paper"),
+                  "test"),
               Row("regress on the true forces, moments, motion only", RunSpec("regress", labels="true", **mom)),
               Row("GT-CP, moments, motion only, torque prior 0.01", RunSpec("gt-cp", **mom, torque_prior=0.01)),
               Row("GT-CP, moments, motion only, torque prior 1", RunSpec("gt-cp", **mom, torque_prior=1.0))]
@@ -356,7 +359,8 @@ class Runner:
             data=dataclasses.replace(cfg.data, objects=spec.objects, reverse=spec.reverse),
             model=dataclasses.replace(cfg.model, force_head=spec.force_head, decoder_keypoints=spec.decoder_keypoints,
                                       motion=spec.motion, contact_prior=spec.contact_prior,
-                                      cone_slack=spec.cone_slack, contact_residual=spec.contact_residual),
+                                      cone_slack=spec.cone_slack, contact_residual=spec.contact_residual,
+                                      decoder_contacts=spec.decoder_contacts),
             backbone=dataclasses.replace(cfg.backbone, name=spec.backbone, fingertips=spec.fingertips),
             loss=dataclasses.replace(cfg.loss, torque_prior=spec.torque_prior),
             sim=dataclasses.replace(cfg.sim, grad=spec.grad), train=train)
@@ -387,6 +391,8 @@ class Runner:
             c.append("--fingertips")
         if not spec.contact_residual:
             c.append("--no-contact-residual")
+        if not spec.decoder_contacts:
+            c.append("--no-decoder-contacts")
         for flag, v, d in (("--grad", spec.grad, "exact"), ("--force-head", spec.force_head, "wrench"),
                            ("--backbone", spec.backbone, "resnet18"), ("--shots", spec.shots, 0),
                            ("--lr", spec.lr, None), ("--motion", spec.motion, "none"),

@@ -111,7 +111,8 @@ class ForceModel(nn.Module):
         head = {"n_out": 6, "residual": True} if cfg.force_head == "wrench" else {}
         if cfg.forces == "decoder":
             self.decoder = DecoderCell(cfg.hidden, cfg.state_embed, cfg.mlp_hidden, cfg.dropout, **head,
-                                       n_extra=20 if cfg.decoder_keypoints else 0)
+                                       n_extra=20 if cfg.decoder_keypoints else 0,
+                                       contacts_in=cfg.decoder_contacts)
         elif cfg.forces == "regressor":
             self.regressor = ForceRegressor(cfg.hidden, cfg.state_embed, cfg.mlp_hidden, cfg.dropout, **head)
         if cfg.initial == "predicted":

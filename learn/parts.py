@@ -157,18 +157,18 @@ class DecoderCell(nn.Module):
     """
 
     def __init__(self, hidden: int, state_embed: int, mlp_hidden: int, dropout: float, k: int = 5,
-                 n_out: int | None = None, residual: bool = False, n_extra: int = 0):
+                 n_out: int | None = None, residual: bool = False, n_extra: int = 0, contacts_in: bool = True):
         super().__init__()
         self.k = k
-        self.state = mlp(13 + 3 * k + n_extra, mlp_hidden, state_embed, dropout)
+        self.contacts_in = contacts_in  # False: the state input leaves the contacts out
+        self.state = mlp(13 + (3 * k if contacts_in else 0) + n_extra, mlp_hidden, state_embed, dropout)
         self.cell = nn.LSTMCell(state_embed + hidden, hidden)
         self.head = mlp(hidden, mlp_hidden, 3 * k if n_out is None else n_out, dropout)
         if residual:
             zero_last(self.head)
 
-    @staticmethod
-    def _state_input(state, contacts_r, extra):
-        parts = [state.float(), contacts_r.flatten(1).float()]
+    def _state_input(self, state, contacts_r, extra):
+        parts = [state.float()] + ([contacts_r.flatten(1).float()] if self.contacts_in else [])
         return torch.cat(parts if extra is None else [*parts, extra.float()], -1)
 
     def forward(self, state, contacts_r, enc_next, hc, extra=None):

@@ -534,6 +534,7 @@ def make_config(args) -> C.LearnConfig:
                                 contact_prior=given(args.contact_prior, cfg.model.contact_prior),
                                 cone_slack=given(args.cone_slack, cfg.model.cone_slack),
                                 contact_residual=cfg.model.contact_residual and not args.no_contact_residual,
+                                decoder_contacts=cfg.model.decoder_contacts and not args.no_decoder_contacts,
                                 parallel_towers=cfg.model.parallel_towers and not args.sequential_towers)
     train = dataclasses.replace(cfg.train, seed=args.seed, lr=given(args.lr, cfg.train.lr),
                                 epochs=given(args.epochs, cfg.train.epochs),
@@ -751,6 +752,8 @@ def parser() -> argparse.ArgumentParser:
                         "the first three frames (default: none, the paper's)")
     p.add_argument("--no-contact-residual", action="store_true",
                    help="the contacts are the --contact-prior alone: no tower learns a residual on it")
+    p.add_argument("--no-decoder-contacts", action="store_true",
+                   help="the decoder's state input leaves the contacts out (the net-wrench head needs none)")
     p.add_argument("--cone-slack", type=finite_float, default=None,
                    help="the wrench head's split: 0 = hard friction cones (default); s in (0, 1]: soft cones "
                         "whose outside costs 1/s - 1 times more, so contacts a little off still exert the wrench")

@@ -126,3 +126,22 @@ def test_the_fingertip_prior_starts_at_the_contacts_fitted_to_the_first_frames_f
     with pytest.raises(Exception, match="fingertip contacts"):
         model(batch.with_(fingertip_contacts=None), feats, sim)
 
+
+
+def test_without_decoder_contacts_the_wrench_does_not_depend_on_where_the_fingers_are(train_ds, train_table,
+                                                                                      mixed_batch):
+    cfg = preset("tiny", "gt-cp")
+    sim = SimLayer(cfg.sim, train_ds.objects, train_ds.reader.config.sim)
+    feats = train_table[mixed_batch.frame_index].float()
+    moved = mixed_batch.with_(contacts=mixed_batch.contacts * 0.9)
+    for reads in (True, False):
+        torch.manual_seed(0)
+        model = ForceModel(dataclasses.replace(cfg.model, decoder_contacts=reads), 512, 49)
+        model.set_feature_stats(train_table[:200])
+        assert model.decoder.state[0].in_features == 13 + (15 if reads else 0)
+        with torch.no_grad():  # a trained-looking head: the wrench now depends on the decoder's input
+            model.decoder.head[-1].weight.normal_(0.0, 0.1)
+        model.eval()
+        w0 = model(mixed_batch, feats, sim).wrenches[:, 0]
+        w1 = model(moved, feats, sim).wrenches[:, 0]
+        assert torch.equal(w0, w1) != reads
