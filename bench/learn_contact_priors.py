@@ -1,7 +1,8 @@
 """The contact priors of the joint model on a split, against the true contacts (no learning): the train
 split's per-object mean contacts (the mean-CP baseline) and the contacts fitted to the annotated
-fingertips of each clip's first three frames (``--contact-prior fingertips``), the mean where a finger is
-not seen there. Prints one JSON object (CP errors in m, mean over clips of the mean over fingers).
+fingertips of each clip's first three frames, a finger not seen there taken from the mean contacts or
+(``--contact-prior fingertips``) from the train grasp nearest on the fingers seen. Prints one JSON object
+(CP errors in m, mean over clips of the mean over fingers).
 
     python bench/learn_contact_priors.py --data runs/data/synth_large --split test
 """
@@ -31,20 +32,24 @@ def main(argv=None) -> int:
         ds = ClipDataset(train.root, args.split, DataConfig(), objects=train.objects, load_frames=False)
         means = train_mean_contacts(train)
         ds.fit_fingertip_contacts()
-        mean_err, tip_err, seen = [], [], []
-        for i in range(len(ds)):
-            item, s = ds[i], ds.sequences[ds.items[i][0]]
-            tips = item["fingertip_contacts"].numpy()
-            found = np.isfinite(tips).all(-1)
-            prior = np.where(found[:, None], tips, means[s.object.name])
-            mean_err.append(np.linalg.norm(means[s.object.name] - s.contacts, axis=-1).mean())
-            tip_err.append(np.linalg.norm(prior - s.contacts, axis=-1).mean())
+        tips = [ds[i]["fingertip_contacts"].numpy() for i in range(len(ds))]
+        ds.fit_fingertip_contacts(grasps=train.grasps())  # what --contact-prior fingertips uses
+        completed = [ds[i]["fingertip_contacts"].numpy() for i in range(len(ds))]
+        errs = {"mean_contacts": [], "fingertips_else_mean": [], "fingertips_else_nearest_grasp": []}
+        seen = []
+        for i, (t, c) in enumerate(zip(tips, completed)):
+            s = ds.sequences[ds.items[i][0]]
+            found = np.isfinite(t).all(-1)
+            mean = means[s.object.name]
+            for k, pts in zip(errs, (mean, np.where(found[:, None], t, mean), c)):
+                errs[k].append(np.linalg.norm(pts - s.contacts, axis=-1).mean())
             seen.append(found.mean())
+        base = float(np.mean(errs["mean_contacts"]))
         print(json.dumps({"split": args.split, "clips": len(ds), "frames": FINGERTIP_CONTACT_FRAMES,
-                          "cp_mean_contacts_m": float(np.mean(mean_err)),
-                          "cp_fingertip_prior_m": float(np.mean(tip_err)),
-                          "ratio": float(np.mean(tip_err) / np.mean(mean_err)),
-                          "fingers_seen": float(np.mean(seen))}, sort_keys=True))
+                          "fingers_seen": float(np.mean(seen)),
+                          "cp_m": {k: float(np.mean(v)) for k, v in errs.items()},
+                          "ratio_to_mean_contacts": {k: float(np.mean(v)) / base for k, v in errs.items()}},
+                         sort_keys=True))
         return 0
 
     return run_guarded("bench/learn_contact_priors.py", body)

@@ -163,8 +163,8 @@ class ModelConfig:
             ``fingertips``: a residual on the contacts fitted to the clip's annotated 2D fingertips in
             its first three frames (the ones the initial state comes from) under their annotated poses
             (:meth:`learn.data.ClipDataset.fit_fingertip_contacts`, the supplementary's eq. 1); a finger
-            not seen there starts at the mean contact. The fingertips stand in for a hand-keypoint
-            detector.
+            not seen there comes from the train grasp of the object nearest on the fingers seen. The
+            fingertips stand in for a hand-keypoint detector.
         contact_residual: the contact tower learns a residual on the prior (the default); False keeps
             the prior alone (no tower: it memorises the train split's few grasps whatever it reads).
         decoder_contacts: the decoder's state input holds the contacts (the paper's, which its per-finger

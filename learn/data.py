@@ -162,6 +162,18 @@ def load_frame(path: Path, size: int) -> torch.Tensor:
 FINGERTIP_CONTACT_FRAMES = 3  # the frames the initial state is estimated from (forceopt.data.clips)
 
 
+def _complete_grasp(contacts: np.ndarray, grasps: list, own: int | None) -> np.ndarray:
+    """(K, 3) with NaN rows -> the unseen fingers from the grasp of ``grasps`` [(clip_ind, (K, 3))]
+    nearest on the seen ones (mean distance), the recording ``own`` left out; unchanged without grasps."""
+    pool = np.stack([g for ind, g in grasps if ind != own]) if grasps else np.zeros((0, 5, 3))
+    if not len(pool):
+        return contacts
+    seen = np.isfinite(contacts).all(-1)
+    ref, cols = (contacts, seen) if seen.any() else (pool.mean(0), np.ones(len(seen), bool))
+    nearest = pool[np.argmin(np.linalg.norm(pool[:, cols] - ref[cols], axis=-1).mean(-1))]
+    return np.where(seen[:, None], contacts, nearest)
+
+
 class ClipDataset(torch.utils.data.Dataset):
     """The clips of one split of a DatasetForce root.
 
@@ -284,12 +296,26 @@ class ClipDataset(torch.utils.data.Dataset):
             out[rows, :, 2] = vis
         return out
 
-    def fit_fingertip_contacts(self, frames: int = FINGERTIP_CONTACT_FRAMES, progress: bool = False) -> None:
+    def grasps(self) -> dict[str, list[tuple[int, np.ndarray]]]:
+        """object name -> [(clip_ind, contacts (K, 3) m object frame)], one per recording."""
+        out: dict[str, list] = {}
+        seen = set()
+        for s in self.sequences:
+            key = (s.object.name, int(s.meta["clip_ind"]))
+            if key not in seen:
+                seen.add(key)
+                out.setdefault(s.object.name, []).append((key[1], s.contacts))
+        return out
+
+    def fit_fingertip_contacts(self, frames: int = FINGERTIP_CONTACT_FRAMES, grasps: dict | None = None,
+                               progress: bool = False) -> None:
         """Fit every item's contacts to its annotated fingertips (:func:`forceopt.annotate.contacts.
         fingertips_px_to_contacts`, the paper's supplementary eq. 1) in its first ``frames`` frames under
         their annotated poses — the frames the initial state is estimated from, so no later pose enters;
-        afterwards each item carries ``fingertip_contacts`` (K, 3) m object frame, NaN for a finger not
-        seen there."""
+        afterwards each item carries ``fingertip_contacts`` (K, 3) m object frame. A finger not seen there
+        is NaN, or, given ``grasps`` (:meth:`grasps` of the train split), that finger of the grasp of the
+        same object nearest on the fingers seen (the grasp nearest to the mean grasp when none is): a
+        whole grasp, on the surface, the thumb opposing. A recording never completes itself."""
         from tqdm import tqdm
 
         from forceopt.annotate.contacts import fingertips_px_to_contacts
@@ -308,6 +334,9 @@ class ClipDataset(torch.utils.data.Dataset):
             if np.isfinite(tips).all(-1).any() and np.isfinite(poses).all():
                 fit = fingertips_px_to_contacts(s.object, camera, poses, tips)
                 c[fit.solved] = fit.contacts[fit.solved]
+            if grasps is not None:
+                c = _complete_grasp(c, grasps.get(s.object.name, []), int(s.meta["clip_ind"]) if
+                                    self.split == "train" else None)
             out[(si, rev)] = c
         self._fingertip_contacts = out
 

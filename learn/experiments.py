@@ -270,16 +270,10 @@ def experiments(p: ExperimentPreset) -> dict[str, Experiment]:
               Row("+ mean-contact prior", RunSpec("joint", **mom, contact_prior="mean"), "test"),
               Row("+ mean-contact prior, annotated fingertips as features",
                   RunSpec("joint", **mom, contact_prior="mean", fingertips=True), "test"),
-              Row("+ fingertip-contact prior", RunSpec("joint", **mom, contact_prior="fingertips"), "test"),
-              Row("+ fingertip-contact prior, soft cones 0.01",
-                  RunSpec("joint", **mom, contact_prior="fingertips", cone_slack=0.01), "test"),
-              Row("+ fingertip-contact prior, soft cones 0.01, torque prior 0.1 (a residual tower on the prior)",
-                  RunSpec("joint", **mom, contact_prior="fingertips", cone_slack=0.01, torque_prior=0.1), "test"),
-              Row("the prior alone (no residual tower), soft cones 0.01, torque prior 0.1; the decoder reads the "
-                  "contacts", RunSpec("joint", **tips, cone_slack=0.01, torque_prior=0.1), "test"),
               # the per-finger head has no split and no wrench: soft cones and the torque prior do not apply
-              Row("the prior alone, the paper's per-finger head", RunSpec("joint", **tips, force_head="paper"),
+              Row("the fingertip prior, the paper's per-finger head", RunSpec("joint", **tips, force_head="paper"),
                   "test"),
+              Row("the fingertip prior with hard cones", RunSpec("joint", **tips, decoder_contacts=False), "test"),
               Row("regress on the true forces, moments, motion only", RunSpec("regress", labels="true", **mom)),
               Row("GT-CP, moments, motion only, torque prior 0.01", RunSpec("gt-cp", **mom, torque_prior=0.01)),
               Row("GT-CP, moments, motion only, torque prior 1", RunSpec("gt-cp", **mom, torque_prior=1.0))]

@@ -110,10 +110,11 @@ def _features(backbone, cfg, ds, progress=True):
     return table
 
 
-def _prepare(ds: ClipDataset, cfg: C.LearnConfig, progress: bool = False) -> None:
-    """What a split needs beyond its annotations: the fingertip-fitted contacts of ``contact_prior``."""
+def _prepare(ds: ClipDataset, cfg: C.LearnConfig, train: ClipDataset, progress: bool = False) -> None:
+    """What a split needs beyond its annotations: the fingertip-fitted contacts of ``contact_prior``,
+    completed from the ``train`` split's grasps."""
     if cfg.model.contacts == "tower" and cfg.model.contact_prior == "fingertips":
-        ds.fit_fingertip_contacts(progress=progress)
+        ds.fit_fingertip_contacts(grasps=train.grasps(), progress=progress)
 
 
 def build(cfg: C.LearnConfig, data, pseudo_labels=None, shots: int = 0, eval_split: str = "val",
@@ -164,7 +165,7 @@ def build(cfg: C.LearnConfig, data, pseudo_labels=None, shots: int = 0, eval_spl
             model.set_feature_stats(train_table)
     train_contacts = train_mean_contacts(train)
     for ds in (train, dataset):
-        _prepare(ds, cfg, progress)
+        _prepare(ds, cfg, train, progress)
     if cfg.model.contacts == "tower" and cfg.model.contact_prior != "none":
         # an object without train clips (few-shot's held-out ones) starts at its COM
         model.set_contact_prior(torch.tensor(np.stack([train_contacts.get(n, np.zeros((5, 3)))
@@ -669,7 +670,7 @@ def evaluate_split(ctx: Context, split: str) -> dict:
     ds = ClipDataset(ctx.train.root, split, dataclasses.replace(ctx.config.data, reverse=False), objects=ctx.train.objects,
                      load_frames=not ctx.config.backbone.cache)
     ds.pseudo = ctx.train.pseudo  # the same labels, already read (pseudo-label replay baseline)
-    _prepare(ds, ctx.config)
+    _prepare(ds, ctx.config, ctx.train)
     table = _features(ctx.backbone, ctx.config, ds, progress=False)
     ctx.dataset, ctx.table = ds, table
     kept: dict = {}
