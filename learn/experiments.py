@@ -273,7 +273,6 @@ def experiments(p: ExperimentPreset) -> dict[str, Experiment]:
               # the per-finger head has no split and no wrench: soft cones and the torque prior do not apply
               Row("the fingertip prior, the paper's per-finger head", RunSpec("joint", **tips, force_head="paper"),
                   "test"),
-              Row("the fingertip prior with hard cones", RunSpec("joint", **tips, decoder_contacts=False), "test"),
               Row("regress on the true forces, moments, motion only", RunSpec("regress", labels="true", **mom)),
               Row("GT-CP, moments, motion only, torque prior 0.01", RunSpec("gt-cp", **mom, torque_prior=0.01)),
               Row("GT-CP, moments, motion only, torque prior 1", RunSpec("gt-cp", **mom, torque_prior=1.0))]
