@@ -165,9 +165,10 @@ FINGERTIP_CONTACT_FRAMES = 3  # the frames the initial state is estimated from (
 def _complete_grasp(contacts: np.ndarray, grasps: list, own: int | None) -> np.ndarray:
     """(K, 3) with NaN rows -> the unseen fingers from the grasp of ``grasps`` [(clip_ind, (K, 3))]
     nearest on the seen ones (mean distance), the recording ``own`` left out; unchanged without grasps."""
-    pool = np.stack([g for ind, g in grasps if ind != own]) if grasps else np.zeros((0, 5, 3))
-    if not len(pool):
+    others = [g for ind, g in grasps if ind != own]
+    if not others:  # the object's only train recording is this clip's own
         return contacts
+    pool = np.stack(others)
     seen = np.isfinite(contacts).all(-1)
     ref, cols = (contacts, seen) if seen.any() else (pool.mean(0), np.ones(len(seen), bool))
     nearest = pool[np.argmin(np.linalg.norm(pool[:, cols] - ref[cols], axis=-1).mean(-1))]
