@@ -17,8 +17,8 @@ import numpy as np
 
 from forceopt.cli.guard import run_guarded
 from learn.config import DataConfig
-from learn.data import FINGERTIP_CONTACT_FRAMES, ClipDataset
 from learn.baselines import train_mean_contacts
+from learn.data import FINGERTIP_CONTACT_FRAMES, ClipDataset
 
 
 def main(argv=None) -> int:
@@ -33,7 +33,7 @@ def main(argv=None) -> int:
         means = train_mean_contacts(train)
         ds.fit_fingertip_contacts()
         tips = [ds[i]["fingertip_contacts"].numpy() for i in range(len(ds))]
-        ds.fit_fingertip_contacts(grasps=train.grasps())  # what --contact-prior fingertips uses
+        ds.complete_fingertip_contacts(train.grasps())  # what --contact-prior fingertips uses
         completed = [ds[i]["fingertip_contacts"].numpy() for i in range(len(ds))]
         errs = {"mean_contacts": [], "fingertips_else_mean": [], "fingertips_else_nearest_grasp": []}
         seen = []

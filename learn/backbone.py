@@ -164,11 +164,16 @@ def weights_digest(module: nn.Module) -> str:
 ORACLE_CHANNELS = 30  # 10 keypoints × (x, y, visible)
 
 
+def _point_channels(table: np.ndarray) -> torch.Tensor:
+    """(n_frames, P, 3) [x px, y px at 1920×1080, visible] -> (n_frames, 3P, 1, 1) float32, x / 1920, y / 1080."""
+    t = table / np.array([1920.0, 1080.0, 1.0])
+    return torch.tensor(t.reshape(len(t), -1), dtype=torch.float32)[..., None, None]
+
+
 def oracle_table(dataset) -> torch.Tensor:
     """(n_frames, 30, 1, 1) float32: the perception oracle's "features" of a ClipDataset's frame table —
     each frame's annotated keypoints (x / 1920, y / 1080; 0 where invisible) and visibility."""
-    kp = dataset.keypoint_table() / np.array([1920.0, 1080.0, 1.0])
-    return torch.tensor(kp.reshape(len(kp), -1), dtype=torch.float32)[..., None, None]
+    return _point_channels(dataset.keypoint_table())
 
 
 FINGERTIP_CHANNELS = 15  # 5 fingertips × (x, y, visible)
@@ -177,8 +182,7 @@ FINGERTIP_CHANNELS = 15  # 5 fingertips × (x, y, visible)
 def fingertip_table(dataset) -> torch.Tensor:
     """(n_frames, 15, 1, 1) float32: each frame's annotated fingertips (x / 1920, y / 1080; 0 where not
     visible) and visibility, appended to a 1×1 feature (``BackboneConfig.fingertips``)."""
-    ft = dataset.fingertip_table() / np.array([1920.0, 1080.0, 1.0])
-    return torch.tensor(ft.reshape(len(ft), -1), dtype=torch.float32)[..., None, None]
+    return _point_channels(dataset.fingertip_table())
 
 
 class Backbone(nn.Module):

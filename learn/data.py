@@ -278,22 +278,26 @@ class ClipDataset(torch.utils.data.Dataset):
     def keypoint_table(self) -> np.ndarray:
         """(n_frames, N, 3) per row of the frame table: the annotated keypoints (x, y px at 1920×1080; 0
         where invisible) and visibility (1/0) of that image."""
-        out = np.zeros((len(self.frame_paths), 10, 3))
-        for s, rows in zip(self.sequences, self._frame_rows):
-            out[rows, :, :2] = np.where(s.visible[..., None], s.keypoints_px, 0.0)
-            out[rows, :, 2] = s.visible
-        return out
+        return self._point_table(10, lambda s: (s.keypoints_px, s.visible))
 
     def fingertip_table(self) -> np.ndarray:
         """(n_frames, 5, 3) per row of the frame table: the annotated fingertips (x, y px at 1920×1080; 0
         where not visible) and visibility (1/0) of that image (thumb .. pinky)."""
-        out = np.zeros((len(self.frame_paths), 5, 3))
-        for s, rows in zip(self.sequences, self._frame_rows):
+        def tips(s):
             if s.fingertips_px is None:
                 raise ForceoptError(f"fingertips: {s.id} of {self.root} has no fingertip annotations "
                                     "(annotations/time_to_fingertip_fps_*.json)")
-            vis = np.isfinite(s.fingertips_px).all(-1)
-            out[rows, :, :2] = np.where(vis[..., None], np.nan_to_num(s.fingertips_px), 0.0)
+            return np.nan_to_num(s.fingertips_px), np.isfinite(s.fingertips_px).all(-1)
+
+        return self._point_table(5, tips)
+
+    def _point_table(self, n: int, points) -> np.ndarray:
+        """(n_frames, n, 3): ``points(sequence)`` -> (px (T, n, 2), visible (T, n)) per row of the frame
+        table, x, y zeroed where not visible."""
+        out = np.zeros((len(self.frame_paths), n, 3))
+        for s, rows in zip(self.sequences, self._frame_rows):
+            px, vis = points(s)
+            out[rows, :, :2] = np.where(vis[..., None], px, 0.0)
             out[rows, :, 2] = vis
         return out
 
@@ -308,15 +312,12 @@ class ClipDataset(torch.utils.data.Dataset):
                 out.setdefault(s.object.name, []).append((key[1], s.contacts))
         return out
 
-    def fit_fingertip_contacts(self, frames: int = FINGERTIP_CONTACT_FRAMES, grasps: dict | None = None,
-                               progress: bool = False) -> None:
+    def fit_fingertip_contacts(self, frames: int = FINGERTIP_CONTACT_FRAMES, progress: bool = False) -> None:
         """Fit every item's contacts to its annotated fingertips (:func:`forceopt.annotate.contacts.
         fingertips_px_to_contacts`, the paper's supplementary eq. 1) in its first ``frames`` frames under
         their annotated poses — the frames the initial state is estimated from, so no later pose enters;
-        afterwards each item carries ``fingertip_contacts`` (K, 3) m object frame. A finger not seen there
-        is NaN, or, given ``grasps`` (:meth:`grasps` of the train split), that finger of the grasp of the
-        same object nearest on the fingers seen (the grasp nearest to the mean grasp when none is): a
-        whole grasp, on the surface, the thumb opposing. A recording never completes itself."""
+        afterwards each item carries ``fingertip_contacts`` (K, 3) m object frame, NaN for a finger not
+        seen there (until :meth:`complete_fingertip_contacts`)."""
         from tqdm import tqdm
 
         from forceopt.annotate.contacts import fingertips_px_to_contacts
@@ -335,11 +336,20 @@ class ClipDataset(torch.utils.data.Dataset):
             if np.isfinite(tips).all(-1).any() and np.isfinite(poses).all():
                 fit = fingertips_px_to_contacts(s.object, camera, poses, tips)
                 c[fit.solved] = fit.contacts[fit.solved]
-            if grasps is not None:
-                c = _complete_grasp(c, grasps.get(s.object.name, []), int(s.meta["clip_ind"]) if
-                                    self.split == "train" else None)
             out[(si, rev)] = c
         self._fingertip_contacts = out
+
+    def complete_fingertip_contacts(self, grasps: dict) -> None:
+        """Each fitted item's unseen fingers from ``grasps`` (:meth:`grasps` of the train split): that
+        finger of the grasp of the same object nearest on the fingers seen (the grasp nearest to the mean
+        grasp when none is): a whole grasp, on the surface, the thumb opposing. A recording never
+        completes itself."""
+        if self._fingertip_contacts is None:
+            raise ForceoptError("complete_fingertip_contacts: fit_fingertip_contacts first")
+        for (si, rev), c in self._fingertip_contacts.items():
+            s = self.sequences[si]
+            own = int(s.meta["clip_ind"]) if self.split == "train" else None
+            self._fingertip_contacts[(si, rev)] = _complete_grasp(c, grasps.get(s.object.name, []), own)
 
     def _contact_normals(self, si: int) -> torch.Tensor:
         """(K, 3) sequence ``si``'s inward mesh normals at its contacts (computed once per sequence)."""

@@ -149,8 +149,9 @@ class ForceModel(nn.Module):
     def encode(self, features, pose0) -> list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]]:
         """Every tower's encoder on the features (standardised inside the frame embedding): [(out (B, T, H),
         h (B, H), c (B, H))] for the CP tower (if any), then the force tower (if any). Both towers' 1×1 convs
-        run as one; their LSTMs run at once (:mod:`learn.concurrent`) when ``parallel_towers`` and there are
-        ≥ 2 intra-op threads."""
+        run as one when they read the same input (without ``motion``: with it, the CP tower reads the
+        features, the force tower their motion channels); their LSTMs run at once (:mod:`learn.concurrent`)
+        when ``parallel_towers`` and there are ≥ 2 intra-op threads."""
         cp = getattr(self, "cp_tower", None)
         force = getattr(self, "force_tower", None)
         encs = [t["encoder"] for t in (cp, force) if t is not None]

@@ -114,7 +114,8 @@ def _prepare(ds: ClipDataset, cfg: C.LearnConfig, train: ClipDataset, progress: 
     """What a split needs beyond its annotations: the fingertip-fitted contacts of ``contact_prior``,
     completed from the ``train`` split's grasps."""
     if cfg.model.contacts == "tower" and cfg.model.contact_prior == "fingertips":
-        ds.fit_fingertip_contacts(grasps=train.grasps(), progress=progress)
+        ds.fit_fingertip_contacts(progress=progress)
+        ds.complete_fingertip_contacts(train.grasps())
 
 
 def build(cfg: C.LearnConfig, data, pseudo_labels=None, shots: int = 0, eval_split: str = "val",

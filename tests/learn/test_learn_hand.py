@@ -145,3 +145,26 @@ def test_without_decoder_contacts_the_wrench_does_not_depend_on_where_the_finger
         w0 = model(mixed_batch, feats, sim).wrenches[:, 0]
         w1 = model(moved, feats, sim).wrenches[:, 0]
         assert torch.equal(w0, w1) != reads
+
+
+def test_unseen_fingers_come_from_the_nearest_other_train_grasp(train_ds):
+    from learn.data import ClipDataset
+
+    ds = ClipDataset(None, "train", preset("tiny").data, objects=train_ds.objects, load_frames=False)
+    ds.fit_fingertip_contacts()
+    raw = {k: v.copy() for k, v in ds._fingertip_contacts.items()}
+    grasps = ds.grasps()
+    ds.complete_fingertip_contacts(grasps)
+    for (si, rev), c in ds._fingertip_contacts.items():
+        s, before = ds.sequences[si], raw[(si, rev)]
+        seen = np.isfinite(before).all(-1)
+        assert np.array_equal(c[seen], before[seen])  # a fitted finger stays
+        others = [g for ind, g in grasps[s.object.name] if ind != int(s.meta["clip_ind"])]
+        if not others:
+            assert np.array_equal(np.isnan(c), np.isnan(before))  # nothing to complete from
+            continue
+        # the unseen fingers are one other recording's, the nearest on the seen fingers
+        d = [np.linalg.norm(g[seen] - before[seen], axis=-1).mean() if seen.any() else 0.0 for g in others]
+        match = [g for g, di in zip(others, d) if np.array_equal(c[~seen], g[~seen])]
+        assert match and (not seen.any() or min(d) == min(
+            np.linalg.norm(g[seen] - before[seen], axis=-1).mean() for g in match))
