@@ -312,17 +312,21 @@ class ClipDataset(torch.utils.data.Dataset):
                 out.setdefault(s.object.name, []).append((key[1], s.contacts))
         return out
 
-    def fit_fingertip_contacts(self, frames: int = FINGERTIP_CONTACT_FRAMES, progress: bool = False) -> None:
+    def fit_fingertip_contacts(self, frames: int = FINGERTIP_CONTACT_FRAMES, progress: bool = False,
+                               cache: str | Path | None = None) -> None:
         """Fit every item's contacts to its annotated fingertips (:func:`forceopt.annotate.contacts.
         fingertips_px_to_contacts`, the paper's supplementary eq. 1) in its first ``frames`` frames under
         their annotated poses — the frames the initial state is estimated from, so no later pose enters;
         afterwards each item carries ``fingertip_contacts`` (K, 3) m object frame, NaN for a finger not
-        seen there (until :meth:`complete_fingertip_contacts`)."""
+        seen there (until :meth:`complete_fingertip_contacts`). Fits are cached under ``cache`` (default
+        ``$FORCEOPT_CACHE``), keyed by their inputs and the fitting code."""
         from tqdm import tqdm
 
-        from forceopt.annotate.contacts import fingertips_px_to_contacts
+        from forceopt.annotate.contacts import ContactFitConfig, fingertips_px_to_contacts
 
         camera = self.reader.config.camera
+        fit_cfg = ContactFitConfig()
+        cache = _FingertipCache(f"{camera!r}|{fit_cfg!r}", cache)
         out = {}
         for si, rev in tqdm(self.items, desc=f"contacts from fingertips ({self.split})", unit="clip",
                             disable=not progress, leave=False):
@@ -332,11 +336,18 @@ class ClipDataset(torch.utils.data.Dataset):
                                     "annotations or no poses")
             order = (np.arange(s.n_frames)[::-1] if rev else np.arange(s.n_frames))[:frames]
             tips, poses = s.fingertips_px[order], s.poses[order]
-            c = np.full((5, 3), np.nan)
-            if np.isfinite(tips).all(-1).any() and np.isfinite(poses).all():
-                fit = fingertips_px_to_contacts(s.object, camera, poses, tips)
-                c[fit.solved] = fit.contacts[fit.solved]
+            key = cache.key(s.object, poses, tips)
+            c = cache.get(key)
+            if c is None:
+                c = np.full((5, 3), np.nan)
+                if np.isfinite(tips).all(-1).any() and np.isfinite(poses).all():
+                    fit = fingertips_px_to_contacts(s.object, camera, poses, tips, fit_cfg)
+                    c[fit.solved] = fit.contacts[fit.solved]
+                cache.put(key, c)
+                if cache.added >= 500:  # a killed fit keeps most of its work
+                    cache.save()
             out[(si, rev)] = c
+        cache.save()
         self._fingertip_contacts = out
 
     def complete_fingertip_contacts(self, grasps: dict) -> None:
@@ -405,6 +416,71 @@ class ClipDataset(torch.utils.data.Dataset):
             fingertip_contacts=None if self._fingertip_contacts is None else
             torch.tensor(self._fingertip_contacts[(si, rev)], dtype=f64),
         )
+
+
+class _FingertipCache:
+    """Fitted fingertip contacts by the digest of their inputs (object, poses, fingertip pixels, camera,
+    solver settings, the fitting module's source), in one file per camera and settings under
+    ``<root>/fingertip_contacts``: a fit costs ~0.05 s a clip, minutes a split, and every run of a sweep
+    asks for the same ones."""
+
+    def __init__(self, ident: str, root: str | Path | None = None):
+        import forceopt.annotate.contacts as fitter
+        from forceopt.data.default import cache_dir
+
+        ident += "|" + hashlib.sha256(Path(fitter.__file__).read_bytes()).hexdigest()
+        root = Path(root) if root is not None else cache_dir()
+        self.path = root / "fingertip_contacts" / (hashlib.sha256(ident.encode()).hexdigest()[:16] + ".npz")
+        self.entries: dict[str, np.ndarray] = {}
+        try:
+            with np.load(self.path, allow_pickle=False) as z:
+                self.entries = {k: z[k] for k in z.files}
+        except (OSError, ValueError, EOFError):  # absent or unreadable: refit
+            pass
+        self.added = 0  # entries not yet saved
+        self._mesh: dict[str, str] = {}
+
+    def key(self, obj, poses: np.ndarray, tips: np.ndarray) -> str:
+        if obj.name not in self._mesh:
+            m = obj.mesh
+            self._mesh[obj.name] = hashlib.sha256(np.ascontiguousarray(m.vertices, float).tobytes()
+                                                  + np.ascontiguousarray(m.faces, np.int64).tobytes()).hexdigest()
+        h = hashlib.sha256(self._mesh[obj.name].encode())
+        for a in (poses, tips):
+            h.update(np.ascontiguousarray(a, float).tobytes())
+        return h.hexdigest()[:32]
+
+    def get(self, key: str) -> np.ndarray | None:
+        c = self.entries.get(key)
+        return None if c is None or c.shape != (5, 3) else np.array(c, float)
+
+    def put(self, key: str, c: np.ndarray) -> None:
+        self.entries[key] = c
+        self.added += 1
+
+    def save(self) -> None:
+        """Write the merged entries atomically; a cache folder that cannot be written is skipped (the fits
+        stand, only the next run refits)."""
+        if not self.added:
+            return
+        import io
+
+        from forceopt.data.fileio import atomic_write_bytes
+
+        try:  # another process may have added entries meanwhile: keep theirs too
+            with np.load(self.path, allow_pickle=False) as z:
+                merged = {k: z[k] for k in z.files}
+        except (OSError, ValueError, EOFError):
+            merged = {}
+        merged.update(self.entries)
+        buf = io.BytesIO()
+        np.savez(buf, **merged)
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            atomic_write_bytes(self.path, buf.getvalue())
+        except OSError as e:
+            warnings.warn(f"fingertip-contact cache {self.path}: not written ({e.strerror or e})", stacklevel=2)
+        self.added = 0
 
 
 def color_jitter(frames: torch.Tensor, strength: float) -> torch.Tensor:

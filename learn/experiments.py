@@ -175,15 +175,15 @@ def _standard_plan(train: int, val: int, test: int, frames: int) -> tuple:
                  for s, n in (("train", train), ("val", val), ("test", test)))
 
 
-def _converge(name: str, data: str, train: int, val: int, test: int, **kw) -> ExperimentPreset:
-    """The standard plan's objects and sweeps with `train`/`val`/`test` recordings per object, trained
-    until val is flat."""
-    return ExperimentPreset(
-        name, "tiny", data, _standard_plan(train, val, test, 16), seeds=3, epochs=40, label_stride=7, **kw,
-        separate_epochs=10, pretrain=(PLANE,), heldout=(SKILLET, PITCHER, DRILL), shots=(1, 5, 10),
-        fewshot_lr=1e-3, fewshot_epochs=20,
+def _converge(name: str, data: str, plan: tuple, **kw) -> ExperimentPreset:
+    """The standard plan's sweeps on `data` (generated from `plan` when absent), trained until val is
+    flat: 40 epochs on a cosine schedule, clipped, stopped after 10 evaluations without a better val KP
+    error (``kw`` overrides)."""
+    return dataclasses.replace(ExperimentPreset(
+        name, "tiny", data, plan, seeds=3, epochs=40, label_stride=7, separate_epochs=10, pretrain=(PLANE,),
+        heldout=(SKILLET, PITCHER, DRILL), shots=(1, 5, 10), fewshot_lr=1e-3, fewshot_epochs=20,
         noise=((0, 0), (2, 0.005), (5, 0.01), (10, 0.02), (20, 0.05), (30, 0.1)), noise_seeds=3,
-        lr_schedule="cosine", patience=10, max_grad_norm=1.0)
+        lr_schedule="cosine", patience=10, max_grad_norm=1.0), **kw)
 
 
 PRESETS = {
@@ -198,10 +198,16 @@ PRESETS = {
         noise=((0, 0), (2, 0.005), (5, 0.01), (10, 0.02), (20, 0.05), (30, 0.1)), noise_seeds=3),
     # the standard data trained until the val curve is flat: 40 epochs on a cosine schedule, clipped,
     # stopped after 10 evaluations without a better val KP error
-    "converge": _converge("converge", "runs/data/synth_standard", 10, 2, 3),
+    "converge": _converge("converge", "runs/data/synth_standard", _standard_plan(10, 2, 3, 16)),
     # the same recipe on 4× the recordings: does more data move the test error?
     # (its pseudo-labels are `forceopt fit`'s defaults: 1–3 s a 10-frame clip here, no caps needed)
-    "converge-large": _converge("converge-large", "runs/data/synth_large", 40, 4, 6, fit_config=()),
+    "converge-large": _converge("converge-large", "runs/data/synth_large", _standard_plan(40, 4, 6, 16),
+                                fit_config=()),
+    # the converge recipe on the `paper` synthetic set (8 stand-ins, 7.3k train clips, `tiny` widths): an
+    # epoch here is 6.5× converge-large's, whose val curves were flat after 5–21 epochs
+    # (made by `forceopt data synth --preset paper --out runs/data/synth_paper --seed 0`)
+    "converge-paper": _converge("converge-paper", "runs/data/synth_paper", (), fit_config=(), epochs=12,
+                                separate_epochs=4, patience=4, label_stride=10),
     "paper": ExperimentPreset(
         "paper", "paper", "data/synth_paper", (), seeds=3, epochs=30, separate_epochs=10,
         per_object=(PLANE, SKILLET, PITCHER, DRILL), pretrain=(PLANE,),
@@ -265,6 +271,11 @@ def experiments(p: ExperimentPreset) -> dict[str, Experiment]:
               Row("GT-CP (default head)", gt),
               Row("joint (default heads)", RunSpec("joint"), "test"),
               Row("GT-CP, the paper's per-finger head", RunSpec("gt-cp", force_head="paper"))]
+    # the issue's must-show table: the recipe, regress on the fit's labels, the paper's head on the same
+    # contacts
+    core = [learns[0], learns[1],
+            Row("the recipe's contacts, the paper's per-finger head", RunSpec("joint", **tips, force_head="paper"),
+                "test")]
     # the steps to the recipe, one seed each
     ablate = [Row("joint, moments, motion only", RunSpec("joint", **mom), "test"),
               Row("+ mean-contact prior", RunSpec("joint", **mom, contact_prior="mean"), "test"),
@@ -282,6 +293,10 @@ def experiments(p: ExperimentPreset) -> dict[str, Experiment]:
         "learns": Experiment("learns", "Issue 19: does the model beat physics without learning?",
                              "the paper reports no baseline", tuple(learns),
                              "the model beats the static hold (KP, net force, net torque) on held-out clips"),
+        "learns-core": Experiment("learns-core", "Issue 19: the recipe, regress and the paper's head",
+                                  "the paper reports no baseline", tuple(core),
+                                  "the joint recipe beats the static hold (KP, net force, net torque) and the "
+                                  "mean contacts on held-out clips"),
         "learns-ablate": Experiment("learns-ablate", "Issue 19: the steps to the joint recipe, one seed each",
                                     "the paper reports no baseline", tuple(ablate),
                                     "each step's effect on the joint model and the torque"),

@@ -168,3 +168,27 @@ def test_unseen_fingers_come_from_the_nearest_other_train_grasp(train_ds):
         match = [g for g, di in zip(others, d) if np.array_equal(c[~seen], g[~seen])]
         assert match and (not seen.any() or min(d) == min(
             np.linalg.norm(g[seen] - before[seen], axis=-1).mean() for g in match))
+
+
+def test_fitted_fingertip_contacts_come_back_from_the_cache_unchanged(train_ds, tmp_path, monkeypatch):
+    import forceopt.annotate.contacts as fitter
+    from learn.data import ClipDataset
+
+    ds = ClipDataset(None, "val", preset("tiny").data, objects=train_ds.objects, load_frames=False)
+    ds.fit_fingertip_contacts(cache=tmp_path)
+    fitted = {k: v.copy() for k, v in ds._fingertip_contacts.items()}
+    assert any(np.isfinite(v).any() for v in fitted.values())
+    files = list((tmp_path / "fingertip_contacts").iterdir())
+    assert len(files) == 1
+
+    def refuse(*a, **k):
+        raise AssertionError("refitted a cached clip")
+
+    monkeypatch.setattr(fitter, "fingertips_px_to_contacts", refuse)
+    ds.fit_fingertip_contacts(cache=tmp_path)
+    assert ds._fingertip_contacts.keys() == fitted.keys()
+    for k, v in fitted.items():
+        assert np.array_equal(ds._fingertip_contacts[k], v, equal_nan=True)
+    files[0].write_bytes(b"not an npz")  # a corrupt cache is refitted, not trusted
+    with pytest.raises(AssertionError, match="refitted"):
+        ds.fit_fingertip_contacts(cache=tmp_path)
