@@ -185,6 +185,9 @@ class ModelConfig:
             frame's forces decide the next frame's pose through its acceleration, which the standardised
             features carry only as a difference far below their own spread; ``only`` also withholds
             where the object is, which identifies a recording.
+        motion_window: 0: the raw differences; an odd w ≥ 3: the Savitzky–Golay derivatives of a
+            quadratic fitted over w frames (:func:`learn.parts.motion_channels`), whose acceleration is
+            not the features' frame-to-frame jitter.
         parallel_towers: how, not what: run the two towers' encoder LSTMs (joint, separate) at the same
             time, forward and backward, on two threads that share the intra-op threads
             (:mod:`learn.concurrent`; off without ≥ 2 threads or under DDP). The same numbers either way.
@@ -212,6 +215,7 @@ class ModelConfig:
     cone_slack: float = 0.0
     decoder_keypoints: bool = False
     motion: str = "none"
+    motion_window: int = 0
     parallel_towers: bool = True
 
     def __post_init__(self):
@@ -230,6 +234,11 @@ class ModelConfig:
         if not (math.isfinite(self.cone_slack) and 0.0 <= self.cone_slack <= 1.0):
             raise ForceoptError(f"cone_slack: must be in [0, 1] (0 = hard cones), got {self.cone_slack}")
         _choice("motion", self.motion, MOTION_INPUTS)
+        if self.motion_window and (self.motion_window < 3 or self.motion_window % 2 == 0):
+            raise ForceoptError(f"motion_window: 0 (raw differences) or an odd number of frames >= 3, got "
+                                f"{self.motion_window}")
+        if self.motion_window and self.motion == "none":
+            raise ForceoptError("motion_window: smooths the motion channels, and motion is none (choose add or only)")
         if self.forces == "none" and self.contacts != "tower":
             raise ForceoptError("mode: forces=none predicts nothing unless contacts=tower")
         if not 0 <= self.dropout < 1:

@@ -79,6 +79,7 @@ class RunSpec:
     fingertips: bool = False
     torque_prior: float = 0.0
     cone_slack: float = 0.0
+    motion_window: int = 0
     contact_residual: bool = True
     decoder_contacts: bool = True
 
@@ -91,6 +92,7 @@ class RunSpec:
                               ("shots", 0), ("lr", None), ("epochs", None), ("reverse", False),
                               ("decoder_keypoints", False), ("motion", "none"), ("contact_prior", "none"),
                               ("fingertips", False), ("torque_prior", 0.0), ("cone_slack", 0.0),
+                              ("motion_window", 0),
                               ("contact_residual", True), ("decoder_contacts", True)):
             v = getattr(self, name)
             if v != default:
@@ -366,7 +368,8 @@ class Runner:
         return cfg.replace(
             data=dataclasses.replace(cfg.data, objects=spec.objects, reverse=spec.reverse),
             model=dataclasses.replace(cfg.model, force_head=spec.force_head, decoder_keypoints=spec.decoder_keypoints,
-                                      motion=spec.motion, contact_prior=spec.contact_prior,
+                                      motion=spec.motion, motion_window=spec.motion_window,
+                                      contact_prior=spec.contact_prior,
                                       cone_slack=spec.cone_slack, contact_residual=spec.contact_residual,
                                       decoder_contacts=spec.decoder_contacts),
             backbone=dataclasses.replace(cfg.backbone, name=spec.backbone, fingertips=spec.fingertips),
@@ -405,7 +408,7 @@ class Runner:
                            ("--backbone", spec.backbone, "resnet18"), ("--shots", spec.shots, 0),
                            ("--lr", spec.lr, None), ("--motion", spec.motion, "none"),
                            ("--contact-prior", spec.contact_prior, "none"), ("--torque-prior", spec.torque_prior, 0.0),
-                           ("--cone-slack", spec.cone_slack, 0.0)):
+                           ("--cone-slack", spec.cone_slack, 0.0), ("--motion-window", spec.motion_window, 0)):
             if v != d:
                 c.append(f"{flag} {v}")
         for flag, v, d in (("--lr-schedule", cfg.train.lr_schedule, "constant"), ("--patience", cfg.train.patience, 0),

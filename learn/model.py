@@ -135,7 +135,7 @@ class ForceModel(nn.Module):
         self.feature_mean.copy_(t.mean(0))
         self.feature_std.copy_((t - self.feature_mean).std(dim=(0, 2, 3)).clamp_min(1e-4)[:, None, None])
         if self.cfg.motion != "none":  # its rows run in time order within each recording (the frame table's)
-            self.motion_scale.copy_(motion_scale(t, 1e-2 * self.feature_std))
+            self.motion_scale.copy_(motion_scale(t, 1e-2 * self.feature_std, self.cfg.motion_window))
 
     # ------------------------------------------------------------------ pieces
     def initial_state(self, batch: ClipBatch, objects: ObjectTable) -> torch.Tensor:
@@ -160,7 +160,8 @@ class ForceModel(nn.Module):
         else:
             # where the fingers are is in the frames, not in their differences: the contact tower reads
             # the features themselves, the force tower the motion channels
-            moving = motion_channels(features, self.motion_scale, keep=self.cfg.motion == "add")
+            moving = motion_channels(features, self.motion_scale, keep=self.cfg.motion == "add",
+                                     window=self.cfg.motion_window)
             frames = [] if cp is None else embed_frames([cp["encoder"].frame], features, *self._feature_norm())
             if force is not None:
                 frames += embed_frames([force["encoder"].frame], moving, *self._input_norm())

@@ -6,6 +6,9 @@ Linear → LeakyReLU(0.01) → Dropout → Linear (2 Linear layers; the paper co
 
 from __future__ import annotations
 
+import functools
+
+import numpy as np
 import torch
 from torch import nn
 from torch.nn import functional as F
@@ -54,31 +57,72 @@ def embed_frames(embeds: list[FrameEmbed], feats, mean=None, std=None) -> list[t
 MOTION_CLIP = 10.0  # soft clip of the standardised motion channels: a dropped keypoint or a cut is a jump
 
 
-def motion_scale(table: torch.Tensor, floor: torch.Tensor) -> torch.Tensor:
+def motion_scale(table: torch.Tensor, floor: torch.Tensor, window: int = 0) -> torch.Tensor:
     """(2C, 1, 1) the robust scale (1.4826 · median absolute deviation, per channel) of the first and
-    second differences of consecutive rows of a frame table (N, C, h, w) whose rows run in time order
-    within each recording (the few differences across recordings are what the robust scale ignores),
-    floored at ``floor`` (C, 1, 1) per channel (a channel that rarely changes, e.g. a visibility flag)."""
+    second differences (``window`` ≥ 3: the Savitzky–Golay derivatives, :func:`motion_channels`) of
+    consecutive rows of a frame table (N, C, h, w) whose rows run in time order within each recording (the
+    few differences across recordings are what the robust scale ignores), floored at ``floor`` (C, 1, 1)
+    per channel (a channel that rarely changes, e.g. a visibility flag)."""
     t = table.float()
+    if window:
+        from scipy.signal import savgol_filter
+
+        x = t.double().numpy()
+        ds = [torch.from_numpy(savgol_filter(x, window, MOTION_POLYORDER, deriv=k, axis=0)).float()
+              for k in (1, 2)]
+    else:
+        ds = [t[1:] - t[:-1], t[2:] - 2 * t[1:-1] + t[:-2]]
     scales = []
-    for d in (t[1:] - t[:-1], t[2:] - 2 * t[1:-1] + t[:-2]):
+    for d in ds:
         d = d.transpose(0, 1).flatten(1)  # (C, ·)
         mad = (d - d.median(1, keepdim=True).values).abs().median(1).values
         scales.append(torch.maximum(1.4826 * mad, floor.flatten()))
     return torch.cat(scales)[:, None, None]
 
 
-def motion_channels(feats: torch.Tensor, scale: torch.Tensor, keep: bool = True) -> torch.Tensor:
+MOTION_POLYORDER = 2  # the local polynomial of the smoothed derivatives: constant acceleration per window
+
+
+@functools.lru_cache(maxsize=32)
+def savgol_operators(frames: int, window: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """(T, T) float64 linear maps from a clip's T frames to its Savitzky–Golay first derivative at each
+    frame and second derivative one frame earlier (per frame², a quadratic fitted over ``window`` frames,
+    the window held inside the clip at its ends; ``scipy.signal.savgol_coeffs``)."""
+    from scipy.signal import savgol_coeffs
+
+    w = min(window, frames if frames % 2 else frames - 1)
+    order = min(MOTION_POLYORDER, w - 1)
+    ops = []
+    for deriv, lag in ((1, 0), (2, 1)):
+        D = np.zeros((frames, frames))
+        for t in range(frames):
+            at = max(t - lag, 0)
+            start = min(max(at - w // 2, 0), frames - w)
+            D[t, start:start + w] = savgol_coeffs(w, order, deriv=deriv, pos=at - start, use="dot")
+        ops.append(torch.from_numpy(D))
+    return ops[0], ops[1]
+
+
+def motion_channels(feats: torch.Tensor, scale: torch.Tensor, keep: bool = True, window: int = 0) -> torch.Tensor:
     """Features (B, T, C, h, w) -> (B, T, 3C, h, w): the features (unless not ``keep``: (B, T, 2C, h, w)),
-    their difference to the previous frame and their second difference (zero where a frame has no predecessor), the differences divided by
-    ``scale`` (2C, 1, 1) (:func:`motion_scale`) and soft-clipped at ±MOTION_CLIP. Frame t's second
-    difference x_t − 2x_{t−1} + x_{t−2} is the acceleration of frame t − 1, which the force of that frame
-    causes: the decoder's step t − 1 reads the encoder's output at t."""
+    their difference to the previous frame and their second difference (zero where a frame has no
+    predecessor), the differences divided by ``scale`` (2C, 1, 1) (:func:`motion_scale`) and soft-clipped
+    at ±MOTION_CLIP. Frame t's second difference x_t − 2x_{t−1} + x_{t−2} is the acceleration of frame
+    t − 1, which the force of that frame causes: the decoder's step t − 1 reads the encoder's output at t.
+
+    ``window`` ≥ 3 (odd): the derivatives of a quadratic fitted over ``window`` frames instead
+    (:func:`savgol_operators`: the velocity at t, the acceleration at t − 1). A raw second difference of
+    a slow motion is mostly the features' own jitter (silhouette moments quantised by the pixel grid);
+    the fit averages it out."""
     x = feats.float()
-    d1 = torch.zeros_like(x)
-    d1[:, 1:] = x[:, 1:] - x[:, :-1]
-    d2 = torch.zeros_like(x)
-    d2[:, 2:] = d1[:, 2:] - d1[:, 1:-1]
+    if window:
+        D1, D2 = (D.to(x.dtype) for D in savgol_operators(x.shape[1], window))
+        d1, d2 = torch.einsum("st,bt...->bs...", D1, x), torch.einsum("st,bt...->bs...", D2, x)
+    else:
+        d1 = torch.zeros_like(x)
+        d1[:, 1:] = x[:, 1:] - x[:, :-1]
+        d2 = torch.zeros_like(x)
+        d2[:, 2:] = d1[:, 2:] - d1[:, 1:-1]
     d = MOTION_CLIP * torch.tanh(torch.cat([d1, d2], 2) / scale / MOTION_CLIP)
     return torch.cat([x, d], 2) if keep else d
 

@@ -533,6 +533,7 @@ def make_config(args) -> C.LearnConfig:
                                 surface=given(args.surface, cfg.model.surface),
                                 decoder_keypoints=cfg.model.decoder_keypoints or args.decoder_keypoints,
                                 motion=given(args.motion, cfg.model.motion),
+                                motion_window=given(args.motion_window, cfg.model.motion_window),
                                 contact_prior=given(args.contact_prior, cfg.model.contact_prior),
                                 cone_slack=given(args.cone_slack, cfg.model.cone_slack),
                                 contact_residual=cfg.model.contact_residual and not args.no_contact_residual,
@@ -748,6 +749,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--motion", default=None, choices=C.MOTION_INPUTS,
                    help="add: the encoder also reads the features' first and second differences over time; "
                         "only: the differences alone (default: none)")
+    p.add_argument("--motion-window", type=int, default=None,
+                   help="with --motion: the differences as Savitzky-Golay derivatives of a quadratic over this "
+                        "many frames (odd, >= 3; default 0: raw frame-to-frame differences)")
     p.add_argument("--contact-prior", default=None, choices=("none", "mean", "fingertips"),
                    help="mean: the contact tower predicts a residual on the train split's mean contacts "
                         "of the object; fingertips: on the contacts fitted to the annotated fingertips of "

@@ -10,7 +10,7 @@ import torch
 from learn import baselines as bl
 from learn.config import ModelConfig, preset
 from learn.model import ForceModel
-from learn.parts import MOTION_CLIP, motion_channels, motion_scale
+from learn.parts import MOTION_CLIP, motion_channels, motion_scale, savgol_operators
 from learn.simulate import SimLayer
 
 
@@ -40,10 +40,48 @@ def test_the_motion_scale_is_robust_to_a_jump_between_recordings():
     assert float(s[1]) == pytest.approx(1e-3)  # a constant channel: the floor
 
 
-@pytest.mark.parametrize("motion", ["add", "only"])
-def test_with_motion_channels_the_model_still_starts_at_the_static_hold(motion, train_ds, train_table, mixed_batch):
+@pytest.mark.parametrize("frames,window", [(10, 5), (10, 7), (6, 7), (4, 7), (3, 3)])
+def test_the_smoothed_derivatives_are_exact_on_a_constant_acceleration(frames, window):
+    # a quadratic in time (per frame): velocity b + 2ct at every frame, acceleration 2c, ends included
+    t = torch.arange(frames, dtype=torch.float64)
+    b, c = 0.7, -0.15
+    x = 3.0 + b * t + c * t ** 2
+    D1, D2 = savgol_operators(frames, window)
+    assert D1.shape == D2.shape == (frames, frames)
+    scale = float(x.abs().max())
+    torch.testing.assert_close(D1 @ x, b + 2 * c * t, rtol=0, atol=1e-12 * scale * frames)
+    torch.testing.assert_close(D2 @ x, torch.full((frames,), 2 * c, dtype=torch.float64), rtol=0,
+                               atol=1e-12 * scale * frames)
+    # each row reads one window of frames: the smoothing never crosses more than `window` frames
+    assert int((D2 != 0).sum(1).max()) <= window
+
+
+def test_the_smoothed_motion_scale_is_the_filters_noise_gain():
+    from scipy.signal import savgol_coeffs
+
+    g = torch.Generator().manual_seed(0)
+    table = torch.randn(40000, 1, 1, 1, generator=g, dtype=torch.float64)  # white noise, sd 1
+    s = motion_scale(table, torch.full((1, 1, 1), 1e-6), window=7)
+    for k in (1, 2):  # a linear filter scales white noise by its coefficients' 2-norm
+        gain = float(torch.linalg.vector_norm(torch.from_numpy(savgol_coeffs(7, 2, deriv=k))))
+        assert float(s[k - 1]) == pytest.approx(gain, rel=0.03)
+    raw = motion_scale(table, torch.full((1, 1, 1), 1e-6))
+    assert float(s[1]) < 0.25 * float(raw[1])  # the acceleration's jitter is what the window averages out
+
+
+def test_the_motion_window_is_checked():
+    for bad in (1, 2, 4, -3):
+        with pytest.raises(Exception, match="motion_window"):
+            ModelConfig(motion="only", motion_window=bad)
+    with pytest.raises(Exception, match="motion_window"):
+        ModelConfig(motion="none", motion_window=5)
+
+
+@pytest.mark.parametrize("motion,window", [("add", 0), ("only", 0), ("only", 5)])
+def test_with_motion_channels_the_model_still_starts_at_the_static_hold(motion, window, train_ds, train_table,
+                                                                       mixed_batch):
     cfg = preset("tiny", "gt-cp")
-    mcfg = dataclasses.replace(cfg.model, motion=motion)
+    mcfg = dataclasses.replace(cfg.model, motion=motion, motion_window=window)
     torch.manual_seed(0)
     model = ForceModel(mcfg, 512, 49)
     model.set_feature_stats(train_table[:200])
