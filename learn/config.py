@@ -294,16 +294,21 @@ class LossConfig:
         torque_prior: weight of a zero-mean prior on the ``wrench`` head's torque residual, mean over
             frames of ‖τ − τ_hold‖² / (m·|g|·r)² (τ_hold = 0): keeps the torque where the keypoints do not
             pin it down (0 = off, the default).
+        wrench_smooth: weight of a prior on the ``wrench`` head's net wrench changing from frame to frame,
+            mean ‖ΔF‖²/(m·|g|)² + ‖Δτ‖²/(m·|g|·r)² (:func:`learn.losses.wrench_smoothness`; 0 = off).
     """
 
     kp: str = "squared"
     cp_weight: float = 5.0
     force: str = "wrench"
     torque_prior: float = 0.0
+    wrench_smooth: float = 0.0
 
     def __post_init__(self):
-        if not (math.isfinite(self.torque_prior) and self.torque_prior >= 0):
-            raise ForceoptError(f"torque_prior: must be a finite number >= 0, got {self.torque_prior}")
+        for name in ("torque_prior", "wrench_smooth"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ForceoptError(f"{name}: must be a finite number >= 0, got {v}")
         _choice("kp loss", self.kp, ("squared", "smoothl1"))
         _choice("force loss", self.force, ("wrench", "finger"))
 

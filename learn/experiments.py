@@ -80,6 +80,7 @@ class RunSpec:
     torque_prior: float = 0.0
     cone_slack: float = 0.0
     motion_window: int = 0
+    wrench_smooth: float = 0.0
     contact_residual: bool = True
     decoder_contacts: bool = True
 
@@ -92,7 +93,7 @@ class RunSpec:
                               ("shots", 0), ("lr", None), ("epochs", None), ("reverse", False),
                               ("decoder_keypoints", False), ("motion", "none"), ("contact_prior", "none"),
                               ("fingertips", False), ("torque_prior", 0.0), ("cone_slack", 0.0),
-                              ("motion_window", 0),
+                              ("motion_window", 0), ("wrench_smooth", 0.0),
                               ("contact_residual", True), ("decoder_contacts", True)):
             v = getattr(self, name)
             if v != default:
@@ -373,7 +374,7 @@ class Runner:
                                       cone_slack=spec.cone_slack, contact_residual=spec.contact_residual,
                                       decoder_contacts=spec.decoder_contacts),
             backbone=dataclasses.replace(cfg.backbone, name=spec.backbone, fingertips=spec.fingertips),
-            loss=dataclasses.replace(cfg.loss, torque_prior=spec.torque_prior),
+            loss=dataclasses.replace(cfg.loss, torque_prior=spec.torque_prior, wrench_smooth=spec.wrench_smooth),
             sim=dataclasses.replace(cfg.sim, grad=spec.grad), train=train)
 
     def run_dir(self, spec: RunSpec) -> Path:
@@ -408,7 +409,8 @@ class Runner:
                            ("--backbone", spec.backbone, "resnet18"), ("--shots", spec.shots, 0),
                            ("--lr", spec.lr, None), ("--motion", spec.motion, "none"),
                            ("--contact-prior", spec.contact_prior, "none"), ("--torque-prior", spec.torque_prior, 0.0),
-                           ("--cone-slack", spec.cone_slack, 0.0), ("--motion-window", spec.motion_window, 0)):
+                           ("--cone-slack", spec.cone_slack, 0.0), ("--motion-window", spec.motion_window, 0),
+                           ("--wrench-smooth", spec.wrench_smooth, 0.0)):
             if v != d:
                 c.append(f"{flag} {v}")
         for flag, v, d in (("--lr-schedule", cfg.train.lr_schedule, "constant"), ("--patience", cfg.train.patience, 0),

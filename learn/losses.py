@@ -73,6 +73,19 @@ def torque_prior(wrenches: torch.Tensor, objects: ObjectTable, batch: ClipBatch,
     return (tau * tau).sum(-1).mean(-1)
 
 
+def wrench_smoothness(wrenches: torch.Tensor, objects: ObjectTable, batch: ClipBatch, gravity: float) -> torch.Tensor:
+    """(B,) mean over consecutive frames of ‖ΔF‖² / (m·|g|)² + ‖Δτ‖² / (m·|g|·r)², Δ the change of the
+    net wrench (B, T-1, 6) the ``wrench`` head asked for from one frame to the next: a hand's forces
+    change smoothly, and a force that flips from frame to frame barely moves the keypoints (the motion
+    integrates it twice), so L_kp alone leaves that noise in (0 for a clip of one transition)."""
+    m = objects.mass[batch.object_index] * gravity
+    scale = torch.stack([m, m, m, *(3 * [m * objects.radius[batch.object_index]])], -1)  # (B, 6)
+    d = (wrenches[:, 1:] - wrenches[:, :-1]) / scale[:, None, :]
+    if d.shape[1] == 0:
+        return torch.zeros(wrenches.shape[0], dtype=wrenches.dtype)
+    return (d * d).sum(-1).mean(-1)
+
+
 def frame_lever_arms(batch: ClipBatch) -> torch.Tensor:
     """(B, T-1, K, 3) m world: the contacts' lever arms at each frame a transition starts from
     (:meth:`ClipBatch.frame_start_states`)."""
@@ -111,7 +124,8 @@ def compute_loss(pred, batch: ClipBatch, objects: ObjectTable, camera: Camera, m
     """The mode's training loss for a batch's :class:`learn.model.Prediction`.
 
     joint: L_kp + w·L_cp; separate: the same (the decoder saw the true contacts); gt-cp, init-pose: L_kp;
-    each with ``torque_prior`` · :func:`torque_prior` added when set and the head is ``wrench``;
+    each with ``torque_prior`` · :func:`torque_prior` and ``wrench_smooth`` · :func:`wrench_smoothness`
+    added when set and the head is ``wrench``;
     cp-only: L_cp; regress: L_force on the clips with pseudo-labels. ``gravity``: |g|, m/s².
     ``count``: the divisor of each mean instead of the number of :func:`counted` clips; data-parallel
     training passes that number over the combined batch, so a rank's terms are its share of the mean
@@ -129,6 +143,9 @@ def compute_loss(pred, batch: ClipBatch, objects: ObjectTable, camera: Camera, m
         if config.torque_prior > 0 and pred.wrenches is not None:
             total = total + config.torque_prior * _masked_mean(torque_prior(pred.wrenches, objects, batch, gravity),
                                                                ok, count)
+        if config.wrench_smooth > 0 and pred.wrenches is not None:
+            total = total + config.wrench_smooth * _masked_mean(
+                wrench_smoothness(pred.wrenches, objects, batch, gravity), ok, count)
     if mode in ("joint", "separate", "cp-only"):
         lc = _masked_mean(cp_loss(pred.contacts, batch.contacts, r), ok, count)
         total = total + (config.cp_weight if mode != "cp-only" else 1.0) * lc

@@ -553,7 +553,8 @@ def make_config(args) -> C.LearnConfig:
     sim = dataclasses.replace(cfg.sim, grad=args.grad, fd_workers=args.fd_workers)
     loss = dataclasses.replace(cfg.loss, kp=given(args.kp_loss, cfg.loss.kp),
                                force=given(args.force_loss, cfg.loss.force),
-                               torque_prior=given(args.torque_prior, cfg.loss.torque_prior))
+                               torque_prior=given(args.torque_prior, cfg.loss.torque_prior),
+                               wrench_smooth=given(args.wrench_smooth, cfg.loss.wrench_smooth))
     return cfg.replace(data=data, model=model, train=train, backbone=backbone, sim=sim, loss=loss)
 
 
@@ -766,6 +767,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--torque-prior", type=finite_float, default=None,
                    help="weight of a zero-mean prior on the wrench head's torque, in units of m·|g|·r "
                         "(default 0: off)")
+    p.add_argument("--wrench-smooth", type=finite_float, default=None,
+                   help="weight of a prior on the wrench head's net wrench changing from frame to frame, in "
+                        "units of m·|g| and m·|g|·r (default 0: off)")
     p.add_argument("--fingertips", action="store_true",
                    help="append each frame's annotated 2D fingertips to a 1×1 feature (moments, oracle): "
                         "a hand-keypoint detector's output, so the contact tower sees the fingers")

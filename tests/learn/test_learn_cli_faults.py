@@ -63,6 +63,8 @@ def one_line(err, *words):
     (["--kp-loss", ""], ["kp loss: unknown value ''"]),
     (["--cone-slack", "2"], ["cone_slack: must be in [0, 1]", "2.0"]),
     (["--torque-prior", "-1"], ["torque_prior: must be a finite number >= 0", "-1.0"]),
+    (["--wrench-smooth", "-1"], ["wrench_smooth: must be a finite number >= 0", "-1.0"]),
+    (["--motion", "only", "--motion-window", "4"], ["motion_window: 0 (raw differences) or an odd number"]),
     (["--no-contact-residual"], ["contact_residual off", "contact_prior"]),
     (["--fingertips"], ["fingertips: appended to a 1×1 feature", "resnet18"]),
     (["--no-such-flag"], ["unrecognized arguments: --no-such-flag"]),

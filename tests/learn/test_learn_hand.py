@@ -12,7 +12,7 @@ import torch
 from learn import baselines as bl
 from learn.backbone import FINGERTIP_CHANNELS, Backbone, fingertip_table
 from learn.config import BackboneConfig, LossConfig, preset
-from learn.losses import compute_loss, torque_prior
+from learn.losses import compute_loss, torque_prior, wrench_smoothness
 from learn.model import ForceModel
 from learn.simulate import SimLayer
 
@@ -96,6 +96,41 @@ def test_the_torque_prior_adds_the_mean_squared_torque_in_units_of_the_weight_ti
     assert torch.equal(pred0.forces.detach(), forces)
     with pytest.raises(Exception, match="torque_prior"):
         LossConfig(torque_prior=-1.0)
+
+
+def test_the_wrench_smoothness_prior_adds_the_mean_squared_change_of_the_net_wrench(train_ds, mixed_batch):
+    objects, g = train_ds.objects, 9.81
+    b = len(mixed_batch.ids)
+    m = objects.mass[mixed_batch.object_index] * g
+    r = objects.radius[mixed_batch.object_index]
+    t = torch.arange(4, dtype=torch.float64)
+    w = torch.zeros(b, 4, 6, dtype=torch.float64)
+    w[..., :3] = -m[:, None, None] * torch.tensor([0.0, 1.0, 0.0], dtype=torch.float64)  # a constant hold
+    assert float(wrench_smoothness(w, objects, mixed_batch, g).abs().max()) == 0.0
+    # a force ramping by 0.02 m|g| and a torque alternating by ±0.01 m|g|r per frame
+    w[..., 0] += 0.02 * m[:, None] * t
+    w[..., 4] += 0.01 * (m * r)[:, None] * (-1.0) ** t
+    expect = torch.full((b,), 0.02 ** 2 + 0.02 ** 2, dtype=torch.float64)  # Δτ = ±0.02 m|g|r
+    torch.testing.assert_close(wrench_smoothness(w, objects, mixed_batch, g), expect, rtol=1e-12, atol=0.0)
+    with pytest.raises(Exception, match="wrench_smooth"):
+        LossConfig(wrench_smooth=float("nan"))
+
+
+def test_the_wrench_smoothness_weight_adds_to_the_kp_loss(train_ds, train_table, mixed_batch):
+    cfg = preset("tiny", "gt-cp")
+    torch.manual_seed(0)
+    model = ForceModel(cfg.model, 512, 49)
+    model.set_feature_stats(train_table[:200])
+    with torch.no_grad():  # a trained-looking head: the wrench changes from frame to frame
+        model.decoder.head[-1].weight.normal_(0.0, 0.1)
+    sim = SimLayer(cfg.sim, train_ds.objects, train_ds.reader.config.sim)
+    pred = model(mixed_batch, train_table[mixed_batch.frame_index].float(), sim)
+    objects, g, cam = train_ds.objects, 9.81, train_ds.reader.config.camera
+    plain = compute_loss(pred, mixed_batch, objects, cam, "gt-cp", LossConfig(), g)
+    smooth = compute_loss(pred, mixed_batch, objects, cam, "gt-cp", LossConfig(wrench_smooth=2.0), g)
+    expect = wrench_smoothness(pred.wrenches.detach(), objects, mixed_batch, g)[pred.ok].mean()
+    assert float(expect) > 1e-8
+    assert float((smooth.total - plain.total).detach()) == pytest.approx(2.0 * float(expect), rel=1e-9)
 
 
 def test_the_fingertip_prior_starts_at_the_contacts_fitted_to_the_first_frames_fingertips(train_ds, train_table):
