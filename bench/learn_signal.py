@@ -7,7 +7,9 @@ and of ‖τ‖ (τ about the COM, world frame). Against it, as ratios:
 - ``smooth3``: a 3-frame moving average of the truth (how much of it changes from frame to frame);
 - ``probe``: a ridge regression fitted on the train split, from each silhouette-moment channel's cubic
   fit over the clip (and the object) to the clip's per-frame residual, scored on ``--split``: a linear
-  read-out of what the perception stand-in shows of the motion.
+  read-out of what the perception stand-in shows of the motion;
+- with ``--run DIR`` (a trained run's ``predictions_test.npz``, ``--split test``): its predicted net
+  force, raw and low-passed over 3 and 5 frames (how much of its error changes from frame to frame).
 Prints one JSON object.
 
     python bench/learn_signal.py --data runs/data/synth_paper --split val
@@ -65,6 +67,28 @@ def ratios(pred: np.ndarray, truth: np.ndarray, mg: np.ndarray) -> dict:
     return {"net_force": float(f(pred - truth) / f(truth)), "net_torque": float(t(pred - truth) / t(truth))}
 
 
+def lowpass(x: np.ndarray, k: int) -> np.ndarray:
+    """(T, ·) moving average over 2k + 1 frames, the ends repeated."""
+    p = np.concatenate([x[:1]] * k + [x] + [x[-1:]] * k)
+    return np.mean([p[i:i + len(x)] for i in range(2 * k + 1)], 0)
+
+
+def run_smoothing(run: str, ds: ClipDataset) -> dict:
+    """A run's predicted net force vs the truth, raw and low-passed, as ratios to the static hold's error."""
+    z = np.load(f"{run}/predictions_test.npz", allow_pickle=False)
+    by_id = {s.id: s for s in ds.sequences}
+    g = np.asarray(ds.reader.config.sim.gravity, float)
+    err = {"raw": [], "lowpass3": [], "lowpass5": [], "static_hold": []}
+    for cid, forces in zip(z["ids"], z["forces"]):
+        s = by_id[str(cid)]
+        truth, pred = s.gt_forces.sum(1), forces.sum(1)
+        for name, f in (("raw", pred), ("lowpass3", lowpass(pred, 1)), ("lowpass5", lowpass(pred, 2)),
+                        ("static_hold", np.broadcast_to(-s.object.mass * g, truth.shape))):
+            err[name].append(np.linalg.norm(f - truth, axis=1).mean())
+    base = np.mean(err.pop("static_hold"))
+    return {"run": run, "clips": len(z["ids"]), **{k: float(np.mean(v) / base) for k, v in err.items()}}
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="bench/learn_signal.py", description=__doc__.split("\n\n")[0])
     p.add_argument("--data", required=True, help="a synthetic DatasetForce root (the truth is needed)")
@@ -72,6 +96,7 @@ def main(argv=None) -> int:
     p.add_argument("--channels", default="0,1,2", help="moments channels of the probe (default: log-area, "
                    "centroid x, y; 'all' for the 10)")
     p.add_argument("--ridge", type=float, default=0.1, help="ridge weight per sample on standardised inputs")
+    p.add_argument("--run", action="append", default=[], help="a trained run's folder (repeatable; --split test)")
     args = p.parse_args(argv)
 
     def body() -> int:
@@ -95,6 +120,7 @@ def main(argv=None) -> int:
         B = np.linalg.solve(x_tr.T @ x_tr + args.ridge * len(x_tr) * np.eye(x_tr.shape[1]), x_tr.T @ (Y - Y.mean(0)))
         out["probe"] = {"channels": args.channels, "ridge": args.ridge,
                         **ratios((x_ev @ B + Y.mean(0)).reshape(y_ev.shape), y_ev, mg)}
+        out["runs"] = [run_smoothing(r, ev) for r in args.run]
         print(json.dumps(out, sort_keys=True))
         return 0
 
