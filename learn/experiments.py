@@ -275,8 +275,19 @@ def experiments(p: ExperimentPreset) -> dict[str, Experiment]:
               Row("joint (default heads)", RunSpec("joint"), "test"),
               Row("GT-CP, the paper's per-finger head", RunSpec("gt-cp", force_head="paper"))]
     # the must-show table: the recipe, regress on the fit's labels, the paper's head on the same
-    # contacts
-    core = [learns[0], learns[1],
+    # contacts. On the paper set the motions are slow: the recipe there smooths the motion channels over
+    # 7 frames and the wrench over time (chosen on val KP, `learns-core` below it)
+    slow = {**recipe, "motion_window": 7, "wrench_smooth": 1e-3}
+    core = [Row("joint: the recipe, motion smoothed over 7 frames, wrench smoothness 1e-3",
+                RunSpec("joint", **slow), "test"),
+            Row("joint: the recipe (raw differences, no smoothness)", RunSpec("joint", **recipe), "test"),
+            Row("joint: the recipe, motion smoothed over 7 frames", RunSpec("joint", **recipe, motion_window=7),
+                "test"),
+            Row("joint: the recipe, motion smoothed over 7 frames, wrench smoothness 1e-2",
+                RunSpec("joint", **{**slow, "wrench_smooth": 1e-2}), "test"),
+            Row("joint: the recipe, motion smoothed over 7 frames, wrench smoothness 1e-3, torque prior 1",
+                RunSpec("joint", **{**slow, "torque_prior": 1.0}), "test"),
+            learns[1],
             Row("the recipe's contacts, the paper's per-finger head", RunSpec("joint", **tips, force_head="paper"),
                 "test")]
     # the steps to the recipe, one seed each
