@@ -24,11 +24,11 @@ import sys
 import numpy as np
 
 from forceopt.cli.guard import run_guarded
-from forceopt.geometry.rotations import unitquat_to_rotmat
 from learn.backbone import Backbone
 from learn.config import BackboneConfig, DataConfig
 from learn.data import ClipDataset
 from learn.features import FeatureCache
+from learn.metrics import net_torque
 
 
 def residuals(ds: ClipDataset) -> tuple[np.ndarray, np.ndarray]:
@@ -36,8 +36,7 @@ def residuals(ds: ClipDataset) -> tuple[np.ndarray, np.ndarray]:
     g = np.asarray(ds.reader.config.sim.gravity, float)
     out, mg = [], []
     for s in ds.sequences:
-        R = unitquat_to_rotmat(s.gt_states[:-1, 3:7])
-        tau = np.cross(np.einsum("tij,kj->tki", R, s.contacts), s.gt_forces).sum(1)
+        tau = net_torque(s.gt_forces, s.contacts, s.gt_states)
         w = s.object.mass * np.linalg.norm(g)
         out.append(np.concatenate([(s.gt_forces.sum(1) + s.object.mass * g) / w, tau / (0.1 * w)], 1))
         mg.append(w)
@@ -62,8 +61,8 @@ def clip_features(ds: ClipDataset, channels: list[int] | None) -> np.ndarray:
 
 def ratios(pred: np.ndarray, truth: np.ndarray, mg: np.ndarray) -> dict:
     """Mean error of ``pred`` over the static hold's (pred = 0), net force and net torque."""
-    f = lambda x: (np.linalg.norm(x[..., :3], axis=-1) * mg[:, None]).mean()  # noqa: E731
-    t = lambda x: np.linalg.norm(x[..., 3:], axis=-1).mean()  # noqa: E731
+    f = lambda x: (np.linalg.norm(x[..., :3], axis=-1) * mg[:, None]).mean()
+    t = lambda x: np.linalg.norm(x[..., 3:], axis=-1).mean()
     return {"net_force": float(f(pred - truth) / f(truth)), "net_torque": float(t(pred - truth) / t(truth))}
 
 
@@ -103,14 +102,12 @@ def main(argv=None) -> int:
         tr = ClipDataset(args.data, "train", DataConfig(), load_frames=False)
         ev = ClipDataset(args.data, args.split, DataConfig(), load_frames=False)
         y_ev, mg = residuals(ev)
-        smooth = np.concatenate([y_ev[:, :1], y_ev, y_ev[:, -1:]], 1)
-        smooth = (smooth[:, :-2] + smooth[:, 1:-1] + smooth[:, 2:]) / 3
         out = {"data": args.data, "split": args.split, "clips": len(ev.sequences),
                "static_hold": {"net_force_N": float((np.linalg.norm(y_ev[..., :3], axis=-1) * mg[:, None]).mean()),
                                "net_torque_Nm": float((np.linalg.norm(y_ev[..., 3:], axis=-1)
                                                        * 0.1 * mg[:, None]).mean())},
                "clip_mean": ratios(np.broadcast_to(y_ev.mean(1, keepdims=True), y_ev.shape), y_ev, mg),
-               "smooth3": ratios(smooth, y_ev, mg)}
+               "smooth3": ratios(np.stack([lowpass(y, 1) for y in y_ev]), y_ev, mg)}
         ch = None if args.channels == "all" else [int(c) for c in args.channels.split(",")]
         y_tr, _ = residuals(tr)
         x_tr, x_ev = clip_features(tr, ch), clip_features(ev, ch)

@@ -262,10 +262,11 @@ def experiments(p: ExperimentPreset) -> dict[str, Experiment]:
     mom = {"backbone": "moments", "motion": "only"}
     tips = {**mom, "contact_prior": "fingertips", "contact_residual": False}
     recipe = {**tips, "decoder_contacts": False, "cone_slack": 0.01, "torque_prior": 0.1}
+    regress_fit = Row("regress on forceopt-fit pseudo-labels, moments, motion only",
+                      RunSpec("regress", labels="fit", **mom))
     learns = [Row("joint: moments, motion only, fingertip contacts, soft cones, torque prior",
                   RunSpec("joint", **recipe), "test"),
-              Row("regress on forceopt-fit pseudo-labels, moments, motion only",
-                  RunSpec("regress", labels="fit", **mom)),
+              regress_fit,
               Row("GT-CP, moments, motion only, torque prior 0.1", RunSpec("gt-cp", **mom, torque_prior=0.1)),
               Row("GT-CP, silhouette moments, motion channels only", RunSpec("gt-cp", **mom)),
               Row("GT-CP, oracle, motion channels only", RunSpec("gt-cp", backbone="oracle", motion="only")),
@@ -287,7 +288,7 @@ def experiments(p: ExperimentPreset) -> dict[str, Experiment]:
                 RunSpec("joint", **{**slow, "wrench_smooth": 1e-2}), "test"),
             Row("joint: the recipe, motion smoothed over 7 frames, wrench smoothness 1e-3, torque prior 1",
                 RunSpec("joint", **{**slow, "torque_prior": 1.0}), "test"),
-            learns[1],
+            regress_fit,
             Row("the recipe's contacts, the paper's per-finger head", RunSpec("joint", **tips, force_head="paper"),
                 "test")]
     # the steps to the recipe, one seed each

@@ -43,7 +43,9 @@ class ClipMetrics:
     finger_force_N: float = NAN
 
 
-def _torque(forces, contacts, states):
+def net_torque(forces, contacts, states):
+    """(T-1, 3) N·m world: Σ_k (R_t c_k) × F_tk about the COM at each frame's start, from forces (T-1, K, 3)
+    N world, contacts (K, 3) m object frame and states (T, 13) (the ``net_torque_Nm`` metric's)."""
     R = unitquat_to_rotmat(states[:-1, 3:7])  # (T-1, 3, 3) frame-start rotations
     lever = np.einsum("tij,kj->tki", R, contacts)
     return np.cross(lever, forces).sum(1)
@@ -62,8 +64,8 @@ def clip_metrics(clip_id: str, obj: str, sim_px=None, annotated_px=None, visible
         m["cp_m"] = float(np.linalg.norm(contacts - gt_contacts, axis=-1).mean())
     if forces is not None and gt_forces is not None and states is not None:
         m["net_force_N"] = float(np.linalg.norm(forces.sum(1) - gt_forces.sum(1), axis=-1).mean())
-        m["net_torque_Nm"] = float(np.linalg.norm(_torque(forces, contacts, states)
-                                                  - _torque(gt_forces, gt_contacts, gt_states), axis=-1).mean())
+        m["net_torque_Nm"] = float(np.linalg.norm(net_torque(forces, contacts, states)
+                                                  - net_torque(gt_forces, gt_contacts, gt_states), axis=-1).mean())
         m["finger_force_N"] = float(np.linalg.norm(forces - gt_forces, axis=-1).mean())
     return ClipMetrics(clip_id, obj, **m)
 
