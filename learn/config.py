@@ -62,6 +62,9 @@ class DataConfig:
             velocities estimated from the first three annotated poses, the paper's 13-D state).
         pseudo_verdicts: keep only pseudo-labels whose fit verdict is one of these (``forceopt fit``'s
             ``ok`` / ``suspect``, read from the ``.verdicts.json`` beside the label file); empty = all.
+        motion_context: frames of a clip's recording either side of it that a batch carries for the
+            motion channels (``ClipBatch.context_index``; ``ModelConfig.motion_window`` then centres its
+            windows past the clip's ends); 0 = the clip alone, as the paper.
     """
 
     clip_length: int = 10
@@ -71,6 +74,7 @@ class DataConfig:
     objects: tuple[str, ...] = ()
     zero_initial_velocity: bool = False
     pseudo_verdicts: tuple[str, ...] = ()
+    motion_context: int = 0
 
     def __post_init__(self):
         bad = [v for v in self.pseudo_verdicts if v not in ("ok", "suspect")]
@@ -83,6 +87,8 @@ class DataConfig:
             raise ForceoptError(f"image_size: must be at least 32, got {self.image_size}")
         if not 0 <= self.jitter <= 0.5:
             raise ForceoptError(f"jitter: must be in [0, 0.5], got {self.jitter}")
+        if not 0 <= self.motion_context <= 8:
+            raise ForceoptError(f"motion_context: must be in [0, 8] frames, got {self.motion_context}")
 
 
 @dataclass(frozen=True)
@@ -167,6 +173,9 @@ class ModelConfig:
             fingertips stand in for a hand-keypoint detector.
         contact_residual: the contact tower learns a residual on the prior (the default); False keeps
             the prior alone (no tower: it memorises the train split's few grasps whatever it reads).
+        torque_residual: the ``wrench`` head learns the torque too (the default); False: only the net
+            force, the torque staying the static hold's (where the features show too little of the
+            rotation, a learned torque is noise on a near-zero truth).
         decoder_contacts: the decoder's state input holds the contacts (the paper's, which its per-finger
             head needs to tell the fingers apart); the ``wrench`` head's net wrench does not depend on them,
             and a decoder trained on one kind of contacts meets another at evaluation (separate, joint).
@@ -211,6 +220,7 @@ class ModelConfig:
     feature_norm: bool = True
     contact_prior: str = "none"
     contact_residual: bool = True
+    torque_residual: bool = True
     decoder_contacts: bool = True
     cone_slack: float = 0.0
     decoder_keypoints: bool = False
@@ -231,6 +241,9 @@ class ModelConfig:
         if not self.contact_residual and self.contact_prior == "none":
             raise ForceoptError("contact_residual off: the contacts would be the prior alone, and contact_prior "
                                 "is none (choose mean or fingertips)")
+        if not self.torque_residual and self.force_head != "wrench":
+            raise ForceoptError(f"torque_residual off: only the wrench head has a torque residual, and force_head "
+                                f"is {self.force_head}")
         if not (math.isfinite(self.cone_slack) and 0.0 <= self.cone_slack <= 1.0):
             raise ForceoptError(f"cone_slack: must be in [0, 1] (0 = hard cones), got {self.cone_slack}")
         _choice("motion", self.motion, MOTION_INPUTS)
@@ -387,6 +400,10 @@ class LearnConfig:
         if self.data.jitter > 0 and self.backbone.cache:
             raise ForceoptError("jitter: colour jitter changes the frames, so it needs the backbone on every "
                                 "step (--no-cache)")
+        if self.data.motion_context and not (self.model.motion != "none" and self.model.motion_window
+                                             and self.backbone.cache):
+            raise ForceoptError("motion_context: the context frames feed the smoothed motion channels of cached "
+                                "features (needs --motion add|only, --motion-window, and the feature cache)")
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)

@@ -11,6 +11,9 @@ Shapes (B clips, T frames = clip_length, N = 10 keypoints, K = 5 contacts, O obj
     gt_forces:    (B, T-1, K, 3) N world (0 where ``has_gt`` is False); gt_states (B, T, 13).
     pseudo_forces:(B, T-1, K, 3) N world pseudo-labels joined by timestamps (0 where ``has_pseudo`` is False).
     poses:        (B, T, 7) annotated [p, q] per frame.
+    context_index:(B, T + 2C) int64 frame-table rows of the clip with C = ``DataConfig.motion_context``
+                  frames of its recording either side (a missing one: its nearest existing row), and
+    context_reach:(B, 2) int64 how many of those exist [before, after]; both None when C = 0.
 A time-reversed clip (``DataConfig.reverse``) plays the frames backwards, starts from the last annotated
 pose with velocities estimated backwards, and has no ground-truth forces or pseudo-labels (gravity does
 not reverse).
@@ -103,6 +106,8 @@ class ClipBatch:
     frames: torch.Tensor | None = None
     features: torch.Tensor | None = None
     fingertip_contacts: torch.Tensor | None = None
+    context_index: torch.Tensor | None = None
+    context_reach: torch.Tensor | None = None
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -242,6 +247,21 @@ class ClipDataset(torch.utils.data.Dataset):
                     self.frame_paths.append(self.reader.frame_path(f))
                 rows.append(index[f])
             self._frame_rows.append(rows)
+        # Context frames join the table after the clips' own, so its rows still run in time order within
+        # a recording wherever the clips cover it (model.set_feature_stats relies on that).
+        self._context: list[tuple[list[int], int, int]] = []
+        k = config.motion_context
+        for sid, rows in zip(ids, self._frame_rows) if k else ():
+            before, after = self.reader.context_frames(sid, k)
+            ctx = []
+            for f in before + after:
+                if f not in index:
+                    index[f] = len(self.frame_paths)
+                    self.frame_paths.append(self.reader.frame_path(f))
+                ctx.append(index[f])
+            b, a = len(before), len(after)
+            ext = [ctx[0] if b else rows[0]] * (k - b) + ctx[:b] + rows + ctx[b:] + [ctx[-1] if a else rows[-1]] * (k - a)
+            self._context.append((ext, b, a))
         missing = next((p for p in self.frame_paths if not p.is_file()), None)
         if missing is not None:
             raise ForceoptError(f"dataset {self.root}: frame image {missing} does not exist "
@@ -392,6 +412,11 @@ class ClipDataset(torch.utils.data.Dataset):
             if lab is not None:
                 pseudo, has_pseudo = lab, True
         rows = torch.tensor(np.asarray(self._frame_rows[si])[order], dtype=torch.long)
+        context_index = context_reach = None
+        if self._context:
+            ext, b, a = self._context[si]
+            context_index = torch.tensor(ext[::-1] if rev else ext, dtype=torch.long)
+            context_reach = torch.tensor([a, b] if rev else [b, a], dtype=torch.long)
         frames = None
         if self.load_frames:
             frames = torch.stack([load_frame(self.frame_paths[r], self.config.image_size) for r in rows.tolist()])
@@ -415,6 +440,8 @@ class ClipDataset(torch.utils.data.Dataset):
             features=None,
             fingertip_contacts=None if self._fingertip_contacts is None else
             torch.tensor(self._fingertip_contacts[(si, rev)], dtype=f64),
+            context_index=context_index,
+            context_reach=context_reach,
         )
 
 

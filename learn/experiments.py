@@ -80,8 +80,10 @@ class RunSpec:
     torque_prior: float = 0.0
     cone_slack: float = 0.0
     motion_window: int = 0
+    motion_context: int = 0
     wrench_smooth: float = 0.0
     contact_residual: bool = True
+    torque_residual: bool = True
     decoder_contacts: bool = True
 
     @property
@@ -93,8 +95,8 @@ class RunSpec:
                               ("shots", 0), ("lr", None), ("epochs", None), ("reverse", False),
                               ("decoder_keypoints", False), ("motion", "none"), ("contact_prior", "none"),
                               ("fingertips", False), ("torque_prior", 0.0), ("cone_slack", 0.0),
-                              ("motion_window", 0), ("wrench_smooth", 0.0),
-                              ("contact_residual", True), ("decoder_contacts", True)):
+                              ("motion_window", 0), ("motion_context", 0), ("wrench_smooth", 0.0),
+                              ("contact_residual", True), ("torque_residual", True), ("decoder_contacts", True)):
             v = getattr(self, name)
             if v != default:
                 parts.append(f"{name}={v}")
@@ -279,8 +281,22 @@ def experiments(p: ExperimentPreset) -> dict[str, Experiment]:
     # contacts. On the paper set the motions are slow: the recipe there smooths the motion channels over
     # 7 frames and the wrench over time (chosen on val KP, `learns-core` below it)
     slow = {**recipe, "motion_window": 7, "wrench_smooth": 1e-3}
-    core = [Row("joint: the recipe, motion smoothed over 7 frames, wrench smoothness 1e-3",
+    # then the windows read 3 frames of the recording past each clip end, the head learns the net force
+    # only (its learned torque was worse than none on every object) and the cones give where the fingertip
+    # contacts cannot hold the object (chosen on seed 0, results/learn/diagnosis.md §8)
+    paper_set = {**slow, "motion_context": 3, "torque_residual": False, "cone_slack": 0.3, "torque_prior": 0.0}
+    core = [Row("joint: the paper set's recipe (3 frames of context, force only, cone slack 0.3)",
+                RunSpec("joint", **paper_set), "test"),
+            Row("regress on forceopt-fit pseudo-labels, the paper set's recipe's head and inputs",
+                RunSpec("regress", labels="fit", **{k: v for k, v in paper_set.items()
+                                                    if k in ("backbone", "motion", "motion_window", "motion_context",
+                                                             "torque_residual", "cone_slack")})),
+            Row("joint: the recipe, motion smoothed over 7 frames, wrench smoothness 1e-3",
                 RunSpec("joint", **slow), "test"),
+            Row("joint: the recipe, motion smoothed over 7 frames with 3 frames of context",
+                RunSpec("joint", **slow, motion_context=3), "test"),
+            Row("joint: the recipe, motion smoothed over 9 frames with 4 frames of context",
+                RunSpec("joint", **{**slow, "motion_window": 9}, motion_context=4), "test"),
             Row("joint: the recipe (raw differences, no smoothness)", RunSpec("joint", **recipe), "test"),
             Row("joint: the recipe, motion smoothed over 7 frames", RunSpec("joint", **recipe, motion_window=7),
                 "test"),
@@ -381,11 +397,13 @@ class Runner:
                                     eval_every=1, lr_schedule=self.preset.lr_schedule,
                                     patience=self.preset.patience, max_grad_norm=self.preset.max_grad_norm)
         return cfg.replace(
-            data=dataclasses.replace(cfg.data, objects=spec.objects, reverse=spec.reverse),
+            data=dataclasses.replace(cfg.data, objects=spec.objects, reverse=spec.reverse,
+                                     motion_context=spec.motion_context),
             model=dataclasses.replace(cfg.model, force_head=spec.force_head, decoder_keypoints=spec.decoder_keypoints,
                                       motion=spec.motion, motion_window=spec.motion_window,
                                       contact_prior=spec.contact_prior,
                                       cone_slack=spec.cone_slack, contact_residual=spec.contact_residual,
+                                      torque_residual=spec.torque_residual,
                                       decoder_contacts=spec.decoder_contacts),
             backbone=dataclasses.replace(cfg.backbone, name=spec.backbone, fingertips=spec.fingertips),
             loss=dataclasses.replace(cfg.loss, torque_prior=spec.torque_prior, wrench_smooth=spec.wrench_smooth),
@@ -419,12 +437,14 @@ class Runner:
             c.append("--no-contact-residual")
         if not spec.decoder_contacts:
             c.append("--no-decoder-contacts")
+        if not spec.torque_residual:
+            c.append("--no-torque-residual")
         for flag, v, d in (("--grad", spec.grad, "exact"), ("--force-head", spec.force_head, "wrench"),
                            ("--backbone", spec.backbone, "resnet18"), ("--shots", spec.shots, 0),
                            ("--lr", spec.lr, None), ("--motion", spec.motion, "none"),
                            ("--contact-prior", spec.contact_prior, "none"), ("--torque-prior", spec.torque_prior, 0.0),
                            ("--cone-slack", spec.cone_slack, 0.0), ("--motion-window", spec.motion_window, 0),
-                           ("--wrench-smooth", spec.wrench_smooth, 0.0)):
+                           ("--motion-context", spec.motion_context, 0), ("--wrench-smooth", spec.wrench_smooth, 0.0)):
             if v != d:
                 c.append(f"{flag} {v}")
         for flag, v, d in (("--lr-schedule", cfg.train.lr_schedule, "constant"), ("--patience", cfg.train.patience, 0),

@@ -111,11 +111,15 @@ def batch_features(backbone: Backbone, table: torch.Tensor | None, batch, jitter
     """(B, T, C, h, w) features of a batch: rows of the cached ``table`` (N, C, h, w) by
     ``batch.frame_index``, in the table's dtype (float16: the model's frame embedding converts them chunk
     by chunk, :mod:`learn.pointwise`), or — without a cache (fine-tuning, jitter) — the backbone's float32
-    features of the batch's frames after colour jitter."""
+    features of the batch's frames after colour jitter. A batch with motion context
+    (``batch.context_index``, cache only): (B, T + 2C, C, h, w), the clip's frames in the middle."""
     if table is not None:
-        idx = batch.frame_index
+        idx = batch.frame_index if batch.context_index is None else batch.context_index
         return table.index_select(0, idx.flatten()).reshape(*idx.shape, *table.shape[1:])
     from learn.data import color_jitter
+
+    if batch.context_index is not None:
+        raise ForceoptError("motion_context: context frames come from the feature cache, and there is none")
 
     frames = color_jitter(batch.frames, jitter)
     b, t = frames.shape[:2]

@@ -146,12 +146,14 @@ class ForceModel(nn.Module):
         kp_r = objects.keypoints[batch.object_index] / r[:, None, None]
         return self.init_head(kp, batch.visible[:, :3], kp_r).double()
 
-    def encode(self, features, pose0) -> list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]]:
+    def encode(self, features, pose0, context=None, reach=None) -> list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]]:
         """Every tower's encoder on the features (standardised inside the frame embedding): [(out (B, T, H),
         h (B, H), c (B, H))] for the CP tower (if any), then the force tower (if any). Both towers' 1×1 convs
         run as one when they read the same input (without ``motion``: with it, the CP tower reads the
         features, the force tower their motion channels); their LSTMs run at once (:mod:`learn.concurrent`)
-        when ``parallel_towers`` and there are ≥ 2 intra-op threads."""
+        when ``parallel_towers`` and there are ≥ 2 intra-op threads. ``context``, ``reach``: the clip's
+        features with its recording's frames either side, for the motion channels
+        (:func:`learn.parts.motion_channels`)."""
         cp = getattr(self, "cp_tower", None)
         force = getattr(self, "force_tower", None)
         encs = [t["encoder"] for t in (cp, force) if t is not None]
@@ -161,7 +163,7 @@ class ForceModel(nn.Module):
             # where the fingers are is in the frames, not in their differences: the contact tower reads
             # the features themselves, the force tower the motion channels
             moving = motion_channels(features, self.motion_scale, keep=self.cfg.motion == "add",
-                                     window=self.cfg.motion_window)
+                                     window=self.cfg.motion_window, context=context, reach=reach)
             frames = [] if cp is None else embed_frames([cp["encoder"].frame], features, *self._feature_norm())
             if force is not None:
                 frames += embed_frames([force["encoder"].frame], moving, *self._input_norm())
@@ -246,8 +248,8 @@ class ForceModel(nn.Module):
         if self.cfg.force_head == "cone":
             return cone_forces(raw.reshape(-1, 5, 3), n_world, self.cfg.mu) * weight[:, None, None], None, None
         r = sim.objects.radius[o]
-        wrench = static_hold_wrench(sim, o) + torch.cat([raw[:, :3] * weight[:, None],
-                                                         raw[:, 3:] * (weight * r)[:, None]], -1)
+        torque = raw[:, 3:] * (weight * r)[:, None] if self.cfg.torque_residual else raw.new_zeros(len(raw), 3)
+        wrench = static_hold_wrench(sim, o) + torch.cat([raw[:, :3] * weight[:, None], torque], -1)
         split = split_wrench(wrench, contacts @ R.transpose(-1, -2), n_world, self.cfg.mu, weight, r, warm,
                              self.cfg.cone_slack)
         return split.forces, wrench, split.dual
@@ -257,7 +259,11 @@ class ForceModel(nn.Module):
         objects = sim.objects
         state0, ok0 = sanitize_state(self.initial_state(batch, objects))
         pose0 = state0[:, :7]
-        encoded = self.encode(features, pose0)
+        context = None
+        if batch.context_reach is not None:  # features (B, T + 2C, ...): the clip in the middle
+            context, pad = features, (features.shape[1] - batch.keypoints_px.shape[1]) // 2
+            features = features[:, pad:features.shape[1] - pad]
+        encoded = self.encode(features, pose0, context, batch.context_reach)
         contacts_pred, normals = None, None
         if self.cfg.contacts == "tower":
             last = encoded[0][0][:, -1] if hasattr(self, "cp_tower") else None

@@ -83,27 +83,41 @@ def motion_scale(table: torch.Tensor, floor: torch.Tensor, window: int = 0) -> t
 MOTION_POLYORDER = 2  # the local polynomial of the smoothed derivatives: constant acceleration per window
 
 
-@functools.lru_cache(maxsize=32)
-def savgol_operators(frames: int, window: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """(T, T) float64 linear maps from a clip's T frames to its Savitzky–Golay first derivative at each
-    frame and second derivative one frame earlier (per frame², a quadratic fitted over ``window`` frames,
-    the window held inside the clip at its ends; ``scipy.signal.savgol_coeffs``)."""
+@functools.lru_cache(maxsize=64)
+def savgol_operators(frames: int, window: int, pad: int = 0, before: int = 0,
+                     after: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
+    """(T, T + 2·pad) float64 linear maps from a clip's T frames, with ``pad`` frames of context either
+    side, to its Savitzky–Golay first derivative at each frame and second derivative one frame earlier
+    (per frame², a quadratic fitted over ``window`` frames; ``scipy.signal.savgol_coeffs``). Of the context,
+    only the ``before`` frames just before the clip and the ``after`` just after exist (a recording's ends):
+    the window is held inside them, and the other columns are zero."""
     from scipy.signal import savgol_coeffs
 
-    w = min(window, frames if frames % 2 else frames - 1)
+    lo, hi = pad - before, pad + frames + after  # the columns that exist: [lo, hi)
+    n = hi - lo
+    w = min(window, n if n % 2 else n - 1)
     order = min(MOTION_POLYORDER, w - 1)
     ops = []
     for deriv, lag in ((1, 0), (2, 1)):
-        D = np.zeros((frames, frames))
+        D = np.zeros((frames, frames + 2 * pad))
         for t in range(frames):
-            at = max(t - lag, 0)
-            start = min(max(at - w // 2, 0), frames - w)
+            at = max(pad + t - lag, lo)
+            start = min(max(at - w // 2, lo), hi - w)
             D[t, start:start + w] = savgol_coeffs(w, order, deriv=deriv, pos=at - start, use="dot")
         ops.append(torch.from_numpy(D))
     return ops[0], ops[1]
 
 
-def motion_channels(feats: torch.Tensor, scale: torch.Tensor, keep: bool = True, window: int = 0) -> torch.Tensor:
+@functools.lru_cache(maxsize=16)
+def context_operators(frames: int, window: int, pad: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """((pad + 1)², T, T + 2·pad) float64: :func:`savgol_operators` for every (before, after) in
+    [0, pad]², row ``before · (pad + 1) + after``."""
+    ops = [savgol_operators(frames, window, pad, b, a) for b in range(pad + 1) for a in range(pad + 1)]
+    return torch.stack([o[0] for o in ops]), torch.stack([o[1] for o in ops])
+
+
+def motion_channels(feats: torch.Tensor, scale: torch.Tensor, keep: bool = True, window: int = 0,
+                    context: torch.Tensor | None = None, reach: torch.Tensor | None = None) -> torch.Tensor:
     """Features (B, T, C, h, w) -> (B, T, 3C, h, w): the features (unless not ``keep``: (B, T, 2C, h, w)),
     their difference to the previous frame and their second difference (zero where a frame has no
     predecessor), the differences divided by ``scale`` (2C, 1, 1) (:func:`motion_scale`) and soft-clipped
@@ -113,9 +127,21 @@ def motion_channels(feats: torch.Tensor, scale: torch.Tensor, keep: bool = True,
     ``window`` ≥ 3 (odd): the derivatives of a quadratic fitted over ``window`` frames instead
     (:func:`savgol_operators`: the velocity at t, the acceleration at t − 1). A raw second difference of
     a slow motion is mostly the features' own jitter (silhouette moments quantised by the pixel grid);
-    the fit averages it out."""
+    the fit averages it out.
+
+    ``context`` (B, T + 2K, C, h, w): the clip's features with K frames of its recording either side, of
+    which ``reach`` (B, 2) long [before, after] exist (:class:`learn.data.ClipDataset`'s
+    ``motion_context``): the windows then reach past the clip's ends, where a clip alone can only fit
+    them one-sided (needs ``window``)."""
     x = feats.float()
-    if window:
+    if context is not None:
+        pad = (context.shape[1] - x.shape[1]) // 2
+        D1s, D2s = context_operators(x.shape[1], window, pad)
+        which = reach[:, 0] * (pad + 1) + reach[:, 1]
+        c = context.float()
+        D1, D2 = D1s.to(c)[which], D2s.to(c)[which]
+        d1, d2 = torch.einsum("bst,bt...->bs...", D1, c), torch.einsum("bst,bt...->bs...", D2, c)
+    elif window:
         D1, D2 = (D.to(x.dtype) for D in savgol_operators(x.shape[1], window))
         d1, d2 = torch.einsum("st,bt...->bs...", D1, x), torch.einsum("st,bt...->bs...", D2, x)
     else:

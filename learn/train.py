@@ -528,6 +528,7 @@ def make_config(args) -> C.LearnConfig:
     data = dataclasses.replace(cfg.data, objects=tuple(o for o in (args.objects or "").split(",") if o),
                                reverse=args.reverse or cfg.data.reverse,
                                jitter=given(args.jitter, cfg.data.jitter),
+                               motion_context=given(args.motion_context, cfg.data.motion_context),
                                pseudo_verdicts=tuple(v for v in (args.pseudo_verdicts or "").split(",") if v))
     model = dataclasses.replace(cfg.model, force_head=given(args.force_head, cfg.model.force_head),
                                 surface=given(args.surface, cfg.model.surface),
@@ -537,6 +538,7 @@ def make_config(args) -> C.LearnConfig:
                                 contact_prior=given(args.contact_prior, cfg.model.contact_prior),
                                 cone_slack=given(args.cone_slack, cfg.model.cone_slack),
                                 contact_residual=cfg.model.contact_residual and not args.no_contact_residual,
+                                torque_residual=cfg.model.torque_residual and not args.no_torque_residual,
                                 decoder_contacts=cfg.model.decoder_contacts and not args.no_decoder_contacts,
                                 parallel_towers=cfg.model.parallel_towers and not args.sequential_towers)
     train = dataclasses.replace(cfg.train, seed=args.seed, lr=given(args.lr, cfg.train.lr),
@@ -753,10 +755,15 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--motion-window", type=int, default=None,
                    help="with --motion: the differences as Savitzky-Golay derivatives of a quadratic over this "
                         "many frames (odd, >= 3; default 0: raw frame-to-frame differences)")
+    p.add_argument("--motion-context", type=int, default=None,
+                   help="with --motion-window: the windows also read this many frames of the clip's recording "
+                        "either side of it (default 0: the clip alone, as the paper)")
     p.add_argument("--contact-prior", default=None, choices=("none", "mean", "fingertips"),
                    help="mean: the contact tower predicts a residual on the train split's mean contacts "
                         "of the object; fingertips: on the contacts fitted to the annotated fingertips of "
                         "the first three frames (default: none, the paper's)")
+    p.add_argument("--no-torque-residual", action="store_true",
+                   help="the wrench head learns the net force only; its torque stays the static hold's")
     p.add_argument("--no-contact-residual", action="store_true",
                    help="the contacts are the --contact-prior alone: no tower learns a residual on it")
     p.add_argument("--no-decoder-contacts", action="store_true",

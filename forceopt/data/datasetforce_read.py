@@ -207,6 +207,22 @@ class DatasetForce:
                 f"{o.ratio:.2f}x the median interval {timing.median_s:.4g} s: {o.kind}{more}; the simulator "
                 f"steps every frame by 1/{self.fps} s, so the clip is refused: {instead}, or fix the time stamps")
 
+    def context_frames(self, sequence_id: str, k: int) -> tuple[tuple[str, ...], tuple[str, ...]]:
+        """The image addresses of up to ``k`` frames of the clip's recording just before it and just after
+        it (in time order), evenly spaced with it: they stop at the recording's ends and at an odd
+        interval (:mod:`forceopt.data.timing`)."""
+        w = self.window(sequence_id)
+        key = (w.split, w.object_name, w.clip_ind)
+        timing, images = self._timing[key], self._rec_index[key][1]
+        s, e = w.start, w.start + w.length
+        a = max(s - k, 0)
+        while a < s and timing.odd_in(a, s + 1):
+            a += 1
+        b = min(e + k, len(images))
+        while b > e and timing.odd_in(e - 1, b):
+            b -= 1
+        return tuple(images[a:s]), tuple(images[e:b])
+
     def time_jitter(self, sequence_id: str) -> float:
         """The largest relative deviation of the clip's frame intervals from its recording's median."""
         w = self.window(sequence_id)

@@ -227,3 +227,24 @@ def test_fitted_fingertip_contacts_come_back_from_the_cache_unchanged(train_ds, 
     files[0].write_bytes(b"not an npz")  # a corrupt cache is refitted, not trusted
     with pytest.raises(AssertionError, match="refitted"):
         ds.fit_fingertip_contacts(cache=tmp_path)
+
+
+def test_without_a_torque_residual_the_head_asks_for_the_static_holds_torque(train_ds, train_table, mixed_batch):
+    from learn.model import static_hold_wrench
+
+    cfg = preset("tiny", "gt-cp")
+    sim = SimLayer(cfg.sim, train_ds.objects, train_ds.reader.config.sim)
+    feats = train_table[mixed_batch.frame_index].float()
+    hold = static_hold_wrench(sim, mixed_batch.object_index)[:, None]
+    for learns in (True, False):
+        torch.manual_seed(0)
+        model = ForceModel(dataclasses.replace(cfg.model, torque_residual=learns), 512, 49)
+        model.set_feature_stats(train_table[:200])
+        with torch.no_grad():  # a trained-looking head: every output of it moves
+            model.decoder.head[-1].weight.normal_(0.0, 0.1)
+        model.eval()
+        w = model(mixed_batch, feats, sim).wrenches.detach()
+        assert not torch.equal(w[..., :3], hold[..., :3].expand_as(w[..., :3]))  # the force is learned
+        assert torch.equal(w[..., 3:], hold[..., 3:].expand_as(w[..., 3:])) != learns
+    with pytest.raises(Exception, match="torque_residual"):
+        dataclasses.replace(cfg.model, force_head="paper", torque_residual=False)

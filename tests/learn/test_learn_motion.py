@@ -101,3 +101,111 @@ def test_the_motion_scales_are_measured_without_feature_standardisation_too():
     cfg = cfg.replace(model=dataclasses.replace(cfg.model, motion="only", feature_norm=False))
     ctx = T.build(cfg, None, progress=False)
     assert not torch.equal(ctx.model.motion_scale, torch.ones_like(ctx.model.motion_scale))
+
+
+@pytest.mark.parametrize("before,after", [(0, 0), (3, 3), (1, 2), (3, 0)])
+def test_context_windows_are_exact_and_read_only_frames_that_exist(before, after):
+    frames, window, pad = 10, 7, 3
+    D1, D2 = savgol_operators(frames, window, pad, before, after)
+    assert D1.shape == D2.shape == (frames, frames + 2 * pad)
+    missing = list(range(pad - before)) + list(range(pad + frames + after, frames + 2 * pad))
+    assert not D1[:, missing].any() and not D2[:, missing].any()
+    t = torch.arange(-pad, frames + pad, dtype=torch.float64)  # clip frame 0 at column `pad`
+    b, c = 0.7, -0.15
+    x = 3.0 + b * t + c * t ** 2
+    atol = 1e-12 * float(x.abs().max()) * frames
+    torch.testing.assert_close(D1 @ x, b + 2 * c * t[pad:pad + frames], rtol=0, atol=atol)
+    torch.testing.assert_close(D2 @ x, torch.full((frames,), 2 * c, dtype=torch.float64), rtol=0, atol=atol)
+    if before == after == 0:  # no context: the clip's own operators, padded with zero columns
+        own = savgol_operators(frames, window)
+        assert torch.equal(D1[:, pad:pad + frames], own[0]) and torch.equal(D2[:, pad:pad + frames], own[1])
+    if before == pad:  # a centred window: frame 0's acceleration is read past the clip's start
+        assert D2[1, :pad].any()
+
+
+def test_motion_channels_read_the_context_each_clip_has():
+    g = torch.Generator().manual_seed(0)
+    frames, pad = 10, 3
+    ctx = torch.randn(2, frames + 2 * pad, 4, 1, 1, generator=g, dtype=torch.float64)
+    clip = ctx[:, pad:pad + frames]
+    reach = torch.tensor([[0, 0], [3, 1]])
+    out = motion_channels(clip, torch.ones(8, 1, 1), keep=False, window=7, context=ctx, reach=reach)
+    alone = motion_channels(clip, torch.ones(8, 1, 1), keep=False, window=7)
+    torch.testing.assert_close(out[0], alone[0])  # no context: as if the clip were alone
+    D1, D2 = savgol_operators(frames, 7, pad, 3, 1)
+    d = torch.cat([torch.einsum("st,tc->sc", D1, ctx[1, :, :, 0, 0]), torch.einsum("st,tc->sc", D2, ctx[1, :, :, 0, 0])], 1)
+    expect = MOTION_CLIP * torch.tanh(d / MOTION_CLIP)
+    torch.testing.assert_close(out[1, :, :, 0, 0], expect.float())
+    assert not torch.allclose(out[1], alone[1])
+
+
+def test_the_dataset_carries_each_clips_recording_context(train_ds):
+    from learn.data import ClipDataset, collate
+
+    cfg = dataclasses.replace(preset("tiny").data, motion_context=3, reverse=True)
+    ds = ClipDataset(None, "train", cfg, load_frames=False)
+    assert ds.frame_paths[:len(train_ds.frame_paths)] == train_ds.frame_paths  # the clips' rows first
+    n = len(ds.sequences)
+    for i in range(n):
+        s, item = ds.sequences[i], ds[i]
+        ext, reach = item["context_index"], item["context_reach"]
+        assert torch.equal(ext[3:13], item["frame_index"])
+        b, a = reach.tolist()
+        assert b == min(3, s.meta["start_frame"])  # a recording's first frames have no past
+        rec_frames = ds.reader.context_frames(s.id, 3)
+        assert [ds.frame_paths[r] for r in ext[3 - b:3].tolist()] == [ds.reader.frame_path(f) for f in rec_frames[0]]
+        assert [ds.frame_paths[r] for r in ext[13:13 + a].tolist()] == [ds.reader.frame_path(f) for f in rec_frames[1]]
+        rev = ds[n + i]  # the time-reversed copy: the context reversed, before and after swapped
+        assert torch.equal(rev["context_index"], ext.flip(0)) and rev["context_reach"].tolist() == [a, b]
+    assert any(ds[i]["context_reach"].tolist() == [3, 3] for i in range(n))
+    batch = collate([ds[0], ds[1]])
+    assert batch.context_index.shape == (2, 16) and batch.context_reach.shape == (2, 2)
+
+
+def test_context_stops_at_a_dropped_frame(tmp_path_factory):
+    from learn.data import ClipDataset
+    from tests.data.test_cli_timing import OBJECT, gap_dataset
+
+    root, clip, frame, _ = gap_dataset.__wrapped__(tmp_path_factory)  # the interval ending at `frame` is 2/fps
+    with pytest.warns(UserWarning, match="not evenly spaced"):  # the clips across the gap are left out
+        ds = ClipDataset(root, "test", dataclasses.replace(preset("tiny").data, motion_context=3), load_frames=False)
+    near = [s for s in ds.sequences if (s.object.name, s.meta["clip_ind"]) == (OBJECT, clip)]
+    reach = []
+    for s in near:
+        before, after = ds.reader.context_frames(s.id, 3)
+        start, end = s.meta["start_frame"], s.meta["start_frame"] + len(s.frames)
+        assert not start - len(before) < frame <= start  # no interval of the context crosses the gap
+        assert not end - 1 < frame < end + len(after)
+        reach.append((start, len(before)))
+    assert (frame, 0) in reach and (frame + 3, 3) in reach  # the clip just after the gap has no past
+
+
+def test_motion_context_is_checked():
+    from forceopt.errors import ForceoptError
+
+    cfg = preset("tiny", "gt-cp")
+    with pytest.raises(ForceoptError, match="motion_context"):
+        cfg.replace(data=dataclasses.replace(cfg.data, motion_context=3))  # no smoothed motion channels
+    with pytest.raises(ForceoptError, match="motion_context"):
+        dataclasses.replace(cfg.data, motion_context=-1)
+    ok = cfg.replace(data=dataclasses.replace(cfg.data, motion_context=3),
+                     model=dataclasses.replace(cfg.model, motion="only", motion_window=7))
+    assert ok.data.motion_context == 3
+
+
+def test_with_context_the_model_still_starts_at_the_static_hold(train_table):
+    from learn.data import ClipDataset, collate
+    from learn.features import batch_features
+
+    cfg = preset("tiny", "gt-cp")
+    ds = ClipDataset(None, "train", dataclasses.replace(cfg.data, motion_context=3), load_frames=False)
+    torch.manual_seed(0)
+    model = ForceModel(dataclasses.replace(cfg.model, motion="only", motion_window=7), 512, 49)
+    model.set_feature_stats(train_table[:200])
+    sim = SimLayer(cfg.sim, ds.objects, ds.reader.config.sim)
+    batch = collate([ds[i] for i in (0, 5, len(ds) - 1)])
+    feats = batch_features(None, train_table, batch)
+    assert feats.shape[1] == 16
+    pred = model(batch, feats, sim)
+    forces, states, ok = bl.static_hold(batch, ds.objects, sim)
+    assert torch.equal(pred.forces.detach(), forces) and torch.equal(pred.states.detach(), states)
