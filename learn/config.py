@@ -35,7 +35,6 @@ from forceopt.errors import ForceoptError
 MODES = ("joint", "separate", "gt-cp", "cp-only", "regress", "init-pose")
 PRESETS = ("tiny", "paper")
 MOTION_INPUTS = ("none", "add", "only")
-TORQUE_RESIDUALS = ("on", "train", "off")
 BACKBONES = ("resnet18", "efficientnet_lite0", "moments", "oracle")
 GRADS = ("exact", "central", "authors")
 FORCE_HEADS = ("wrench", "paper", "cone")
@@ -174,11 +173,9 @@ class ModelConfig:
             fingertips stand in for a hand-keypoint detector.
         contact_residual: the contact tower learns a residual on the prior (the default); False keeps
             the prior alone (no tower: it memorises the train split's few grasps whatever it reads).
-        torque_residual: ``on`` (the default): the ``wrench`` head predicts a torque residual too; ``off``:
-            only the net force, the torque staying the static hold's (where the features show too little
-            of the rotation, a learned torque is noise on a near-zero truth); ``train``: a torque residual
-            in training, so the force need not mimic the rotation the keypoints show, and the static
-            hold's torque in evaluation (the model in eval mode). True / False are on / off.
+        torque_residual: the ``wrench`` head learns the torque too (the default); False: only the net
+            force, the torque staying the static hold's (where the features show too little of the
+            rotation, a learned torque is noise on a near-zero truth).
         object_input: the decoder's state input also holds the clip's object, one-hot over the object table
             (off by default, as the paper): how a silhouette's moments move with the pose is each shape's own.
         decoder_contacts: the decoder's state input holds the contacts (the paper's, which its per-finger
@@ -225,7 +222,7 @@ class ModelConfig:
     feature_norm: bool = True
     contact_prior: str = "none"
     contact_residual: bool = True
-    torque_residual: str = "on"
+    torque_residual: bool = True
     object_input: bool = False
     decoder_contacts: bool = True
     cone_slack: float = 0.0
@@ -249,12 +246,9 @@ class ModelConfig:
                                 "is none (choose mean or fingertips)")
         if self.object_input and self.forces != "decoder":
             raise ForceoptError(f"object_input: the decoder reads it, and forces is {self.forces}")
-        if isinstance(self.torque_residual, bool):  # the switch's first form; saved runs hold it
-            object.__setattr__(self, "torque_residual", "on" if self.torque_residual else "off")
-        _choice("torque_residual", self.torque_residual, TORQUE_RESIDUALS)
-        if self.torque_residual != "on" and self.force_head != "wrench":
-            raise ForceoptError(f"torque_residual {self.torque_residual}: only the wrench head has a torque residual, "
-                                f"and force_head is {self.force_head}")
+        if not self.torque_residual and self.force_head != "wrench":
+            raise ForceoptError(f"torque_residual off: only the wrench head has a torque residual, and force_head "
+                                f"is {self.force_head}")
         if not (math.isfinite(self.cone_slack) and 0.0 <= self.cone_slack <= 1.0):
             raise ForceoptError(f"cone_slack: must be in [0, 1] (0 = hard cones), got {self.cone_slack}")
         _choice("motion", self.motion, MOTION_INPUTS)

@@ -83,7 +83,7 @@ class RunSpec:
     motion_context: int = 0
     wrench_smooth: float = 0.0
     contact_residual: bool = True
-    torque_residual: bool | str = True  # ModelConfig's: True / False are on / off (the keys of earlier runs)
+    torque_residual: bool = True
     object_input: bool = False
     decoder_contacts: bool = True
 
@@ -439,8 +439,8 @@ class Runner:
             c.append("--no-contact-residual")
         if not spec.decoder_contacts:
             c.append("--no-decoder-contacts")
-        if spec.torque_residual is not True:
-            c.append(f"--torque-residual {cfg.model.torque_residual}")
+        if not spec.torque_residual:
+            c.append("--no-torque-residual")
         if spec.object_input:
             c.append("--object-input")
         for flag, v, d in (("--grad", spec.grad, "exact"), ("--force-head", spec.force_head, "wrench"),

@@ -256,8 +256,7 @@ class ForceModel(nn.Module):
         if self.cfg.force_head == "cone":
             return cone_forces(raw.reshape(-1, 5, 3), n_world, self.cfg.mu) * weight[:, None, None], None, None
         r = sim.objects.radius[o]
-        learned = self.cfg.torque_residual == "on" or (self.cfg.torque_residual == "train" and self.training)
-        torque = raw[:, 3:] * (weight * r)[:, None] if learned else raw.new_zeros(len(raw), 3)
+        torque = raw[:, 3:] * (weight * r)[:, None] if self.cfg.torque_residual else raw.new_zeros(len(raw), 3)
         wrench = static_hold_wrench(sim, o) + torch.cat([raw[:, :3] * weight[:, None], torque], -1)
         split = split_wrench(wrench, contacts @ R.transpose(-1, -2), n_world, self.cfg.mu, weight, r, warm,
                              self.cfg.cone_slack)

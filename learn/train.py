@@ -539,7 +539,7 @@ def make_config(args) -> C.LearnConfig:
                                 contact_prior=given(args.contact_prior, cfg.model.contact_prior),
                                 cone_slack=given(args.cone_slack, cfg.model.cone_slack),
                                 contact_residual=cfg.model.contact_residual and not args.no_contact_residual,
-                                torque_residual=given(args.torque_residual, cfg.model.torque_residual),
+                                torque_residual=cfg.model.torque_residual and not args.no_torque_residual,
                                 decoder_contacts=cfg.model.decoder_contacts and not args.no_decoder_contacts,
                                 parallel_towers=cfg.model.parallel_towers and not args.sequential_towers)
     train = dataclasses.replace(cfg.train, seed=args.seed, lr=given(args.lr, cfg.train.lr),
@@ -763,9 +763,8 @@ def parser() -> argparse.ArgumentParser:
                    help="mean: the contact tower predicts a residual on the train split's mean contacts "
                         "of the object; fingertips: on the contacts fitted to the annotated fingertips of "
                         "the first three frames (default: none, the paper's)")
-    p.add_argument("--torque-residual", default=None, choices=C.TORQUE_RESIDUALS,
-                   help="the wrench head's torque: on (default): learned; off: the static hold's; train: learned "
-                        "in training only, the static hold's in evaluation")
+    p.add_argument("--no-torque-residual", action="store_true",
+                   help="the wrench head learns the net force only; its torque stays the static hold's")
     p.add_argument("--no-contact-residual", action="store_true",
                    help="the contacts are the --contact-prior alone: no tower learns a residual on it")
     p.add_argument("--object-input", action="store_true",

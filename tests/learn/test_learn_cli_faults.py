@@ -68,8 +68,7 @@ def one_line(err, *words):
     (["--no-contact-residual"], ["contact_residual off", "contact_prior"]),
     (["--motion-context", "3"], ["motion_context: the context frames feed the smoothed motion channels"]),
     (["--motion", "only", "--motion-window", "7", "--motion-context", "9"], ["motion_context: must be in [0, 8]"]),
-    (["--force-head", "paper", "--torque-residual", "train"], ["torque_residual train", "paper"]),
-    (["--torque-residual", "half"], ["--torque-residual", "invalid choice: 'half'"]),
+    (["--force-head", "paper", "--no-torque-residual"], ["torque_residual off", "paper"]),
     (["--fingertips"], ["fingertips: appended to a 1×1 feature", "resnet18"]),
     (["--no-such-flag"], ["unrecognized arguments: --no-such-flag"]),
 ])
@@ -91,11 +90,11 @@ def test_a_flag_left_out_keeps_the_preset_and_a_flag_given_is_taken_as_given():
                                   "--epochs", "1"])
     cfg = T.make_config(args)
     assert (cfg.train.lr, cfg.train.batch_size, cfg.data.jitter, cfg.train.epochs) == (1e-5, 1, 0.0, 1)
-    assert (cfg.data.motion_context, cfg.model.torque_residual) == (0, "on")
+    assert (cfg.data.motion_context, cfg.model.torque_residual) == (0, True)
     args = T.parser().parse_args(["--mode", "gt-cp", "--motion", "only", "--motion-window", "7",
-                                  "--motion-context", "3", "--torque-residual", "off"])
+                                  "--motion-context", "3", "--no-torque-residual"])
     cfg = T.make_config(args)
-    assert (cfg.data.motion_context, cfg.model.torque_residual) == (3, "off")
+    assert (cfg.data.motion_context, cfg.model.torque_residual) == (3, False)
 
 
 @pytest.mark.parametrize("argv, words", [

@@ -236,20 +236,18 @@ def test_without_a_torque_residual_the_head_asks_for_the_static_holds_torque(tra
     sim = SimLayer(cfg.sim, train_ds.objects, train_ds.reader.config.sim)
     feats = train_table[mixed_batch.frame_index].float()
     hold = static_hold_wrench(sim, mixed_batch.object_index)[:, None]
-    for mode, training, learns in (("on", False, True), ("off", True, False), ("off", False, False),
-                                   ("train", True, True), ("train", False, False)):
+    for learns in (True, False):
         torch.manual_seed(0)
-        model = ForceModel(dataclasses.replace(cfg.model, torque_residual=mode, dropout=0.0), 512, 49)
+        model = ForceModel(dataclasses.replace(cfg.model, torque_residual=learns), 512, 49)
         model.set_feature_stats(train_table[:200])
         with torch.no_grad():  # a trained-looking head: every output of it moves
             model.decoder.head[-1].weight.normal_(0.0, 0.1)
-        model.train(training)
+        model.eval()
         w = model(mixed_batch, feats, sim).wrenches.detach()
         assert not torch.equal(w[..., :3], hold[..., :3].expand_as(w[..., :3]))  # the force is learned
-        assert torch.equal(w[..., 3:], hold[..., 3:].expand_as(w[..., 3:])) != learns, (mode, training)
-    assert dataclasses.replace(cfg.model, torque_residual=False).torque_residual == "off"  # the first form
+        assert torch.equal(w[..., 3:], hold[..., 3:].expand_as(w[..., 3:])) != learns
     with pytest.raises(Exception, match="torque_residual"):
-        dataclasses.replace(cfg.model, force_head="paper", torque_residual="off")
+        dataclasses.replace(cfg.model, force_head="paper", torque_residual=False)
 
 
 def test_the_object_input_reaches_the_decoder_and_starts_at_the_static_hold(train_ds, train_table, mixed_batch):
