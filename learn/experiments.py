@@ -53,6 +53,11 @@ PLANE, SKILLET, PITCHER, DRILL = (STANDIN + n for n in ("072-a_toy_airplane", "0
 CAN, HAMMER = STANDIN + "005_tomato_soup_can", STANDIN + "048_hammer"
 
 
+# a run's key names its folder and its record, whose temporary file adds ~30 characters to a name that
+# may have at most 255
+KEY_MAX = 220
+
+
 @dataclass(frozen=True)
 class RunSpec:
     """One training run (before the seed is chosen it is a row's recipe).
@@ -104,8 +109,10 @@ class RunSpec:
                 parts.append(f"{name}={v}")
         if self.init_from is not None:
             parts.append("from=" + hashlib.sha1(self.init_from.key.encode()).hexdigest()[:8])
-        parts.append(f"s{self.seed}")
-        return "-".join(parts).replace("/", "_")
+        body, seed = "-".join(parts).replace("/", "_"), f"-s{self.seed}"
+        if len(body) + len(seed) > KEY_MAX:  # the settings' start, then a digest of all of them
+            body = body[:KEY_MAX - len(seed) - 11] + "-" + hashlib.sha1(body.encode()).hexdigest()[:10]
+        return body + seed
 
     def with_seed(self, seed: int) -> RunSpec:
         init = None if self.init_from is None else self.init_from.with_seed(seed)

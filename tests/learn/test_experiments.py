@@ -3,6 +3,8 @@ runs; the statistics are the t-interval."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import json
 import os
 import subprocess
@@ -41,6 +43,18 @@ def test_run_keys_are_unique_and_seeded():
     few = next(r.spec for r in exps["fig7"].rows if r.spec.init_from is not None)
     # the fine-tuned seed-1 run starts from the seed-1 pre-training, not seed 0's
     assert few.with_seed(1).init_from.seed == 1
+
+
+def test_a_run_key_with_many_settings_still_names_a_file():
+    many = E.RunSpec("joint", backbone="moments", motion="only", contact_prior="fingertips", contact_residual=False,
+                     decoder_contacts=False, cone_slack=0.3, torque_prior=0.1, motion_window=7, motion_context=3,
+                     wrench_smooth=1e-3, torque_residual=False, object_input=True, force_head="wrench")
+    keys = {many.with_seed(k).key for k in range(3)} | {dataclasses.replace(many, motion_context=4).key}
+    assert len(keys) == 4 and all(len(k) <= E.KEY_MAX for k in keys)
+    assert all(k.startswith("joint-all-force_head=wrench-backbone=moments") for k in keys)
+    assert many.key.endswith("-s0")
+    short = E.RunSpec("joint", backbone="moments")
+    assert short.key == "joint-all-force_head=wrench-backbone=moments-s0"  # short keys stay readable as they were
 
 
 def test_kill_and_resume_does_not_redo_finished_runs(tmp_path):
