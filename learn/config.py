@@ -176,8 +176,6 @@ class ModelConfig:
         torque_residual: the ``wrench`` head learns the torque too (the default); False: only the net
             force, the torque staying the static hold's (where the features show too little of the
             rotation, a learned torque is noise on a near-zero truth).
-        object_input: the decoder's state input also holds the clip's object, one-hot over the object table
-            (off by default, as the paper): how a silhouette's moments move with the pose is each shape's own.
         decoder_contacts: the decoder's state input holds the contacts (the paper's, which its per-finger
             head needs to tell the fingers apart); the ``wrench`` head's net wrench does not depend on them,
             and a decoder trained on one kind of contacts meets another at evaluation (separate, joint).
@@ -223,7 +221,6 @@ class ModelConfig:
     contact_prior: str = "none"
     contact_residual: bool = True
     torque_residual: bool = True
-    object_input: bool = False
     decoder_contacts: bool = True
     cone_slack: float = 0.0
     decoder_keypoints: bool = False
@@ -244,8 +241,6 @@ class ModelConfig:
         if not self.contact_residual and self.contact_prior == "none":
             raise ForceoptError("contact_residual off: the contacts would be the prior alone, and contact_prior "
                                 "is none (choose mean or fingertips)")
-        if self.object_input and self.forces != "decoder":
-            raise ForceoptError(f"object_input: the decoder reads it, and forces is {self.forces}")
         if not self.torque_residual and self.force_head != "wrench":
             raise ForceoptError(f"torque_residual off: only the wrench head has a torque residual, and force_head "
                                 f"is {self.force_head}")

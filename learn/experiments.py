@@ -89,7 +89,6 @@ class RunSpec:
     wrench_smooth: float = 0.0
     contact_residual: bool = True
     torque_residual: bool = True
-    object_input: bool = False
     decoder_contacts: bool = True
 
     @property
@@ -102,8 +101,7 @@ class RunSpec:
                               ("decoder_keypoints", False), ("motion", "none"), ("contact_prior", "none"),
                               ("fingertips", False), ("torque_prior", 0.0), ("cone_slack", 0.0),
                               ("motion_window", 0), ("motion_context", 0), ("wrench_smooth", 0.0),
-                              ("contact_residual", True), ("torque_residual", True), ("object_input", False),
-                              ("decoder_contacts", True)):
+                              ("contact_residual", True), ("torque_residual", True), ("decoder_contacts", True)):
             v = getattr(self, name)
             if v != default:
                 parts.append(f"{name}={v}")
@@ -412,7 +410,7 @@ class Runner:
                                       motion=spec.motion, motion_window=spec.motion_window,
                                       contact_prior=spec.contact_prior,
                                       cone_slack=spec.cone_slack, contact_residual=spec.contact_residual,
-                                      torque_residual=spec.torque_residual, object_input=spec.object_input,
+                                      torque_residual=spec.torque_residual,
                                       decoder_contacts=spec.decoder_contacts),
             backbone=dataclasses.replace(cfg.backbone, name=spec.backbone, fingertips=spec.fingertips),
             loss=dataclasses.replace(cfg.loss, torque_prior=spec.torque_prior, wrench_smooth=spec.wrench_smooth),
@@ -448,8 +446,6 @@ class Runner:
             c.append("--no-decoder-contacts")
         if not spec.torque_residual:
             c.append("--no-torque-residual")
-        if spec.object_input:
-            c.append("--object-input")
         for flag, v, d in (("--grad", spec.grad, "exact"), ("--force-head", spec.force_head, "wrench"),
                            ("--backbone", spec.backbone, "resnet18"), ("--shots", spec.shots, 0),
                            ("--lr", spec.lr, None), ("--motion", spec.motion, "none"),

@@ -89,13 +89,9 @@ class ForceModel(nn.Module):
     forward(batch, features (B, T, C, h, w) float16 or float32, sim) -> Prediction.
     """
 
-    def __init__(self, cfg: ModelConfig, feature_channels: int, feature_spatial: int, camera: Camera | None = None,
-                 n_objects: int = 0):
+    def __init__(self, cfg: ModelConfig, feature_channels: int, feature_spatial: int, camera: Camera | None = None):
         super().__init__()
         self.cfg = cfg
-        if cfg.object_input and n_objects < 1:
-            raise ForceoptError("object_input: the model needs the object table's size (n_objects)")
-        self.n_objects = n_objects if cfg.object_input else 0
         if cfg.decoder_keypoints and camera is None:
             raise ForceoptError("decoder_keypoints: the model needs the dataset's camera to project the keypoints")
         self.camera = camera  # a frozen value (the dataset's intrinsics), not learned state
@@ -115,7 +111,7 @@ class ForceModel(nn.Module):
         head = {"n_out": 6, "residual": True} if cfg.force_head == "wrench" else {}
         if cfg.forces == "decoder":
             self.decoder = DecoderCell(cfg.hidden, cfg.state_embed, cfg.mlp_hidden, cfg.dropout, **head,
-                                       n_extra=(20 if cfg.decoder_keypoints else 0) + self.n_objects,
+                                       n_extra=20 if cfg.decoder_keypoints else 0,
                                        contacts_in=cfg.decoder_contacts)
         elif cfg.forces == "regressor":
             self.regressor = ForceRegressor(cfg.hidden, cfg.state_embed, cfg.mlp_hidden, cfg.dropout, **head)
@@ -228,17 +224,13 @@ class ForceModel(nn.Module):
                             objects.surface_normals[batch.object_index], self.cfg.surface_temperature)
         return n
 
-    def _decoder_extra(self, state, batch, objects):
-        """(B, ·) what the decoder reads beside the state, or None: the object's keypoints at ``state``
-        (B, 13) projected, x / 1920, y / 1080 (``decoder_keypoints``), then the object one-hot
-        (``object_input``)."""
-        parts = []
-        if self.cfg.decoder_keypoints:
-            px = project_keypoints(state[:, None], objects.keypoints[batch.object_index], self.camera)[:, 0]
-            parts.append((px / torch.tensor(IMAGE_WH, dtype=px.dtype)).flatten(1))
-        if self.n_objects:
-            parts.append(nn.functional.one_hot(batch.object_index, self.n_objects).to(state.dtype))
-        return torch.cat(parts, -1) if parts else None
+    def _keypoints_in_image(self, state, batch, objects):
+        """(B, 2N) the object's keypoints at ``state`` (B, 13) projected, x / 1920, y / 1080; None unless
+        ``decoder_keypoints``."""
+        if not self.cfg.decoder_keypoints:
+            return None
+        px = project_keypoints(state[:, None], objects.keypoints[batch.object_index], self.camera)[:, 0]
+        return (px / torch.tensor(IMAGE_WH, dtype=px.dtype)).flatten(1)
 
     def _forces(self, raw, state, contacts, normals_obj, batch, sim, warm=None):
         """The head's raw output at ``state`` (B, 13) -> (forces (B, K, 3) N world, wrench (B, 6) or None,
@@ -307,7 +299,7 @@ class ForceModel(nn.Module):
         ok, dual = ok0, None
         step = self.decoder.unroll(enc)
         for t in range(T - 1):
-            raw, hc = step(t, state, contacts / r, hc, self._decoder_extra(state, batch, objects))
+            raw, hc = step(t, state, contacts / r, hc, self._keypoints_in_image(state, batch, objects))
             f, w, dual = self._forces(raw, state, contacts, normals, batch, sim, dual)
             state, ok_t = sim.step(batch.object_index, state, f, contacts)
             ok = ok & ok_t

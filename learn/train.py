@@ -154,7 +154,7 @@ def build(cfg: C.LearnConfig, data, pseudo_labels=None, shots: int = 0, eval_spl
     table = _features(backbone, cfg, dataset, progress)
     spatial = backbone.spatial(cfg.data.image_size)
     torch.manual_seed(cfg.train.seed)
-    model = ForceModel(cfg.model, backbone.channels, spatial, train.reader.config.camera, len(train.objects.names))
+    model = ForceModel(cfg.model, backbone.channels, spatial, train.reader.config.camera)
     if cfg.model.feature_norm or cfg.model.motion != "none":  # the motion channels' scales come from there too
         if train_table is None:
             from learn.evaluate import batches
@@ -533,7 +533,6 @@ def make_config(args) -> C.LearnConfig:
     model = dataclasses.replace(cfg.model, force_head=given(args.force_head, cfg.model.force_head),
                                 surface=given(args.surface, cfg.model.surface),
                                 decoder_keypoints=cfg.model.decoder_keypoints or args.decoder_keypoints,
-                                object_input=cfg.model.object_input or args.object_input,
                                 motion=given(args.motion, cfg.model.motion),
                                 motion_window=given(args.motion_window, cfg.model.motion_window),
                                 contact_prior=given(args.contact_prior, cfg.model.contact_prior),
@@ -767,8 +766,6 @@ def parser() -> argparse.ArgumentParser:
                    help="the wrench head learns the net force only; its torque stays the static hold's")
     p.add_argument("--no-contact-residual", action="store_true",
                    help="the contacts are the --contact-prior alone: no tower learns a residual on it")
-    p.add_argument("--object-input", action="store_true",
-                   help="the decoder also reads the clip's object (one-hot; default: off, as the paper)")
     p.add_argument("--no-decoder-contacts", action="store_true",
                    help="the decoder's state input leaves the contacts out (the net-wrench head needs none)")
     p.add_argument("--cone-slack", type=finite_float, default=None,

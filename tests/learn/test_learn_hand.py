@@ -248,28 +248,3 @@ def test_without_a_torque_residual_the_head_asks_for_the_static_holds_torque(tra
         assert torch.equal(w[..., 3:], hold[..., 3:].expand_as(w[..., 3:])) != learns
     with pytest.raises(Exception, match="torque_residual"):
         dataclasses.replace(cfg.model, force_head="paper", torque_residual=False)
-
-
-def test_the_object_input_reaches_the_decoder_and_starts_at_the_static_hold(train_ds, train_table, mixed_batch):
-    cfg = preset("tiny", "gt-cp")
-    sim = SimLayer(cfg.sim, train_ds.objects, train_ds.reader.config.sim)
-    feats = train_table[mixed_batch.frame_index].float()
-    n = len(train_ds.objects.names)
-    torch.manual_seed(0)
-    model = ForceModel(dataclasses.replace(cfg.model, object_input=True), 512, 49, n_objects=n)
-    model.set_feature_stats(train_table[:200])
-    assert model.decoder.state[0].in_features == 13 + 15 + n
-    forces, states, _ = bl.static_hold(mixed_batch, train_ds.objects, sim)
-    pred = model(mixed_batch, feats, sim)
-    assert torch.equal(pred.forces.detach(), forces) and torch.equal(pred.states.detach(), states)
-    with torch.no_grad():  # a trained-looking decoder: another object id changes the wrench
-        model.decoder.head[-1].weight.normal_(0.0, 0.1)
-        model.decoder.state[0].weight.normal_(0.0, 0.3)
-    model.eval()
-    other = mixed_batch.with_(object_index=(mixed_batch.object_index + 1) % n)
-    w0 = model(mixed_batch, feats, sim).wrenches[:, 0]
-    w1 = model(other, feats, sim).wrenches[:, 0]
-    assert not torch.allclose(w0[:, :3] / sim.weight[mixed_batch.object_index][:, None],
-                              w1[:, :3] / sim.weight[other.object_index][:, None])
-    with pytest.raises(Exception, match="object_input"):
-        ForceModel(dataclasses.replace(cfg.model, object_input=True), 512, 49)

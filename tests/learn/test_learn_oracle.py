@@ -67,7 +67,7 @@ def test_the_decoder_can_see_the_simulated_keypoints_in_the_image():
     from learn.data import collate
 
     batch = collate([ctx.train[i] for i in range(3)])
-    seen = ctx.model._decoder_extra(batch.state0, batch, ctx.sim.objects)
+    seen = ctx.model._keypoints_in_image(batch.state0, batch, ctx.sim.objects)
     wh = torch.tensor([1920.0, 1080.0], dtype=torch.float64)
     px = project_keypoints(batch.state0[:, None], ctx.sim.objects.keypoints[batch.object_index], ctx.camera)[:, 0]
     assert seen.shape == (3, 20) and isinstance(ctx.model.camera, Camera)
