@@ -48,7 +48,7 @@ def test_run_keys_are_unique_and_seeded():
 def test_a_run_key_with_many_settings_still_names_a_file():
     many = E.RunSpec("joint", backbone="moments", motion="only", contact_prior="fingertips", contact_residual=False,
                      decoder_contacts=False, cone_slack=0.3, torque_prior=0.1, motion_window=7, motion_context=3,
-                     wrench_smooth=1e-3, torque_residual=False, object_input=True, force_head="wrench")
+                     wrench_smooth=1e-3, torque_residual=False, reverse=True, fingertips=True, force_head="wrench")
     keys = {many.with_seed(k).key for k in range(3)} | {dataclasses.replace(many, motion_context=4).key}
     assert len(keys) == 4 and all(len(k) <= E.KEY_MAX for k in keys)
     assert all(k.startswith("joint-all-force_head=wrench-backbone=moments") for k in keys)
