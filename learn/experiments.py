@@ -289,8 +289,8 @@ def experiments(p: ExperimentPreset) -> dict[str, Experiment]:
     # 7 frames and the wrench over time (chosen on val KP, `learns-core` below it)
     slow = {**recipe, "motion_window": 7, "wrench_smooth": 1e-3}
     # then the windows read 3 frames of the recording past each clip end, the head learns the net force
-    # only (its learned torque was worse than none on every object) and the cones give where the fingertip
-    # contacts cannot hold the object (chosen on seed 0, results/learn/diagnosis.md §8)
+    # only (its learned torque was worse than none on every object, val and test) and the cones give
+    # where the fingertip contacts cannot hold the object (results/learn/diagnosis.md §8)
     paper_set = {**slow, "motion_context": 3, "torque_residual": False, "cone_slack": 0.3, "torque_prior": 0.0}
     core = [Row("joint: the paper set's recipe (3 frames of context, force only, cone slack 0.3)",
                 RunSpec("joint", **paper_set), "test"),
@@ -312,6 +312,8 @@ def experiments(p: ExperimentPreset) -> dict[str, Experiment]:
             Row("joint: the recipe, motion smoothed over 7 frames, wrench smoothness 1e-3, torque prior 1",
                 RunSpec("joint", **{**slow, "torque_prior": 1.0}), "test"),
             regress_fit,
+            Row("the paper set's recipe's contacts and inputs, the paper's per-finger head",
+                RunSpec("joint", **tips, force_head="paper", motion_window=7, motion_context=3), "test"),
             Row("the recipe's contacts, the paper's per-finger head", RunSpec("joint", **tips, force_head="paper"),
                 "test")]
     # the steps to the recipe, one seed each
