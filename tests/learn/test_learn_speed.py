@@ -99,7 +99,7 @@ def main_forward(model: ForceModel, batch, features, sim) -> Prediction:
     """``ForceModel.forward`` of commit 48a17b0 (main before this speed work): the current forward with
     :func:`_main_encode` in place of ``encode`` (nothing else changed). Feed it float32 features, as that
     commit's ``batch_features`` returned."""
-    model.encode = lambda f, p: _main_encode(model, f, p)  # an instance attribute shadows the method
+    model.encode = lambda f, p, *no_context: _main_encode(model, f, p)  # an instance attribute shadows the method
     try:
         return model(batch, features, sim)
     finally:
