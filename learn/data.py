@@ -238,30 +238,25 @@ class ClipDataset(torch.utils.data.Dataset):
         # The frame table: every distinct image of the split, in first-use order.
         self.frame_paths: list[Path] = []
         index: dict[str, int] = {}
-        self._frame_rows = []
-        for s in self.sequences:
-            rows = []
-            for f in s.frames:
-                if f not in index:
-                    index[f] = len(self.frame_paths)
-                    self.frame_paths.append(self.reader.frame_path(f))
-                rows.append(index[f])
-            self._frame_rows.append(rows)
+
+        def row_of(f: str) -> int:
+            if f not in index:
+                index[f] = len(self.frame_paths)
+                self.frame_paths.append(self.reader.frame_path(f))
+            return index[f]
+
+        self._frame_rows = [[row_of(f) for f in s.frames] for s in self.sequences]
         # Context frames join the table after the clips' own, so its rows still run in time order within
         # a recording wherever the clips cover it (model.set_feature_stats relies on that).
         self._context: list[tuple[list[int], int, int]] = []
         k = config.motion_context
-        for sid, rows in zip(ids, self._frame_rows) if k else ():
-            before, after = self.reader.context_frames(sid, k)
-            ctx = []
-            for f in before + after:
-                if f not in index:
-                    index[f] = len(self.frame_paths)
-                    self.frame_paths.append(self.reader.frame_path(f))
-                ctx.append(index[f])
-            b, a = len(before), len(after)
-            ext = [ctx[0] if b else rows[0]] * (k - b) + ctx[:b] + rows + ctx[b:] + [ctx[-1] if a else rows[-1]] * (k - a)
-            self._context.append((ext, b, a))
+        if k:
+            for sid, rows in zip(ids, self._frame_rows):
+                before, after = (list(map(row_of, fs)) for fs in self.reader.context_frames(sid, k))
+                b, a = len(before), len(after)
+                # the missing ones repeat the nearest existing row (savgol_operators reads none of them)
+                ext = [(before or rows)[0]] * (k - b) + before + rows + after + [(after or rows)[-1]] * (k - a)
+                self._context.append((ext, b, a))
         missing = next((p for p in self.frame_paths if not p.is_file()), None)
         if missing is not None:
             raise ForceoptError(f"dataset {self.root}: frame image {missing} does not exist "

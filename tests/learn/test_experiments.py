@@ -4,7 +4,6 @@ runs; the statistics are the t-interval."""
 from __future__ import annotations
 
 import dataclasses
-
 import json
 import os
 import subprocess

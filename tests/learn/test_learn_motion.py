@@ -207,5 +207,5 @@ def test_with_context_the_model_still_starts_at_the_static_hold(train_table):
     feats = batch_features(None, train_table, batch)
     assert feats.shape[1] == 16
     pred = model(batch, feats, sim)
-    forces, states, ok = bl.static_hold(batch, ds.objects, sim)
+    forces, states, _ = bl.static_hold(batch, ds.objects, sim)
     assert torch.equal(pred.forces.detach(), forces) and torch.equal(pred.states.detach(), states)
