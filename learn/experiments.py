@@ -327,7 +327,7 @@ def experiments(p: ExperimentPreset) -> dict[str, Experiment]:
               Row("regress on the true forces, moments, motion only", RunSpec("regress", labels="true", **mom)),
               Row("GT-CP, moments, motion only, torque prior 0.01", RunSpec("gt-cp", **mom, torque_prior=0.01)),
               Row("GT-CP, moments, motion only, torque prior 1", RunSpec("gt-cp", **mom, torque_prior=1.0)),
-              Row("joint: the paper set's recipe (motion smoothed over 7 frames, wrench smoothness 1e-3)",
+              Row("joint: the recipe, motion smoothed over 7 frames, wrench smoothness 1e-3",
                   RunSpec("joint", **slow), "test")]
     rev = [Row("forward clips (GT-CP model)", gt), Row("+ time-reversed clips (the authors')",
                                                          RunSpec("gt-cp", reverse=True))]
