@@ -176,6 +176,11 @@ class ModelConfig:
         torque_residual: the ``wrench`` head learns the torque too (the default); False: only the net
             force, the torque staying the static hold's (where the features show too little of the
             rotation, a learned torque is noise on a near-zero truth).
+        depth_residual: the ``wrench`` head's net force residual may point anywhere (the default); False:
+            it stays perpendicular to the camera ray through the object's centre, along which the force
+            stays the static hold's. One camera sees motion along its ray only as a change of scale, which
+            the keypoint loss barely feels and the silhouette's log-area reads nothing of; a residual
+            there is noise (results/learn/diagnosis.md §8).
         decoder_contacts: the decoder's state input holds the contacts (the paper's, which its per-finger
             head needs to tell the fingers apart); the ``wrench`` head's net wrench does not depend on them,
             and a decoder trained on one kind of contacts meets another at evaluation (separate, joint).
@@ -221,6 +226,7 @@ class ModelConfig:
     contact_prior: str = "none"
     contact_residual: bool = True
     torque_residual: bool = True
+    depth_residual: bool = True
     decoder_contacts: bool = True
     cone_slack: float = 0.0
     decoder_keypoints: bool = False
@@ -243,6 +249,9 @@ class ModelConfig:
                                 "is none (choose mean or fingertips)")
         if not self.torque_residual and self.force_head != "wrench":
             raise ForceoptError(f"torque_residual off: only the wrench head has a torque residual, and force_head "
+                                f"is {self.force_head}")
+        if not self.depth_residual and self.force_head != "wrench":
+            raise ForceoptError(f"depth_residual off: only the wrench head has a net force residual, and force_head "
                                 f"is {self.force_head}")
         if not (math.isfinite(self.cone_slack) and 0.0 <= self.cone_slack <= 1.0):
             raise ForceoptError(f"cone_slack: must be in [0, 1] (0 = hard cones), got {self.cone_slack}")
@@ -297,7 +306,9 @@ class LossConfig:
     Attributes:
         kp: ``squared`` (the paper's ‖l − π‖², on px / 1920 so that it is O(1e-3)) or ``smoothl1``
             (the authors': SmoothL1 per axis on px / (1920, 1080), prediction clamped to ±5, visible
-            coordinates / all coordinates).
+            coordinates / all coordinates) or ``distance``: the mean over visible keypoints of ‖l − π‖ / 1920,
+            the KP metric itself, so a clip whose initial state no force can mend (its keypoints off by
+            more than the rest) weighs in proportion to its error, not its square.
         cp_weight: weight of L_cp (the authors: 5); L_cp is ‖c − ĉ‖² / r² averaged over fingers
             (r = the object's radius, so objects of any size weigh alike).
         force: regress's target: ``wrench`` (the default: the pseudo-label's net wrench per frame,
@@ -322,7 +333,7 @@ class LossConfig:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ForceoptError(f"{name}: must be a finite number >= 0, got {v}")
-        _choice("kp loss", self.kp, ("squared", "smoothl1"))
+        _choice("kp loss", self.kp, ("squared", "smoothl1", "distance"))
         _choice("force loss", self.force, ("wrench", "finger"))
 
 

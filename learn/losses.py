@@ -34,10 +34,13 @@ def kp_loss(px: torch.Tensor, target: torch.Tensor, visible: torch.Tensor, kind:
     ``squared`` (the paper's ‖l − π‖²): mean over visible keypoints of ‖(π − l)/1920‖².
     ``smoothl1`` (the authors'): SmoothL1 (β = 1) on px / (1920, 1080) per axis, prediction clamped to
     ±5, summed over visible coordinates / all coordinates.
+    ``distance``: mean over visible keypoints of ‖π − l‖ / 1920 (the KP metric's own average).
     """
     px, target, vis = px[:, 1:], target[:, 1:], visible[:, 1:]
-    if kind == "squared":
+    if kind in ("squared", "distance"):
         d2 = (((px - target) / IMAGE_WH[0]) ** 2).sum(-1)
+        if kind == "distance":  # √ with a floor of 1e-3 px, so its gradient stays finite at a perfect fit
+            d2 = (d2 + (1e-3 / IMAGE_WH[0]) ** 2).sqrt()
         return (d2 * vis).flatten(1).sum(-1) / vis.flatten(1).sum(-1).clamp_min(1)
     wh = torch.tensor(IMAGE_WH, dtype=px.dtype)
     pred = (px / wh).clamp(-5, 5)

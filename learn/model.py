@@ -249,7 +249,11 @@ class ForceModel(nn.Module):
             return cone_forces(raw.reshape(-1, 5, 3), n_world, self.cfg.mu) * weight[:, None, None], None, None
         r = sim.objects.radius[o]
         torque = raw[:, 3:] * (weight * r)[:, None] if self.cfg.torque_residual else raw.new_zeros(len(raw), 3)
-        wrench = static_hold_wrench(sim, o) + torch.cat([raw[:, :3] * weight[:, None], torque], -1)
+        force = raw[:, :3] * weight[:, None]
+        if not self.cfg.depth_residual:  # the world frame is the camera's: the ray runs to the centre
+            ray = torch.nn.functional.normalize(state[:, :3].detach().double(), dim=-1)
+            force = force - (force * ray).sum(-1, keepdim=True) * ray
+        wrench = static_hold_wrench(sim, o) + torch.cat([force, torque], -1)
         split = split_wrench(wrench, contacts @ R.transpose(-1, -2), n_world, self.cfg.mu, weight, r, warm,
                              self.cfg.cone_slack)
         return split.forces, wrench, split.dual

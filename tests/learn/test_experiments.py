@@ -129,3 +129,18 @@ def test_a_sweep_writes_under_runs_unless_results_says_otherwise(tmp_path):
     assert r.returncode == 0, r.stderr[-2000:]
     doc = json.loads((tmp_path / "tables" / "tab4.json").read_text())
     assert doc["command"].endswith("--only tab4 --results tables")  # the command that rewrites these tables
+
+
+def test_a_runs_command_trains_the_config_the_runner_trains(tmp_path):
+    """The command a record prints, given to ``learn.train``'s parser, makes the runner's own config."""
+    from learn import train as T
+
+    runner = E.Runner(E.PRESETS["converge-paper"], tmp_path)
+    spec = E.RunSpec("joint", backbone="moments", motion="only", contact_prior="fingertips", contact_residual=False,
+                     decoder_contacts=False, cone_slack=0.3, motion_window=7, motion_context=3, wrench_smooth=0.1,
+                     torque_residual=False, depth_residual=False, kp_loss="distance", force_head="wrench", seed=2)
+    argv = runner.command(spec).split("  #")[0].split()[3:]  # past "python -m learn.train"
+    made = T.make_config(T.parser().parse_args(argv))
+    want = runner.config(spec)
+    assert made.model == want.model and made.loss == want.loss
+    assert (made.data.motion_context, made.train.seed) == (want.data.motion_context, want.train.seed)

@@ -248,3 +248,56 @@ def test_without_a_torque_residual_the_head_asks_for_the_static_holds_torque(tra
         assert torch.equal(w[..., 3:], hold[..., 3:].expand_as(w[..., 3:])) != learns
     with pytest.raises(Exception, match="torque_residual"):
         dataclasses.replace(cfg.model, force_head="paper", torque_residual=False)
+
+
+def test_without_a_depth_residual_the_learned_force_is_perpendicular_to_the_camera_ray(train_ds, train_table,
+                                                                                      mixed_batch):
+    from learn.model import static_hold_wrench
+
+    cfg = preset("tiny", "gt-cp")
+    sim = SimLayer(cfg.sim, train_ds.objects, train_ds.reader.config.sim)
+    feats = train_table[mixed_batch.frame_index].float()
+    hold = static_hold_wrench(sim, mixed_batch.object_index)[:, None, :3]
+    for free in (True, False):
+        torch.manual_seed(0)
+        model = ForceModel(dataclasses.replace(cfg.model, depth_residual=free), 512, 49)
+        model.set_feature_stats(train_table[:200])
+        with torch.no_grad():
+            model.decoder.head[-1].weight.normal_(0.0, 0.1)
+        model.eval()
+        pred = model(mixed_batch, feats, sim)
+        residual = pred.wrenches.detach()[..., :3] - hold  # (B, T-1, 3) N
+        ray = torch.nn.functional.normalize(pred.states.detach()[:, :-1, :3].double(), dim=-1)  # at each frame
+        along = (residual * ray).sum(-1).abs()
+        size = residual.norm(dim=-1)
+        assert size.min() > 0  # the force is learned either way
+        # a projection's rounding is a few ulps of the residual's size; unconstrained it is a fair share of it
+        eps = torch.finfo(torch.float64).eps
+        assert bool((along <= 64 * eps * (size + hold.norm(dim=-1))).all()) != free
+    with pytest.raises(Exception, match="depth_residual"):
+        dataclasses.replace(cfg.model, force_head="paper", depth_residual=False)
+
+
+def test_the_distance_kp_loss_is_the_mean_keypoint_distance_over_visible_keypoints():
+    from learn.losses import kp_loss
+
+    g = torch.Generator().manual_seed(0)
+    target = torch.rand(3, 4, 6, 2, generator=g, dtype=torch.float64) * 1000
+    px = target + torch.randn(3, 4, 6, 2, generator=g, dtype=torch.float64) * 5
+    visible = torch.rand(3, 4, 6, generator=g) > 0.3
+    px[0, 2, 1] = target[0, 2, 1]  # a perfect keypoint: the floor keeps its gradient finite
+    px.requires_grad_(True)
+    got = kp_loss(px, target, visible, "distance")
+    dist = (px - target).detach()[:, 1:].norm(dim=-1)  # frame 0 is given and does not count
+    vis = visible[:, 1:]
+    want = (dist * vis).flatten(1).sum(-1) / vis.flatten(1).sum(-1) / 1920
+    # the floor (1e-3 px) moves each distance by at most 1e-3 px
+    assert torch.allclose(got.detach(), want, rtol=0, atol=1e-3 / 1920)
+    got.sum().backward()
+    assert torch.isfinite(px.grad).all() and px.grad[:, 0].abs().max() == 0
+    # linear in the error (the squared loss is quadratic): a clip twice as far off weighs twice, not 4×
+    g_far = kp_loss(target[:1, :2] + torch.tensor([20.0, 0.0], dtype=torch.float64), target[:1, :2],
+                    torch.ones(1, 2, 6, dtype=torch.bool), "distance")
+    g_near = kp_loss(target[:1, :2] + torch.tensor([10.0, 0.0], dtype=torch.float64), target[:1, :2],
+                     torch.ones(1, 2, 6, dtype=torch.bool), "distance")
+    assert torch.allclose(g_far, 2 * g_near, rtol=1e-6)
