@@ -35,6 +35,7 @@ from forceopt.errors import ForceoptError
 MODES = ("joint", "separate", "gt-cp", "cp-only", "regress", "init-pose")
 PRESETS = ("tiny", "paper")
 MOTION_INPUTS = ("none", "add", "only")
+FORCE_PLANES = ("free", "ray", "image")
 BACKBONES = ("resnet18", "efficientnet_lite0", "moments", "oracle")
 GRADS = ("exact", "central", "authors")
 FORCE_HEADS = ("wrench", "paper", "cone")
@@ -176,11 +177,12 @@ class ModelConfig:
         torque_residual: the ``wrench`` head learns the torque too (the default); False: only the net
             force, the torque staying the static hold's (where the features show too little of the
             rotation, a learned torque is noise on a near-zero truth).
-        depth_residual: the ``wrench`` head's net force residual may point anywhere (the default); False:
-            it stays perpendicular to the camera ray through the object's centre, along which the force
-            stays the static hold's. One camera sees motion along its ray only as a change of scale, which
-            the keypoint loss barely feels and the silhouette's log-area reads nothing of; a residual
-            there is noise (results/learn/diagnosis.md §8).
+        force_plane: where the ``wrench`` head's net force residual may point: ``free`` (the default)
+            anywhere; ``ray``: perpendicular to the camera ray through the object's centre; ``image``:
+            parallel to the image plane (no component along the optical axis). Along the direction left
+            out the force stays the static hold's: one camera sees motion in depth only as a change of
+            scale, which the silhouette's moments read nothing of, and a residual there is noise
+            (results/learn/diagnosis.md §8–9).
         decoder_contacts: the decoder's state input holds the contacts (the paper's, which its per-finger
             head needs to tell the fingers apart); the ``wrench`` head's net wrench does not depend on them,
             and a decoder trained on one kind of contacts meets another at evaluation (separate, joint).
@@ -226,7 +228,7 @@ class ModelConfig:
     contact_prior: str = "none"
     contact_residual: bool = True
     torque_residual: bool = True
-    depth_residual: bool = True
+    force_plane: str = "free"
     decoder_contacts: bool = True
     cone_slack: float = 0.0
     decoder_keypoints: bool = False
@@ -250,9 +252,10 @@ class ModelConfig:
         if not self.torque_residual and self.force_head != "wrench":
             raise ForceoptError(f"torque_residual off: only the wrench head has a torque residual, and force_head "
                                 f"is {self.force_head}")
-        if not self.depth_residual and self.force_head != "wrench":
-            raise ForceoptError(f"depth_residual off: only the wrench head has a net force residual, and force_head "
-                                f"is {self.force_head}")
+        _choice("force_plane", self.force_plane, FORCE_PLANES)
+        if self.force_plane != "free" and self.force_head != "wrench":
+            raise ForceoptError(f"force_plane {self.force_plane}: only the wrench head has a net force residual, "
+                                f"and force_head is {self.force_head}")
         if not (math.isfinite(self.cone_slack) and 0.0 <= self.cone_slack <= 1.0):
             raise ForceoptError(f"cone_slack: must be in [0, 1] (0 = hard cones), got {self.cone_slack}")
         _choice("motion", self.motion, MOTION_INPUTS)

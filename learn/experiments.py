@@ -90,7 +90,7 @@ class RunSpec:
     contact_residual: bool = True
     torque_residual: bool = True
     decoder_contacts: bool = True
-    depth_residual: bool = True
+    force_plane: str = "free"
     kp_loss: str = "squared"
 
     @property
@@ -104,7 +104,7 @@ class RunSpec:
                               ("fingertips", False), ("torque_prior", 0.0), ("cone_slack", 0.0),
                               ("motion_window", 0), ("motion_context", 0), ("wrench_smooth", 0.0),
                               ("contact_residual", True), ("torque_residual", True), ("decoder_contacts", True),
-                              ("depth_residual", True), ("kp_loss", "squared")):
+                              ("force_plane", "free"), ("kp_loss", "squared")):
             v = getattr(self, name)
             if v != default:
                 parts.append(f"{name}={v}")
@@ -415,7 +415,7 @@ class Runner:
                                       motion=spec.motion, motion_window=spec.motion_window,
                                       contact_prior=spec.contact_prior,
                                       cone_slack=spec.cone_slack, contact_residual=spec.contact_residual,
-                                      torque_residual=spec.torque_residual, depth_residual=spec.depth_residual,
+                                      torque_residual=spec.torque_residual, force_plane=spec.force_plane,
                                       decoder_contacts=spec.decoder_contacts),
             backbone=dataclasses.replace(cfg.backbone, name=spec.backbone, fingertips=spec.fingertips),
             loss=dataclasses.replace(cfg.loss, torque_prior=spec.torque_prior, wrench_smooth=spec.wrench_smooth,
@@ -452,15 +452,13 @@ class Runner:
             c.append("--no-decoder-contacts")
         if not spec.torque_residual:
             c.append("--no-torque-residual")
-        if not spec.depth_residual:
-            c.append("--no-depth-residual")
         for flag, v, d in (("--grad", spec.grad, "exact"), ("--force-head", spec.force_head, "wrench"),
                            ("--backbone", spec.backbone, "resnet18"), ("--shots", spec.shots, 0),
                            ("--lr", spec.lr, None), ("--motion", spec.motion, "none"),
                            ("--contact-prior", spec.contact_prior, "none"), ("--torque-prior", spec.torque_prior, 0.0),
                            ("--cone-slack", spec.cone_slack, 0.0), ("--motion-window", spec.motion_window, 0),
                            ("--motion-context", spec.motion_context, 0), ("--wrench-smooth", spec.wrench_smooth, 0.0),
-                           ("--kp-loss", spec.kp_loss, "squared")):
+                           ("--kp-loss", spec.kp_loss, "squared"), ("--force-plane", spec.force_plane, "free")):
             if v != d:
                 c.append(f"{flag} {v}")
         for flag, v, d in (("--lr-schedule", cfg.train.lr_schedule, "constant"), ("--patience", cfg.train.patience, 0),

@@ -250,9 +250,11 @@ class ForceModel(nn.Module):
         r = sim.objects.radius[o]
         torque = raw[:, 3:] * (weight * r)[:, None] if self.cfg.torque_residual else raw.new_zeros(len(raw), 3)
         force = raw[:, :3] * weight[:, None]
-        if not self.cfg.depth_residual:  # the world frame is the camera's: the ray runs to the centre
+        if self.cfg.force_plane == "ray":  # the world frame is the camera's: the ray runs to the centre
             ray = torch.nn.functional.normalize(state[:, :3].detach().double(), dim=-1)
             force = force - (force * ray).sum(-1, keepdim=True) * ray
+        elif self.cfg.force_plane == "image":
+            force = torch.cat([force[:, :2], torch.zeros_like(force[:, 2:])], -1)
         wrench = static_hold_wrench(sim, o) + torch.cat([force, torque], -1)
         split = split_wrench(wrench, contacts @ R.transpose(-1, -2), n_world, self.cfg.mu, weight, r, warm,
                              self.cfg.cone_slack)

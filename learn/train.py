@@ -539,7 +539,7 @@ def make_config(args) -> C.LearnConfig:
                                 cone_slack=given(args.cone_slack, cfg.model.cone_slack),
                                 contact_residual=cfg.model.contact_residual and not args.no_contact_residual,
                                 torque_residual=cfg.model.torque_residual and not args.no_torque_residual,
-                                depth_residual=cfg.model.depth_residual and not args.no_depth_residual,
+                                force_plane=given(args.force_plane, cfg.model.force_plane),
                                 decoder_contacts=cfg.model.decoder_contacts and not args.no_decoder_contacts,
                                 parallel_towers=cfg.model.parallel_towers and not args.sequential_towers)
     train = dataclasses.replace(cfg.train, seed=args.seed, lr=given(args.lr, cfg.train.lr),
@@ -765,9 +765,10 @@ def parser() -> argparse.ArgumentParser:
                         "the first three frames (default: none, the paper's)")
     p.add_argument("--no-torque-residual", action="store_true",
                    help="the wrench head learns the net force only; its torque stays the static hold's")
-    p.add_argument("--no-depth-residual", action="store_true",
-                   help="the wrench head's net force residual stays perpendicular to the camera ray through "
-                        "the object's centre (one camera sees motion along it only as a change of scale)")
+    p.add_argument("--force-plane", default=None, choices=C.FORCE_PLANES,
+                   help="where the wrench head's net force residual may point: free (default), ray "
+                        "(perpendicular to the camera ray through the object), image (parallel to the image "
+                        "plane); one camera sees motion in depth only as a change of scale")
     p.add_argument("--no-contact-residual", action="store_true",
                    help="the contacts are the --contact-prior alone: no tower learns a residual on it")
     p.add_argument("--no-decoder-contacts", action="store_true",

@@ -138,7 +138,7 @@ def test_a_runs_command_trains_the_config_the_runner_trains(tmp_path):
     runner = E.Runner(E.PRESETS["converge-paper"], tmp_path)
     spec = E.RunSpec("joint", backbone="moments", motion="only", contact_prior="fingertips", contact_residual=False,
                      decoder_contacts=False, cone_slack=0.3, motion_window=7, motion_context=3, wrench_smooth=0.1,
-                     torque_residual=False, depth_residual=False, kp_loss="distance", force_head="wrench", seed=2)
+                     torque_residual=False, force_plane="image", kp_loss="distance", force_head="wrench", seed=2)
     argv = runner.command(spec).split("  #")[0].split()[3:]  # past "python -m learn.train"
     made = T.make_config(T.parser().parse_args(argv))
     want = runner.config(spec)

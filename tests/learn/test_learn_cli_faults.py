@@ -69,7 +69,7 @@ def one_line(err, *words):
     (["--motion-context", "3"], ["motion_context: the context frames feed the smoothed motion channels"]),
     (["--motion", "only", "--motion-window", "7", "--motion-context", "9"], ["motion_context: must be in [0, 8]"]),
     (["--force-head", "paper", "--no-torque-residual"], ["torque_residual off", "paper"]),
-    (["--force-head", "cone", "--no-depth-residual"], ["depth_residual off", "cone"]),
+    (["--force-head", "cone", "--force-plane", "ray"], ["force_plane ray", "cone"]),
     (["--fingertips"], ["fingertips: appended to a 1×1 feature", "resnet18"]),
     (["--no-such-flag"], ["unrecognized arguments: --no-such-flag"]),
 ])
@@ -91,14 +91,14 @@ def test_a_flag_left_out_keeps_the_preset_and_a_flag_given_is_taken_as_given():
                                   "--epochs", "1"])
     cfg = T.make_config(args)
     assert (cfg.train.lr, cfg.train.batch_size, cfg.data.jitter, cfg.train.epochs) == (1e-5, 1, 0.0, 1)
-    assert (cfg.data.motion_context, cfg.model.torque_residual, cfg.model.depth_residual, cfg.loss.kp) == \
-        (0, True, True, "squared")
+    assert (cfg.data.motion_context, cfg.model.torque_residual, cfg.model.force_plane, cfg.loss.kp) == \
+        (0, True, "free", "squared")
     args = T.parser().parse_args(["--mode", "gt-cp", "--motion", "only", "--motion-window", "7",
-                                  "--motion-context", "3", "--no-torque-residual", "--no-depth-residual",
+                                  "--motion-context", "3", "--no-torque-residual", "--force-plane", "image",
                                   "--kp-loss", "distance"])
     cfg = T.make_config(args)
-    assert (cfg.data.motion_context, cfg.model.torque_residual, cfg.model.depth_residual, cfg.loss.kp) == \
-        (3, False, False, "distance")
+    assert (cfg.data.motion_context, cfg.model.torque_residual, cfg.model.force_plane, cfg.loss.kp) == \
+        (3, False, "image", "distance")
 
 
 @pytest.mark.parametrize("argv, words", [

@@ -250,32 +250,36 @@ def test_without_a_torque_residual_the_head_asks_for_the_static_holds_torque(tra
         dataclasses.replace(cfg.model, force_head="paper", torque_residual=False)
 
 
-def test_without_a_depth_residual_the_learned_force_is_perpendicular_to_the_camera_ray(train_ds, train_table,
-                                                                                      mixed_batch):
+def test_a_force_plane_keeps_the_learned_force_out_of_the_depth(train_ds, train_table, mixed_batch):
     from learn.model import static_hold_wrench
 
     cfg = preset("tiny", "gt-cp")
     sim = SimLayer(cfg.sim, train_ds.objects, train_ds.reader.config.sim)
     feats = train_table[mixed_batch.frame_index].float()
     hold = static_hold_wrench(sim, mixed_batch.object_index)[:, None, :3]
-    for free in (True, False):
+    eps = torch.finfo(torch.float64).eps
+    for plane in ("free", "ray", "image"):
         torch.manual_seed(0)
-        model = ForceModel(dataclasses.replace(cfg.model, depth_residual=free), 512, 49)
+        model = ForceModel(dataclasses.replace(cfg.model, force_plane=plane), 512, 49)
         model.set_feature_stats(train_table[:200])
         with torch.no_grad():
             model.decoder.head[-1].weight.normal_(0.0, 0.1)
         model.eval()
         pred = model(mixed_batch, feats, sim)
-        residual = pred.wrenches.detach()[..., :3] - hold  # (B, T-1, 3) N
+        residual = pred.wrenches.detach()[..., :3] - hold  # (B, T-1, 3) N world = camera frame
         ray = torch.nn.functional.normalize(pred.states.detach()[:, :-1, :3].double(), dim=-1)  # at each frame
-        along = (residual * ray).sum(-1).abs()
+        axis = torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64)
         size = residual.norm(dim=-1)
-        assert size.min() > 0  # the force is learned either way
-        # a projection's rounding is a few ulps of the residual's size; unconstrained it is a fair share of it
-        eps = torch.finfo(torch.float64).eps
-        assert bool((along <= 64 * eps * (size + hold.norm(dim=-1))).all()) != free
-    with pytest.raises(Exception, match="depth_residual"):
-        dataclasses.replace(cfg.model, force_head="paper", depth_residual=False)
+        assert size.min() > 0  # the force is learned in every plane
+        # a projection's rounding is a few ulps of the force; unconstrained it is a fair share of the residual
+        tol = 64 * eps * (size + hold.norm(dim=-1))
+        off_ray = bool(((residual * ray).sum(-1).abs() <= tol).all())
+        off_axis = bool(((residual * axis).sum(-1).abs() <= tol).all())
+        assert (off_ray, off_axis) == {"free": (False, False), "ray": (True, False), "image": (False, True)}[plane]
+    with pytest.raises(Exception, match="force_plane"):
+        dataclasses.replace(cfg.model, force_head="paper", force_plane="ray")
+    with pytest.raises(Exception, match="force_plane"):
+        dataclasses.replace(cfg.model, force_plane="depth")
 
 
 def test_the_distance_kp_loss_is_the_mean_keypoint_distance_over_visible_keypoints():
