@@ -294,13 +294,28 @@ def experiments(p: ExperimentPreset) -> dict[str, Experiment]:
     # then the windows read 3 frames of the recording past each clip end, the head learns the net force
     # only (its learned torque was worse than none on every object, val and test) and the cones give
     # where the fingertip contacts cannot hold the object (results/learn/diagnosis.md §8)
-    paper_set = {**slow, "motion_context": 3, "torque_residual": False, "cone_slack": 0.3, "torque_prior": 0.0}
-    core = [Row("joint: the paper set's recipe (3 frames of context, force only, cone slack 0.3)",
+    stop23 = {**slow, "motion_context": 3, "torque_residual": False, "cone_slack": 0.3, "torque_prior": 0.0}
+    # then the force residual stays parallel to the image plane (the depth is where the static hold's error
+    # is largest and the silhouette shows none of it), and L_kp is the keypoints' mean distance, not its
+    # square: the wrench prior's weight scaled by the loss's gradient ratio at ~10 px (§9)
+    paper_set = {**stop23, "force_plane": "image", "kp_loss": "distance", "wrench_smooth": 0.1}
+    head_inputs = ("backbone", "motion", "motion_window", "motion_context", "torque_residual", "cone_slack",
+                   "force_plane")
+    core = [Row("joint: the paper set's recipe (force in the image plane, distance loss)",
                 RunSpec("joint", **paper_set), "test"),
             Row("regress on forceopt-fit pseudo-labels, the paper set's recipe's head and inputs",
-                RunSpec("regress", labels="fit", **{k: v for k, v in paper_set.items()
-                                                    if k in ("backbone", "motion", "motion_window", "motion_context",
-                                                             "torque_residual", "cone_slack")})),
+                RunSpec("regress", labels="fit", **{k: v for k, v in paper_set.items() if k in head_inputs})),
+            Row("the paper set's recipe's contacts and inputs, the paper's per-finger head, distance loss",
+                RunSpec("joint", **tips, force_head="paper", motion_window=7, motion_context=3, kp_loss="distance"),
+                "test"),
+            Row("joint: stop 23's recipe (3 frames of context, force only, cone slack 0.3)",
+                RunSpec("joint", **stop23), "test"),
+            Row("joint: stop 23's recipe, force perpendicular to the camera ray",
+                RunSpec("joint", **stop23, force_plane="ray"), "test"),
+            Row("joint: stop 23's recipe, force perpendicular to the camera ray, distance loss, wrench smoothness 0.1",
+                RunSpec("joint", **{**stop23, "wrench_smooth": 0.1}, force_plane="ray", kp_loss="distance"), "test"),
+            Row("regress on forceopt-fit pseudo-labels, stop 23's recipe's head and inputs",
+                RunSpec("regress", labels="fit", **{k: v for k, v in stop23.items() if k in head_inputs})),
             Row("joint: the recipe, motion smoothed over 7 frames, wrench smoothness 1e-3",
                 RunSpec("joint", **slow), "test"),
             Row("joint: the recipe, motion smoothed over 7 frames with 3 frames of context",
@@ -315,7 +330,7 @@ def experiments(p: ExperimentPreset) -> dict[str, Experiment]:
             Row("joint: the recipe, motion smoothed over 7 frames, wrench smoothness 1e-3, torque prior 1",
                 RunSpec("joint", **{**slow, "torque_prior": 1.0}), "test"),
             regress_fit,
-            Row("the paper set's recipe's contacts and inputs, the paper's per-finger head",
+            Row("stop 23's recipe's contacts and inputs, the paper's per-finger head (squared loss)",
                 RunSpec("joint", **tips, force_head="paper", motion_window=7, motion_context=3), "test"),
             Row("the recipe's contacts, the paper's per-finger head", RunSpec("joint", **tips, force_head="paper"),
                 "test")]
