@@ -38,10 +38,10 @@ def kp_loss(px: torch.Tensor, target: torch.Tensor, visible: torch.Tensor, kind:
     """
     px, target, vis = px[:, 1:], target[:, 1:], visible[:, 1:]
     if kind in ("squared", "distance"):
-        d2 = (((px - target) / IMAGE_WH[0]) ** 2).sum(-1)
+        err = (((px - target) / IMAGE_WH[0]) ** 2).sum(-1)  # squared distance
         if kind == "distance":  # √ with a floor of 1e-3 px, so its gradient stays finite at a perfect fit
-            d2 = (d2 + (1e-3 / IMAGE_WH[0]) ** 2).sqrt()
-        return (d2 * vis).flatten(1).sum(-1) / vis.flatten(1).sum(-1).clamp_min(1)
+            err = (err + (1e-3 / IMAGE_WH[0]) ** 2).sqrt()
+        return (err * vis).flatten(1).sum(-1) / vis.flatten(1).sum(-1).clamp_min(1)
     wh = torch.tensor(IMAGE_WH, dtype=px.dtype)
     pred = (px / wh).clamp(-5, 5)
     per = F.smooth_l1_loss(pred, target / wh, reduction="none", beta=1.0)

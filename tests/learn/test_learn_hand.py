@@ -116,13 +116,20 @@ def test_the_wrench_smoothness_prior_adds_the_mean_squared_change_of_the_net_wre
         LossConfig(wrench_smooth=float("nan"))
 
 
+def _trained_looking(model_cfg, train_table) -> ForceModel:
+    """A seeded tiny model whose head's last layer is drawn, not zero: every output of it moves (an
+    untrained head is the static hold)."""
+    torch.manual_seed(0)
+    model = ForceModel(model_cfg, 512, 49)
+    model.set_feature_stats(train_table[:200])
+    with torch.no_grad():
+        model.decoder.head[-1].weight.normal_(0.0, 0.1)
+    return model
+
+
 def test_the_wrench_smoothness_weight_adds_to_the_kp_loss(train_ds, train_table, mixed_batch):
     cfg = preset("tiny", "gt-cp")
-    torch.manual_seed(0)
-    model = ForceModel(cfg.model, 512, 49)
-    model.set_feature_stats(train_table[:200])
-    with torch.no_grad():  # a trained-looking head: the wrench changes from frame to frame
-        model.decoder.head[-1].weight.normal_(0.0, 0.1)
+    model = _trained_looking(cfg.model, train_table)  # the wrench changes from frame to frame
     sim = SimLayer(cfg.sim, train_ds.objects, train_ds.reader.config.sim)
     pred = model(mixed_batch, train_table[mixed_batch.frame_index].float(), sim)
     objects, g, cam = train_ds.objects, 9.81, train_ds.reader.config.camera
@@ -170,12 +177,8 @@ def test_without_decoder_contacts_the_wrench_does_not_depend_on_where_the_finger
     feats = train_table[mixed_batch.frame_index].float()
     moved = mixed_batch.with_(contacts=mixed_batch.contacts * 0.9)
     for reads in (True, False):
-        torch.manual_seed(0)
-        model = ForceModel(dataclasses.replace(cfg.model, decoder_contacts=reads), 512, 49)
-        model.set_feature_stats(train_table[:200])
+        model = _trained_looking(dataclasses.replace(cfg.model, decoder_contacts=reads), train_table)
         assert model.decoder.state[0].in_features == 13 + (15 if reads else 0)
-        with torch.no_grad():  # a trained-looking head: the wrench now depends on the decoder's input
-            model.decoder.head[-1].weight.normal_(0.0, 0.1)
         model.eval()
         w0 = model(mixed_batch, feats, sim).wrenches[:, 0]
         w1 = model(moved, feats, sim).wrenches[:, 0]
@@ -237,11 +240,7 @@ def test_without_a_torque_residual_the_head_asks_for_the_static_holds_torque(tra
     feats = train_table[mixed_batch.frame_index].float()
     hold = static_hold_wrench(sim, mixed_batch.object_index)[:, None]
     for learns in (True, False):
-        torch.manual_seed(0)
-        model = ForceModel(dataclasses.replace(cfg.model, torque_residual=learns), 512, 49)
-        model.set_feature_stats(train_table[:200])
-        with torch.no_grad():  # a trained-looking head: every output of it moves
-            model.decoder.head[-1].weight.normal_(0.0, 0.1)
+        model = _trained_looking(dataclasses.replace(cfg.model, torque_residual=learns), train_table)
         model.eval()
         w = model(mixed_batch, feats, sim).wrenches.detach()
         assert not torch.equal(w[..., :3], hold[..., :3].expand_as(w[..., :3]))  # the force is learned
@@ -259,11 +258,7 @@ def test_a_force_plane_keeps_the_learned_force_out_of_the_depth(train_ds, train_
     hold = static_hold_wrench(sim, mixed_batch.object_index)[:, None, :3]
     eps = torch.finfo(torch.float64).eps
     for plane in ("free", "ray", "image"):
-        torch.manual_seed(0)
-        model = ForceModel(dataclasses.replace(cfg.model, force_plane=plane), 512, 49)
-        model.set_feature_stats(train_table[:200])
-        with torch.no_grad():
-            model.decoder.head[-1].weight.normal_(0.0, 0.1)
+        model = _trained_looking(dataclasses.replace(cfg.model, force_plane=plane), train_table)
         model.eval()
         pred = model(mixed_batch, feats, sim)
         residual = pred.wrenches.detach()[..., :3] - hold  # (B, T-1, 3) N world = camera frame
