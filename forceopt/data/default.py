@@ -3,7 +3,7 @@
 It is generated on first use by ``forceopt.data.synth.generate(preset="demo", seed=0, out=...)``
 into ``$FORCEOPT_CACHE/demo-v2-seed0`` (``$FORCEOPT_CACHE`` defaults to ``~/.cache/forceopt``), so a
 fresh clone needs no download or manual step. The build is atomic and safe under concurrency: an
-exclusive ``fcntl.flock`` on a lock file next to the target serialises builders, the generator writes
+exclusive file lock (``filelock``) next to the target serialises builders, the generator writes
 into a temporary directory beside the target, and a single ``os.rename`` publishes it complete. A
 process that waited on the lock finds the finished dataset and does not build it again. Bump
 ``DEMO_NAME`` when the generator's output changes so that stale caches are not reused.
@@ -12,7 +12,6 @@ process that waited on the lock finds the finished dataset and does not build it
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import os
 import shutil
 import sys
@@ -61,8 +60,9 @@ def ensure_dataset(target: Path, build: Callable[[Path], object]) -> Path:
     if (target / COMPLETE_MARKER).is_file():
         return target
     target.parent.mkdir(parents=True, exist_ok=True)
-    with open(target.parent / f".{target.name}.lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes, also if this process dies
+    from filelock import FileLock
+
+    with FileLock(target.parent / f".{target.name}.lock"):  # the OS releases it if this process dies
         if (target / COMPLETE_MARKER).is_file():  # built by another process while we waited
             return target
         work = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))

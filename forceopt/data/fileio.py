@@ -246,22 +246,23 @@ def write_dir_atomically(path: str | Path, files: Mapping[str, bytes], owned: fr
 def folder_lock(folder: str | Path, what: str, hint: str):
     """An exclusive, non-blocking lock on ``<folder>/.lock`` (created, with the folder) for as long as the
     block runs; the OS releases it when the process dies, so a killed run never leaves it stuck. A
-    second holder is refused with a one-line ForceoptError naming ``what`` and the holder's pid, and
-    ``hint`` (what to do instead). The lock file stays: deleting it would let a third process lock a
-    file the second still holds open."""
-    import fcntl
+    second holder is refused with a one-line ForceoptError naming ``what``, the holder's pid (from
+    ``<folder>/.lock.pid``) and ``hint`` (what to do instead)."""
+    from filelock import FileLock, Timeout
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    fd = os.open(folder / ".lock", os.O_RDWR | os.O_CREAT, 0o644)
+    lock = FileLock(folder / ".lock", timeout=0)
     try:
+        lock.acquire()
+    except Timeout:
         try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "?"
-            raise ForceoptError(f"{what} {folder}: another run is using it (pid {holder}); {hint}") from None
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+            holder = (folder / ".lock.pid").read_text(errors="replace").strip() or "?"
+        except OSError:
+            holder = "?"
+        raise ForceoptError(f"{what} {folder}: another run is using it (pid {holder}); {hint}") from None
+    try:
+        (folder / ".lock.pid").write_text(f"{os.getpid()}\n")
         yield folder
     finally:
-        os.close(fd)  # releases the lock
+        lock.release()
