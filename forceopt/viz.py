@@ -242,16 +242,15 @@ def draw_legend(frame: np.ndarray, truth: bool = False) -> np.ndarray:
 
 def contact_sheet_png(frames: list[np.ndarray], titles: list[str] | None = None, cols: int = 5,
                       title: str = "") -> bytes:
-    """A grid of frames as PNG bytes (matplotlib, Agg backend, no timestamp metadata)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    """A grid of frames as PNG bytes (no timestamp metadata); a standalone Figure, so pyplot's backend
+    and its open figures are left alone."""
+    from matplotlib.figure import Figure
 
     n = len(frames)
     cols = max(1, min(cols, n))
     rows = (n + cols - 1) // cols
-    fig, axes = plt.subplots(rows, cols, figsize=(2.2 * cols, 2.2 * rows + (0.4 if title else 0)), squeeze=False)
+    fig = Figure(figsize=(2.2 * cols, 2.2 * rows + (0.4 if title else 0)))
+    axes = fig.subplots(rows, cols, squeeze=False)
     for i, ax in enumerate(axes.flat):
         ax.axis("off")
         if i < n:
@@ -263,7 +262,6 @@ def contact_sheet_png(frames: list[np.ndarray], titles: list[str] | None = None,
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=100, metadata={"Software": None})
-    plt.close(fig)
     return buf.getvalue()
 
 

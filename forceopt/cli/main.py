@@ -63,6 +63,7 @@ def _stdout_to_python_only() -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    os.environ.setdefault("MPLBACKEND", "Agg")  # the commands write plots to files, never to a window
     if argv is None:  # the console script (not an in-process call, whose caller owns stdout)
         _stdout_to_python_only()
 
