@@ -53,7 +53,7 @@ def main() -> None:
     from learn.data import collate
     from learn.features import batch_features
     from learn.losses import compute_loss
-    from learn.train import build, make_optimizer
+    from learn.training import build, make_optimizer
 
     cfg = C.preset("paper", "joint")
     cfg = cfg.replace(data=dataclasses.replace(cfg.data, objects=tuple(o for o in a.objects.split(",") if o)))

@@ -48,7 +48,7 @@ def bench_epoch(cfg: C.LearnConfig, data, batches: int | None, warmup: int = 0) 
     from learn.data import collate
     from learn.features import batch_features
     from learn.losses import compute_loss
-    from learn.train import build, make_optimizer
+    from learn.training import build, make_optimizer
 
     ctx = build(cfg, data, progress=False)
     opt = make_optimizer(ctx.model, cfg.train.lr)

@@ -20,7 +20,6 @@ run with any of them says so on stderr (:func:`rank_drawn_randomness`).
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import os
 
 import torch
@@ -111,7 +110,7 @@ def is_main() -> bool:
 
 
 @contextlib.contextmanager
-def _gloo_group(rank: int, size: int, init_file: str):
+def gloo_group(rank: int, size: int, init_file: str):
     """The checks' process: one torch thread (both sides alike; restored for the caller's process) and,
     for ``size`` > 1, rank ``rank`` of a gloo group through ``init_file``, left together at the end."""
     threads = torch.get_num_threads()
@@ -126,39 +125,3 @@ def _gloo_group(rank: int, size: int, init_file: str):
             dist.destroy_process_group()
     finally:
         torch.set_num_threads(threads)
-
-
-def one_step(rank: int, size: int, indices: list[int], init_file: str, out: str, mode: str = "gt-cp",
-             force_head: str = "wrench") -> None:
-    """One SGD step (lr 1, so the step *is* the gradient: Adam's first step would hide a scale error)
-    of the tiny ``mode`` model through :func:`learn.train.train_step` on the train clips ``indices`` (the
-    global batch), shared over ``size`` gloo processes (``size`` = 1: no process group); rank 0 saves the
-    parameters before and after, and the step's logged numbers, to ``out``. The check behind
-    ``torchrun``: N processes take the same step as one on the combined batch."""
-    from learn.config import preset
-    from learn.train import build, train_step
-
-    with _gloo_group(rank, size, init_file):
-        cfg = preset("tiny", mode)
-        ctx = build(cfg.replace(model=dataclasses.replace(cfg.model, force_head=force_head)), None, progress=False)
-        before = {k: v.clone() for k, v in ctx.model.state_dict().items()}
-        opt = torch.optim.SGD(ctx.model.parameters(), lr=1.0)
-        stats = train_step(ctx, opt, indices)
-        if rank == 0:
-            torch.save({"before": before, "after": ctx.model.state_dict(), "stats": stats}, out)
-
-
-def train_epochs(rank: int, size: int, init_file: str, run_dir: str, epochs: int = 1) -> None:
-    """:func:`learn.train.train_stage` of the tiny gt-cp model for ``epochs`` epochs (val after the
-    last) into ``run_dir`` over ``size`` gloo processes (``size`` = 1: no process group): the check that
-    a torchrun's ``metrics.jsonl`` is one process's (every clip, the same numbers)."""
-    import dataclasses
-    from pathlib import Path
-
-    from learn.config import preset
-    from learn.train import build, train_stage
-
-    with _gloo_group(rank, size, init_file):
-        cfg = preset("tiny", "gt-cp")
-        cfg = cfg.replace(train=dataclasses.replace(cfg.train, epochs=epochs, eval_every=epochs))
-        train_stage(build(cfg, None, progress=False), Path(run_dir), resume=False, progress=False)

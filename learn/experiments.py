@@ -535,7 +535,7 @@ class Runner:
         missing = {v for v in views if v != "test"} - set(rec["views"]) if rec else None
         if rec is not None and not missing:
             return rec
-        from learn.train import run
+        from learn.training import run
 
         run_dir = self.run_dir(spec)
         cfg = self.config(spec)
@@ -565,15 +565,15 @@ class Runner:
         return rec
 
     def _view(self, spec: RunSpec, view: str) -> dict:
-        from learn.evaluate import evaluate_model
-        from learn.train import load_for_evaluation
+        from learn.evaluation import evaluate_model
+        from learn.training import load_for_evaluation
 
         run_dir = self.run_dir(spec)
         if view == "separate":
             ev = json.loads((run_dir / "separate" / "eval_test.json").read_text())
             return {"model": ev["model"]["overall"], "baselines": {k: v["overall"] for k, v in ev["baselines"].items()}}
         if view == "train":
-            from learn.evaluate import evaluate_baselines
+            from learn.evaluation import evaluate_baselines
 
             ctx = load_for_evaluation(run_dir, self.data(), "train")
             summary, dropped = evaluate_model(ctx.model, ctx.dataset, ctx.table, ctx.backbone, ctx.sim, ctx.camera)
@@ -868,7 +868,7 @@ def write_results(exps, records, preset, seeds, results: Path, command: str, run
                                            for k, v in ln["metrics"].items()},
                          **({"seconds": {"mean": ln["seconds"][0], "ci95": ln["seconds"][1]}} if "seconds" in ln
                             else {})} for ln in lines]}
-        from learn.train import _clean
+        from learn.training import _clean
 
         checks = verdicts(e, records, seeds)
         doc["claim_check"] = checks

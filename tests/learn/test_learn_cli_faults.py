@@ -18,6 +18,7 @@ from learn import bench as B
 from learn import evaluate as E
 from learn import run_folder as RF
 from learn import train as T
+from learn import training as TR
 
 
 def snapshot(path):
@@ -60,7 +61,7 @@ def one_line(err, *words):
     (["--mode", "regress", "--pseudo-labels", "/no/such.json"],
      ["--pseudo-labels: /no/such.json does not exist"]),
     (["--resume", "--overwrite"], ["--resume and --overwrite: choose one"]),
-    (["--kp-loss", ""], ["kp loss: unknown value ''"]),
+    (["--kp-loss", ""], ["--kp-loss: invalid choice: ''"]),
     (["--cone-slack", "2"], ["cone_slack: must be in [0, 1]", "2.0"]),
     (["--torque-prior", "-1"], ["torque_prior: must be a finite number >= 0", "-1.0"]),
     (["--wrench-smooth", "-1"], ["wrench_smooth: must be a finite number >= 0", "-1.0"]),
@@ -136,7 +137,7 @@ def test_a_foreign_checkpoint_is_one_line(tmp_path, capsys, kind):
         assert "a bare state_dict" in line
     # the same reader guards --init-from and --resume
     with pytest.raises(ForceoptError, match="not a learn checkpoint"):
-        T._read_checkpoint(path, "--init-from", ("model",))
+        TR._read_checkpoint(path, "--init-from", ("model",))
 
 
 def test_bench_flags_are_checked_before_any_timing(capsys):
@@ -151,7 +152,7 @@ def test_bench_flags_are_checked_before_any_timing(capsys):
 
 def test_bench_says_when_it_times_fewer_batches_than_asked(capsys):
     """``--batches 9`` on a split of 4 tiny batches times 4 and says so (was: silently)."""
-    cfg = T.C.preset("tiny", "gt-cp")
+    cfg = TR.C.preset("tiny", "gt-cp")
     row = B.bench_epoch(cfg, None, batches=9, warmup=1)
     err = capsys.readouterr().err
     assert row["batches_requested"] == 9 and row["batches_timed"] == 3 and row["warmup_batches"] == 1
@@ -186,14 +187,14 @@ def test_a_read_only_output_folder_is_refused_before_any_work(tmp_path, capsys):
 def test_a_full_disk_mid_run_is_one_line(tmp_path, capsys, monkeypatch):
     """ENOSPC while a checkpoint is written: one line naming the file, exit 2, no torn checkpoint (the
     atomic writer leaves no file); the folder is an unfinished run that --resume continues."""
-    real = T.atomic_write_bytes
+    real = TR.atomic_write_bytes
 
     def full(path, data):
         if path.name == "ckpt_last.pt":
             raise OSError(errno.ENOSPC, "No space left on device", str(path))
         real(path, data)
 
-    monkeypatch.setattr(T, "atomic_write_bytes", full)
+    monkeypatch.setattr(TR, "atomic_write_bytes", full)
     rc, err = cli(capsys, T.main, "--mode", "gt-cp", "--epochs", "1", "--no-progress", "--out", str(tmp_path),
                   "--name", "r")
     assert rc == 2
@@ -209,7 +210,7 @@ def test_interrupt_then_guarded_resume(tmp_path, capsys, monkeypatch):
     the folder; with a torn last line of metrics.jsonl, --resume finishes it; --overwrite starts over."""
     from forceopt.data.fileio import folder_lock
 
-    real = T.save_checkpoint
+    real = TR.save_checkpoint
 
     def interrupted(path, ctx, opt, epoch, best, extra=None):
         real(path, ctx, opt, epoch, best, extra)
@@ -218,11 +219,11 @@ def test_interrupt_then_guarded_resume(tmp_path, capsys, monkeypatch):
 
     base = ["--mode", "gt-cp", "--epochs", "2", "--no-progress", "--out", str(tmp_path), "--name", "r"]
     run = tmp_path / "r"
-    monkeypatch.setattr(T, "save_checkpoint", interrupted)
+    monkeypatch.setattr(TR, "save_checkpoint", interrupted)
     rc, err = cli(capsys, T.main, *base)
     assert rc == 130
     one_line(err, "learn.train: interrupted", "--resume")
-    monkeypatch.setattr(T, "save_checkpoint", real)
+    monkeypatch.setattr(TR, "save_checkpoint", real)
     assert not (run / "status.json").exists()
     with open(run / "metrics.jsonl", "a") as f:
         f.write('{"epoch": 2, "train_lo')  # a kill mid-append
@@ -276,12 +277,12 @@ def test_checkpoints_carry_seeded_numpy_and_python_rng_states(tmp_path):
     in the process, so a checkpoint is the same bytes on every run (was: unseeded states)."""
     import random
 
-    cfg = T.C.preset("tiny", "gt-cp")
-    cfg = cfg.replace(train=T.dataclasses.replace(cfg.train, epochs=1))
+    cfg = TR.C.preset("tiny", "gt-cp")
+    cfg = cfg.replace(train=TR.dataclasses.replace(cfg.train, epochs=1))
     np.random.seed(12345)
     random.seed(12345)
-    ctx = T.build(cfg, None, progress=False)
-    T.train_stage(ctx, tmp_path, resume=False, progress=False)
+    ctx = TR.build(cfg, None, progress=False)
+    TR.train_stage(ctx, tmp_path, resume=False, progress=False)
     rng = torch.load(tmp_path / "ckpt_last.pt", weights_only=False)["rng"]
     seeded = np.random.RandomState(cfg.train.seed).get_state()
     assert rng["numpy"][0] == seeded[0] and np.array_equal(rng["numpy"][1], seeded[1])
@@ -356,17 +357,17 @@ def test_a_read_only_feature_cache_is_one_line(tmp_path, train_ds, backbone):
 def test_pseudo_labels_no_hand_applies_are_refused_and_a_partial_match_is_said(tmp_path, capsys):
     from forceopt.data.pseudo_labels import write_pseudo_labels
 
-    ds = T.ClipDataset(None, "train", load_frames=False)
-    cfg = T.C.preset("tiny", "regress")
+    ds = TR.ClipDataset(None, "train", load_frames=False)
+    cfg = TR.C.preset("tiny", "regress")
     labels = {tuple(s.timestamps): s.gt_forces for s in ds.sequences[:2]}
     write_pseudo_labels(tmp_path / "some.json", labels)
-    T.build(cfg, None, pseudo_labels=tmp_path / "some.json", progress=False)
+    TR.build(cfg, None, pseudo_labels=tmp_path / "some.json", progress=False)
     err = capsys.readouterr().err
     assert f"labels 2 of the {len(ds.sequences)} train clips; regress trains on those 2 only" in err
     labels[next(iter(labels))] = np.full_like(labels[next(iter(labels))], 1e30)
     write_pseudo_labels(tmp_path / "absurd.json", labels)
     with pytest.raises(ForceoptError, match=r"finger force of .* times the object's weight"):
-        T.build(cfg, None, pseudo_labels=tmp_path / "absurd.json", progress=False)
+        TR.build(cfg, None, pseudo_labels=tmp_path / "absurd.json", progress=False)
 
 
 def test_a_torn_experiment_record_is_rebuilt_not_a_traceback(tmp_path, capsys):

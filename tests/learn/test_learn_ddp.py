@@ -9,7 +9,8 @@ import pytest
 import torch
 import torch.multiprocessing as mp
 
-from learn.distributed import one_step, share, train_epochs
+from learn.ddp_check import one_step, train_epochs
+from learn.distributed import share
 
 
 def test_shares_cover_the_batch_once():

@@ -14,7 +14,7 @@ import torch
 
 from forceopt.data.default import default_data_root
 from forceopt.sim import make_simulator
-from learn import train as T
+from learn import training as T
 from learn.config import preset
 from learn.data import ClipDataset
 from learn.simulate import SimLayer

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from forceopt import viz
-from learn.train import gif_panels
+from learn.training import gif_panels
 
 
 def test_each_panel_of_the_force_gif_is_labelled():

@@ -126,7 +126,7 @@ def test_cone_head_pushes_inside_the_cone_and_soft_contacts_lie_near_the_surface
 
 def test_an_untrained_contact_tower_predicts_the_mean_contacts():
     """contact_prior mean: the tower is a residual on the train split's mean contacts of the object."""
-    from learn import train as T
+    from learn import training as T
     from learn.baselines import mean_contacts
     from learn.data import collate
 

@@ -95,7 +95,7 @@ def test_with_motion_channels_the_model_still_starts_at_the_static_hold(motion, 
 
 
 def test_the_motion_scales_are_measured_without_feature_standardisation_too():
-    from learn import train as T
+    from learn import training as T
 
     cfg = preset("tiny", "gt-cp")
     cfg = cfg.replace(model=dataclasses.replace(cfg.model, motion="only", feature_norm=False))

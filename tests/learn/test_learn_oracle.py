@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from forceopt.errors import ForceoptError
-from learn import train as T
+from learn import training as T
 from learn.config import BackboneConfig, TrainConfig, preset
 from learn.features import batch_features
 from learn.losses import project_keypoints
