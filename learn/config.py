@@ -30,6 +30,7 @@ import math
 import warnings
 from dataclasses import dataclass, field
 
+from forceopt.configflags import apply, mapping_values, setting
 from forceopt.errors import ForceoptError
 
 MODES = ("joint", "separate", "gt-cp", "cp-only", "regress", "init-pose")
@@ -43,7 +44,17 @@ FORCE_HEADS = ("wrench", "paper", "cone")
 
 def _choice(name: str, value, valid) -> None:
     if value not in valid:
-        raise ForceoptError(f"{name}: unknown value {value!r}; choose one of {', '.join(valid)}")
+        raise ForceoptError(f"{name}: unknown value {value!r}; choose one of {', '.join(map(str, valid))}")
+
+
+def _check_choices(config, **labels: str) -> None:
+    """Each field with choices (its ``setting``) holds one of them; ``labels``: message name -> field name
+    where the message names the field otherwise (the names earlier versions printed)."""
+    label_of = {field_name: label for label, field_name in labels.items()}
+    for f in dataclasses.fields(config):
+        valid = f.metadata.get("choices")
+        if valid is not None:
+            _choice(label_of.get(f.name, f.name), getattr(config, f.name), valid)
 
 
 @dataclass(frozen=True)
@@ -116,15 +127,15 @@ class BackboneConfig:
             sees where the fingers are.
     """
 
-    name: str = "resnet18"
-    weights: str | None = None
+    name: str = setting("resnet18", choices=BACKBONES, flag="backbone")
+    weights: str | None = setting(None, flag="backbone-weights")
     cache: bool = True
-    seed: int = 0
-    layer: int = 4
+    seed: int = setting(0, flag="backbone-seed")
+    layer: int = setting(4, choices=(2, 3, 4), flag="backbone-layer")
     fingertips: bool = False
 
     def __post_init__(self):
-        _choice("backbone", self.name, BACKBONES)
+        _check_choices(self, backbone="name")
         if self.name == "oracle" and not self.cache:
             raise ForceoptError("backbone oracle: reads the annotations, not the frames; --no-cache has no frames to run")
         if self.layer not in (2, 3, 4):
@@ -143,11 +154,15 @@ class ModelConfig:
 
     Attributes:
         embed_channels: 1×1 conv output channels per frame (the paper: 64).
-        hidden: LSTM width (512); layers: encoder LSTM layers (3).
-        mlp_hidden: hidden width of every 2-layer MLP (100); init_embed/state_embed: their output (512).
+        hidden: LSTM width (512).
+        layers: encoder LSTM layers (3).
+        mlp_hidden: hidden width of every 2-layer MLP (100).
+        init_embed, state_embed: output width of the initial-state and state MLPs (512).
         dropout: after the 1×1 conv and inside every MLP (0.3).
-        contacts: ``gt`` | ``tower``; forces: ``decoder`` | ``regressor`` | ``none``;
-        initial: ``given`` | ``predicted``; coupling: ``joint`` | ``detached`` (module docstring).
+        contacts: where the contact points come from: ``gt`` or ``tower`` (set by the mode: module docstring).
+        forces: where the forces come from: ``decoder``, ``regressor`` or ``none`` (set by the mode).
+        initial: the initial state: ``given`` or ``predicted`` (set by the mode).
+        coupling: the towers trained ``joint`` or ``detached`` (set by the mode).
         force_head: ``wrench`` (the default: each frame's net wrench as a residual on the static hold's,
             split over the contacts — minimum norm, pushing, inside the cones — by
             :func:`learn.split.split_wrench`; the model starts as the static-hold baseline), ``paper``
@@ -155,9 +170,9 @@ class ModelConfig:
             ``cone`` (per finger, pushing, inside the friction cone).
         surface: ``raw`` contact points (× object radius, object frame) or ``soft`` (a softmax-weighted
             mean of surface samples: on the surface by construction, differentiable).
-        mu: friction coefficient of the cone head; surface_temperature: softmax width of ``soft`` (and of
-            the normals the cone head reads), units of the object radius, over the object table's 256
-            surface samples.
+        mu: friction coefficient of the cone head.
+        surface_temperature: softmax width of ``soft`` (and of the normals the cone head reads), units of
+            the object radius, over the object table's 256 surface samples.
         feature_norm: standardise the frozen features with the train split's statistics (per-element
             mean, per-channel sd) before the 1×1 conv. Not in the paper: a fixed affine map the conv could
             in principle learn, but a random frozen ResNet18's features vary across frames by ~0.07 of
@@ -216,49 +231,41 @@ class ModelConfig:
     init_embed: int = 512
     state_embed: int = 512
     dropout: float = 0.3
-    contacts: str = "tower"
-    forces: str = "decoder"
-    initial: str = "given"
-    coupling: str = "joint"
-    force_head: str = "wrench"
-    surface: str = "raw"
+    contacts: str = setting("tower", choices=("gt", "tower"))
+    forces: str = setting("decoder", choices=("decoder", "regressor", "none"))
+    initial: str = setting("given", choices=("given", "predicted"))
+    coupling: str = setting("joint", choices=("joint", "detached"))
+    force_head: str = setting("wrench", choices=FORCE_HEADS)
+    surface: str = setting("raw", choices=("raw", "soft"))
     mu: float = 0.8
     surface_temperature: float = 0.05
     feature_norm: bool = True
-    contact_prior: str = "none"
+    contact_prior: str = setting("none", choices=("none", "mean", "fingertips"))
     contact_residual: bool = True
     torque_residual: bool = True
-    force_plane: str = "free"
+    force_plane: str = setting("free", choices=FORCE_PLANES)
     decoder_contacts: bool = True
     cone_slack: float = 0.0
     decoder_keypoints: bool = False
-    motion: str = "none"
+    motion: str = setting("none", choices=MOTION_INPUTS)
     motion_window: int = 0
     parallel_towers: bool = True
 
     def __post_init__(self):
-        _choice("contacts", self.contacts, ("gt", "tower"))
-        _choice("forces", self.forces, ("decoder", "regressor", "none"))
-        _choice("initial", self.initial, ("given", "predicted"))
-        _choice("coupling", self.coupling, ("joint", "detached"))
         if self.force_head == "raw":  # the paper head's name before the wrench head; saved runs hold it
             object.__setattr__(self, "force_head", "paper")
-        _choice("force_head", self.force_head, FORCE_HEADS)
-        _choice("surface", self.surface, ("raw", "soft"))
-        _choice("contact_prior", self.contact_prior, ("mean", "fingertips", "none"))
+        _check_choices(self)
         if not self.contact_residual and self.contact_prior == "none":
             raise ForceoptError("contact_residual off: the contacts would be the prior alone, and contact_prior "
                                 "is none (choose mean or fingertips)")
         if not self.torque_residual and self.force_head != "wrench":
             raise ForceoptError(f"torque_residual off: only the wrench head has a torque residual, and force_head "
                                 f"is {self.force_head}")
-        _choice("force_plane", self.force_plane, FORCE_PLANES)
         if self.force_plane != "free" and self.force_head != "wrench":
             raise ForceoptError(f"force_plane {self.force_plane}: only the wrench head has a net force residual, "
                                 f"and force_head is {self.force_head}")
         if not (math.isfinite(self.cone_slack) and 0.0 <= self.cone_slack <= 1.0):
             raise ForceoptError(f"cone_slack: must be in [0, 1] (0 = hard cones), got {self.cone_slack}")
-        _choice("motion", self.motion, MOTION_INPUTS)
         if self.motion_window and (self.motion_window < 3 or self.motion_window % 2 == 0):
             raise ForceoptError(f"motion_window: 0 (raw differences) or an odd number of frames >= 3, got "
                                 f"{self.motion_window}")
@@ -285,21 +292,20 @@ class SimLayerConfig:
             processes, each with its own PyBullet client (0 = in this process; the same numbers).
     """
 
-    grad: str = "exact"
-    fd_backend: str = "pybullet"
+    grad: str = setting("exact", choices=GRADS)
+    fd_backend: str = setting("pybullet", choices=("pybullet", "torch"))
     h_state: float = 0.01
     h_force: float = 0.01
     h_contact: float = 0.05
     fd_workers: int = 0
 
     def __post_init__(self):
-        _choice("grad", self.grad, GRADS)
+        _check_choices(self)
         if not isinstance(self.fd_workers, int) or self.fd_workers < 0:
             raise ForceoptError(f"fd-workers: must be a whole number >= 0, got {self.fd_workers!r}")
         if self.fd_workers and (self.grad, self.fd_backend) != ("central", "pybullet"):
             raise ForceoptError(f"fd-workers: only --grad central on PyBullet runs worker processes, "
                                 f"not --grad {self.grad} on {self.fd_backend}")
-        _choice("fd_backend", self.fd_backend, ("pybullet", "torch"))
 
 
 @dataclass(frozen=True)
@@ -325,9 +331,9 @@ class LossConfig:
             mean ‖ΔF‖²/(m·|g|)² + ‖Δτ‖²/(m·|g|·r)² (:func:`learn.losses.wrench_smoothness`; 0 = off).
     """
 
-    kp: str = "squared"
+    kp: str = setting("squared", choices=("squared", "smoothl1", "distance"), flag="kp-loss")
     cp_weight: float = 5.0
-    force: str = "wrench"
+    force: str = setting("wrench", choices=("wrench", "finger"), flag="force-loss")
     torque_prior: float = 0.0
     wrench_smooth: float = 0.0
 
@@ -336,8 +342,7 @@ class LossConfig:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ForceoptError(f"{name}: must be a finite number >= 0, got {v}")
-        _choice("kp loss", self.kp, ("squared", "smoothl1", "distance"))
-        _choice("force loss", self.force, ("wrench", "finger"))
+        _check_choices(self, **{"kp loss": "kp", "force loss": "force"})
 
 
 @dataclass(frozen=True)
@@ -345,12 +350,16 @@ class TrainConfig:
     """Optimisation.
 
     Attributes:
-        epochs: epochs of the main stage; separate_epochs: epochs of the separate stage before
-            ``joint`` (LEARN.md §1.2); batch_size; lr (Adam, no weight decay); seed.
+        epochs: epochs of the main stage.
+        separate_epochs: epochs of the separate stage before ``joint`` (LEARN.md §1.2).
+        batch_size: clips per batch.
+        lr: Adam's step size (no weight decay).
+        seed: seed of the initialisation, the batch order and dropout.
         eval_every: epochs between val evaluations (best checkpoint by val KP error).
         max_grad_norm: gradient clipping (0 = off; the authors did not clip).
         lr_schedule: ``constant`` (the authors') or ``cosine`` (lr · ½(1 + cos(π·e/epochs)) in epoch e, down
             to ``lr_min_factor`` · lr): a function of the epoch alone, so a resumed run follows it exactly.
+        lr_min_factor: the cosine schedule's last step size, as a fraction of ``lr``.
         patience: stop once the val score has not improved for this many evaluations (0 = never).
         select_initial: the untrained model (epoch 0) is a candidate for the best checkpoint too. With
             the wrench head it is the static hold, so the selected model is never worse than physics
@@ -364,13 +373,13 @@ class TrainConfig:
     seed: int = 10
     eval_every: int = 1
     max_grad_norm: float = 0.0
-    lr_schedule: str = "constant"
+    lr_schedule: str = setting("constant", choices=("constant", "cosine"))
     lr_min_factor: float = 0.05
     patience: int = 0
     select_initial: bool = True
 
     def __post_init__(self):
-        _choice("lr_schedule", self.lr_schedule, ("constant", "cosine"))
+        _check_choices(self)
         if not 0 < self.lr_min_factor <= 1:
             raise ForceoptError(f"lr_min_factor: must be in (0, 1], got {self.lr_min_factor}")
         if not isinstance(self.patience, int) or self.patience < 0:
@@ -397,10 +406,16 @@ class TrainConfig:
 
 @dataclass(frozen=True)
 class LearnConfig:
-    """Everything a run is made of."""
+    """Everything a run is made of.
 
-    mode: str = "joint"
-    preset: str = "paper"
+    Attributes:
+        mode: which model the run trains (module docstring): joint, separate, gt-cp, cp-only, regress or
+            init-pose.
+        preset: the named overrides the run started from (:data:`PRESET_OVERRIDES`).
+    """
+
+    mode: str = setting("joint", choices=MODES)
+    preset: str = setting("paper", choices=PRESETS)
     data: DataConfig = field(default_factory=DataConfig)
     backbone: BackboneConfig = field(default_factory=BackboneConfig)
     model: ModelConfig = field(default_factory=ModelConfig)
@@ -409,8 +424,7 @@ class LearnConfig:
     train: TrainConfig = field(default_factory=TrainConfig)
 
     def __post_init__(self):
-        _choice("mode", self.mode, MODES)
-        _choice("preset", self.preset, PRESETS)
+        _check_choices(self)
         if self.data.jitter > 0 and self.backbone.cache:
             raise ForceoptError("jitter: colour jitter changes the frames, so it needs the backbone on every "
                                 "step (--no-cache)")
@@ -487,8 +501,20 @@ def mode_parts(mode: str) -> dict:
     }[mode]
 
 
+# Presets are data: each a set of overrides of LearnConfig's defaults (the paper's), by section and field.
+PRESET_OVERRIDES: dict[str, dict[str, dict]] = {
+    # pretrained features: no ImageNet ResNet18 weights can be had here, EfficientNet-Lite0's ship in a
+    # wheel (their pose probe R² is 0.16 against a random network's 0.05, results/learn)
+    "paper": {"backbone": {"name": "efficientnet_lite0"}},
+    "tiny": {"model": {"embed_channels": 8, "hidden": 64, "layers": 1, "mlp_hidden": 64, "init_embed": 32,
+                       "state_embed": 64, "dropout": 0.0},
+             "train": {"epochs": 40, "separate_epochs": 15, "batch_size": 16, "lr": 3e-3, "eval_every": 5}},
+}
+
+
 def preset(name: str, mode: str = "joint") -> LearnConfig:
-    """The preset ``name`` configured for ``mode``.
+    """The preset ``name`` configured for ``mode``: LearnConfig's defaults, the mode's model parts
+    (:func:`mode_parts`), then :data:`PRESET_OVERRIDES` [name].
 
     ``paper``: the paper's widths (3×512 LSTMs, MLPs [·, 100, ·], 1×1 conv to 64, dropout 0.3), batch 64,
     Adam 1e-3, clips of 10 at 224², pretrained EfficientNet-Lite0 features.
@@ -496,15 +522,5 @@ def preset(name: str, mode: str = "joint") -> LearnConfig:
     jitter off (features cached), a random frozen ResNet18.
     """
     _choice("preset", name, PRESETS)
-    parts = mode_parts(mode)
-    if name == "paper":
-        # pretrained features: no ImageNet ResNet18 weights can be had here, EfficientNet-Lite0's ship
-        # in a wheel (their pose probe R² is 0.16 against a random network's 0.05, results/learn)
-        return LearnConfig(mode=mode, preset=name, model=ModelConfig(**parts),
-                           backbone=BackboneConfig(name="efficientnet_lite0"))
-    return LearnConfig(
-        mode=mode, preset=name,
-        model=ModelConfig(embed_channels=8, hidden=64, layers=1, mlp_hidden=64, init_embed=32,
-                          state_embed=64, dropout=0.0, **parts),
-        train=TrainConfig(epochs=40, separate_epochs=15, batch_size=16, lr=3e-3, eval_every=5),
-    )
+    base = LearnConfig(mode=mode, preset=name, model=ModelConfig(**mode_parts(mode)))
+    return apply(base, mapping_values(LearnConfig, PRESET_OVERRIDES[name], f"preset {name}"))

@@ -20,10 +20,12 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from forceopt.cli.common import add_config_flags, add_dataclass_args, dataclass_from_args, flag
 from forceopt.cli.guard import OneLineParser, run_guarded
+from forceopt.configflags import apply, field_flags, given
 from forceopt.metrics import kp_error_px
 from learn import baselines as bl
-from learn.config import BACKBONES, FORCE_HEADS, preset
+from learn.config import LearnConfig, preset
 from learn.data import collate
 from learn.features import batch_features
 from learn.losses import compute_loss, project_keypoints
@@ -95,15 +97,22 @@ def _rollout_grads(ctx, batch, features, grad: str) -> tuple[dict[str, list[floa
     return per_step, groups, flat
 
 
-def diagnose(mode: str = "gt-cp", force_head: str = "wrench", backbone: str = "resnet18", data=None,
-             clips: int = 16, steps: int = 300, target: float = 0.25, lr: float = 3e-3, seed: int = 0) -> Diagnosis:
-    """The two measurements (module docstring) on the first ``clips`` train clips of ``data``."""
-    from learn import train as T
-
+def diagnosis_config(mode: str = "gt-cp") -> LearnConfig:
+    """The tiny model the diagnosis trains by default: the ``tiny`` preset for ``mode``, seed 0."""
     cfg = preset("tiny", mode)
-    cfg = cfg.replace(model=dataclasses.replace(cfg.model, force_head=force_head),
-                      backbone=dataclasses.replace(cfg.backbone, name=backbone),
-                      train=dataclasses.replace(cfg.train, seed=seed))
+    return cfg.replace(train=dataclasses.replace(cfg.train, seed=0))
+
+
+def diagnose(cfg: LearnConfig | str = "gt-cp", data=None, clips: int = 16, steps: int = 300,
+             target: float = 0.25) -> Diagnosis:
+    """The two measurements (module docstring) on the first ``clips`` train clips of ``data``, for the
+    model of ``cfg`` (a LearnConfig, or a mode: :func:`diagnosis_config`), trained at its ``train.lr``
+    with its ``train.seed``."""
+    from learn import training as T
+
+    if isinstance(cfg, str):
+        cfg = diagnosis_config(cfg)
+    mode, lr, seed = cfg.mode, cfg.train.lr, cfg.train.seed
     ctx = T.build(cfg, data, progress=False)
     g = torch.Generator().manual_seed(seed)
     rows = torch.randperm(len(ctx.train), generator=g)[:clips].tolist()
@@ -138,26 +147,37 @@ def diagnose(mode: str = "gt-cp", force_head: str = "wrench", backbone: str = "r
     return Diagnosis(hold, history[0][1], history, reached, per_step, groups, rel)
 
 
+@dataclass(frozen=True)
+class DiagnoseCommand:
+    """``python -m learn.diagnose``'s own flags; the model's are LearnConfig's (one flag per field)."""
+
+    data: str | None = flag(None, "dataset root (default: the embedded demo data)")
+    clips: int = flag(16, "train clips the model overfits")
+    steps: int = flag(300, "Adam steps at most")
+    target: float = flag(0.25, "stop at this fraction of the static hold's KP")
+    threads: int | None = flag(None, THREADS_HELP)
+
+
 def main(argv=None) -> int:
+    flags = field_flags(LearnConfig, diagnosis_config())
     p = OneLineParser(prog="python -m learn.diagnose", description=__doc__.split("\n\n")[0])
-    p.add_argument("--mode", default="gt-cp", help="gt-cp | joint")
-    p.add_argument("--force-head", default="wrench", help=" | ".join(FORCE_HEADS))
-    p.add_argument("--backbone", default="resnet18", help=" | ".join(BACKBONES))
-    p.add_argument("--data", default=None, help="dataset root (default: the embedded demo data)")
-    p.add_argument("--clips", type=int, default=16)
-    p.add_argument("--steps", type=int, default=300)
-    p.add_argument("--target", type=float, default=0.25, help="stop at this fraction of the static hold's KP")
-    p.add_argument("--threads", type=int, default=None, help=THREADS_HELP)
+    add_dataclass_args(p, DiagnoseCommand)
+    add_config_flags(p, flags, ("mode", "model.force_head", "backbone.name", "train.lr", "train.seed"),
+                     "the model (LearnConfig)")
     args = p.parse_args(argv)
 
     def body() -> int:
-        if args.mode not in ("gt-cp", "joint"):
+        cmd = dataclass_from_args(DiagnoseCommand, args)
+        values = given(args, flags)
+        mode = values.pop(("mode",), "gt-cp")
+        if mode not in ("gt-cp", "joint"):
             from forceopt.errors import ForceoptError
 
-            raise ForceoptError(f"--mode: {args.mode!r}; the diagnosis trains the closed-loop decoder: gt-cp or joint")
-        set_threads(args.threads, 16, 64)
-        d = diagnose(args.mode, args.force_head, args.backbone, args.data, args.clips, args.steps, args.target)
-        print(json.dumps({"mode": args.mode, "force_head": args.force_head, "backbone": args.backbone,
+            raise ForceoptError(f"--mode: {mode!r}; the diagnosis trains the closed-loop decoder: gt-cp or joint")
+        cfg = apply(diagnosis_config(mode), values)
+        set_threads(cmd.threads, cfg.train.batch_size, cfg.model.hidden)
+        d = diagnose(cfg, cmd.data, cmd.clips, cmd.steps, cmd.target)
+        print(json.dumps({"mode": mode, "force_head": cfg.model.force_head, "backbone": cfg.backbone.name,
                           **dataclasses.asdict(d)}, sort_keys=True))
         return 0
 

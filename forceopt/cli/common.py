@@ -14,6 +14,8 @@ import typing
 from collections.abc import Callable
 from pathlib import Path
 
+from forceopt.configflags import finite_float
+
 
 def flag(default, help: str, choices=None, positional: bool = False):
     """A dataclass field that carries its CLI help (and optional choices)."""
@@ -33,19 +35,6 @@ def _base_type(tp):
     if origin is typing.Literal:
         return type(typing.get_args(tp)[0])
     return tp
-
-
-def finite_float(text: str) -> float:
-    """argparse type: a finite float (``inf``/``nan`` would pass ``float`` and fail only at the end)."""
-    import math
-
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
-    return value
 
 
 def add_dataclass_args(parser: argparse.ArgumentParser, cls) -> None:
@@ -75,12 +64,44 @@ def dataclass_from_args(cls, ns: argparse.Namespace):
     return cls(**{f.name: getattr(ns, f.name) for f in dataclasses.fields(cls)})
 
 
-def add_command(subparsers, name: str, cls, run: Callable, help: str) -> argparse.ArgumentParser:
-    """Register ``forceopt ... name`` running ``run(cls(**flags)) -> int`` (exit code)."""
+def add_command(subparsers, name: str, cls, run: Callable | None, help: str) -> argparse.ArgumentParser:
+    """Register ``forceopt ... name`` running ``run(cls(**flags)) -> int`` (exit code); ``run`` None: the
+    caller sets the handler (a command that also takes config flags, :func:`add_config_flags`)."""
     p = subparsers.add_parser(name, help=help, description=help)
     add_dataclass_args(p, cls)
-    p.set_defaults(_handler=lambda ns: run(dataclass_from_args(cls, ns)))
+    if run is not None:
+        p.set_defaults(_handler=lambda ns: run(dataclass_from_args(cls, ns)))
     return p
+
+
+class _HelpAll(argparse.Action):
+    """``--help-all``: the help with every config flag, the hidden ones included."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS, help=None):
+        super().__init__(option_strings, dest=dest, default=default, nargs=0, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        for action in parser._actions:
+            if hasattr(action, "full_help"):
+                action.help = action.full_help
+        parser.print_help()
+        parser.exit()
+
+
+def add_config_flags(parser: argparse.ArgumentParser, flags, first: tuple[str, ...], title: str) -> None:
+    """Add a config's generated flags (:mod:`forceopt.configflags`) as one group: ``--help`` shows the
+    fields named in ``first`` (field paths joined by dots), ``--help-all`` every one; all parse alike."""
+    from forceopt.configflags import add_flags
+
+    flags = list(flags)
+    hidden = [f for f in flags if ".".join(f.path) not in first]
+    group = parser.add_argument_group(title, f"{len(flags) - len(hidden)} shown; {len(hidden)} more with --help-all")
+    add_flags(group, flags)
+    by_dest = {f.dest for f in hidden}
+    for action in group._group_actions:
+        if action.dest in by_dest:
+            action.full_help, action.help = action.help, argparse.SUPPRESS
+    parser.add_argument("--help-all", action=_HelpAll, help="show every setting's flag and exit")
 
 
 def open_reader(root, *, clip_length: int = 10, fps: int | None = None, strict: bool = False,

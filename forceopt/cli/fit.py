@@ -1,9 +1,9 @@
 """``forceopt fit``: fit one sequence's fingertip forces through the simulator (or a whole split).
 
-    forceopt fit --sequence ID [--data DIR] [--sim casadi|pybullet]
-                 [--fit-contacts] [--fit-velocity] [--prior minnorm|smooth|minnorm+smooth] [--mu 0.8]
-                 [--out DIR] [--json]
+    forceopt fit --sequence ID [--data DIR] [--config FILE] [--out DIR] [--json] [FitConfig flags]
     forceopt fit --split S [--jobs N] [--backend loky|ray|dask] ...   (batch pseudo-labelling)
+
+Every FitConfig field is a flag (``--help`` lists the ones a user needs first, ``--help-all`` every one).
 
 Exit codes: 0 fitted (converged or stopped at the iteration cap: see ``status``), 1 the solver failed
 (recorded in the outputs), 2 a user error (one line on stderr).
@@ -14,61 +14,40 @@ error at the default objective (results/fit_entry_points.md), so it stays a Pyth
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from forceopt.cli.common import FPS_HELP, OUT_HELP, STRICT_HELP, add_command, flag, open_reader, out_dir
-from forceopt.conventions import FORCE_FRAMES
+from forceopt.cli.common import (
+    FPS_HELP,
+    OUT_HELP,
+    STRICT_HELP,
+    add_command,
+    add_config_flags,
+    dataclass_from_args,
+    flag,
+    open_reader,
+    out_dir,
+)
+from forceopt.configflags import Flag, apply, field_flags, given, mapping_values, read_config_file
 from forceopt.errors import ForceoptError
-from forceopt.fit.config import ConeMode, FitConfig, LambdaRule, Prior, RobustLoss, SimModel, Solver
+from forceopt.fit.config import FitConfig, Solver
 
 DATA_HELP = "dataset root in the DatasetForce layout (default: the embedded demo dataset)"
 
 
 @dataclass(frozen=True)
-class FitFlags:
+class FitCommand:
+    """What ``forceopt fit`` does apart from the estimator: which data, where the outputs go, the batch.
+    The estimator's settings are :class:`~forceopt.fit.config.FitConfig`'s fields, one flag each
+    (:func:`fit_flags`)."""
+
     sequence: str = flag("", "sequence id (see `forceopt data list`)")
     data: str = flag("", DATA_HELP)
-    # no argparse choices: "casadi" gets the one line of fit_config, which says what to use instead
-    solver: str = flag(Solver.SCIPY.value, "optimiser: scipy (least_squares) only; IPOPT is an expert option "
-                                           "of the Python API (FitConfig.solver)")
-    sim: str = flag("casadi", "dynamics model: the exact CasADi model or FD-PyBullet (the paper's)",
-                    choices=[s.value for s in SimModel])
-    fit_contacts: bool = flag(False, "also fit the contact points (kept on the mesh surface)")
-    fit_velocity: bool = flag(False, "also fit the initial velocity (v0, ω0); not observable with free "
-                                     "per-frame forces, so the prior decides it (worse than the data's "
-                                     "estimate on the benchmark: forceopt.fit.pipeline)")
-    prior: str = flag(FitConfig.prior, "prior that splits the net wrench between fingers",
-                      choices=[p.value for p in Prior])
-    mu: float = flag(0.8, "friction coefficient")
-    w_magnitude: float | None = flag(None, "override: weight of the minimum-norm prior, px²/N² (default: "
-                                           "--lambda-magnitude in the sequence's own scales)")
-    w_smooth: float | None = flag(None, "override: weight of the smoothness prior, px²/N² (default: "
-                                        "--lambda-smooth in the sequence's own scales)")
-    lambda_smooth: float = flag(FitConfig.lambda_smooth, "dimensionless smoothness weight: inverse variance "
-                                "of a finger's force change per frame in units of the object's weight")
-    lambda_magnitude: float = flag(FitConfig.lambda_magnitude, "dimensionless minimum-norm weight (units of "
-                                   "the object's weight)")
-    no_cone_anchor: bool = flag(False, "in the cone stage, pull the split towards zero (the minimum-norm "
-                                       "prior as elsewhere) instead of towards the fit's wrench split "
-                                       "inside the cones")
-    lambda_rule: str = flag(FitConfig.lambda_rule, "how the smoothness weight is chosen: by the marginal "
-                            "likelihood per sequence (evidence; --lambda-smooth seeds it) or fixed at "
-                            "--lambda-smooth", choices=[r.value for r in LambdaRule])
-    no_refine: bool = flag(False, "skip the refinement stage (outliers against the trajectory, Cauchy loss, "
-                                  "the evidence's weight, the cone penalty last)")
-    no_rescue: bool = flag(False, "keep a fit that does not explain its annotations instead of refitting it "
-                                  "without the clicks their keypoint tracks reject")
-    noise_px: float | None = flag(None, "annotation noise σ, px per coordinate (default: estimated per sequence)")
-    cone: str = flag("penalty", "least_squares' friction-cone handling", choices=[c.value for c in ConeMode])
-    smooth_frame: str = flag(FitConfig.smooth_frame, "frame the smoothness prior compares a finger's forces in "
-                             "(body: the object's, at each frame's start)", choices=list(FORCE_FRAMES))
-    robust_loss: str = flag("soft_l1", "robust loss of the keypoint errors", choices=[r.value for r in RobustLoss])
-    robust_scale_px: float | None = flag(None, "robust loss scale, px (default: max(3σ̂, 5 px))")
-    max_iter: int = flag(50, "solver iteration cap")
-    warm_max_iter: int | None = flag(None, "iteration cap of each warm-start window (default: --max-iter)")
+    config: str = flag("", "a .toml or .json file of FitConfig settings, or a fit's output folder / result.json "
+                           "(its saved config); flags given override it")
     out: str = flag("", OUT_HELP.format("runs/fit/<sequence>, or runs/fit/<split> for a batch"))
     json: bool = flag(False, "print one JSON object with the fit's summary on stdout")
     split: str = flag("", "batch: fit every sequence of this split (train|val|test)")
@@ -79,22 +58,36 @@ class FitFlags:
     limit: int | None = flag(None, "batch: fit only the first N sequences of the split")
     ids: str = flag("", "batch: fit only the sequence ids listed in this file (one per line)")
 
-    def fit_config(self) -> FitConfig:
-        if self.solver.lower() == Solver.CASADI.value:
-            raise ForceoptError(f"--solver {self.solver}: not a CLI choice (IPOPT misses scipy's error at the default "
-                                "objective: results/fit_entry_points.md); use --solver scipy, the default, or "
-                                "FitConfig(solver='casadi') from Python")
-        if self.solver.lower() != Solver.SCIPY.value:
-            raise ForceoptError(f"--solver {self.solver}: unknown; the only choice is scipy (the default)")
-        return FitConfig(solver=self.solver, sim=self.sim, prior=self.prior, mu=self.mu,
-                         w_magnitude=self.w_magnitude, w_smooth=self.w_smooth,
-                         fit_contacts=self.fit_contacts, fit_velocity=self.fit_velocity, cone=self.cone,
-                         robust_loss=self.robust_loss, robust_scale_px=self.robust_scale_px,
-                         max_iter=self.max_iter, warm_max_iter=self.warm_max_iter,
-                         lambda_smooth=self.lambda_smooth, lambda_magnitude=self.lambda_magnitude,
-                         noise_px=self.noise_px, lambda_rule=self.lambda_rule, refine=not self.no_refine,
-                         rescue=not self.no_rescue, smooth_frame=self.smooth_frame,
-                         cone_anchor=not self.no_cone_anchor)
+
+def fit_flags() -> list[Flag]:
+    """One flag per FitConfig field, its default the field's. ``--solver`` keeps no argparse choices: a
+    value other than scipy gets :func:`fit_config`'s one line, which says what to use instead."""
+    return [dataclasses.replace(f, choices=None) if f.path == ("solver",) else f for f in field_flags(FitConfig)]
+
+
+def saved_fit_settings(path: str | Path) -> dict:
+    """The FitConfig settings of a ``--config`` file: a .toml/.json mapping of fields, or a fit's output
+    folder or its ``result.json`` (the config it ran with)."""
+    p = Path(path)
+    if p.is_dir():
+        p = p / "result.json"
+    data = read_config_file(p)
+    return data["config"] if isinstance(data.get("config"), dict) and "status" in data else data
+
+
+def fit_config(values: dict[tuple[str, ...], object], config_file: str = "") -> FitConfig:
+    """FitConfig from the defaults, then ``config_file``'s settings, then the flags given (``values``, by
+    field path). The CLI fits with scipy only (module docstring)."""
+    merged = mapping_values(FitConfig, saved_fit_settings(config_file), f"--config {config_file}") if config_file else {}
+    merged.update(values)
+    solver = str(merged.get(("solver",), Solver.SCIPY.value))
+    if solver.lower() == Solver.CASADI.value:
+        raise ForceoptError(f"--solver {solver}: not a CLI choice (IPOPT misses scipy's error at the default "
+                            "objective: results/fit_entry_points.md); use --solver scipy, the default, or "
+                            "FitConfig(solver='casadi') from Python")
+    if solver.lower() != Solver.SCIPY.value:
+        raise ForceoptError(f"--solver {solver}: unknown; the only choice is scipy (the default)")
+    return apply(FitConfig(), merged)
 
 
 # the package each cluster backend imports (forceopt.fit.batch_backends), to check for before any work
@@ -111,7 +104,7 @@ def _check_backend_installed(backend: str) -> None:
                                 "(pip install 'forceopt[cluster]'), or use --backend loky")
 
 
-def _run_split(f: FitFlags, cfg: FitConfig, root: Path) -> int:
+def _run_split(f: FitCommand, cfg: FitConfig, root: Path) -> int:
     # The batch hook: the batch engineer's runner over this command's fit_sequence/write_fit_outputs.
     from forceopt.data.fileio import check_output_dir
     from forceopt.fit.batch import run_batch
@@ -133,12 +126,11 @@ def _run_split(f: FitFlags, cfg: FitConfig, root: Path) -> int:
     return 0 if not summary.failures else 1
 
 
-def run_fit(f: FitFlags) -> int:
+def run_fit(f: FitCommand, cfg: FitConfig) -> int:
     from forceopt.data.default import resolve_data_root
     from forceopt.fit import fit_sequence, write_fit_outputs
     from forceopt.fit.outputs import check_fit_output_dir
 
-    cfg = f.fit_config()
     if f.split and f.sequence:
         raise ForceoptError("--sequence and --split: give one of them")
     root = resolve_data_root(f.data or None)
@@ -169,5 +161,12 @@ def run_fit(f: FitFlags) -> int:
 
 
 def register(subparsers) -> None:
-    add_command(subparsers, "fit", FitFlags, run_fit,
-                "fit a sequence's fingertip forces through the simulator (pseudo-labels)")
+    flags = fit_flags()
+    p = add_command(subparsers, "fit", FitCommand, None,
+                    "fit a sequence's fingertip forces through the simulator (pseudo-labels)")
+    add_config_flags(p, flags, FitConfig.CLI_FIRST, "estimator settings (FitConfig)")
+
+    def handle(ns):
+        cmd = dataclass_from_args(FitCommand, ns)
+        return run_fit(cmd, fit_config(given(ns, flags), cmd.config))
+    p.set_defaults(_handler=handle)

@@ -37,9 +37,11 @@ from __future__ import annotations
 import dataclasses
 import enum
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
+from forceopt.configflags import setting
 from forceopt.conventions import FORCE_FRAMES
 from forceopt.errors import ForceoptError, check_choice, check_positive
 from forceopt.fit.scales import ProblemScales
@@ -152,9 +154,14 @@ class FitConfig:
         robust_scale_px: px, scale of the robust loss.
         w_magnitude: px²/N², weight of the minimum-norm prior; None → the prior's default.
         w_smooth: px²/N², weight of the smoothness prior; None → the prior's default.
+        lambda_smooth: dimensionless smoothness weight: inverse variance of a finger's force change per
+            frame in units of the object's weight m|g| (with ``lambda_rule="evidence"`` it seeds the choice).
+        lambda_magnitude: dimensionless minimum-norm weight, in units of the object's weight.
+        noise_px: annotation noise σ, px per coordinate; None → estimated per sequence.
         w_contact: px²/m², weight keeping fitted contacts near their initial value.
         w_cone: px²/N², weight of the exterior cone penalty (scipy, cone="penalty").
         cone: least_squares' cone handling (see :class:`ConeMode`).
+        cone_width: N, smoothing width of the cone penalty's hinge (0: a sharp hinge).
         smooth_frame: the frame the smoothness prior compares a finger's forces in: "world" (default)
             or "body" (the object frame at each frame's start; measured worse on the benchmark:
             :mod:`forceopt.fit.costs.smoothness`).
@@ -200,13 +207,17 @@ class FitConfig:
             units, m) for the FD-PyBullet model.
     """
 
-    solver: str = "scipy"
-    sim: str = "casadi"
-    prior: str = "smooth"
+    # the flags `forceopt fit --help` shows first (every field has one: --help-all)
+    CLI_FIRST: ClassVar[tuple[str, ...]] = ("sim", "prior", "mu", "fit_contacts", "fit_velocity", "noise_px",
+                                            "lambda_rule", "lambda_smooth", "refine", "rescue", "max_iter")
+
+    solver: str = setting("scipy", choices=Solver)
+    sim: str = setting("casadi", choices=SimModel)
+    prior: str = setting("smooth", choices=Prior)
     mu: float = 0.8
     fit_contacts: bool = False
     fit_velocity: bool = False
-    robust_loss: str = "soft_l1"
+    robust_loss: str = setting("soft_l1", choices=RobustLoss)
     robust_scale_px: float | None = None
     w_magnitude: float | None = None
     w_smooth: float | None = None
@@ -217,8 +228,8 @@ class FitConfig:
     w_cone: float = 1e3
     cone_width: float = 0.0
     cone_anchor: bool = True
-    cone: str = "penalty"
-    smooth_frame: str = "world"
+    cone: str = setting("penalty", choices=ConeMode)
+    smooth_frame: str = setting("world", choices=FORCE_FRAMES)
     pyramid_sides: int = 8
     warm_start: bool = True
     warm_window: int = 3
@@ -228,7 +239,7 @@ class FitConfig:
     tol: float = 1e-8
     refine: bool = True
     rescue: bool = True
-    lambda_rule: str = "evidence"
+    lambda_rule: str = setting("evidence", choices=LambdaRule)
     clean_steps: int = 4
     fd_force_step: float = 0.01
     fd_state_step: float = 0.01

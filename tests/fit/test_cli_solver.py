@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from forceopt.cli.fit import FitFlags
+from forceopt.cli.fit import fit_config
 from forceopt.cli.main import main
 from forceopt.fit import FitConfig
 
@@ -26,5 +26,5 @@ def test_an_unknown_solver_names_the_only_choice(capsys):
 
 
 def test_the_cli_default_is_scipy_and_the_python_api_keeps_ipopt():
-    assert FitFlags().fit_config().solver == "scipy" == FitFlags(solver="scipy").fit_config().solver
+    assert fit_config({}).solver == "scipy" == fit_config({("solver",): "scipy"}).solver
     assert FitConfig(solver="casadi", prior="minnorm", w_magnitude=1e-5).solver == "casadi"
