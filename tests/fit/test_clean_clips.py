@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from forceopt.fit import FitConfig, fit_sequence
-from forceopt.fit.pipeline import _clean_continuation
 from forceopt.fit.scales import NoiseEstimate
+from forceopt.fit.stages.refine import clean_continuation_runs
 from tests.fit.synthetic import make_sequence
 
 # The fit's model reproduces this clip's keypoints exactly (its own simulator made them), so only the
@@ -37,7 +37,7 @@ def test_a_clean_clip_whose_forces_change_fast_fits_near_exact():
 ])
 def test_the_clean_continuation_runs_only_where_the_annotations_beat_their_noise(sigma, at_floor, residual, runs):
     noise = NoiseEstimate(sigma, at_floor, 100)
-    assert _clean_continuation(FitConfig(), noise, residual) is runs
+    assert clean_continuation_runs(FitConfig(), noise, residual) is runs
     for explicit in (FitConfig(clean_steps=0), FitConfig(lambda_rule="fixed"), FitConfig(w_smooth=1e-6),
                      FitConfig(prior="minnorm", w_magnitude=1e-8)):
-        assert _clean_continuation(explicit, noise, residual) is False  # weights as the user gave them
+        assert clean_continuation_runs(explicit, noise, residual) is False  # weights as the user gave them

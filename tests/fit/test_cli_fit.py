@@ -45,17 +45,17 @@ def test_unknown_sequence_is_one_line(micro_dataset, capsys):
 
 
 def test_solver_failure_is_recorded_and_exits_1(micro_dataset, tmp_path, capsys, monkeypatch):
-    from forceopt.fit import pipeline
     from forceopt.fit.solvers.result import FAILED, SolverResult
+    from forceopt.fit.stages import solve
 
-    real = pipeline.solve_scipy
+    real = solve.solve_scipy
 
     def failing(objective, x0, **kw):  # the full solve fails; per-frame warm starts still run
         if objective.layout.n_transitions > 1:
             return SolverResult("scipy", x0, FAILED, "injected failure", 0, 0, float("nan"), (), 0.0)
         return real(objective, x0, **kw)
 
-    monkeypatch.setattr(pipeline, "solve_scipy", failing)
+    monkeypatch.setattr(solve, "solve_scipy", failing)
     sid = _first_id(micro_dataset)
     out = tmp_path / "failed"
     code = main(["fit", "--sequence", sid, "--data", str(micro_dataset), "--out", str(out), "--json"])

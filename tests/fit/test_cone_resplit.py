@@ -1,4 +1,4 @@
-"""The refinement's re-split into the friction cones (pipeline._split_into_cones): with body-frame forces
+"""The refinement's re-split into the friction cones (stages.cones.split_into_cones): with body-frame forces
 the motion depends only on each frame's frame-start wrench, so moving the squeeze into the cones leaves
 the trajectory exactly as it was; with world-frame forces it does not (hence the pipeline's budget)."""
 
@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from forceopt.fit.pipeline import _split_into_cones
+from forceopt.fit.stages.cones import split_into_cones
 from forceopt.fit.trajectory import simulate
 from forceopt.fit.variables import PhysicalParams
 from forceopt.geometry.rotations import unitquat_to_rotmat
@@ -42,7 +42,7 @@ def test_resplit_moves_the_squeeze_into_the_cones(frame):
     forces = _squeezed(seq, model, normals)
     out = simulate(model, seq.state0, PhysicalParams(forces, seq.contacts, seq.state0[7:13])).states
     assert cone_violation(forces, normals, out[:-1, 3:7], MU) > 1.0  # the squeeze leaves the cones
-    moved = _split_into_cones(forces, out, seq.contacts, normals, MU)
+    moved = split_into_cones(forces, out, seq.contacts, normals, MU)
     assert moved is not None
     back = simulate(model, seq.state0, PhysicalParams(moved, seq.contacts, seq.state0[7:13])).states
     assert cone_violation(moved, normals, out[:-1, 3:7], MU) < 1e-5  # at the rotations it was split at
@@ -62,7 +62,7 @@ def test_resplit_is_none_when_no_split_inside_the_cones_exists():
     states = seq.gt_states
     R = unitquat_to_rotmat(states[:-1, 3:7])
     pull = -5.0 * np.einsum("tij,kj->tki", R, on_top.normals)
-    assert _split_into_cones(pull, states, on_top.points, on_top.normals, MU) is None
+    assert split_into_cones(pull, states, on_top.points, on_top.normals, MU) is None
 
 
 def _sparse_noisy(seed: int = 0):
@@ -80,10 +80,11 @@ def test_the_cone_stage_pulls_the_split_towards_the_resplit_not_zero(monkeypatch
     """Inside the cones the fingers hold the load by friction, so a minimum-norm pull towards zero is a
     pull on the net force too; the cone stage's solves pull towards the re-split (the fit's frame-start
     wrench inside the cones) instead, unless ``cone_anchor`` is off."""
-    from forceopt.fit import FitConfig, fit_sequence, pipeline
+    from forceopt.fit import FitConfig, fit_sequence
+    from forceopt.fit.stages import cones, refine
 
     resplits, references = [], []
-    split, problem = pipeline._split_into_cones, pipeline._Problem
+    split, problem = cones.split_into_cones, refine.Problem
 
     def recorded_split(*args, **kwargs):
         resplits.append(split(*args, **kwargs))
@@ -95,8 +96,8 @@ def test_the_cone_stage_pulls_the_split_towards_the_resplit_not_zero(monkeypatch
                 references.append(force_reference)
             super().__init__(seq, cfg, model, force_reference, scales)
 
-    monkeypatch.setattr(pipeline, "_split_into_cones", recorded_split)
-    monkeypatch.setattr(pipeline, "_Problem", Recorded)
+    monkeypatch.setattr(cones, "split_into_cones", recorded_split)
+    monkeypatch.setattr(refine, "Problem", Recorded)
     r = fit_sequence(_sparse_noisy(), FitConfig(cone_anchor=anchor))
     assert len(resplits) == 1 and resplits[0] is not None and references  # the cone stage ran
     if anchor:
@@ -110,16 +111,17 @@ def test_the_result_keeps_the_net_force_the_cone_stage_started_from(monkeypatch)
     """``free_net_force`` is the penalty-free rounds' net force, the one the cone stage's re-split starts
     from (it keeps each frame's wrench), and ``cone_shift`` how far the cone stage moved it: 0 where the
     split needed no moving."""
-    from forceopt.fit import FitConfig, fit_sequence, pipeline
+    from forceopt.fit import FitConfig, fit_sequence
+    from forceopt.fit.stages import cones
 
     starts = []
-    split = pipeline._split_into_cones
+    split = cones.split_into_cones
 
     def recorded_split(forces, states, contacts, normals_obj, mu):
         starts.append(forces.sum(1))
         return split(forces, states, contacts, normals_obj, mu)
 
-    monkeypatch.setattr(pipeline, "_split_into_cones", recorded_split)
+    monkeypatch.setattr(cones, "split_into_cones", recorded_split)
     r = fit_sequence(_sparse_noisy(), FitConfig())
     assert len(starts) == 1 and r.free_net_force is not None
     np.testing.assert_array_equal(r.free_net_force, starts[0])
@@ -147,15 +149,16 @@ def test_a_cone_stage_that_moves_the_net_force_is_called_ill_conditioned(shift, 
 
 def test_the_fit_judges_its_own_cone_shift(monkeypatch):
     """fit_sequence hands the verdict the shift its result reports."""
-    from forceopt.fit import FitConfig, fit_sequence, pipeline
+    from forceopt.fit import FitConfig, fit_sequence
+    from forceopt.fit.stages import assemble
 
     seen = []
-    judge = pipeline.judge
+    judge = assemble.judge
 
     def recorded(**kwargs):
         seen.append(kwargs["cone_shift"])
         return judge(**kwargs)
 
-    monkeypatch.setattr(pipeline, "judge", recorded)
+    monkeypatch.setattr(assemble, "judge", recorded)
     r = fit_sequence(_sparse_noisy(), FitConfig())
     assert seen == [r.cone_shift] and r.cone_shift > 0

@@ -110,10 +110,11 @@ def test_a_rescue_that_would_leave_nothing_to_fit_keeps_the_first_fit(monkeypatc
     the tracks reject together cover every annotation after frame 0, there is nothing to refit and the
     first fit stands (it used to end the fit in "no keypoint is visible after the first frame")."""
     from forceopt.fit import pipeline
+    from forceopt.fit.stages import rescue, start
 
     seq, _ = _sparse_with_far_clicks(make_sequence(2))
     spare = tuple(np.argwhere(seq.visible[1:])[0] + [1, 0])  # the one click the tracks do not reject
-    estimate = pipeline.estimate_noise_px
+    estimate = start.estimate_noise_px
 
     def estimate_with_spare(*args, **kwargs):  # ... which the per-frame test sets aside instead
         noise = estimate(*args, **kwargs)
@@ -136,8 +137,8 @@ def test_a_rescue_that_would_leave_nothing_to_fit_keeps_the_first_fit(monkeypatc
             raise
         return calls[-1]
 
-    monkeypatch.setattr(pipeline, "estimate_noise_px", estimate_with_spare)
-    monkeypatch.setattr(pipeline, "track_outliers", reject_all_but_spare)
+    monkeypatch.setattr(start, "estimate_noise_px", estimate_with_spare)
+    monkeypatch.setattr(rescue, "track_outliers", reject_all_but_spare)
     monkeypatch.setattr(pipeline, "_fit_sequence", recorded)
     r = fit_sequence(seq, FitConfig(refine=False))
     assert len(calls) == 2 and isinstance(calls[1], ForceoptError)  # the rescue was tried, found nothing
