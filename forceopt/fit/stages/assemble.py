@@ -33,9 +33,41 @@ def with_free_velocity(objective: Objective, x: np.ndarray, model) -> tuple[Obje
             np.concatenate([x, lay.velocity0]))
 
 
+def _uncertainty(state: FitState, rms: float):
+    """The net wrench's uncertainty at the solution, v0 free (:func:`with_free_velocity`)."""
+    res, objective, value = state.solution.res, state.solution.objective, state.solution.value
+    noise, evidence, states = state.noise, state.evidence, value.trajectory.states
+    unc_objective, unc_x = with_free_velocity(objective, res.x, state.model)
+    full = unc_objective.evaluate(unc_x, jacobian=True)
+    # scaled by σ̂, by the σ the evidence chose with λ, or by the residual, whichever is largest: on
+    # noise-free data σ̂ sits at its floor and what the fit leaves unexplained (solver tolerance, the
+    # cone) is the error's scale; on sparse noisy clips σ̂ runs low
+    scales_px = (noise.sigma_px, rms, np.nan if evidence is None else evidence.sigma_px)
+    sigma_unc = max(s for s in scales_px if np.isfinite(s))  # σ̂ is always finite
+    return wrench_uncertainty(full.jacobian, unc_objective.layout.d_params(unc_x), state.seq.n_frames - 1,
+                              value.params.contacts, states[:-1, 3:7], sigma_unc)
+
+
+def _ground_truth(state: FitState, value):
+    """The fit against the sequence's ground truth (:func:`forceopt.metrics.ground_truth_metrics`).
+
+    Body-frame forces turn with the body: the frame-start torque is what the motion pins exactly.
+    World-frame forces: the torque the integrator applied, averaged over the frame's substep rotations
+    (from the simulator, the same physics as either model)."""
+    seq, config, params, states = state.seq, state.config, value.params, value.trajectory.states
+    if config.force_frame == "body":
+        sub, gt_sub = states[:-1, None, 3:7], seq.gt_states[:-1, None, 3:7]
+    else:
+        sim = make_simulator("torch")
+        sub = sim.substep_states_object(seq.object, states, params.forces, params.contacts, config)[..., 3:7]
+        gt_sub = sim.substep_states_object(seq.object, seq.gt_states, seq.gt_forces, seq.contacts, config)[..., 3:7]
+    return ground_truth_metrics(params.forces, params.contacts, states, seq.gt_forces, seq.contacts, seq.gt_states,
+                                sub, gt_sub)
+
+
 def assemble(state: FitState) -> FitResult:
     """The :class:`FitResult` of ``state.solution`` (its ``value`` the objective at its ``res.x``)."""
-    seq, cfg, noise, model = state.seq, state.cfg, state.noise, state.model
+    seq, cfg, noise = state.seq, state.cfg, state.noise
     res, objective, problem, value = (state.solution.res, state.solution.objective, state.solution.problem,
                                       state.solution.value)
     evidence, notes = state.evidence, state.notes
@@ -51,17 +83,7 @@ def assemble(state: FitState) -> FitResult:
     kp_final = kp_error_px(sim_px, seq.keypoints_px, seq.visible) if ok else float("nan")
     cone_v = (cone_violation(params.forces, normals_final, states[:-1, 3:7], cfg.mu) if ok else float("nan"))
     rms = residual_rms(sim_px, seq) if ok else float("nan")
-    uncertainty = None
-    if ok:
-        unc_objective, unc_x = with_free_velocity(objective, res.x, model)
-        full = unc_objective.evaluate(unc_x, jacobian=True)
-        # scaled by σ̂, by the σ the evidence chose with λ, or by the residual, whichever is largest: on
-        # noise-free data σ̂ sits at its floor and what the fit leaves unexplained (solver tolerance, the
-        # cone) is the error's scale; on sparse noisy clips σ̂ runs low
-        scales_px = (noise.sigma_px, rms, np.nan if evidence is None else evidence.sigma_px)
-        sigma_unc = max(s for s in scales_px if np.isfinite(s))  # σ̂ is always finite
-        uncertainty = wrench_uncertainty(full.jacobian, unc_objective.layout.d_params(unc_x), seq.n_frames - 1,
-                                         contacts_final, states[:-1, 3:7], sigma_unc)
+    uncertainty = _uncertainty(state, rms) if ok else None
     verdict = judge(solver_failed=status == FAILED, message=message, finite=ok, kp_error_px=kp_final,
                     kp_error_init_px=state.kp_init, residual_rms_px=rms, sigma_px=noise.sigma_px,
                     sigma_at_floor=noise.at_floor, visible=seq.visible, forces=params.forces,
@@ -76,21 +98,7 @@ def assemble(state: FitState) -> FitResult:
         notes.append(f"{noise.n_outliers} outlier annotation(s) set aside")
     if notes:
         message = f"{message} ({'; '.join(notes)})"
-    gt = None
-    if seq.has_ground_truth and ok:
-        # Body-frame forces turn with the body: the frame-start torque is what the motion pins exactly.
-        # World-frame forces: the torque the integrator applied, averaged over the frame's substep
-        # rotations (from the simulator, the same physics as either model; forceopt.metrics).
-        config = state.config
-        if config.force_frame == "body":
-            sub, gt_sub = states[:-1, None, 3:7], seq.gt_states[:-1, None, 3:7]
-        else:
-            sim = make_simulator("torch")
-            sub = sim.substep_states_object(seq.object, states, params.forces, contacts_final, config)[..., 3:7]
-            gt_sub = sim.substep_states_object(seq.object, seq.gt_states, seq.gt_forces, seq.contacts,
-                                               config)[..., 3:7]
-        gt = ground_truth_metrics(params.forces, contacts_final, states, seq.gt_forces, seq.contacts, seq.gt_states,
-                                  sub, gt_sub)
+    gt = _ground_truth(state, value) if seq.has_ground_truth and ok else None
     t_end = time.perf_counter()
     init_states = state.init_states
     return FitResult(
