@@ -15,15 +15,14 @@ Force parameterisations (m variables per finger per frame; f = map(w), with its 
   *inscribed* in the cone, g_j = n + μ cos(π/m)(cos(2πj/m) t1 + sin(2πj/m) t2), bounds w ≥ 0. Linear,
   but it loses the slivers between pyramid and cone (up to 1 − cos(π/m) of the tangential range, 7.6 %
   for m = 8), and least_squares' bounded TRF converges poorly when many weights sit on their bound
-  (measured on a 10-frame box clip: 600 evaluations, 87 s, 3.7 px, where the penalty takes 2 s and
-  reaches 1e-4 px), so it is offered, not the default.
+  (docs/notes.md, "Fit (issue 21)"), so it is offered, not the default.
 
 least_squares' default is neither: ComponentForces plus the exterior penalty of
 :mod:`forceopt.fit.costs.cone_penalty`, whose normals follow the simulated rotations.
 
 The normals are taken at a *reference* trajectory (finger k's world normal at frame t is R_t n_k,
 R_t the reference rotation at the start of frame t); the fit re-linearises at the solution's
-trajectory until the rotations stop changing (see :mod:`forceopt.fit.pipeline`).
+trajectory until the rotations stop changing (see :mod:`forceopt.fit.stages.solve`).
 """
 
 from __future__ import annotations

@@ -2,32 +2,11 @@
 the weights of every cost term.
 
 Units of the cost (``0.5·Σ r²``): the reprojection residuals are pixels at 1920×1080, so every prior
-weight is in px² per (unit of the prior's residual)². Defaults and why:
-
-- ``robust_scale_px = 5``: soft-L1 on each keypoint's 2D error; quadratic below ~5 px (3 px Gaussian
-  annotation noise per coordinate has an error norm of ~4.2 px), linear above (outliers, bad frames).
-- ``w_magnitude = 1e-8`` px²/N² (minimum-norm prior on every finger force). It must choose the split
-  inside the grasp map's null space (DESIGN.md §7) without biasing the observable net wrench. The
-  data term is weakest for the *torque*: a held object's torque is ~1e-3 N·m, and the squeeze (set
-  by the prior) adds a torque of order |F_int|·|c|·ω·Δt because the lever arms turn during a frame
-  while the world-frame forces are held, so the motion pins the net torque only up to the split
-  (results/README.md, the oracle row). Any pull of the prior on the finger forces (a few N each,
-  w·F per N) moves that torque until the data term balances it. Measured on 8
-  clean benchmark clips (true initial state): median net-torque error 25 % at 1e-5 (5 of 8 fits
-  crawling along the prior-vs-data valley to the iteration cap; 300 iterations did not help),
-  2.6 % at 1e-6, 1.9 % at 1e-7, 1.1 % at 1e-8 (all converged, median net force ≤ 0.01 %, per-finger error
-  unchanged: the split is the minimum-norm one at any weight); 1e-3 biased even the net force by up
-  to 5 %. Gauss-Newton still resolves the split exactly (it is a quadratic direction).
-- ``w_smooth = 1e-6`` px²/N² on frame-to-frame force differences (temporal-smoothness prior), for
-  the same reason: on the same clips the median net-torque error was 3.3 % at 1e-4 (4 of 8 at the
-  cap), 1.1 % at 1e-6 (with the SMOOTH prior's w_magnitude = 1e-7; 1e-9 there left one clip's
-  squeeze loose, 87 %). On all 30 clean benchmark clips: results/README.md.
-  Noisy annotations need far more (``w_smooth`` ~10: results/README.md).
-  These are least_squares' defaults. IPOPT (``solver="casadi"``) keeps 1e-5 (minnorm) and 1e-4
-  (smooth): on a test clip it stopped at its iteration cap at 1e-7 (50 iterations) and 1e-8 (200),
-  4–5 % off in torque and its forces ~100 % from least_squares'; it needs that curvature.
-- ``w_cone = 1e3`` px²/N² (exterior cone penalty): stiff enough that violations stay ~1e-5 N, soft
-  enough for least_squares (1e6 made it crawl: measured 57 % net-force error at the iteration cap).
+weight the solvers see is in px² per (unit of the prior's residual)². By default the weights are
+data-driven: dimensionless λ (``lambda_smooth``, ``lambda_magnitude``) converted per sequence with its
+noise and weight (:mod:`forceopt.fit.scales`), so one λ means the same on every object and noise level.
+An explicit ``w_magnitude`` / ``w_smooth`` (px²/N²) is used as given. The defaults were chosen on the fit
+benchmark (results/README.md; the measurements: docs/notes.md, "Fit (issue 21)").
 
 A :class:`Prior` names which prior decided the split between fingers; it sets which weights are on.
 """
@@ -45,12 +24,9 @@ from forceopt.errors import ForceoptError, check_choice, check_positive
 from forceopt.fit.scales import ProblemScales
 
 # Dimensionless prior weights (forceopt.fit.scales): inverse prior variances in units of the object's
-# weight m|g| per finger and frame; measured on the benchmark (results/README.md). λ_magnitude = 0.03 is
-# a finger force of about 6 m|g|: at 1e-3 (about 30 m|g|) the squeeze, which the world-frame hold lets
-# explain rotation noise, grew on noisy clips to 6.4× the true largest finger force (58 N on a 0.57 kg
-# airplane). Measured on the 8 stand-in clips at 0 / 3 / 5 px (median net force; largest finger force ÷
-# true): 1e-3: 0.10 / 2.2 / 2.8 %, 6.4×; 0.01: 0.12 / 2.3 / 2.8 %, 2.2×; 0.03: 0.15 / 2.6 / 2.3 %, 1.4×;
-# 0.1: 0.17 / 3.2 / 2.6 %, 1.1× — stronger splits the fingers better but biases the net force.
+# weight m|g| per finger and frame, chosen on the benchmark (results/README.md). λ_magnitude = 0.03 is a
+# finger force of about 6 m|g|: weaker lets the squeeze (which world-frame forces let explain rotation
+# noise) grow on noisy clips, stronger splits the fingers better but biases the net force.
 LAMBDA_SMOOTH = 2000.0
 LAMBDA_MAGNITUDE = 0.03
 ROBUST_SIGMAS = 3.0  # the robust loss turns linear beyond this many σ̂ of keypoint error
@@ -77,9 +53,9 @@ class Prior(_Choice):
     """Which prior decides the split of the net wrench between fingers.
 
     MINNORM: minimum total squared force (magnitude prior only).
-    SMOOTH: temporal smoothness, plus a weak magnitude prior (w_magnitude = 1e-7; smoothness alone
-        leaves a constant internal squeeze undetermined, and 1e-9 measured too weak to fix it).
-    MINNORM_SMOOTH: both at their default weights.
+    SMOOTH: temporal smoothness, plus a weak magnitude prior (smoothness alone leaves a constant
+        internal squeeze undetermined).
+    MINNORM_SMOOTH: both.
     """
 
     MINNORM = "minnorm"
@@ -134,68 +110,64 @@ class LambdaRule(_Choice):
 
 @dataclass(frozen=True)
 class FitConfig:
-    """Resolved configuration of one per-sequence fit (saved next to every output).
+    """Resolved configuration of one per-sequence fit (saved next to every output). Why each default
+    is what it is: results/README.md and docs/notes.md, "Fit (issue 21)".
 
     Attributes:
-        solver: "scipy" (least_squares; the default estimator and the only one of ``forceopt fit``) or
-            "casadi" (IPOPT, cone as constraints): an expert option, not the default estimator — it needs
-            explicit prior weights, skips the refinement stage, and at the default objective does not
-            reach least_squares' error (results/fit_entry_points.md).
-        sim: "casadi" (the exact model, exact derivatives) or "pybullet" (FD-PyBullet, the paper's way;
-            the same stages, refinement included, with central-difference Jacobians: slower per solve).
-        prior: which prior splits the net wrench (see :class:`Prior`).
-        mu: friction coefficient of every finger (≥ 0).
+        solver: "scipy" (least_squares; default, the only one of ``forceopt fit``) or "casadi" (IPOPT,
+            cone as constraints): an expert option that needs explicit prior weights and skips the
+            refinement (results/fit_entry_points.md).
+        sim: frame model, "casadi" (exact model and derivatives; default) or "pybullet" (FD-PyBullet,
+            the paper's central differences; the same stages, slower per solve).
+        prior: which prior splits the net wrench (:class:`Prior`; default "smooth").
+        mu: friction coefficient of every finger (≥ 0; default 0.8).
         fit_contacts: also fit the contact points (tangent offsets, re-projected onto the surface); the
-            refinement then runs with the contacts held at those the contact solve found.
-        fit_velocity: also fit the initial velocity (v0, ω0).
-        robust_loss: per-keypoint robust loss of the reprojection error.
-        robust_scale_px: px, scale of the robust loss.
-        w_magnitude: px²/N², weight of the minimum-norm prior; None → the prior's default.
-        w_smooth: px²/N², weight of the smoothness prior; None → the prior's default.
-        w_contact: px²/m², weight keeping fitted contacts near their initial value.
-        w_cone: px²/N², weight of the exterior cone penalty (scipy, cone="penalty").
-        cone: least_squares' cone handling (see :class:`ConeMode`).
-        smooth_frame: the frame the smoothness prior compares a finger's forces in: "world" (default)
-            or "body" (the object frame at each frame's start; measured worse on the benchmark:
-            :mod:`forceopt.fit.costs.smoothness`).
-        pyramid_sides: sides of the inscribed friction pyramid (scipy, cone="pyramid").
-        warm_start: before the full solve, fit each frame's forces alone, frame after frame, through
-            the simulator (a one-frame problem each); the full single-shooting problem is strongly
-            nonlinear in the torque (rotations accumulate), and this puts it in its basin.
-        warm_window: frames each warm-start problem looks ahead (their forces are fitted together,
-            only the first is kept): one frame alone cannot tell a depth force from its velocity
-            consequences, which show only later.
-        w_warm_smooth: px²/N², pull of each warm-start frame's forces towards the previous frame's:
-            one frame alone turns annotation noise into acceleration noise ∝ σ/Δt², which the chain
-            of frames amplifies; this damps it (the full solve then uses only the configured prior).
-        max_iter: solver iteration cap.
-        warm_max_iter: iteration cap of each warm-start window (None → ``max_iter``). The windows only
-            start the full solve. On noisy annotations a cap of 5 with ``max_iter`` 15 beat 50/50 on
-            every error of the 30 benchmark clips (late iterations fit the noise) in a quarter of the
-            time: the batch pseudo-labelling setting (results/README.md). Clean data wants the
-            defaults.
-        tol: relative tolerance on the cost (scipy ftol/xtol, IPOPT tol).
-        refine: after the full solve, the refinement stage of :mod:`forceopt.fit.pipeline` (Cauchy loss,
-            outliers judged against the fitted trajectory, and — with ``lambda_rule="evidence"`` — the
-            smoothness weight re-chosen by the marginal likelihood, ≤ ``REFINE_ROUNDS`` rounds). With
-            solver scipy, either ``sim``, contacts given or fitted (``pipeline._refines``); IPOPT skips it.
-        rescue: a fit whose residual RMS exceeds the verdict's bound (3·max(σ̂, 1 px)) is fitted again
-            without the annotations their own keypoint tracks reject, and the refit kept when its residual
-            is lower (``pipeline._rescue``; clicks in frames of 3–4 points that no pose can judge).
-        cone_anchor: in the cone stage (the solves that move a split left outside the friction cones
-            inside them), the minimum-norm prior pulls towards the re-split — the split nearest to the
-            fit's inside the cones with its frame-start wrench — instead of towards zero. Inside the cones
-            the fingers hold the load by friction, which takes normal force in proportion, so a pull
-            towards zero also shrinks the net force (``pipeline._refine``).
-        lambda_rule: "evidence" (the smoothness weight maximising the marginal likelihood per sequence,
-            :mod:`forceopt.fit.evidence`; ``lambda_smooth`` then only seeds the first solve) or "fixed"
-            (``lambda_smooth`` as given).
-        clean_steps: on annotations better than the prior weights' σ floor (noise-free data:
-            ``pipeline._clean_continuation``), after the refinement rounds both prior weights are cut by
-            100× up to this many times, each solve from the last kept, kept while the keypoint cost falls
-            (``pipeline._refine``); 0: off (the floored weights bias fast-changing forces: 2.3 % median
-            net-force error on 24 clean demo-preset clips, results/fit_short_clips.md). Only with the
-            data-driven weights (no explicit ``w_smooth``/``w_magnitude``, ``lambda_rule="evidence"``).
+            refinement then holds them where the contact solve left them. Default off.
+        fit_velocity: also fit the initial velocity (v0, ω0). Default off: with free per-frame forces
+            v0 is not observable from the keypoints (tests/fit/test_observability.py).
+        robust_loss: per-keypoint robust loss of the reprojection error (default "soft_l1").
+        robust_scale_px: px, its scale; None (default) → max(ROBUST_SIGMAS·σ̂, ROBUST_MIN_PX).
+        w_magnitude, w_smooth: px²/N², explicit weights of the minimum-norm and smoothness priors;
+            None (default) → from ``lambda_magnitude`` / ``lambda_smooth`` and the sequence's scales.
+        lambda_smooth, lambda_magnitude: dimensionless prior weights (:mod:`forceopt.fit.scales`;
+            defaults LAMBDA_SMOOTH, LAMBDA_MAGNITUDE); with ``lambda_rule="evidence"``
+            ``lambda_smooth`` only seeds the first solve.
+        noise_px: px per coordinate, the annotation noise σ; None (default) → estimated per sequence.
+        w_contact: px²/m², weight keeping fitted contacts near their initial value (default 1e3).
+        w_cone: px²/N², weight of the exterior cone penalty (scipy, cone="penalty"; default 1e3: stiff
+            enough that violations stay small, soft enough for least_squares).
+        cone_width: smoothing width of the cone penalty's kink (default 0: exact).
+        cone_anchor: in the cone stage, the minimum-norm prior pulls towards the re-split (the split
+            nearest to the fit's inside the cones with its frame-start wrench) instead of towards zero:
+            inside the cones friction takes normal force in proportion, so a pull towards zero also
+            shrinks the net force. Default on.
+        cone: least_squares' cone handling (:class:`ConeMode`; default "penalty").
+        smooth_frame: the frame the smoothness prior compares a finger's forces in, "world" (default)
+            or "body" (the object frame at each frame's start; :mod:`forceopt.fit.costs.smoothness`).
+        pyramid_sides: sides of the inscribed friction pyramid (scipy, cone="pyramid"; default 8).
+        warm_start: before the full solve, fit the forces frame after frame through the simulator: the
+            full single-shooting problem is strongly nonlinear in the torque, and this puts it in its
+            basin. Default on.
+        warm_window: frames each warm-start problem looks ahead (fitted together, the first kept; default
+            3): one frame alone cannot tell a depth force from its velocity consequences.
+        w_warm_smooth: px²/N², pull of each warm-start frame's forces towards the previous frame's,
+            damping the acceleration noise ∝ σ/Δt² one frame alone makes of annotation noise (default 0).
+        max_iter: solver iteration cap (default 50).
+        warm_max_iter: iteration cap of each warm-start window; None (default) → ``max_iter``. Small
+            caps suit noisy batch pseudo-labelling (results/README.md).
+        tol: relative tolerance on the cost (scipy ftol/xtol, IPOPT tol; default 1e-8).
+        refine: after the full solve, the refinement (:mod:`forceopt.fit.stages.refine`: Cauchy loss,
+            outliers judged against the fitted trajectory, the smoothness weight re-chosen per
+            ``lambda_rule``) and the cone stage. scipy only; default on.
+        rescue: refit a fit whose residual RMS exceeds the verdict's bound without the annotations
+            their keypoint tracks reject, kept when its residual is lower
+            (:mod:`forceopt.fit.stages.rescue`). Default on.
+        lambda_rule: "evidence" (default: the smoothness weight maximising the marginal likelihood per
+            sequence, :mod:`forceopt.fit.evidence`) or "fixed" (``lambda_smooth`` as given).
+        clean_steps: on annotations better than the prior weights' σ floor (noise-free data), the
+            refinement cuts both prior weights by 100× up to this many times (default 4; 0: off), since
+            the floored weights bias fast-changing forces (results/fit_short_clips.md). Only with the
+            data-driven weights.
         fd_force_step, fd_state_step, fd_contact_step: the paper's central-difference steps (N, state
             units, m) for the FD-PyBullet model.
     """
@@ -272,8 +244,7 @@ class FitConfig:
         if Solver(self.solver) is Solver.CASADI and (self.w_magnitude is None or
                                                       (Prior(self.prior) is not Prior.MINNORM and self.w_smooth is None)):
             # At the data-driven weights (tiny on clean data) IPOPT stops at its iteration cap far from
-            # least_squares' answer (measured: 10–66 px off, once worse than its start): refuse rather
-            # than return that with exit 0.
+            # least_squares' answer: refuse rather than return that with exit 0.
             raise ForceoptError("solver casadi: needs explicit prior weights (w_magnitude, and w_smooth for "
                                 "a smooth prior; e.g. prior='minnorm', w_magnitude=1e-5); at the data-driven "
                                 "defaults it does not match the scipy solver, which is the default")
@@ -286,8 +257,8 @@ class FitConfig:
 
         An explicit ``w_magnitude`` / ``w_smooth`` is used as given. Otherwise the prior's
         dimensionless weights λ are converted with the sequence's scales, ``w = λ·σ̂²/(m|g|)²``
-        (:mod:`forceopt.fit.scales`); without scales (a caller that has none), the legacy px²/N²
-        defaults of the module docstring."""
+        (:mod:`forceopt.fit.scales`); without scales (a caller that has none), the former fixed
+        px²/N² defaults (docs/notes.md, "Fit (issue 21)")."""
         prior = Prior(self.prior)
         on = {Prior.MINNORM: (True, False), Prior.SMOOTH: (True, True), Prior.MINNORM_SMOOTH: (True, True)}[prior]
         if scales is not None:
@@ -321,3 +292,4 @@ class FitConfig:
         if unknown:
             raise ForceoptError(f"fit config: unknown keys {sorted(unknown)}")
         return cls(**d)
+

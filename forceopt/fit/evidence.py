@@ -11,7 +11,7 @@ w = λ·σ̂²/(m|g|)² has a closed form (MacKay's evidence framework / type-II
 with J the data rows (reprojection, cone penalty), S the unit-weight smoothness curvature, M the
 magnitude prior's, r_p/J_p the prior rows. The first term prefers weak priors, the two determinants
 charge them for the volume of forces they allow: the optimum is the smoothness the clip's forces
-actually have, measured against σ̂. Unlike a fixed λ it needs no tuning per dataset, and unlike the
+actually have, judged against σ̂. Unlike a fixed λ it needs no tuning per dataset, and unlike the
 discrepancy principle it does not need σ̂ to be exact (a σ̂ at its floor — noise-free data — just
 makes every admissible w tiny, so the fit stays exact). The curvature is the same one the
 uncertainty of :mod:`forceopt.fit.uncertainty` uses, so the weight and the reported covariance agree.
@@ -33,8 +33,8 @@ import numpy as np
 
 LAMBDA_GRID = tuple(10.0 ** np.arange(0.0, 7.01, 0.25))  # dimensionless λ searched (forceopt.fit.scales)
 # σ searched jointly, as multiples of the per-frame estimate σ̂: with 4–5 points a frame's PnP leaves 2–4
-# residual degrees of freedom and σ̂ runs low on sparse clips (measured: 2.5 px on 5 px annotations),
-# which makes the evidence trust the clicks too much. (1, 1) keeps σ̂ fixed.
+# residual degrees of freedom and σ̂ runs low on sparse clips, which makes the evidence trust the
+# clicks too much. (1, 1) keeps σ̂ fixed.
 SIGMA_RANGE = (0.5, 4.0)
 DATA_TERMS = ("reprojection", "cone_penalty", "contact_anchor")
 SMOOTH, MAGNITUDE = "smoothness", "magnitude"

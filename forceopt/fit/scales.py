@@ -16,8 +16,8 @@ the annotation noise; a median absolute deviation keeps outliers out. On noise-f
 ``SIGMA_FLOOR_PX``, so every prior weight becomes tiny and the fit exact; on noisy data the prior
 scales with the noise without any flag. A clip that carries no redundancy at all (no frame with 4
 points, no keypoint tracked over 4 frames: e.g. ≤ 2 points per frame) cannot tell noise from motion;
-its σ̂ is then *assumed* (``SIGMA_ASSUMED_PX``), not floored — taking such a clip for noise-free made
-the prior 100× too weak on 5 px annotations (measured: a finger force 13× the true maximum).
+its σ̂ is then *assumed* (``SIGMA_ASSUMED_PX``), not floored: taken for noise-free, such a clip's
+prior would be far too weak for noisy annotations (docs/notes.md, "Fit (issue 21)").
 """
 
 from __future__ import annotations
@@ -73,8 +73,7 @@ class ProblemScales:
     def weight_px2_per_N2(self, lam: float) -> float:
         """A dimensionless prior weight λ in the solvers' px²/N² (module docstring), with σ at least
         SIGMA_PRIOR_MIN_PX: on noise-free data a frame with 2 visible points leaves directions only the
-        prior decides, and at σ̂'s floor its curvature is too small for the solver to settle them
-        (measured: finger forces of 230 N on a 0.9 kg drill)."""
+        prior decides, and at σ̂'s floor its curvature is too small for the solver to settle them."""
         sigma = max(self.noise.sigma_px, SIGMA_PRIOR_MIN_PX)
         return float(lam) * sigma ** 2 / self.force_N ** 2
 
@@ -91,15 +90,14 @@ def estimate_noise_px(observed_px: np.ndarray, visible: np.ndarray, poses: np.nd
         points_obj: (N, 3) keypoints, object frame, m; camera: the sequence's camera.
 
     Two stages, because a robust (soft-L1) pose leaves residuals whose spread underestimates σ (it
-    leans towards some points: −18 % measured at 2 px) while a plain least-squares pose is pulled by
+    leans towards some points) while a plain least-squares pose is pulled by
     outliers: (1) at the robust pose, points beyond ``TRIM_SIGMAS`` × the pooled MAD scale are
     outliers; (2) every usable frame (solved, ≥ MIN_POINTS inliers) is refitted by plain least squares
     on its inliers, and σ̂² = Σ e² / Σ (2n − 6), the unbiased residual variance of a 6-parameter fit.
     Finally every annotation of a usable frame farther than max(OUTLIER_SIGMAS·√2·σ̂, OUTLIER_MIN_PX)
     from its frame's robust pose is marked an outlier (``outliers``): the fit sets them aside. With a
     tiny noise (the prior then fades) a single 40 px click would otherwise move its frame's pose by a
-    pixel, i.e. the force by ~σ/Δt² — measured: a median net-force error of 149 % on noise-free clips
-    with 2 % outliers.
+    pixel, i.e. the force by ~σ/Δt².
     """
     from forceopt.geometry.pnp import PnPConfig, keypoints_px_to_pose
 
@@ -161,7 +159,7 @@ def _outliers(observed_px, visible, poses, usable, points_obj, camera, sigma: fl
     return out
 
 
-TRACK_MIN_PX = 10.0  # px: a track's interpolation on noise-free data misses by < 3 px (measured, 24 clips)
+TRACK_MIN_PX = 10.0  # px: well above what a track's interpolation misses by on noise-free data
 TRACK_MAX_WEIGHT = 1.0  # interpolation weights above 1 carry a neighbour's error into the point judged
 
 
@@ -174,10 +172,8 @@ def track_outliers(observed_px: np.ndarray, visible: np.ndarray, sigma: float) -
     and judged by the miss over its noise gain against max(OUTLIER_SIGMAS·√2·σ, TRACK_MIN_PX). One bad
     click also spoils its neighbours' predictions, so in the worst track the annotation set aside is
     the one whose removal leaves the track's largest miss smallest (a track left with < 3 points, which
-    nothing judges, last; ties: the largest miss), and the track is judged again. Measured on the 24
-    benchmark clips (20 % drops, 2 % outliers) after the per-frame test, both together: 22 of 22
-    outliers found on noise-free data (the 4 good points taken are the per-frame test's), 19 of 22 at
-    5 px with 3 good points taken.
+    nothing judges, last; ties: the largest miss), and the track is judged again. It also takes a few
+    good points (docs/notes.md), which is why only the rescue runs it.
 
     Args:
         observed_px: (T, N, 2) annotations, px; visible: (T, N) bool, those to judge and judge by;

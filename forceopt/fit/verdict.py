@@ -1,14 +1,14 @@
 """A fit's verdict: ``ok``, ``suspect`` or ``failed``, with reasons, notes and the diagnostics it rests on.
 
 ``suspect`` means "expect a larger net-force error than the fits called ``ok``": its checks are those that
-predict a large error on the noisy benchmark rows, and its one measured threshold is taken from there
+predict a large error on the noisy benchmark rows, and its one data-derived threshold is taken from there
 (results/fit_verdict.md). Thresholds are in the problem's own scales (:mod:`forceopt.fit.scales`).
 
 Reasons (each makes the fit ``suspect``):
 - the solver failed or the trajectory is not finite → ``failed``;
 - the evidence chose a smoothness λ below ``LAMBDA_SMOOTH_MIN`` on noisy annotations: the data ask for
   forces that change within the clip, and what such a force does between frames is pinned by second
-  differences of noisy poses. The measured predictor of a large error;
+  differences of noisy poses. The benchmark's predictor of a large error;
 - the cone stage moved the net force by more than ``CONE_SHIFT_MAX`` (relative, all frames) from the
   penalty-free fit's: ill-conditioned. The stage should move the split, not the net force; where it
   moves the net force, the friction cones and the keypoints pull against each other along a nearly flat
@@ -21,7 +21,7 @@ Reasons (each makes the fit ``suspect``):
   force above ``MAX_FORCE_MG`` × m|g|.
 
 "Noisy" is σ̂ ≥ ``SIGMA_PRIOR_MIN_PX`` (0.5 px): below it the fit treats the annotations as clean (its
-clean-data continuation, :func:`forceopt.fit.pipeline._clean_continuation`) and fits them near exactly,
+clean-data continuation, :func:`forceopt.fit.stages.refine.clean_continuation_runs`) and fits them near exactly,
 whatever λ the evidence chose, so a vanishing residual is right there.
 
 Notes (reported, not reasons: none predicts a large net-force error):
@@ -46,7 +46,7 @@ OK, SUSPECT, FAILED = "ok", "suspect", "failed"
 LOW_RESIDUAL = 0.5
 HIGH_RESIDUAL = 3.0
 MAX_FORCE_MG = 20.0
-CONE_TOL_MG = 5e-2  # a penalty leaves small violations (measured ~2 % of m|g| at 2 px noise); these are not a trust problem
+CONE_TOL_MG = 5e-2  # a penalty leaves small violations (docs/notes.md); these are not a trust problem
 MIN_VISIBLE = 3
 MAX_OUTLIER_FRACTION = 0.1  # more outliers than this: the annotations themselves are doubtful
 CONE_SHIFT_MAX = 0.05  # ~1.5× the median net-force error at 5 px on the paper benchmark

@@ -8,9 +8,8 @@ Frame: ``"world"`` (default) compares world components; ``"body"`` compares each
 object frame at each frame's start, √w·(R_{t+1}ᵀ F_{t+1,k} − R_tᵀ F_{t,k}), with R_t the *simulated*
 rotation (so the term follows the trajectory exactly, like the cone penalty). Body frame suits a steady
 squeeze (a grip turns with the object) but charges the share of each finger that carries the load,
-whose largest part (gravity) is fixed in the world. Measured on the benchmark's novel objects
-(body-frame data, CLI path, 8 clips; median net force at 0 / 3 / 5 px): world 0.48 / 1.4 / 3.1 %,
-body 1.6 / 7.1 / 8.5 % (results/README.md, "the smoothness frame"). Hence world.
+whose largest part (gravity) is fixed in the world; on the benchmark world did better
+(results/README.md, "the smoothness frame"). Hence world.
 """
 
 from __future__ import annotations
