@@ -100,6 +100,7 @@ def fit_one(root: str, sid: str, prior: str, initial_state: str, caps: dict | No
     :func:`save_fit`)."""
     from forceopt.data.datasetforce import open_dataset_cached
     from forceopt.fit import FitConfig, fit_sequence
+    from forceopt.fit.config import legacy_weights
     from forceopt.geometry.projection import state_to_keypoints_px
 
     seq = open_dataset_cached(root).load(sid)
@@ -124,9 +125,9 @@ def fit_one(root: str, sid: str, prior: str, initial_state: str, caps: dict | No
         cfg = FitConfig(lambda_smooth=float(w_smooth), lambda_rule="fixed", **extra)
     elif name == "config":  # the default with FitConfig fields overridden: config:refine=False+lambda_rule=fixed
         cfg = FitConfig(**{k: _literal(v) for k, v in (kv.split("=", 1) for kv in w_smooth.split("+"))}, **extra)
-    else:  # a prior by name: its fixed px²/N² weights (FitConfig.weights without scales), as in the
-        # older rows of results/README.md; ``name:w`` overrides the smoothness weight
-        wm, ws = FitConfig(prior=name).weights(None)
+    else:  # a prior by name: its former fixed px²/N² weights (forceopt.fit.config.legacy_weights), as in
+        # the older rows of results/README.md; ``name:w`` overrides the smoothness weight
+        wm, ws = legacy_weights(name)
         cfg = FitConfig(prior=name, w_magnitude=wm, w_smooth=float(w_smooth) if w_smooth else ws, **extra)
     r = fit_sequence(seq, cfg, force_reference=reference, force_frame=force_frame)
     rec = r.summary_dict()

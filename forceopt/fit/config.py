@@ -5,7 +5,8 @@ Units of the cost (``0.5·Σ r²``): the reprojection residuals are pixels at 19
 weight the solvers see is in px² per (unit of the prior's residual)². By default the weights are
 data-driven: dimensionless λ (``lambda_smooth``, ``lambda_magnitude``) converted per sequence with its
 noise and weight (:mod:`forceopt.fit.scales`), so one λ means the same on every object and noise level.
-An explicit ``w_magnitude`` / ``w_smooth`` (px²/N²) is used as given. The defaults were chosen on the fit
+An explicit ``w_magnitude`` / ``w_smooth`` (px²/N²) is used as given; :func:`legacy_weights` is the
+former fixed px²/N² table, only for a caller that asks for it. The defaults were chosen on the fit
 benchmark (results/README.md; the measurements: docs/notes.md, "Fit (issue 21)").
 
 A :class:`Prior` names which prior decided the split between fingers; it sets which weights are on.
@@ -252,24 +253,20 @@ class FitConfig:
         for name in ("fd_force_step", "fd_state_step", "fd_contact_step"):
             check_positive(name, getattr(self, name))
 
-    def weights(self, scales: ProblemScales | None = None) -> tuple[float, float]:
+    def weights(self, scales: ProblemScales) -> tuple[float, float]:
         """(w_magnitude, w_smooth) in the solvers' px²/N².
 
         An explicit ``w_magnitude`` / ``w_smooth`` is used as given. Otherwise the prior's
         dimensionless weights λ are converted with the sequence's scales, ``w = λ·σ̂²/(m|g|)²``
-        (:mod:`forceopt.fit.scales`); without scales (a caller that has none), the former fixed
-        px²/N² defaults (docs/notes.md, "Fit (issue 21)")."""
+        (:mod:`forceopt.fit.scales`). The former fixed px²/N² table is :func:`legacy_weights`, which a
+        caller passes as explicit weights."""
+        if scales is None:
+            raise ForceoptError("FitConfig.weights: needs the sequence's scales (forceopt.fit.scales); the "
+                                "former fixed px²/N² weights are forceopt.fit.config.legacy_weights(prior)")
         prior = Prior(self.prior)
         on = {Prior.MINNORM: (True, False), Prior.SMOOTH: (True, True), Prior.MINNORM_SMOOTH: (True, True)}[prior]
-        if scales is not None:
-            default = (scales.weight_px2_per_N2(self.lambda_magnitude) if on[0] else 0.0,
-                       scales.weight_px2_per_N2(self.lambda_smooth) if on[1] else 0.0)
-        elif Solver(self.solver) is Solver.CASADI:
-            table = {Prior.MINNORM: (1e-5, 0.0), Prior.SMOOTH: (1e-7, 1e-4), Prior.MINNORM_SMOOTH: (1e-5, 1e-4)}
-            default = table[prior]
-        else:
-            table = {Prior.MINNORM: (1e-8, 0.0), Prior.SMOOTH: (1e-7, 1e-6), Prior.MINNORM_SMOOTH: (1e-8, 1e-6)}
-            default = table[prior]
+        default = (scales.weight_px2_per_N2(self.lambda_magnitude) if on[0] else 0.0,
+                   scales.weight_px2_per_N2(self.lambda_smooth) if on[1] else 0.0)
         wm = default[0] if self.w_magnitude is None else float(self.w_magnitude)
         ws = default[1] if self.w_smooth is None else float(self.w_smooth)
         if wm == 0.0:
@@ -293,3 +290,14 @@ class FitConfig:
             raise ForceoptError(f"fit config: unknown keys {sorted(unknown)}")
         return cls(**d)
 
+
+# The former fixed px²/N² prior weights for least_squares, from before the data-driven scaling of
+# forceopt.fit.scales; the fit benchmark's named-prior rows (the older rows of results/README.md) ask for
+# them by name. Nothing uses them unless it calls legacy_weights.
+LEGACY_WEIGHTS = {Prior.MINNORM: (1e-8, 0.0), Prior.SMOOTH: (1e-7, 1e-6), Prior.MINNORM_SMOOTH: (1e-8, 1e-6)}
+
+
+def legacy_weights(prior: str) -> tuple[float, float]:
+    """(w_magnitude, w_smooth) px²/N²: the former fixed weights of ``prior`` (LEGACY_WEIGHTS), to pass
+    to :class:`FitConfig` as explicit weights."""
+    return LEGACY_WEIGHTS[Prior.resolve(prior)]
