@@ -107,16 +107,18 @@ def sidecar_record(result: FitResult) -> dict:
 
 def plot_png(result: FitResult, media: ClipMedia | None = None) -> bytes:
     """PNG: per-frame keypoint error (px) and per-finger and net force magnitudes (N); the ground truth's
-    (``media.true_forces``) dashed in the same colours when given."""
-    import matplotlib
+    (``media.true_forces``) dashed in the same colours when given.
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    Drawn on a bare :class:`matplotlib.figure.Figure`, not through pyplot: a library must not choose the
+    process's backend, and savefig renders PNG with Agg whatever backend is active or whether a display
+    exists (no window, no global figure state, safe in batch workers)."""
+    from matplotlib.figure import Figure
 
     vis = np.isfinite(result.observed_px[..., 0])
 
     err = per_frame_kp_error_px(result.keypoints_px, result.observed_px, vis)
-    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.6), dpi=100)
+    fig = Figure(figsize=(10, 3.6), dpi=100)
+    a, b = fig.subplots(1, 2)
     a.plot(np.arange(len(err)), err, "o-", label="fit")
     a.set_xlabel("frame")
     a.set_ylabel("keypoint error (px, 1920×1080)")
@@ -147,7 +149,6 @@ def plot_png(result: FitResult, media: ClipMedia | None = None) -> bytes:
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
-    plt.close(fig)
     return buf.getvalue()
 
 
