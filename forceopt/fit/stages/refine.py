@@ -184,7 +184,7 @@ def clean_continuation_runs(cfg: FitConfig, noise: NoiseEstimate, residual_rms_p
     """Whether the clean-data continuation runs (``FitConfig.clean_steps``): σ̂ is below the prior
     weights' floor (``SIGMA_PRIOR_MIN_PX``) and either at its own floor (the per-frame poses fit
     exactly) or above twice the fit's residual RMS: the annotations are explained better than their
-    estimated noise allows, so σ̂ measured something else (e.g. the track estimate's motion curvature on
+    estimated noise allows, so σ̂ picked up something else (e.g. the track estimate's motion curvature on
     a clip of 3-point frames). Real noise of a few tenths of a pixel leaves a residual near σ̂ and keeps
     the floored weights. Only for the data-driven weights: explicit ones (``w_smooth``,
     ``w_magnitude``) and ``lambda_rule="fixed"`` are kept as given."""
