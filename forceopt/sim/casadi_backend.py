@@ -32,13 +32,13 @@ import casadi as ca
 import numpy as np
 import torch
 
-from forceopt.errors import ForceoptError
 from forceopt.geometry.kinematics import quat_multiply_ca, unitquat_to_rotmat_ca
 from forceopt.sim.base import STATE_DIM, Rollout, RolloutInfo, SimConfig
 from forceopt.sim.bodies import BodyBatch, ObjectCalls, refuse_grad
 from forceopt.sim.compat import float32_lever_arms, prepare_contacts
+from forceopt.sim.integrator import ANGULAR_LIMIT, SMALL_ANGLE, TAYLOR_C
 from forceopt.sim.params import VELOCITY_CLAMP, resolve_dynamics
-from forceopt.sim.torch_adjoint import _ANGULAR_LIMIT, _SMALL_ANGLE, _TAYLOR_C
+from forceopt.sim.validate import check_batch_inputs
 
 
 @dataclass(frozen=True)
@@ -88,11 +88,11 @@ def _substep(x, forces, contacts, mass, inertia, inertia_inv, gravity, spec: _Sp
     w = _clamp(w + alpha * dt)
     p = p + v * dt
     ww = ca.dot(w, w)
-    small = ww < _SMALL_ANGLE ** 2
+    small = ww < SMALL_ANGLE ** 2
     angle = ca.sqrt(ca.if_else(small, 1.0, ww))
-    angle = ca.if_else(ca.logic_and(ca.logic_not(small), angle * dt > _ANGULAR_LIMIT), _ANGULAR_LIMIT / dt, angle)
+    angle = ca.if_else(ca.logic_and(ca.logic_not(small), angle * dt > ANGULAR_LIMIT), ANGULAR_LIMIT / dt, angle)
     half = (0.5 * dt) * angle
-    sinc = ca.if_else(small, 0.5 * dt - dt ** 3 * _TAYLOR_C * ww, ca.sin(half) / angle)
+    sinc = ca.if_else(small, 0.5 * dt - dt ** 3 * TAYLOR_C * ww, ca.sin(half) / angle)
     cos_half = ca.if_else(small, 1.0 - (0.125 * dt * dt) * ww, ca.cos(half))
     q = quat_multiply_ca(ca.vertcat(w * sinc, cos_half), q)
     q = q / ca.norm_2(q)
@@ -258,9 +258,7 @@ def _lever32(bodies: BodyBatch) -> bool:
 
 
 def _numpy_inputs(bodies, state0, forces, contacts, frames: bool):
-    from forceopt.sim.pybullet_backend import _batch_inputs
-
-    return _batch_inputs(bodies, state0, forces, contacts, frames=frames)
+    return check_batch_inputs(bodies, state0, forces, contacts, frames=frames)
 
 
 class CasadiSimulator(ObjectCalls):

@@ -30,8 +30,11 @@ GRADS = ("exact", "central", "authors")
 FD_BACKENDS = ("pybullet", "torch")
 
 
-class _FDStep(torch.autograd.Function):
-    """next_state (B, 13) with a finite-difference backward (Jacobians computed in the forward)."""
+class JacobianStep(torch.autograd.Function):
+    """``JacobianStep.apply(state (B, 13), forces (B, K, 3), contacts (B, K, 3) or (K, 3), jac_fn)`` ->
+    next_state (B, 13): ``jac_fn(s, f, c)`` (float64 numpy, contacts (B, K, 3)) returns the frames'
+    :class:`forceopt.sim.finite_diff.FrameJacobian` in the forward (finite differences here, or
+    :class:`forceopt.sim.fd_workers.FDWorkers`); the backward is the Jacobian-transpose product."""
 
     @staticmethod
     def forward(ctx, state, forces, contacts, jac_fn):
@@ -126,4 +129,4 @@ class DifferentiableStep:
 
             def jac_fn(s, f, c):
                 return authors_frame_jacobians(sim, cpu_bodies, s, f, c, gen, steps)
-        return _FDStep.apply(state, forces, contacts, jac_fn)
+        return JacobianStep.apply(state, forces, contacts, jac_fn)

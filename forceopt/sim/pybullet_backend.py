@@ -52,16 +52,15 @@ from dataclasses import dataclass, field
 import numpy as np
 import pybullet
 
-from forceopt.errors import ForceoptError, check_shape
+from forceopt.errors import check_shape
 from forceopt.geometry.kinematics import QUATMUL_MAP, ROTMAT_MAP, body_torque_matrices, torque_matrices
 from forceopt.geometry.rotations import quat_conjugate, quat_multiply, rotmat_to_unitquat
 from forceopt.sim.base import STATE_DIM, Rollout, RolloutInfo
 from forceopt.sim.bodies import BodyBatch, ObjectCalls, refuse_grad
 from forceopt.sim.compat import float32_lever_arms, prepare_contacts
+from forceopt.sim.integrator import StepConsts, frame_orientations
 from forceopt.sim.params import VELOCITY_CLAMP, Dynamics
-from forceopt.sim.torch_adjoint import AdjointConsts, frame_orientations
-from forceopt.sim.validate import _as_array, check_contacts, check_forces, check_state
-
+from forceopt.sim.validate import as_array, check_batch_inputs
 
 
 @dataclass(eq=False)
@@ -318,14 +317,14 @@ class PyBulletSimulator(ObjectCalls):
         m·(g + ΣF/m), within an ulp of ΣF + m·g), and every substep's torque comes precomputed,
         vectorised over all frames — so no pose read or matrix call inside a frame. Substep 0's
         torque is taken at Bullet's reset read-back, replayed bit for bit; later substeps' at the
-        rotation the replica's numpy integrator predicts there (:func:`forceopt.sim.torch_adjoint.
+        rotation the replica's numpy integrator predicts there (:func:`forceopt.sim.integrator.
         frame_orientations`, ~1e-16 from Bullet's). Bullet still integrates every substep. Each
         frame's predicted end orientation is checked against the one Bullet reaches; a frame
         further off than :data:`_PREDICTION_TOL` (none in the tests and benchmarks: the two agree
         to ~1e-15) is rerun by :meth:`_run`, which reads the pose before every substep. Results
         equal that read-back loop's to ~1e-14 (not bit for bit)."""
         cid, uid, frame = self._prepare(obj, dyn)
-        n, n_force, n_free = forces.shape[0], dyn.force_substeps, dyn.substeps - dyn.force_substeps
+        n, n_free = forces.shape[0], dyn.substeps - dyn.force_substeps
         gravity = [float(x) for x in dyn.gravity]
         get_pose, get_vel = pybullet.getBasePositionAndOrientation, pybullet.getBaseVelocity
         apply_t, world_frame = pybullet.applyExternalTorque, pybullet.WORLD_FRAME
@@ -379,7 +378,7 @@ class PyBulletSimulator(ObjectCalls):
         :class:`Rollout` (float64 numpy states (B, T+1, 13); a non-finite sample is flagged, not raised).
         ``info.clamp_hits`` counts the read states (frame ends; every substep with ``substeps``) at
         the ±100 bound — PyBullet does not expose the pre-clamp value."""
-        s, f, c = _batch_inputs(bodies, state0, forces, contacts)
+        s, f, c = check_batch_inputs(bodies, state0, forces, contacts)
         f, c = prepare_contacts(bodies, f, c)
         lever32, body_frame = _lever32(bodies), bodies.force_frame == "body"
         b, n_frames = f.shape[0], f.shape[1]
@@ -399,9 +398,9 @@ class PyBulletSimulator(ObjectCalls):
         """N independent one-frame steps (reset + substeps + read each): states (N, 13), forces
         (N, K, 3) N world, contacts (N, K, 3) or (K, 3) m object frame -> next states (N, 13)."""
         refuse_grad(forces=forces)
-        f_in = _as_array("forces", forces)
+        f_in = as_array("forces", forces)
         check_shape("forces", f_in, (None, None, 3))
-        s, f, c = _batch_inputs(bodies, states, f_in[:, None], contacts, frames=True)
+        s, f, c = check_batch_inputs(bodies, states, f_in[:, None], contacts, frames=True)
         f, c = prepare_contacts(bodies, f, c)
         lever32, body_frame = _lever32(bodies), bodies.force_frame == "body"
         out = np.empty_like(s)
@@ -466,7 +465,7 @@ def _frame_schedule(frame: _Frame, dyn: Dynamics, states: np.ndarray, forces: np
         if n_force == 1:
             return inputs, g_fold, _torques(coefs, _bullet_rotmat(q0))[:, None], None
         start = np.concatenate([inputs[:, 0:3], q0, inputs[:, 7:13]], axis=1)
-        consts = AdjointConsts(np.broadcast_to(np.diag(frame.moments), (n, 3, 3)),
+        consts = StepConsts(np.broadcast_to(np.diag(frame.moments), (n, 3, 3)),
                                np.broadcast_to(np.diag(1.0 / frame.moments), (n, 3, 3)), ROTMAT_MAP,
                                QUATMUL_MAP, np.broadcast_to(dyn.gravity, (n, 3)), dyn.dt, dyn.substeps,
                                n_force, dyn.damping)
@@ -563,24 +562,3 @@ def _bullet_quat_readback(q: np.ndarray) -> np.ndarray:
 def _lever32(bodies: BodyBatch) -> bool:
     compat = bodies.config.compat
     return compat is not None and compat.float32
-
-
-def _batch_inputs(bodies: BodyBatch, state0, forces, contacts, frames: bool = False):
-    """Validated float64 copies: states (B, 13) (q renormalised), forces (B, T, K, 3), contacts (B, K, 3)."""
-    if not isinstance(bodies, BodyBatch):
-        raise ForceoptError(f"bodies: expected a BodyBatch, got {type(bodies).__name__}")
-    refuse_grad(state0=state0, forces=forces, contacts=contacts)
-    name = "states" if frames else "state0"
-    s = check_state(name, state0, batch_dims=1)
-    f = check_forces("forces", forces, batch_dims=1)
-    b = s.shape[0]
-    if f.shape[0] != b:
-        raise ForceoptError(f"forces: expected {b} samples (one per state), got {f.shape[0]}")
-    c = check_contacts("contacts", contacts, f.shape[2], batch_dims=1)
-    if c.ndim == 2:
-        c = np.broadcast_to(c, (b,) + c.shape)
-    elif c.shape[0] != b:
-        raise ForceoptError(f"contacts: expected {b} sets (one per state), got {c.shape[0]}")
-    if len(bodies) != b:
-        raise ForceoptError(f"bodies: expected {b} bodies (one per sample), got {len(bodies)}")
-    return s, f, c

@@ -44,8 +44,9 @@ from forceopt.geometry.kinematics import QUATMUL_MAP, ROTMAT_MAP, body_torque_ma
 from forceopt.sim.base import STATE_DIM, Rollout, RolloutInfo
 from forceopt.sim.bodies import BodyBatch, ObjectCalls
 from forceopt.sim.compat import float32_lever_arms_torch, prepare_contacts
+from forceopt.sim.integrator import ANGULAR_LIMIT, SMALL_ANGLE, TAYLOR_C
 from forceopt.sim.params import VELOCITY_CLAMP
-from forceopt.sim.torch_adjoint import _ANGULAR_LIMIT, _SMALL_ANGLE, _TAYLOR_C, AdjointConsts, ReplicaRollout
+from forceopt.sim.torch_adjoint import AdjointConsts, ReplicaRollout
 from forceopt.sim.validate import QUAT_NORM_TOL, check_frame_batch
 
 BACKWARDS = ("adjoint", "autograd")
@@ -277,12 +278,12 @@ class TorchSimulator(ObjectCalls):
         # into gradients through torch.where. In the small branch cos(½|ω|dt) = 1 − ⅛dt²|ω|² to
         # within 1e-23 (|ω|dt < 1e-5), which avoids a second square root.
         ww = (w * w).sum(dim=-1, keepdim=True)
-        small = ww < _SMALL_ANGLE ** 2
+        small = ww < SMALL_ANGLE ** 2
         angle = torch.sqrt(torch.where(small, torch.ones_like(ww), ww))
-        limited = ~small & (angle * dt > _ANGULAR_LIMIT)  # Bullet's π/4 per substep (constant past it)
-        angle = torch.where(limited, torch.full_like(angle, _ANGULAR_LIMIT / dt), angle)
+        limited = ~small & (angle * dt > ANGULAR_LIMIT)  # Bullet's π/4 per substep (constant past it)
+        angle = torch.where(limited, torch.full_like(angle, ANGULAR_LIMIT / dt), angle)
         half = (0.5 * dt) * angle
-        sinc = torch.where(small, 0.5 * dt - (dt * dt * dt) * _TAYLOR_C * ww, torch.sin(half) / angle)
+        sinc = torch.where(small, 0.5 * dt - (dt * dt * dt) * TAYLOR_C * ww, torch.sin(half) / angle)
         cos_half = torch.where(small, 1.0 - (0.125 * dt * dt) * ww, torch.cos(half))
         dq = torch.cat([w * sinc, cos_half], dim=-1)
         q = (dq.transpose(1, 2) * q).reshape(bsz, 1, 16) @ qmul_map
