@@ -15,9 +15,7 @@ Keys:
                                 nothing else — what batched FD must beat (the backend's independent
                                 frames skip the per-substep pose read and force call)
   raw_rollouts_5forces_ms       87 rollouts of the naive sequence (5 applyExternalForce per substep)
-  replica_fwd_bwd_ms_per_clip_b1 / _b64   10-frame clip, forward + backward, per clip (the default
-                                hand-written adjoint backward)
-  replica_autograd_fwd_bwd_ms_per_clip_b64   the same through plain autograd, for comparison
+  replica_fwd_bwd_ms_per_clip_b1 / _b64   10-frame clip, forward + backward (autograd), per clip
   fd_pybullet_ms_per_clip       10 frames of PyBullet FD Jacobians
   replica_speedup_vs_fd_per_clip
   max_abs_state_diff_vs_pybullet   30-frame random rollouts (box, bunny), quaternions up to sign
@@ -33,7 +31,7 @@ Keys:
   fd_batched_over_raw_beside    fd_jacobians_ms_per_frame over raw_rollouts_ms_beside_fd_batch
   fd_batched_over_single        fd_jacobians_ms_per_frame over one frame's fd_jacobian_ms (what
                                 batching saves)
-  exact_vjp_ms_per_frame_b64    torch backend (adjoint), a 10-frame clip forward + backward at B = 64
+  exact_vjp_ms_per_frame_b64    torch backend, a 10-frame clip forward + backward at B = 64
                                 mixed objects (box, bunny alternating), per sample-frame
   mixed_batch_overhead          the same clip: mixed-object batch of 64 over a single-object (bunny) batch
   casadi_frame_jacobian_us      one frame and its exact Jacobians through the CasADi frame model
@@ -196,11 +194,9 @@ def run(repeats: int = 7, seed: int = 0) -> dict:
     clip1 = _replica_clip(rep, bunny, [clip], cfg)
     batch64 = [random_scenario(bunny, CLIP_FRAMES, gen) for _ in range(64)]
     clip64 = _replica_clip(rep, bunny, batch64, cfg)
-    clip64_autograd = _replica_clip(make_simulator("torch", backward="autograd"), bunny, batch64, cfg)
-    fd_clip_s, b1_s, b64_s, b64a_s = _interleaved_medians_s(
-        [fd_clip, clip1, clip64, clip64_autograd], repeats, wall,
-        ("fd_pybullet_clip_s", "replica_clip_b1_s", "replica_clip_b64_batch_s",
-         "replica_autograd_b64_batch_s"))
+    fd_clip_s, b1_s, b64_s = _interleaved_medians_s(
+        [fd_clip, clip1, clip64], repeats, wall,
+        ("fd_pybullet_clip_s", "replica_clip_b1_s", "replica_clip_b64_batch_s"))
     fd_clip_ms, b1, b64 = fd_clip_s * 1e3, b1_s * 1e3, b64_s * 1e3 / 64
 
     # --- the batched layer: FD of 640 frames in one call, mixed batches, CasADi's frame Jacobian
@@ -252,7 +248,6 @@ def run(repeats: int = 7, seed: int = 0) -> dict:
         "fd_over_raw": fd_s / raw_s,
         "replica_fwd_bwd_ms_per_clip_b1": b1,
         "replica_fwd_bwd_ms_per_clip_b64": b64,
-        "replica_autograd_fwd_bwd_ms_per_clip_b64": b64a_s * 1e3 / 64,
         "fd_pybullet_ms_per_clip": fd_clip_ms,
         "replica_speedup_vs_fd_per_clip": fd_clip_ms / b64,
         "max_abs_state_diff_vs_pybullet": max(diffs),

@@ -8,7 +8,7 @@ Read top-down:
   resolved once; :class:`BodyBatch`, the bodies of a batch (per-sample mass, inertia, gravity, keypoints);
 - backends, chosen in exactly one place, :func:`make_simulator`:
   ``"pybullet"`` the reference (what the paper used), ``"torch"`` the exact batched differentiable
-  replica (autograd or hand-written adjoint), ``"casadi"`` the same integrator in CasADi symbols with
+  replica (autograd), ``"casadi"`` the same integrator in CasADi symbols with
   exact frame Jacobians (the fit's model, :meth:`CasadiSimulator.frame_model`);
 - :mod:`~forceopt.sim.finite_diff` — batched central / authors' finite-difference Jacobians;
 - :mod:`~forceopt.sim.differentiable` — :class:`DifferentiableStep`, the torch function the fit and
@@ -33,8 +33,7 @@ SIMULATORS = ("pybullet", "torch", "casadi")
 
 
 def make_simulator(name: str, **options) -> Simulator:
-    """The backend called ``name`` (one of :data:`SIMULATORS`); ``options`` go to its constructor
-    (the torch backend's ``backward="adjoint" | "autograd"``)."""
+    """The backend called ``name`` (one of :data:`SIMULATORS`); ``options`` go to its constructor."""
     if name == "pybullet":
         from forceopt.sim.pybullet_backend import PyBulletSimulator
 

@@ -25,7 +25,7 @@ from forceopt.conventions import (DATASETFORCE_GRAVITY_DIR, FORCE_FRAMES, G, N_C
 # btMultiBody clamps every world component of v and ω to this after each substep (measured, DESIGN §4).
 VELOCITY_CLAMP = 100.0
 # Bullet also limits the rotation integrated per substep (|ω|·dt > π/4 sets the half-angle formula's
-# |ω| to π/(4·dt)); every replica reproduces it (forceopt.sim.torch_adjoint._ANGULAR_LIMIT), so it acts
+# |ω| to π/(4·dt)); every replica reproduces it (forceopt.sim.integrator.ANGULAR_LIMIT), so it acts
 # alike everywhere. The conformance suite checks every backend against PyBullet at 60, 120 and 240 Hz,
 # the limit acting at 60 and 120; slower rates are refused as untested (at 30 fps, 60 Hz is 2 substeps).
 MIN_SIM_HZ = 60

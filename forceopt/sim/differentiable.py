@@ -6,7 +6,7 @@ by one video frame, differentiably w.r.t. the state (B, 13), forces (B, K, 3) an
 fit and ``learn`` share.
 
 Gradients:
-- ``"exact"``: autograd (or the hand-written adjoint) through the torch backend; exact to rounding.
+- ``"exact"``: autograd through the torch backend; exact to rounding.
 - ``"central"``: the paper's eq. 2 — central differences with steps ``FDSteps`` (h_s = h_f = 0.01,
   h_c = 0.05 by default) on the chosen backend (PyBullet by default), all 87·B perturbed frames in
   one backend call; the backward is the Jacobian-transpose product.
@@ -74,12 +74,10 @@ class DifferentiableStep:
             uses the torch backend.
         fd_steps: FD steps (default the paper's, ``FDSteps()``).
         generator: the ``torch.Generator`` the "authors" scheme draws its signs from; or ``seed``.
-        backward: the torch backend's backward mode for "exact": "adjoint" or "autograd".
     """
 
     def __init__(self, grad: str = "exact", backend: str | None = None, fd_steps: FDSteps | None = None,
-                 generator: torch.Generator | None = None, seed: int | None = None,
-                 backward: str = "adjoint"):
+                 generator: torch.Generator | None = None, seed: int | None = None):
         from forceopt.sim import make_simulator
 
         if grad not in GRADS:
@@ -99,7 +97,7 @@ class DifferentiableStep:
         self.grad, self.backend_name = grad, backend
         self.fd_steps = fd_steps or FDSteps()
         self.generator = generator
-        self.sim = (make_simulator("torch", backward=backward) if grad == "exact"
+        self.sim = (make_simulator("torch") if grad == "exact"
                     else make_simulator(backend))
 
     def __call__(self, bodies: BodyBatch, state: torch.Tensor, forces: torch.Tensor,

@@ -1,5 +1,5 @@
 """Bullet's free-body integrator, the pieces every replica shares: its constants, copied so rounding
-matches (DESIGN.md §4), and a tape-free float64 numpy forward of one substep.
+matches (DESIGN.md §4), and a float64 numpy forward of one substep.
 
 The torch, CasADi and numpy versions of the substep all read the constants from here; the numpy
 forward is what the PyBullet backend's vectorised frame path predicts orientations with
@@ -57,8 +57,8 @@ class StepConsts:
     damping: float
 
 
-# numpy, not torch, for the tape: at B = 64 an op is overhead-bound, and a numpy elementwise op or
-# small matmul costs ~5-10x less than torch's dispatcher (np.cross/np.sum are avoided: slow at this size).
+# numpy: at this size an op is overhead-bound, and a numpy elementwise op or small matmul costs
+# ~5-10x less than torch's dispatcher (np.cross/np.sum are avoided: slow at this size).
 _I1, _I2 = [1, 2, 0], [2, 0, 1]
 
 
@@ -83,8 +83,8 @@ def _mat_col(m, a):
 
 
 def forward_substep(p, q, v, w, acc, amat, k: StepConsts):
-    """One substep of (B, n) float64 rows; returns the new (p, q, v, w) and its intermediates (what a
-    hand-written backward would need). ``amat`` None: no force (gravity in ``acc``)."""
+    """One substep of (B, n) float64 rows -> the new (p, q, v, w). ``acc`` (B, 3) the linear
+    acceleration, m/s²; ``amat`` (B, 3, 9) the body-torque matrix, or None: no force (gravity in ``acc``)."""
     dt, c, bsz = k.dt, k.damping, q.shape[0]
     vec_r = (q[:, :, None] * q[:, None, :]).reshape(bsz, 16) @ k.rot_map
     rot = vec_r.reshape(bsz, 3, 3)
@@ -95,7 +95,6 @@ def forward_substep(p, q, v, w, acc, amat, k: StepConsts):
         rhs = rhs + _mat_col(amat, vec_r)
     alpha_b = _mat_col(k.inertia_inv, rhs)
     alpha = _mat_col(rot, alpha_b)
-    nv = nw = None
     if c:
         nv = np.sqrt(_dot(v, v))
         nw = np.sqrt(_dot(w, w))
@@ -118,14 +117,12 @@ def forward_substep(p, q, v, w, acc, amat, k: StepConsts):
     u = (dq[:, :, None] * q[:, None, :]).reshape(bsz, 16) @ k.qmul_map
     nu = np.sqrt(_dot(u, u))
     q1 = u / nu
-    saved = (q, vec_r, w, w_b, iw_b, alpha_b, v, nv, nw, v_pre, w_pre, w1, small, limited, angle, sn, cs,
-             sinc, dq, nu, q1, amat)
-    return (p1, q1, v1, w1), saved
+    return p1, q1, v1, w1
 
 
 def frame_orientations(state0: np.ndarray, acc: np.ndarray, amat: np.ndarray, k: StepConsts) -> np.ndarray:
-    """The replica's orientation at the start of every substep of one frame and at its end, with no
-    tape (what the PyBullet backend aims its per-substep torques with).
+    """The replica's orientation at the start of every substep of one frame and at its end (what
+    the PyBullet backend aims its per-substep torques with).
 
     Args:
         state0: (B, 13) frame-start states, unit q.  acc: (B, 3) the frame's linear acceleration
@@ -138,7 +135,6 @@ def frame_orientations(state0: np.ndarray, acc: np.ndarray, amat: np.ndarray, k:
     out[0] = q
     for s in range(k.substeps):
         forced = s < k.force_substeps
-        (p, q, v, w), _ = forward_substep(p, q, v, w, acc if forced else k.gravity,
-                                           amat if forced else None, k)
+        p, q, v, w = forward_substep(p, q, v, w, acc if forced else k.gravity, amat if forced else None, k)
         out[s + 1] = q
     return out

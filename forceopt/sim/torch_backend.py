@@ -19,19 +19,17 @@ the forces and contacts; the gyroscopic term is evaluated in the body frame (I c
 inverse per step); the quaternion product is one matmul of an outer product by a constant (16, 4)
 map. These are mathematically identical to Bullet's formulas and agree to ~1e-15 per step.
 
-Two backward modes: ``"adjoint"`` (default) runs the substeps as one autograd Function with a
-hand-written backward (:mod:`forceopt.sim.torch_adjoint`, ~2.5x faster at B = 64; no double
-backward, no vmap); ``"autograd"`` records every op of :meth:`TorchSimulator._substep` (higher-order
-derivatives, any device). Tests hold the two equal and gradcheck the adjoint.
+The backward is torch's autograd through every op of :meth:`TorchSimulator._substep` (higher-order
+derivatives, any device). A hand-written numpy adjoint was ~2.5x faster on the simulator alone at
+B = 64 but saved under 10 % of a paper-width training step, and covered world-frame forces only, so it
+was removed (docs/notes.md, "Simulator core").
 
 Quaternions are XYZW; the integrated path is continuous (q never flips sign within a rollout). The
 PyBullet backend instead puts each frame's q in the hemisphere of the previous frame's; the two agree
 while a frame turns the body by less than π and differ by sign beyond (compare up to sign).
 
 Device and dtype: everything is computed on the inputs' device and in their dtype (constants are
-built there); the adjoint computes in float64 numpy on the CPU and returns on the inputs' device.
-Body-frame forces and the authors' float32 lever arms depend on each frame's start pose, so they run
-the plain-autograd path whatever ``backward`` says.
+built there).
 """
 
 from __future__ import annotations
@@ -46,14 +44,7 @@ from forceopt.sim.bodies import BodyBatch, ObjectCalls
 from forceopt.sim.compat import float32_lever_arms_torch, prepare_contacts
 from forceopt.sim.integrator import ANGULAR_LIMIT, SMALL_ANGLE, TAYLOR_C
 from forceopt.sim.params import VELOCITY_CLAMP
-from forceopt.sim.torch_adjoint import AdjointConsts, ReplicaRollout
 from forceopt.sim.validate import QUAT_NORM_TOL, check_frame_batch
-
-BACKWARDS = ("adjoint", "autograd")
-
-
-
-_ROT_NP, _QMUL_NP = ROTMAT_MAP, QUATMUL_MAP
 
 
 def _tensor_inputs(bodies: BodyBatch, named: dict) -> tuple[list[torch.Tensor], torch.dtype, torch.device]:
@@ -84,20 +75,11 @@ class TorchSimulator(ObjectCalls):
     objects, differentiable, on the inputs' device and in their dtype.
 
     Float policy: it computes in the dtype of its inputs. float64 is the reference (agreement with
-    PyBullet ≤ 1e-9); float32 runs (the autograd path entirely in float32, the adjoint path computes
-    in float64 on the CPU and rounds its result) agree with float64 to float32 rounding (~1e-6
-    relative over a clip; tested) — use it for speed on a GPU, not for comparisons with PyBullet.
+    PyBullet ≤ 1e-9); float32 runs agree with float64 to float32 rounding (~1e-6 relative over a
+    clip; tested) — use it for speed on a GPU, not for comparisons with PyBullet.
     """
 
     name = "torch"
-
-    def __init__(self, backward: str = "adjoint"):
-        """``backward``: "adjoint" (hand-written VJP, :mod:`forceopt.sim.torch_adjoint`; fast, no
-        double backward, computes on the CPU) or "autograd" (plain autograd through every op, on the
-        inputs' device; supports higher order)."""
-        if backward not in BACKWARDS:
-            raise ForceoptError(f"backward: unknown mode {backward!r}; valid: {', '.join(BACKWARDS)}")
-        self.backward = backward
 
     # ------------------------------------------------------------------ the protocol
     def rollout(self, bodies: BodyBatch, state0, forces, contacts, substeps: bool = False,
@@ -147,19 +129,9 @@ class TorchSimulator(ObjectCalls):
         f = forces * bodies.force_scale if bodies.force_scale != 1.0 else forces
         lin = f.sum(dim=2) / bodies.mass[:, None, None] + bodies.gravity[:, None, :]  # (B, T, 3)
         amats = body_torque_matrices(f, contacts.unsqueeze(1).expand(b, n_frames, k, 3))  # (B, T, 3, 9)
-        if self.backward == "adjoint" and not (lever32 or body_frame):
-            if device.type == "meta":
-                raise ForceoptError("device: backward='adjoint' computes from values on the CPU and meta "
-                                    "tensors have none; use backward='autograd'")
-            _, inertia, inertia_inv, gravity = bodies.numpy_params()
-            consts = AdjointConsts(inertia, inertia_inv, _ROT_NP, _QMUL_NP, gravity, bodies.dt,
-                                   bodies.substeps, bodies.force_substeps, bodies.damping)
-            states, sub, hits = ReplicaRollout.apply(state0, lin, amats, consts)
-            sub = sub if substeps else None
-        else:  # (float32 lever arms and body-frame forces depend on each frame's start pose: autograd)
-            states, sub, hits = self._autograd_rollout(bodies, state0, lin, amats, substeps,
-                                                       (f, contacts) if lever32 else None,
-                                                       (f, contacts) if body_frame else None)
+        states, sub, hits = self._autograd_rollout(bodies, state0, lin, amats, substeps,
+                                                   (f, contacts) if lever32 else None,
+                                                   (f, contacts) if body_frame else None)
         with torch.no_grad():  # flags stay tensors on the device: no host sync in the hot path
             nonfinite = ~torch.isfinite(states).all(dim=2).all(dim=1)
         return Rollout(states, sub, RolloutInfo(hits, nonfinite))
@@ -196,7 +168,7 @@ class TorchSimulator(ObjectCalls):
         return FrameJacobian(value, gs.reshape(n, rep, rep).numpy(), gf.reshape(n, rep, 3 * k).numpy(),
                              gc.reshape(n, rep, 3 * k).numpy())
 
-    # ------------------------------------------------------------------ plain-autograd path
+    # ------------------------------------------------------------------ the integrator
     def _autograd_rollout(self, bodies: BodyBatch, state0, lin, amats, want_sub: bool, lever32=None,
                           body=None):
         """``lever32``: (scaled forces (B, T, K, 3), contacts (B, K, 3)) to rebuild each frame's torque
@@ -207,8 +179,8 @@ class TorchSimulator(ObjectCalls):
         dtype, device = state0.dtype, state0.device
         # Constants on the inputs' device (a CPU constant would fail on any other device).
         consts = (bodies.inertia.transpose(1, 2), bodies.inertia_inv.transpose(1, 2),
-                  torch.as_tensor(_ROT_NP, dtype=dtype, device=device),
-                  torch.as_tensor(_QMUL_NP, dtype=dtype, device=device))
+                  torch.as_tensor(ROTMAT_MAP, dtype=dtype, device=device),
+                  torch.as_tensor(QUATMUL_MAP, dtype=dtype, device=device))
         # Vectors are kept as (B, 1, n) rows so every product below is one bmm without reshapes.
         x0 = state0.unsqueeze(1)
         p, q, v, w = x0[..., 0:3], x0[..., 3:7], x0[..., 7:10], x0[..., 10:13]

@@ -56,17 +56,16 @@ def test_to_and_indexing(box, bunny, cylinder):
         b[[5]]
 
 
-@pytest.mark.parametrize("backward", ["adjoint", "autograd"])
-def test_mixed_batch_equals_per_object_runs_and_pybullet(mixed, backward):
+def test_mixed_batch_equals_per_object_runs_and_pybullet(mixed):
     objs, s, f, c = mixed
     cfg = SimConfig()
     bodies = BodyBatch.from_objects(objs, cfg)
-    torch_sim = make_simulator("torch", backward=backward)
+    torch_sim = make_simulator("torch")
     out = torch_sim.rollout(bodies, s, f, c).states.numpy()
     ref = make_simulator("pybullet").rollout(bodies, s, f, c).states
     for i, o in enumerate(objs):
         single = torch_sim.rollout(BodyBatch.from_objects([o], cfg), s[i:i + 1], f[i:i + 1], c[i:i + 1]).states
-        # equal up to rounding: the adjoint step's batched kernels may round differently by batch size
+        # equal up to rounding: batched kernels may round differently by batch size
         # (measured on an AMD EPYC: 1.1e-14 on a 7.1, ~12 ulp; elsewhere bit for bit)
         assert_close(out[i], single[0], atol=1e-15, rtol=1e-13, what=f"{o.name} batched vs alone")
         alone_pb = make_simulator("pybullet").rollout_object(o, s[i], f[i], c[i], cfg)
@@ -78,7 +77,7 @@ def test_substates(mixed):
     objs, s, f, c = mixed
     bodies = BodyBatch.from_objects(objs, SimConfig())
     rt = make_simulator("torch").rollout(bodies, s, f, c, substeps=True)
-    ra = make_simulator("torch", backward="autograd").rollout(bodies, s, f, c, substeps=True)
+    ra = make_simulator("torch").rollout(bodies, s, f, c, substeps=True)
     rp = make_simulator("pybullet").rollout(bodies, s, f, c, substeps=True)
     assert rt.substates.shape == (4, 12, 8, 13)
     assert_close(rt.substates[:, :, 0], rt.states[:, :-1], atol=0, what="substep 0 is the frame start")
@@ -92,7 +91,7 @@ def test_meta_device_autograd_path(mixed):
     objs, s, f, c = mixed
     bodies = BodyBatch.from_objects(objs, SimConfig()).to("meta")
     args = [torch.as_tensor(x).to("meta") for x in (s, f, c)]
-    r = make_simulator("torch", backward="autograd").rollout(bodies, *args, substeps=True)
+    r = make_simulator("torch").rollout(bodies, *args, substeps=True)
     assert r.states.device.type == "meta" and r.states.shape == (4, 13, 13)
     assert r.substates.shape == (4, 12, 8, 13) and r.info.nonfinite.device.type == "meta"
     px = state_to_keypoints_px(r.states, bodies.keypoints, DATASETFORCE_CAMERA)
@@ -105,12 +104,10 @@ def test_float32_policy(mixed):
     objs, s, f, c = mixed
     bodies = BodyBatch.from_objects(objs, SimConfig())
     ref = make_simulator("torch").rollout(bodies, s, f, c).states
-    for backward in ("adjoint", "autograd"):
-        out = make_simulator("torch", backward=backward).rollout(
-            bodies, *(torch.tensor(x, dtype=torch.float32) for x in (s, f, c))).states
-        assert out.dtype == torch.float32
-        assert_close(out.double(), ref, atol=2e-4, what=f"float32 {backward}")
-        assert float((out.double() - ref).abs().max()) > 0  # really computed in float32
+    out = make_simulator("torch").rollout(bodies, *(torch.tensor(x, dtype=torch.float32) for x in (s, f, c))).states
+    assert out.dtype == torch.float32
+    assert_close(out.double(), ref, atol=2e-4, what="float32")
+    assert float((out.double() - ref).abs().max()) > 0  # really computed in float32
     with pytest.raises(ForceoptError, match="forces: dtype/device torch.float32/cpu differs"):
         make_simulator("torch").rollout(bodies, torch.tensor(s), torch.tensor(f, dtype=torch.float32), c)
     # numpy backends: float32 in is computed in float64 (exact widening), float64 out

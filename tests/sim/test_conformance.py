@@ -23,8 +23,7 @@ N_FRAMES = 30
 SMALL = FDSteps(state=1e-5, force=1e-5, contact=1e-5)
 BACKENDS = {
     "pybullet": lambda: make_simulator("pybullet"),
-    "torch-adjoint": lambda: make_simulator("torch", backward="adjoint"),
-    "torch-autograd": lambda: make_simulator("torch", backward="autograd"),
+    "torch": lambda: make_simulator("torch"),
     "casadi": lambda: make_simulator("casadi"),
 }
 DAMPING_ONLY = CompatConfig(impulse=False, mass_override=None, gravity=None, force_multiplier=1.0, float32=False,
@@ -115,8 +114,8 @@ def test_mixed_batch_equals_per_object_runs(backend, box, bunny, cylinder):
     mixed = _np(_rollout(backend, objs, cfg, s, f, c).states)
     for i, o in enumerate(objs):
         alone = _np(_rollout(backend, [o], cfg, s[i:i + 1], f[i:i + 1], c[i:i + 1]).states)[0]
-        # equal up to rounding: batched kernels may round differently by batch size (torch's adjoint
-        # step on an AMD EPYC: 1.0e-14 on a 1.25, ~45 ulp; the other backends bit for bit)
+        # equal up to rounding: batched kernels may round differently by batch size (measured on an
+        # AMD EPYC: 1.0e-14 on a 1.25, ~45 ulp)
         assert_close(mixed[i], alone, atol=1e-15, rtol=1e-13, what=f"{backend.name} sample {i}")
 
 
@@ -285,10 +284,6 @@ def test_device(backend, box, bunny, device):
             backend.rollout(bodies, s, tensors[1].clone().requires_grad_(), c)
         return
     args = [torch.from_numpy(x).to(device) for x in (s, f, c)]
-    if device == "meta" and backend.backward == "adjoint":
-        with pytest.raises(ForceoptError, match="meta tensors have none; use backward='autograd'"):
-            backend.rollout(bodies.to(device), *args)
-        return
     roll = backend.rollout(bodies.to(device), *args, substeps=True)
     assert roll.states.device.type == device and roll.states.shape == (2, 5, 13)
     assert roll.substates.device.type == device and roll.info.clamp_hits.device.type in (device, "cpu")

@@ -48,10 +48,9 @@ def _rel(a, b) -> float:
     return float((a - b).abs().max() / b.abs().max())
 
 
-@pytest.mark.parametrize("backward", ["adjoint", "autograd"])
-def test_gradcheck_exact(box, bunny, backward):
+def test_gradcheck_exact(box, bunny):
     bodies, s, f, c, _ = _problem([box, bunny], n_frames=1)
-    step = DifferentiableStep("exact", backward=backward)
+    step = DifferentiableStep("exact")
     assert torch.autograd.gradcheck(lambda s_, f_, c_: step(bodies, s_, f_, c_), (s, f[:, 0], c),
                                     eps=1e-6, atol=1e-7, rtol=1e-5)
 
