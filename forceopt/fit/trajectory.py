@@ -1,10 +1,8 @@
 """A rollout of the fit's physical parameters, and its Jacobian chained through time.
 
-Any *frame model* works: an object with ``step(state (13,), forces (K, 3), contacts (K, 3)) -> (13,)``
-and ``linearise(state, forces, contacts) -> FrameJacobian-like`` (``next_state (13,)``, ``d_state
-(13, 13)``, ``d_force (13, 3K)``, ``d_contact (13, 3K)``) — a backend's ``frame_model`` (the exact
-CasADi model, :class:`forceopt.sim.casadi_backend.CasadiFrameModel`, or FD-PyBullet,
-:class:`forceopt.sim.finite_diff.FDFrameModel`). The chain is
+Any :class:`forceopt.sim.FrameModel` works (``step`` and ``linearise`` of one frame) — a backend's
+``frame_model`` (the exact CasADi model, :class:`forceopt.sim.casadi_backend.CasadiFrameModel`, or
+FD-PyBullet, :class:`forceopt.sim.finite_diff.FDFrameModel`). The chain is
 
     S_0 = [p0, q0, v0, ω0],   dS_0/dθ = [0; 0; I_6 on the velocity block]
     S_{t+1} = f(S_t, F_t, c),  dS_{t+1}/dθ = A_t dS_t/dθ + B_t dF_t/dθ + C_t dc/dθ
@@ -13,20 +11,14 @@ CasADi model, :class:`forceopt.sim.casadi_backend.CasadiFrameModel`, or FD-PyBul
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
 
 import numpy as np
 
 from forceopt.conventions import N_CONTACTS, STATE_DIM
 from forceopt.fit.variables import PhysicalParams, contact_slice, force_slice, velocity_slice
+from forceopt.sim.base import FrameModel
 
-
-class FrameModel(Protocol):
-    name: str
-
-    def step(self, state: np.ndarray, forces: np.ndarray, contacts: np.ndarray) -> np.ndarray: ...
-
-    def linearise(self, state: np.ndarray, forces: np.ndarray, contacts: np.ndarray): ...
+__all__ = ["FrameModel", "Trajectory", "initial_state", "simulate"]  # FrameModel: forceopt.sim's, re-exported
 
 
 @dataclass(frozen=True)

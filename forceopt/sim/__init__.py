@@ -3,7 +3,7 @@
 Read top-down:
 
 - :mod:`~forceopt.sim.base` — :class:`SimConfig` (time, gravity, force frame, the authors'
-  :class:`CompatConfig`), the :class:`Simulator` protocol, :class:`Rollout`;
+  :class:`CompatConfig`), the :class:`Simulator` and :class:`FrameModel` protocols, :class:`Rollout`;
 - :mod:`~forceopt.sim.params` / :mod:`~forceopt.sim.bodies` — the numbers a backend integrates,
   resolved once; :class:`BodyBatch`, the bodies of a batch (per-sample mass, inertia, gravity, keypoints);
 - backends, chosen in exactly one place, :func:`make_simulator`:
@@ -20,6 +20,7 @@ from forceopt.sim.base import (
     N_CONTACTS,
     STATE_DIM,
     CompatConfig,
+    FrameModel,
     Rollout,
     RolloutInfo,
     SimConfig,
@@ -50,4 +51,4 @@ def make_simulator(name: str, **options) -> Simulator:
 
 
 __all__ = ["N_CONTACTS", "SIMULATORS", "STATE_DIM", "BodyBatch", "CompatConfig", "DifferentiableStep",
-           "FDSteps", "FrameJacobian", "Rollout", "RolloutInfo", "SimConfig", "Simulator", "make_simulator"]
+           "FDSteps", "FrameJacobian", "FrameModel", "Rollout", "RolloutInfo", "SimConfig", "Simulator", "make_simulator"]

@@ -12,15 +12,20 @@ authors' conventions instead (DESIGN.md §6) so numbers in the paper's units can
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from forceopt.errors import ForceoptError, check_choice
-
 # Re-exported: the constants live in forceopt.conventions so no layer needs the simulator for them.
-from forceopt.conventions import (DATASETFORCE_GRAVITY_DIR, FORCE_FRAMES, G, N_CONTACTS, STATE_DIM,
-                                  default_gravity)
+from forceopt.conventions import (  # noqa: F401
+    DATASETFORCE_GRAVITY_DIR,
+    FORCE_FRAMES,
+    N_CONTACTS,
+    STATE_DIM,
+    G,
+    default_gravity,
+)
+from forceopt.errors import ForceoptError, check_choice
 
 # btMultiBody clamps every world component of v and ω to this after each substep (measured, DESIGN §4).
 VELOCITY_CLAMP = 100.0
@@ -192,11 +197,35 @@ class Rollout:
     info: RolloutInfo
 
 
+@runtime_checkable
+class FrameModel(Protocol):
+    """One object's frame dynamics under one :class:`SimConfig`: what the fit rolls out and
+    linearises (:func:`forceopt.fit.trajectory.simulate`). A backend's :meth:`Simulator.frame_model`
+    returns one: the exact CasADi model, central differences on PyBullet, torch autograd.
+
+    States (13,) ``[p, q(xyzw), v, ω]`` world frame SI; forces (K, 3) N world; contacts (K, 3) m object frame.
+    """
+
+    name: str
+
+    def step(self, state: np.ndarray, forces: np.ndarray, contacts: np.ndarray) -> np.ndarray:
+        """The next video frame's state (13,)."""
+        ...
+
+    def linearise(self, state: np.ndarray, forces: np.ndarray, contacts: np.ndarray):
+        """A :class:`forceopt.sim.finite_diff.FrameJacobian` of one frame: next_state (13,), d_state
+        (13, 13), d_force and d_contact (13, 3K)."""
+        ...
+
+
+@runtime_checkable
 class Simulator(Protocol):
     """What every backend provides (:func:`forceopt.sim.make_simulator` returns one).
 
     ``bodies`` is a :class:`forceopt.sim.bodies.BodyBatch` of B (or N) samples; states are
     ``[p, q(xyzw), v, ω]`` world frame SI, forces N world frame, contacts m object frame (origin COM).
+    The batch methods are each backend's own; the ``*_object`` conveniences (one object, float64
+    numpy, validated; :class:`forceopt.sim.bodies.ObjectCalls`) are built on them.
     """
 
     name: str
@@ -213,4 +242,25 @@ class Simulator(Protocol):
     def frame_jacobians(self, bodies, states, forces, contacts):
         """Derivatives of N independent frames: a :class:`forceopt.sim.finite_diff.FrameJacobian`
         with next_state (N, 13), d_state (N, 13, 13), d_force and d_contact (N, 13, 3K)."""
+        ...
+
+    def frame_model(self, obj, config: SimConfig) -> FrameModel:
+        """The fit's model of ``obj``'s frames under ``config``, with this backend's Jacobians."""
+        ...
+
+    def rollout_object(self, obj, state0, forces, contacts, config: SimConfig) -> np.ndarray:
+        """state0 (13,), forces (T, K, 3), contacts (K, 3) -> states (T+1, 13)."""
+        ...
+
+    def step_frame_object(self, obj, state, forces, contacts, config: SimConfig) -> np.ndarray:
+        """state (13,), forces (K, 3), contacts (K, 3) -> the next state (13,)."""
+        ...
+
+    def step_frames_object(self, obj, states, forces, contacts, config: SimConfig) -> np.ndarray:
+        """states (N, 13), forces (N, K, 3), contacts (N, K, 3) or (K, 3) -> next states (N, 13)."""
+        ...
+
+    def substep_states_object(self, obj, states, forces, contacts, config: SimConfig) -> np.ndarray:
+        """states (T, 13), forces (T−1, K, 3), contacts (K, 3) -> (T−1, n, 13) the state at the start
+        of every substep, each frame started from ``states[t]``."""
         ...

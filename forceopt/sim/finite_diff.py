@@ -205,3 +205,19 @@ class FDFrameModel:
 
     def linearise(self, state: np.ndarray, forces: np.ndarray, contacts: np.ndarray) -> FrameJacobian:
         return fd_frame_jacobian(self.sim, self.obj, state, forces, contacts, self.config, self.steps)
+
+
+class JacobianFrameModel:
+    """One object's frame dynamics on a backend with its own frame Jacobians (``frame_jacobians``:
+    autograd for torch): the :class:`forceopt.sim.base.FrameModel` of a backend without a dedicated one."""
+
+    def __init__(self, sim, obj, config: SimConfig):
+        self.sim, self.obj, self.config = sim, obj, config
+        self.name = sim.name
+
+    def step(self, state: np.ndarray, forces: np.ndarray, contacts: np.ndarray) -> np.ndarray:
+        """Next frame's state (13,) from state (13,), forces (K, 3) N world, contacts (K, 3) object."""
+        return self.sim.step_frame_object(self.obj, state, forces, contacts, self.config)
+
+    def linearise(self, state: np.ndarray, forces: np.ndarray, contacts: np.ndarray) -> FrameJacobian:
+        return frame_jacobian(self.sim, self.obj, state, forces, contacts, self.config)

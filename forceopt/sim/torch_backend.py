@@ -142,6 +142,13 @@ class TorchSimulator(ObjectCalls):
         forces = forces[:, None] if isinstance(forces, torch.Tensor) else np.asarray(forces, float)[:, None]
         return self.rollout(bodies, states, forces, contacts).states[:, 1]
 
+    def frame_model(self, obj, config):
+        """The fit's frame model of ``obj`` with this backend's exact (autograd) Jacobians
+        (:class:`forceopt.sim.finite_diff.JacobianFrameModel`)."""
+        from forceopt.sim.finite_diff import JacobianFrameModel
+
+        return JacobianFrameModel(self, obj, config)
+
     def frame_jacobians(self, bodies: BodyBatch, states, forces, contacts):
         """Exact (autograd) Jacobians of N independent frames as a float64 numpy
         :class:`forceopt.sim.finite_diff.FrameJacobian`: next_state (N, 13), d_state (N, 13, 13),
