@@ -1,5 +1,6 @@
 """Paper-width joint training step (paper preset, batch 64, the embedded default data), variants
-interleaved in one process, medians of wall and CPU seconds per step (issue 21's measurements).
+interleaved in one process, medians of wall and CPU seconds, minor-fault MB and system seconds per
+step (issue 21's measurements).
 
 ``PYTHONPATH=. python bench/sim_core_step_ab.py --threads T --rounds R --variants A,B
 [--keep-freed-memory]``. Variants: ``adjoint`` / ``autograd`` — the torch backend's backward, the
@@ -12,6 +13,7 @@ import argparse
 import dataclasses
 import json
 import os
+import resource
 import statistics as st
 import sys
 import time
@@ -58,7 +60,7 @@ mcfg = {k: dataclasses.replace(model.cfg, parallel_towers=(k != "sequential")) f
 opt = make_optimizer(model, 1e-3)
 model.train()
 bs, i = 64, 0
-res = {k: {"wall": [], "cpu": []} for k in names}
+res = {k: {"wall": [], "cpu": [], "faults": [], "sys": []} for k in names}
 load0 = os.getloadavg()[0]
 for r in range(a.rounds + 1):
     for k in (names if r % 2 == 0 else names[::-1]):
@@ -66,6 +68,7 @@ for r in range(a.rounds + 1):
         rows = [(i * bs + j) % len(ctx.train) for j in range(bs)]
         i += 1
         batch = collate([ctx.train[j] for j in rows])
+        r0 = resource.getrusage(resource.RUSAGE_SELF)
         t, c = time.perf_counter(), time.process_time()
         pred = model(batch, batch_features(ctx.backbone, ctx.train_table, batch), sims[k])
         terms = compute_loss(pred, batch, sims[k].objects, ctx.camera, cfg.mode, cfg.loss)
@@ -75,11 +78,15 @@ for r in range(a.rounds + 1):
         if r:
             res[k]["wall"].append(time.perf_counter() - t)
             res[k]["cpu"].append(time.process_time() - c)
+            r1 = resource.getrusage(resource.RUSAGE_SELF)
+            res[k]["faults"].append((r1.ru_minflt - r0.ru_minflt) * 4096 / 2 ** 20)
+            res[k]["sys"].append(r1.ru_stime - r0.ru_stime)
 out = {"threads": a.threads, "rounds": a.rounds, "keep_freed_memory": a.keep_freed_memory,
        "load_average_1min": [load0, os.getloadavg()[0]], "train_clips": len(ctx.train)}
 for k, d in res.items():
     out[k] = {"wall_median": st.median(d["wall"]), "cpu_median": st.median(d["cpu"]),
-              "wall": [round(x, 3) for x in d["wall"]]}
+              "wall": [round(x, 3) for x in d["wall"]],
+              "minor_fault_mb_median": st.median(d["faults"]), "sys_s_median": st.median(d["sys"])}
 f, l = names[0], names[-1]
 out["ratio_wall_last_over_first"] = out[l]["wall_median"] / out[f]["wall_median"]
 out["ratio_cpu_last_over_first"] = out[l]["cpu_median"] / out[f]["cpu_median"]
