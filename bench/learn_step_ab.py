@@ -1,7 +1,7 @@
 """Before/after of the learn speed work in ONE process (the machine is shared: compare only within a run).
 
 ``python bench/learn_step_ab.py --data DIR [--objects NAME] [--threads 2] [--rounds 4]
-[--variants main,after] [--keep-freed-memory]`` alternates training batches of the paper preset's joint
+[--variants main,after]`` alternates training batches of the paper preset's joint
 model between variants of the forward, on the same data and weights, and prints one JSON object with the
 median wall and CPU seconds per batch of each (and the minor page faults), the ratio of the last variant
 to the first, and the load average before and after. Variants:
@@ -13,9 +13,7 @@ to the first, and the load average before and after. Variants:
   commit's ``batch_features`` gave them, with fused Adam;
 - ``after``: the current forward on the cache's float16 rows, with fused Adam.
 
-Each batch is timed from the feature gather to the optimiser step. ``--keep-freed-memory`` applies
-``learn.memory.keep_freed_memory`` (as ``learn.train`` and ``learn.bench`` do) to the whole process, all
-variants alike: its own effect is measured across two runs, with and without.
+Each batch is timed from the feature gather to the optimiser step.
 """
 
 import argparse
@@ -40,13 +38,8 @@ def main() -> None:
     p.add_argument("--threads", type=int, default=torch.get_num_threads())
     p.add_argument("--rounds", type=int, default=4)
     p.add_argument("--variants", default="main,after")
-    p.add_argument("--keep-freed-memory", action="store_true")
     a = p.parse_args()
     torch.set_num_threads(a.threads)
-    if a.keep_freed_memory:
-        from learn.memory import keep_freed_memory
-
-        keep_freed_memory()
     from test_learn_speed import main_forward, reference_forward
 
     from learn import config as C
@@ -93,7 +86,7 @@ def main() -> None:
                 res[k]["cpu"].append(time.process_time() - c)
                 res[k]["faults"].append(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0)
     out = {"threads": a.threads, "rounds": a.rounds, "load_average_1min": [load0, os.getloadavg()[0]],
-           "train_clips": len(ctx.train), "keep_freed_memory": a.keep_freed_memory,
+           "train_clips": len(ctx.train),
            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
     for k, d in res.items():
         out[k] = {"seconds_per_batch": st.median(d["wall"]), "cpu_seconds_per_batch": st.median(d["cpu"]),

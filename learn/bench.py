@@ -4,10 +4,9 @@
 - ``epoch``: seconds of one training epoch (forward + backward + Adam over every train clip) in a mode on
   a dataset (default: joint on the embedded demo data with the ``paper`` preset's widths, cached
   features, ``--grad exact``), extrapolated from ``--batches`` batches when given (after ``--warmup``
-  untimed ones), with the CPU seconds and the forward / backward / optimiser split; the same with the
-  towers' LSTMs one after the other if ``--sequential`` (``--sequential-towers``: the same numbers, the
-  old schedule) and with ``--grad central`` (FD-PyBullet) if ``--central`` (also with its rollouts over
-  ``--fd-workers N`` processes when given);
+  untimed ones), with the CPU seconds and the forward / backward / optimiser split; the same with
+  ``--grad central`` (FD-PyBullet) if ``--central`` (also with its rollouts over ``--fd-workers N``
+  processes when given);
 - ``peak_rss_mb``: the process's peak resident memory.
 Compare numbers only within one run (the machine is shared).
 """
@@ -81,7 +80,7 @@ def bench_epoch(cfg: C.LearnConfig, data, batches: int | None, warmup: int = 0) 
     return {"mode": cfg.mode, "grad": cfg.sim.grad, "train_clips": len(ctx.train), "batch_size": bs,
             "batches_requested": batches, "batches_timed": n, "warmup_batches": warmup,
             "objects": list(cfg.data.objects) or "all",
-            "parallel_towers": cfg.model.parallel_towers, "fd_workers": cfg.sim.fd_workers,
+            "fd_workers": cfg.sim.fd_workers,
             "seconds_per_batch": wall / n, "cpu_seconds_per_batch": cpu / n,
             "seconds_per_batch_split": {k: v / n for k, v in split.items()},
             "seconds_per_epoch": wall / n * n_total,
@@ -100,8 +99,6 @@ def main(argv=None) -> int:
     p.add_argument("--central", action="store_true", help="also time --grad central (FD-PyBullet)")
     p.add_argument("--fd-workers", type=int, default=0,
                    help="with --central: also time it with the rollouts over N worker processes")
-    p.add_argument("--sequential", action="store_true",
-                   help="also time exact with the towers' LSTMs one after the other (--sequential-towers)")
     p.add_argument("--no-efficientnet", action="store_true")
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
@@ -115,9 +112,6 @@ def _bench(args) -> int:
             raise ForceoptError(f"{flag}: must be a whole number >= {least}, got {value}")
     if args.fd_workers and not args.central:
         raise ForceoptError("--fd-workers: times --grad central's rollouts, so it needs --central")
-    from learn.memory import keep_freed_memory
-
-    allocator = keep_freed_memory()  # as learn.train does
     from learn.data import ClipDataset
 
     objects = tuple(o for o in (args.objects or "").split(",") if o)
@@ -130,9 +124,6 @@ def _bench(args) -> int:
                                                                             "efficientnet_lite0")
     warm = args.warmup if args.batches is not None else 0
     out["epoch"] = [bench_epoch(cfg, args.data, args.batches, warm)]
-    if args.sequential:
-        seq = cfg.replace(model=dataclasses.replace(cfg.model, parallel_towers=False))
-        out["epoch"].append(bench_epoch(seq, args.data, args.batches, warm))
     if args.central:
         cen = cfg.replace(sim=dataclasses.replace(cfg.sim, grad="central"))
         out["epoch"].append(bench_epoch(cen, args.data, args.batches, warm))
@@ -141,7 +132,6 @@ def _bench(args) -> int:
             out["epoch"].append(bench_epoch(cen, args.data, args.batches, warm))
     out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     out["data"] = str(ds.root)
-    out["keep_freed_memory"] = allocator
     print(json.dumps(out, sort_keys=True))
     return 0
 

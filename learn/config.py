@@ -204,9 +204,6 @@ class ModelConfig:
         motion_window: 0: the raw differences; an odd w ≥ 3: the Savitzky–Golay derivatives of a
             quadratic fitted over w frames (:func:`learn.parts.motion_channels`), whose acceleration is
             not the features' frame-to-frame jitter.
-        parallel_towers: how, not what: run the two towers' encoder LSTMs (joint, separate) at the same
-            time, forward and backward, on two threads that share the intra-op threads
-            (:mod:`learn.concurrent`; off without ≥ 2 threads or under DDP). The same numbers either way.
     """
 
     embed_channels: int = 64
@@ -234,7 +231,6 @@ class ModelConfig:
     decoder_keypoints: bool = False
     motion: str = "none"
     motion_window: int = 0
-    parallel_towers: bool = True
 
     def __post_init__(self):
         _choice("contacts", self.contacts, ("gt", "tower"))
@@ -442,6 +438,8 @@ RETIRED = {
     "ModelConfig": {
         "surface_samples": "it was never used: the soft-surface head and the cone head always read the "
                            "object table's 256 surface samples (dropped in 75b57e2)",
+        "parallel_towers": "it chose how the towers' LSTMs ran (at once or in turn), never the numbers; "
+                           "the towers now always run in turn (learn.concurrent removed, issue 21)",
     },
 }
 

@@ -24,7 +24,6 @@ from torch import nn
 from forceopt.errors import ForceoptError
 from forceopt.geometry.camera import Camera
 from forceopt.geometry.rotations import unitquat_to_rotmat
-from learn.concurrent import Branches
 from learn.config import ModelConfig
 from learn.data import ClipBatch, ObjectTable
 from learn.losses import project_keypoints
@@ -117,7 +116,6 @@ class ForceModel(nn.Module):
             self.regressor = ForceRegressor(cfg.hidden, cfg.state_embed, cfg.mlp_hidden, cfg.dropout, **head)
         if cfg.initial == "predicted":
             self.init_head = InitialStateHead(cfg.mlp_hidden, cfg.dropout)
-        self.branches = Branches(2)  # the two towers' LSTMs at once (ModelConfig.parallel_towers)
         side = int(round(feature_spatial ** 0.5))
         self.register_buffer("feature_mean", torch.zeros(c_backbone, side, side))
         self.register_buffer("feature_std", torch.ones(c_backbone, 1, 1))
@@ -150,8 +148,8 @@ class ForceModel(nn.Module):
         """Every tower's encoder on the features (standardised inside the frame embedding): [(out (B, T, H),
         h (B, H), c (B, H))] for the CP tower (if any), then the force tower (if any). Both towers' 1×1 convs
         run as one when they read the same input (without ``motion``: with it, the CP tower reads the
-        features, the force tower their motion channels); their LSTMs run at once (:mod:`learn.concurrent`)
-        when ``parallel_towers`` and there are ≥ 2 intra-op threads. ``context``, ``reach``: the clip's
+        features, the force tower their motion channels); their LSTMs run one after the other. ``context``,
+        ``reach``: the clip's
         features with its recording's frames either side, for the motion channels
         (:func:`learn.parts.motion_channels`)."""
         cp = getattr(self, "cp_tower", None)
@@ -168,8 +166,6 @@ class ForceModel(nn.Module):
             if force is not None:
                 frames += embed_frames([force["encoder"].frame], moving, *self._input_norm())
         xs = [e.lstm_input(f, pose0) for e, f in zip(encs, frames)]
-        if len(encs) > 1 and self._parallel(features):
-            return self.branches.run([e.recur for e in encs], xs)
         return [e.recur(*x) for e, x in zip(encs, xs)]
 
     def _feature_norm(self) -> tuple:
@@ -187,14 +183,6 @@ class ForceModel(nn.Module):
         n = self.motion_scale.shape[0]
         return (torch.cat([self.feature_mean, self.feature_mean.new_zeros(n, *self.feature_mean.shape[1:])]),
                 torch.cat([self.feature_std, torch.ones_like(self.motion_scale)]))
-
-    def _parallel(self, features) -> bool:
-        if not self.cfg.parallel_towers or torch.get_num_threads() < 2 or features.device.type != "cpu":
-            return False
-        # DDP's reducer expects every gradient from the engine's own backward; each rank has its cores
-        import torch.distributed as dist
-
-        return not (dist.is_available() and dist.is_initialized())
 
     def predict_contacts(self, last, batch: ClipBatch, objects: ObjectTable):
         """(B, K, 3) m object frame from the CP tower's last output ``last`` (B, H), or the prior alone

@@ -158,8 +158,8 @@ class SequenceEncoder(nn.Module):
 
     forward(feats (B, T, C, h, w), pose0 (B, 7) [p m, q xyzw]) -> (out (B, T, H), (h, c) of the last layer
     (B, H) each) — the "sequence embedding" that starts the decoder. The same in two halves,
-    ``recur(*lstm_input(frame(feats), pose0))``: the second is a pure function of its inputs that draws
-    no random numbers, so two towers' second halves can run at once (:mod:`learn.concurrent`).
+    ``recur(*lstm_input(frame(feats), pose0))``, the second a pure function of its inputs that draws
+    no random numbers.
 
     The first layer reads the pose embedding once per clip, not once per frame (:mod:`learn.lstm`); the
     numbers are ``nn.LSTM``'s on the concatenated input, to float rounding.

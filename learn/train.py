@@ -540,8 +540,7 @@ def make_config(args) -> C.LearnConfig:
                                 contact_residual=cfg.model.contact_residual and not args.no_contact_residual,
                                 torque_residual=cfg.model.torque_residual and not args.no_torque_residual,
                                 force_plane=given(args.force_plane, cfg.model.force_plane),
-                                decoder_contacts=cfg.model.decoder_contacts and not args.no_decoder_contacts,
-                                parallel_towers=cfg.model.parallel_towers and not args.sequential_towers)
+                                decoder_contacts=cfg.model.decoder_contacts and not args.no_decoder_contacts)
     train = dataclasses.replace(cfg.train, seed=args.seed, lr=given(args.lr, cfg.train.lr),
                                 epochs=given(args.epochs, cfg.train.epochs),
                                 separate_epochs=given(args.separate_epochs, cfg.train.separate_epochs),
@@ -600,9 +599,6 @@ def run(cfg: C.LearnConfig, data, run_dir: Path, pseudo_labels=None, resume=Fals
     import contextlib
 
     from learn import distributed as D
-    from learn.memory import keep_freed_memory
-
-    keep_freed_memory()  # each step's tensors reuse the last step's pages (learn.memory)
     distributed = D.init_if_needed()
     run_dir = Path(run_dir)
     check_output_dir(run_dir, RF.OWNED, try_write=True)
@@ -785,8 +781,6 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--fingertips", action="store_true",
                    help="append each frame's annotated 2D fingertips to a 1×1 feature (moments, oracle): "
                         "a hand-keypoint detector's output, so the contact tower sees the fingers")
-    p.add_argument("--sequential-towers", action="store_true",
-                   help="run the two towers' LSTMs one after the other (default: at once; the same numbers)")
     p.add_argument("--threads", type=int, default=None, help=THREADS_HELP)
     p.add_argument("--no-progress", action="store_true")
     return p

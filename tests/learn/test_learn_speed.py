@@ -2,8 +2,8 @@
 
 ``reference_forward`` is ``ForceModel.forward`` as it was before the speed work (commit 28154fa): each
 tower's own 1×1 conv, the CP tower's LSTM, then the force tower's LSTM, one after the other. The model
-now stacks the towers' convs into one and runs the two LSTMs at once (``learn.concurrent``); these tests
-hold it to the reference's outputs and gradients, at the tiny and at the paper's widths.
+now stacks the towers' convs into one; these tests hold it to the reference's outputs and gradients, at
+the tiny and at the paper's widths.
 """
 
 from __future__ import annotations
@@ -17,7 +17,6 @@ from torch.nn import functional as F
 
 from forceopt.errors import ForceoptError
 from learn.baselines import train_mean_contacts
-from learn.concurrent import Branches
 from learn.config import preset
 from learn.losses import compute_loss
 from learn.model import ForceModel, Prediction
@@ -74,7 +73,7 @@ def _main_recur(enc, x, *weights):
 def _main_encode(model, features, pose0):
     """``ForceModel.encode`` of commit 48a17b0 with its standardisation: features standardised in one
     float32 pass, the towers' convs stacked into one mkldnn conv, ``torch.lstm`` on [frame, pose] at
-    every frame; the towers side by side as now."""
+    every frame."""
     if model.cfg.feature_norm:
         inv = 1 / model.feature_std
         features = torch.addcmul(-model.feature_mean * inv, features.float(), inv)
@@ -89,10 +88,7 @@ def _main_encode(model, features, pose0):
     for e, f in zip(encs, frames):
         e0 = e.init(pose0.float())[:, None].expand(-1, f.shape[1], -1)
         xs.append((torch.cat([f, e0], -1), *[w for layer in e.lstm.all_weights for w in layer]))
-    fns = [lambda *a, e=e: _main_recur(e, *a) for e in encs]
-    if model._parallel(features):
-        return model.branches.run(fns, xs)
-    return [fn(*x) for fn, x in zip(fns, xs)]
+    return [_main_recur(e, *x) for e, x in zip(encs, xs)]
 
 
 def main_forward(model: ForceModel, batch, features, sim) -> Prediction:
@@ -108,7 +104,8 @@ def main_forward(model: ForceModel, batch, features, sim) -> Prediction:
 
 @pytest.fixture()
 def two_threads():
-    """The parallel path needs ≥ 2 intra-op threads (it falls back to one after the other below that)."""
+    """≥ 2 intra-op threads, the conditions these tests were written under (the towers then ran side by
+    side, learn.concurrent, since removed)."""
     n = torch.get_num_threads()
     torch.set_num_threads(max(2, n))
     yield
@@ -145,11 +142,7 @@ def test_fast_forward_and_gradients_equal_the_reference(mode, widths, two_thread
     cfg, model, sim = _setup("tiny", mode, train_ds, **widths)
     model.train()  # tiny has no dropout: train mode, deterministic, separate's teacher forcing on
     feats = train_table[mixed_batch.frame_index].float()
-    calls = []
-    run = model.branches.run
-    model.branches.run = lambda *a: calls.append(1) or run(*a)
     new = model(mixed_batch, feats, sim)
-    assert calls, "the parallel path did not run"
     ln, gn = _loss_and_grads(cfg, model, new, mixed_batch, train_ds)
     ref = reference_forward(model, mixed_batch, feats, sim)
     lr, gr = _loss_and_grads(cfg, model, ref, mixed_batch, train_ds)
@@ -171,56 +164,6 @@ def test_paper_widths_give_the_reference_outputs(two_threads, train_ds, train_ta
         new, ref = model(b, feats, sim), reference_forward(model, b, feats, sim)
     for k in ("contacts", "forces", "states"):
         assert _close(getattr(new, k), getattr(ref, k), 1e-5), k
-
-
-def test_parallel_and_sequential_towers_agree_with_dropout_and_in_evaluation(two_threads, train_ds, train_table,
-                                                                              mixed_batch):
-    """Same seed, same dropout masks, same numbers whichever way the towers run; no_grad works too."""
-    feats = train_table[mixed_batch.frame_index].float()
-    outs = {}
-    for parallel in (True, False):
-        cfg, model, sim = _setup("tiny", "joint", train_ds, dropout=0.3, parallel_towers=parallel)
-        model.train()
-        torch.manual_seed(5)
-        pred = model(mixed_batch, feats, sim)
-        loss, grads = _loss_and_grads(cfg, model, pred, mixed_batch, train_ds)
-        model.eval()
-        with torch.no_grad():
-            ev = model(mixed_batch, feats, sim)
-        outs[parallel] = (pred.forces.detach(), loss, grads, ev.forces)
-    (f1, l1, g1, e1), (f0, l0, g0, e0) = outs[True], outs[False]
-    assert _close(f1, f0, 1e-6) and _close(l1, l0, 1e-6) and _close(e1, e0, 1e-6)
-    assert all(_close(g1[n], g0[n], 1e-5) for n in g0)
-
-
-def test_branches_give_the_gradients_of_one_after_the_other(two_threads):
-    torch.manual_seed(0)
-    lstms = [torch.nn.LSTM(6, 5, num_layers=2, batch_first=True) for _ in range(2)]
-    xs = [torch.randn(3, 4, 6, requires_grad=True) for _ in range(2)]
-
-    def loss(outs):
-        (o1, h1), (o2, h2) = outs
-        return (o1[:, -1] ** 2).sum() + h1.sum() + (o2 ** 3).sum()  # h2 unused: no gradient flows in
-
-    def branch(lstm):
-        def f(x, *w):  # a pure function of its inputs: the weights come in
-            out, h, _ = torch.lstm(x, (x.new_zeros(2, 3, 5),) * 2, list(w), True, 2, 0.0, True, False, True)
-            return out, h[-1]
-        return f
-
-    grads = []
-    for parallel in (True, False):
-        ins = [(x * 2.0, *[t for layer in m.all_weights for t in layer]) for x, m in zip(xs, lstms)]
-        if parallel:  # non-leaf inputs: gradients must flow on to xs
-            outs = Branches(2).run([branch(m) for m in lstms], ins)
-        else:
-            outs = [branch(m)(*x) for m, x in zip(lstms, ins)]
-        loss(outs).backward()
-        ps = [p for m in lstms for p in m.parameters()] + xs
-        grads.append([p.grad.clone() for p in ps])
-        for p in ps:
-            p.grad = None
-    assert all(torch.allclose(a, b, rtol=1e-6, atol=1e-7) for a, b in zip(*grads))
 
 
 def test_fd_workers_give_the_in_process_central_gradient(train_ds, mixed_batch):
