@@ -10,7 +10,8 @@ mkldnn's fused layer at these sizes on one core.
 
 The maths is ``torch.lstm``'s (gate order i, f, g, o; c_t = f·c_{t-1} + i·g, h_t = o·tanh(c_t); zero
 initial state), so the numbers equal ``torch.lstm`` on ``cat([x_t, s])`` to float rounding
-(``tests/learn/test_learn_speed.py``).
+(``tests/learn/test_learn_speed.py``). Used on the CPU, where it was measured; other devices run
+torch's LSTM (:meth:`learn.parts.SequenceEncoder.recur`).
 """
 
 from __future__ import annotations

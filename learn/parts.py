@@ -39,9 +39,9 @@ def embed_frames(embeds: list[FrameEmbed], feats, mean=None, std=None) -> list[t
     float32) -> [(B, T, E·h·w)] float32, standardised first as (feats − mean) / std when given (mean
     (C, h, w), std (C, 1, 1)).
 
-    ONE 1×1 convolution with the towers' kernels stacked (:mod:`learn.pointwise`: chunked GEMMs), the
-    standardisation folded into it: W·((x − m)/s) + b = (W/s)·x + (b − (W/s)·m), whose bias varies over
-    the map (m does). The same numbers as standardising, then each tower's conv alone, to float rounding;
+    ONE 1×1 convolution with the towers' kernels stacked (on the CPU :mod:`learn.pointwise`'s chunked
+    GEMMs, measured faster there; torch's convolution on other devices), the standardisation folded
+    into it: W·((x − m)/s) + b = (W/s)·x + (b − (W/s)·m), whose bias varies over the map (m does). The same numbers as standardising, then each tower's conv alone, to float rounding;
     then each tower's activation and dropout, in list order."""
     b, t, c = feats.shape[:3]
     w = torch.cat([e.conv.weight for e in embeds]).flatten(1)  # (E, C)
@@ -49,7 +49,8 @@ def embed_frames(embeds: list[FrameEmbed], feats, mean=None, std=None) -> list[t
     if mean is not None:
         w = w / std.reshape(1, c)
         bias = bias - w @ mean.reshape(c, -1)
-    y = pointwise_conv(feats.reshape(b * t, c, -1), w, bias.expand(-1, feats.shape[3] * feats.shape[4]))
+    x, bias = feats.reshape(b * t, c, -1), bias.expand(-1, feats.shape[3] * feats.shape[4])
+    y = pointwise_conv(x, w, bias) if x.device.type == "cpu" else F.conv1d(x.to(w.dtype), w[:, :, None]) + bias
     y = y.split([e.conv.out_channels for e in embeds], 1)
     return [e.drop(F.leaky_relu(yi, 0.01)).reshape(b, t, -1) for e, yi in zip(embeds, y)]
 
@@ -161,8 +162,9 @@ class SequenceEncoder(nn.Module):
     ``recur(*lstm_input(frame(feats), pose0))``, the second a pure function of its inputs that draws
     no random numbers.
 
-    The first layer reads the pose embedding once per clip, not once per frame (:mod:`learn.lstm`); the
-    numbers are ``nn.LSTM``'s on the concatenated input, to float rounding.
+    On the CPU the first layer reads the pose embedding once per clip, not once per frame
+    (:mod:`learn.lstm`, measured faster there); the numbers are ``nn.LSTM``'s on the concatenated input,
+    to float rounding. On other devices torch's fused LSTM runs on that input.
     """
 
     def __init__(self, c_in: int, spatial: int, embed: int, init_embed: int, hidden: int, layers: int,
@@ -182,6 +184,8 @@ class SequenceEncoder(nn.Module):
         """The LSTM (zero initial state) on ``[x_t, e0]`` with ``weights``: x (B, T, F), e0 (B, I - F) ->
         out (B, T, H), last layer's final h (B, H) and c (B, H)."""
         lstm = self.lstm
+        if x.device.type != "cpu":
+            return _torch_lstm(lstm, x, e0, weights, self.training)
         out, c = lstm_layer(x, e0, *weights[:4])  # out time-major (T, B, H)
         if lstm.num_layers > 1:
             # nn.LSTM's dropout on every layer's output but the last; torch.lstm below applies it
@@ -196,6 +200,15 @@ class SequenceEncoder(nn.Module):
     def forward(self, feats, pose0):
         out, h, c = self.recur(*self.lstm_input(self.frame(feats), pose0))
         return out, (h, c)
+
+
+def _torch_lstm(lstm: nn.LSTM, x, e0, weights, training: bool):
+    """:meth:`SequenceEncoder.recur` as ``torch.lstm`` (``nn.LSTM``'s function) on ``[x_t, e0]``."""
+    h0 = x.new_zeros(lstm.num_layers, x.shape[0], lstm.hidden_size)
+    seq = torch.cat([x, e0[:, None].expand(-1, x.shape[1], -1)], -1)
+    out, h, c = torch.lstm(seq, (h0, h0), list(weights), lstm.bias, lstm.num_layers, lstm.dropout, training,
+                           lstm.bidirectional, True)
+    return out, h[-1], c[-1]
 
 
 class ContactHead(nn.Module):

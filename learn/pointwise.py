@@ -10,7 +10,8 @@ float32 copy alive (the input is saved as it came, float16 from the cache).
 
 ``pointwise_conv(x (N, C, S), weight (E, C), bias (E, S)) -> (N, E, S)`` float32 (S = h·w, the bias may
 vary over the map: a standardisation folded into the weights leaves one); differentiable w.r.t. all
-three (x only when it requires grad, e.g. fine-tuning).
+three (x only when it requires grad, e.g. fine-tuning). Used on the CPU, where it was measured; other
+devices run torch's convolution (:func:`learn.parts.embed_frames`).
 """
 
 from __future__ import annotations
