@@ -12,8 +12,7 @@ Keys:
   fd_jacobian_ms                one frame's central-difference Jacobian, all 43 inputs, PyBullet
   raw_rollouts_ms               the same 87 rollouts as bare pybullet calls with constant arguments
                                 (a textbook rollout: per substep pose read, net force, torque, step),
-                                nothing else — what batched FD must beat (the backend's independent
-                                frames skip the per-substep pose read and force call)
+                                nothing else — what batched FD must beat
   raw_rollouts_5forces_ms       87 rollouts of the naive sequence (5 applyExternalForce per substep)
   replica_fwd_bwd_ms_per_clip_b1 / _b64   10-frame clip, forward + backward (autograd), per clip
   fd_pybullet_ms_per_clip       10 frames of PyBullet FD Jacobians

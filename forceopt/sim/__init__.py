@@ -8,11 +8,14 @@ Read top-down:
   resolved once; :class:`BodyBatch`, the bodies of a batch (per-sample mass, inertia, gravity, keypoints);
 - backends, chosen in exactly one place, :func:`make_simulator`:
   ``"pybullet"`` the reference (what the paper used), ``"torch"`` the exact batched differentiable
-  replica (autograd), ``"casadi"`` the same integrator in CasADi symbols with
-  exact frame Jacobians (the fit's model, :meth:`CasadiSimulator.frame_model`);
+  replica (autograd), ``"casadi"`` the same integrator in CasADi symbols with exact frame Jacobians
+  (the fit's model, :meth:`CasadiSimulator.frame_model`); the replicas share Bullet's integrator
+  constants from :mod:`~forceopt.sim.integrator`;
 - :mod:`~forceopt.sim.finite_diff` — batched central / authors' finite-difference Jacobians;
+  :mod:`~forceopt.sim.fd_workers` — the same on PyBullet spread over worker processes;
 - :mod:`~forceopt.sim.differentiable` — :class:`DifferentiableStep`, the torch function the fit and
-  ``learn`` train through.
+  ``learn`` train through, and :class:`~forceopt.sim.differentiable.JacobianStep` for Jacobians from
+  elsewhere.
 """
 
 from forceopt.errors import ForceoptError

@@ -25,11 +25,8 @@ class FDWorkers:
     """Central-difference Jacobians (``forceopt.sim.finite_diff.fd_frame_jacobians`` on PyBullet) of a
     batch, its rows split over ``n`` worker processes that each own a PyBullet client and the objects'
     bodies (``learn``'s ``SimLayerConfig.fd_workers``): ``n`` cores share the PyBullet work. Each frame's
-    87 perturbed steps run where its row is, rows sorted by object. When every worker gets whole object
-    groups the result is the in-process one bit for bit; a group split over workers changes how the
-    PyBullet backend's vectorised frame path chunks and chooses its frames (``step_frames``: groups of
-    fewer than 128 frames take its read-back loop), which moves results by ~1e-14 relative, the
-    backend's own agreement between its two paths (tests hold both).
+    87 perturbed steps run where its row is, rows sorted by object; each frame is stepped on its own, so
+    the result is the in-process one bit for bit however the rows are split.
 
     Args:
         objects: the objects that ``index`` rows point into; sim_config: the dataset's SimConfig;

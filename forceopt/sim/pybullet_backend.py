@@ -22,14 +22,12 @@ What it does, and why:
   frame from forces and contacts — this replaces 5 force calls plus per-substep Python vector math by
   one small matmul and 2 calls. Rollouts (and body-frame or float32-lever-arm frames) read the pose
   before every substep for it; its 18 non-zero entries and the net force come as one flat row per frame.
-- Independent frames (``step_frames``: finite differences, 87 per Jacobian), at least 128 of an object
-  in a call, issue fewer calls than a bare rollout (:meth:`PyBulletSimulator._run_frames`): the net force is folded into the world's
-  gravity (one call per frame, not one per substep), and every substep's torque is precomputed for
-  all frames at once — substep 0's at a bit-exact replay of Bullet's reset read-back, later ones at
-  the rotation the replica's numpy integrator predicts, checked at the frame's end against where
-  Bullet's own integration got (a frame off by more than 1e-12 is rerun with pose reads). Results
-  equal the read-back loop's to ~1e-14, not bit for bit. (Stepping many bodies in one world does not
-  help: Bullet's step cost per body grows with their number, 1.9 µs at 1 body, 7 µs at 64.)
+- Independent frames (``step_frames``: finite differences, 87 per Jacobian) run the same loop, one
+  reset per frame. Every substep's torque is aimed with the pose Bullet reports there, never with a
+  prediction of it: the reference stands on PyBullet alone. (A vectorised path that aimed them with the
+  torch replica's numpy integrator saved ~20 % of this loop's time, measured; it made the reference
+  lean on the code it validates, and was removed.) Stepping many bodies in one world does not help:
+  Bullet's step cost per body grows with their number, 1.9 µs at 1 body, 7 µs at 64.
 - Quaternion sign: PyBullet rebuilds q from a rotation matrix, so its sign can flip between reads.
   Every returned quaternion is put in the hemisphere of the previous frame's (⟨q_t, q_{t-1}⟩ ≥ 0;
   for a single step, of the input state's q). The torch replica never flips sign within a rollout,
@@ -53,12 +51,11 @@ import numpy as np
 import pybullet
 
 from forceopt.errors import check_shape
-from forceopt.geometry.kinematics import QUATMUL_MAP, ROTMAT_MAP, body_torque_matrices, torque_matrices
+from forceopt.geometry.kinematics import torque_matrices
 from forceopt.geometry.rotations import quat_conjugate, quat_multiply, rotmat_to_unitquat
 from forceopt.sim.base import STATE_DIM, Rollout, RolloutInfo
 from forceopt.sim.bodies import BodyBatch, ObjectCalls, refuse_grad
 from forceopt.sim.compat import float32_lever_arms, prepare_contacts
-from forceopt.sim.integrator import StepConsts, frame_orientations
 from forceopt.sim.params import VELOCITY_CLAMP, Dynamics
 from forceopt.sim.validate import as_array, check_batch_inputs
 
@@ -305,73 +302,6 @@ class PyBulletSimulator(ObjectCalls):
         out[:, 3:7] *= np.where((out[:, 3:7] * states[:, 3:7]).sum(1) < 0, -1.0, 1.0)[:, None]
         return out, None, hits
 
-    # ------------------------------------------------------------------ independent frames (FD)
-    def _run_frames(self, obj, dyn: Dynamics, states: np.ndarray, forces: np.ndarray,
-                    contacts: np.ndarray) -> tuple[np.ndarray, int]:
-        """N independent one-frame steps with world-frame forces (the hot path of finite
-        differences): states (N, 13), forces (N, K, 3) N world, contacts (N, K, 3) object frame ->
-        (next states (N, 13), count of frames ending at the ±100 bound).
-
-        Per frame it issues fewer calls than a bare rollout: the net force is folded into the
-        world's gravity (one ``setGravity`` instead of a force call per substep: Bullet then adds
-        m·(g + ΣF/m), within an ulp of ΣF + m·g), and every substep's torque comes precomputed,
-        vectorised over all frames — so no pose read or matrix call inside a frame. Substep 0's
-        torque is taken at Bullet's reset read-back, replayed bit for bit; later substeps' at the
-        rotation the replica's numpy integrator predicts there (:func:`forceopt.sim.integrator.
-        frame_orientations`, ~1e-16 from Bullet's). Bullet still integrates every substep. Each
-        frame's predicted end orientation is checked against the one Bullet reaches; a frame
-        further off than :data:`_PREDICTION_TOL` (none in the tests and benchmarks: the two agree
-        to ~1e-15) is rerun by :meth:`_run`, which reads the pose before every substep. Results
-        equal that read-back loop's to ~1e-14 (not bit for bit)."""
-        cid, uid, frame = self._prepare(obj, dyn)
-        n, n_free = forces.shape[0], dyn.substeps - dyn.force_substeps
-        gravity = [float(x) for x in dyn.gravity]
-        get_pose, get_vel = pybullet.getBasePositionAndOrientation, pybullet.getBaseVelocity
-        apply_t, world_frame = pybullet.applyExternalTorque, pybullet.WORLD_FRAME
-        step = pybullet.stepSimulation
-        reset_pose, reset_vel = pybullet.resetBasePositionAndOrientation, pybullet.resetBaseVelocity
-        set_gravity = pybullet.setGravity
-        out = np.empty((n, STATE_DIM))
-        verify = np.zeros(n, bool)
-        with _cyclic_gc_paused():
-            try:
-                for lo in range(0, n, _CHUNK):  # chunks: the vectorised work stays in cache
-                    sl = slice(lo, min(n, lo + _CHUNK))
-                    inputs, g_fold, taus, q_end = _frame_schedule(frame, dyn, states[sl], forces[sl],
-                                                                  contacts[sl])
-                    rows: list = []
-                    for g3, p3, q4, v3, w3, frame_taus in zip(
-                            g_fold.tolist(), inputs[:, 0:3].tolist(), inputs[:, 3:7].tolist(),
-                            inputs[:, 7:10].tolist(), inputs[:, 10:13].tolist(), taus.tolist()):
-                        set_gravity(g3[0], g3[1], g3[2], cid)
-                        reset_pose(uid, p3, q4, cid)
-                        reset_vel(uid, v3, w3, cid)
-                        for tau in frame_taus:
-                            apply_t(uid, -1, tau, world_frame, cid)
-                            step(cid)
-                        if n_free:
-                            set_gravity(gravity[0], gravity[1], gravity[2], cid)
-                            for _ in range(n_free):
-                                step(cid)
-                        pos, quat = get_pose(uid, cid)
-                        lin, ang = get_vel(uid, cid)
-                        rows.append(pos + quat + lin + ang)
-                    out[sl] = rows
-                    if q_end is not None:  # the prediction must match where Bullet got to
-                        q = out[sl, 3:7]
-                        err = np.minimum(np.abs(q - q_end), np.abs(q + q_end)).max(axis=1)
-                        verify[sl] = ~(err <= _PREDICTION_TOL)  # NaN fails too
-            finally:
-                set_gravity(gravity[0], gravity[1], gravity[2], cid)  # the world's own gravity again
-        if frame.to_object is not None:  # B -> O
-            out[:, 3:7] = out[:, 3:7] @ frame.to_object
-        out[:, 3:7] *= np.where((out[:, 3:7] * states[:, 3:7]).sum(1) < 0, -1.0, 1.0)[:, None]
-        if verify.any():
-            out[verify] = self._run(obj, dyn, states[verify], forces[verify], contacts[verify],
-                                    chain=False)[0]
-        hits = int((np.abs(out[:, 7:13]) >= VELOCITY_CLAMP).any(1).sum())
-        return out, hits
-
     # ------------------------------------------------------------------ the protocol
     def rollout(self, bodies: BodyBatch, state0, forces, contacts, substeps: bool = False) -> Rollout:
         """state0 (B, 13), forces (B, T, K, 3) N world, contacts (B, K, 3) or (K, 3) m object frame ->
@@ -405,14 +335,9 @@ class PyBulletSimulator(ObjectCalls):
         lever32, body_frame = _lever32(bodies), bodies.force_frame == "body"
         out = np.empty_like(s)
         for obj, dyn, rows in _groups(bodies):
-            # Body-frame forces and float32 lever arms depend on each frame's start pose: read it. Few
-            # frames: the prediction's fixed numpy cost (~1.4 ms) outweighs the calls it saves.
-            if lever32 or body_frame or len(rows) < _FAST_MIN_FRAMES:
-                with _cyclic_gc_paused():
-                    out[rows] = self._run(obj, dyn, s[rows], f[rows, 0], c[rows], chain=False,
-                                          lever32=lever32, body_frame=body_frame)[0]
-            else:
-                out[rows] = self._run_frames(obj, dyn, s[rows], f[rows, 0], c[rows])[0]
+            with _cyclic_gc_paused():
+                out[rows] = self._run(obj, dyn, s[rows], f[rows, 0], c[rows], chain=False,
+                                      lever32=lever32, body_frame=body_frame)[0]
         return out
 
     def frame_model(self, obj, config, steps=None):
@@ -428,51 +353,6 @@ class PyBulletSimulator(ObjectCalls):
         from forceopt.sim.finite_diff import FDSteps, fd_frame_jacobians
 
         return fd_frame_jacobians(self, bodies, states, forces, contacts, steps or FDSteps())
-
-
-# Largest |q_Bullet − q_predicted| (any quaternion entry, up to sign) at a frame's end for which
-# _run_frames keeps the frame: the replica and Bullet agree to ~1e-15 per frame; far above that, the
-# predicted lever arms would be off by as much, so the frame is rerun with pose reads.
-_PREDICTION_TOL = 1e-12
-# Frames per vectorised block in _run_frames: small enough for the cache and below OpenBLAS's
-# threading threshold (threads at 4096+ rows made the prediction 3x slower on a loaded 2-core box).
-_CHUNK = 2048
-# Fewest frames of one object for _run_frames: it breaks even with the read-back loop at ~90 (bunny).
-_FAST_MIN_FRAMES = 128
-
-
-def _frame_schedule(frame: _Frame, dyn: Dynamics, states: np.ndarray, forces: np.ndarray,
-                    contacts: np.ndarray):
-    """What :meth:`PyBulletSimulator._run_frames` feeds Bullet for N independent frames, vectorised.
-
-    Args: the frame's principal axes ``frame``; ``dyn``; states (N, 13) object frame; forces
-    (N, K, 3) N world (unscaled); contacts (N, K, 3) m object frame.
-    Returns: the states in the principal frame B (N, 13); the folded gravity g + ΣF/m (N, 3) m/s²;
-    the world torque of every forced substep (N, n_force, 3) N·m; the predicted end orientation in
-    B (N, 4), or None when no substep's torque was predicted (n_force = 1: impulse frames).
-    """
-    n, n_force = forces.shape[0], dyn.force_substeps
-    with np.errstate(over="ignore", invalid="ignore"):  # overflow is reported after the rollout
-        f = forces * dyn.force_scale
-        c_body = contacts @ frame.axes  # object frame -> principal frame B (row vectors)
-        inputs = states
-        if frame.to_body is not None:
-            inputs = states.copy()
-            inputs[:, 3:7] = states[:, 3:7] @ frame.to_body
-        coefs = _torque_coefficients(torque_matrices(f, c_body))
-        g_fold = f.sum(axis=-2) / dyn.mass + dyn.gravity
-        q0 = _bullet_quat_readback(inputs[:, 3:7])  # what Bullet's reset leaves (exact replay)
-        if n_force == 1:
-            return inputs, g_fold, _torques(coefs, _bullet_rotmat(q0))[:, None], None
-        start = np.concatenate([inputs[:, 0:3], q0, inputs[:, 7:13]], axis=1)
-        consts = StepConsts(np.broadcast_to(np.diag(frame.moments), (n, 3, 3)),
-                               np.broadcast_to(np.diag(1.0 / frame.moments), (n, 3, 3)), ROTMAT_MAP,
-                               QUATMUL_MAP, np.broadcast_to(dyn.gravity, (n, 3)), dyn.dt, dyn.substeps,
-                               n_force, dyn.damping)
-        quats = frame_orientations(start, g_fold, body_torque_matrices(f, c_body), consts)
-        rots = _bullet_rotmat(quats[:n_force].reshape(-1, 4)).reshape(n_force, n, 9)
-        taus = np.stack([_torques(coefs, r) for r in rots], axis=1)
-    return inputs, g_fold, taus, quats[-1]
 
 
 # A[a, a, :] = 0 (ε_aad = 0): row a of τ = A·vec(R) reads only the other two rows of R.
@@ -499,64 +379,6 @@ def _cyclic_gc_paused():
     finally:
         if was_enabled:
             gc.enable()
-
-
-def _torques(coefs: np.ndarray, rot: np.ndarray) -> np.ndarray:
-    """τ = A·vec(R) (N, 3) from coefficients (N, 18) and row-major R (N, 9), with the loop's exact
-    operation order (so equal to its scalar Python arithmetic bit for bit)."""
-    c, r = coefs.T, rot.T
-    rows = ((3, 4, 5, 6, 7, 8), (0, 1, 2, 6, 7, 8), (0, 1, 2, 3, 4, 5))
-    out = np.empty((coefs.shape[0], 3))
-    for a, cols in enumerate(rows):
-        acc = c[6 * a] * r[cols[0]]
-        for i in range(1, 6):
-            acc = acc + c[6 * a + i] * r[cols[i]]
-        out[:, a] = acc
-    return out
-
-
-def _bullet_rotmat(q: np.ndarray) -> np.ndarray:
-    """(N, 4) XYZW -> (N, 9) row-major R exactly as Bullet's ``btMatrix3x3::setRotation`` (what
-    ``getMatrixFromQuaternion`` returns), bit for bit — hand-written because rotations.py's formula
-    rounds differently."""
-    x, y, z, w = q.T
-    s = 2.0 / (x * x + y * y + z * z + w * w)
-    xs, ys, zs = x * s, y * s, z * s
-    wx, wy, wz = w * xs, w * ys, w * zs
-    xx, xy, xz = x * xs, x * ys, x * zs
-    yy, yz, zz = y * ys, y * zs, z * zs
-    return np.stack([1.0 - (yy + zz), xy - wz, xz + wy, xy + wz, 1.0 - (xx + zz), yz - wx,
-                     xz - wy, yz + wx, 1.0 - (xx + yy)], axis=1)
-
-
-def _bullet_quat_readback(q: np.ndarray) -> np.ndarray:
-    """(N, 4) XYZW set by ``resetBasePositionAndOrientation`` -> the (N, 4) quaternion
-    ``getBasePositionAndOrientation`` then returns: Bullet rebuilds it from the rotation matrix
-    (``btMatrix3x3::getRotation``, Shepperd's branches), replayed here bit for bit."""
-    m = _bullet_rotmat(q).reshape(-1, 3, 3)
-    out = np.empty((m.shape[0], 4))
-    d = np.stack([m[:, 0, 0], m[:, 1, 1], m[:, 2, 2]], axis=1)
-    trace = d[:, 0] + d[:, 1] + d[:, 2]
-    pos = trace > 0
-    s = np.sqrt(trace[pos] + 1.0)
-    out[pos, 3] = s * 0.5
-    s = 0.5 / s
-    mp = m[pos]
-    out[pos, 0] = (mp[:, 2, 1] - mp[:, 1, 2]) * s
-    out[pos, 1] = (mp[:, 0, 2] - mp[:, 2, 0]) * s
-    out[pos, 2] = (mp[:, 1, 0] - mp[:, 0, 1]) * s
-    big = np.where(d[:, 0] < d[:, 1], np.where(d[:, 1] < d[:, 2], 2, 1), np.where(d[:, 0] < d[:, 2], 2, 0))
-    for i in range(3):
-        sel = ~pos & (big == i)
-        j, k = (i + 1) % 3, (i + 2) % 3
-        ms = m[sel]
-        s = np.sqrt(ms[:, i, i] - ms[:, j, j] - ms[:, k, k] + 1.0)
-        out[sel, i] = s * 0.5
-        s = 0.5 / s
-        out[sel, 3] = (ms[:, k, j] - ms[:, j, k]) * s
-        out[sel, j] = (ms[:, j, i] + ms[:, i, j]) * s
-        out[sel, k] = (ms[:, k, i] + ms[:, i, k]) * s
-    return out
 
 
 def _lever32(bodies: BodyBatch) -> bool:

@@ -6,7 +6,6 @@ from __future__ import annotations
 import threading
 
 import numpy as np
-
 import pybullet
 
 from forceopt.sim import SimConfig, make_simulator
@@ -132,46 +131,8 @@ def test_batched_fd_jacobians_equal_the_naive_loop(box):
         assert diff <= 1e-12, f"{block}: max |fast − naive| = {diff:.3g}"
 
 
-def test_reset_readback_replay_is_bit_exact():
-    """The first substep's torque uses a numpy replay of Bullet's reset read-back (q -> matrix -> q)
-    and of getMatrixFromQuaternion; both must equal PyBullet bit for bit, in every branch of its
-    matrix-to-quaternion conversion (trace > 0 and each largest diagonal entry)."""
-    from forceopt.sim.pybullet_backend import _bullet_quat_readback, _bullet_rotmat
-
-    q = rng(12).normal(size=(400, 4))
-    q[:4] = [[0, 0, 0, 1], [1, 0, 0, 0], [0, 1, 0, 0], [0, 0.6, 0.8, 0]]
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
-    cid = pybullet.connect(pybullet.DIRECT)
-    try:
-        uid = pybullet.createMultiBody(baseMass=1.0, baseCollisionShapeIndex=-1, physicsClientId=cid)
-        read = []
-        for qi in q.tolist():
-            pybullet.resetBasePositionAndOrientation(uid, [0.0, 0.0, 0.0], qi, cid)
-            read.append(pybullet.getBasePositionAndOrientation(uid, cid)[1])
-    finally:
-        pybullet.disconnect(cid)
-    read = np.array(read)
-    mats = _bullet_rotmat(q).reshape(-1, 3, 3)
-    assert (np.trace(mats, axis1=1, axis2=2) <= 0).sum() > 50  # the non-trace branches are exercised
-    assert {int(i) for i in np.argmax(np.diagonal(mats, axis1=1, axis2=2), 1)[np.trace(mats, axis1=1, axis2=2) <= 0]} == {0, 1, 2}
-    assert np.array_equal(_bullet_quat_readback(q), read)
-    assert np.array_equal(_bullet_rotmat(read), np.array([pybullet.getMatrixFromQuaternion(x) for x in read.tolist()]))
-
-
-def _read_back_loop(sim, bodies, s, f, c):
-    """The same independent frames through the loop that reads Bullet's pose before every substep."""
-    from forceopt.sim.compat import prepare_contacts
-    from forceopt.sim.pybullet_backend import PyBulletSimulator
-    from forceopt.sim.validate import check_state
-
-    ff, cc = prepare_contacts(bodies, f[:, None], np.broadcast_to(c, f.shape))
-    return PyBulletSimulator._run(sim, bodies.objects[0], bodies.dynamics(0), check_state("s", s, 1),
-                                  ff[:, 0], cc, chain=False)[0]
-
-
 def _hard_frames(obj, gen, n=160):
-    """Independent frames with ordinary motion, fast spins, states beyond the ±100 clamp and rest (at
-    least 128 of them: fewer run the read-back loop)."""
+    """Independent frames with ordinary motion, fast spins, states beyond the ±100 clamp and rest."""
     scs = [random_scenario(obj, 1, gen) for _ in range(n)]
     s = np.stack([x.state0 for x in scs])
     f = np.stack([x.forces[0] for x in scs])
@@ -183,52 +144,9 @@ def _hard_frames(obj, gen, n=160):
     return s, f, c
 
 
-def test_independent_frames_with_predicted_torques_match_the_read_back_loop(box, bunny, monkeypatch):
-    """step_frames aims each substep's torque with the replica's predicted rotation instead of a pose
-    read: its frames stay within 1e-12 of the read-back loop (SI, compat without float32 lever arms,
-    impulse), and no frame needed the rerun (so the benchmark measures the fast path)."""
-    from forceopt.sim import BodyBatch, CompatConfig
-    from forceopt.sim import pybullet_backend as pbb
-
-    reruns = []
-    real_run = pbb.PyBulletSimulator._run
-
-    def spy(self, *args, **kw):
-        reruns.append(len(args[2]))
-        return real_run(self, *args, **kw)
-
-    sim, gen = make_simulator("pybullet"), rng(13)
-    damping = CompatConfig(impulse=False, mass_override=None, gravity=None, force_multiplier=1.0,
-                           float32=False, snap_to_vertices=False, bullet_inertia=False)
-    for cfg in (SimConfig(), SimConfig(compat=damping), SimConfig(compat=CompatConfig(float32=False))):
-        for obj in (box, bunny):
-            s, f, c = _hard_frames(obj, gen)
-            bodies = BodyBatch.from_objects([obj] * len(s), cfg)
-            monkeypatch.setattr(pbb.PyBulletSimulator, "_run", spy)
-            fast = sim.step_frames(bodies, s, f, c)
-            monkeypatch.undo()
-            assert reruns == [], f"{obj.name}: {sum(reruns)} frames rerun"
-            assert np.abs(fast[30:40, 7:13]).max() <= 100.0  # the clamp acted
-            # |ω| up to ~100 rad/s: 1e-12 is a few hundred ulps of such a state, far below 1e-9
-            assert_states_close(fast, _read_back_loop(sim, bodies, s, f, c), atol=1e-12)
-
-
-def test_frames_off_the_prediction_are_rerun_with_pose_reads(bunny, monkeypatch):
-    """A frame whose predicted end orientation misses Bullet's by more than the tolerance is rerun by
-    the read-back loop: with a negative tolerance every frame is, and the result is that loop's."""
-    from forceopt.sim import BodyBatch
-    from forceopt.sim import pybullet_backend as pbb
-
-    sim = make_simulator("pybullet")
-    s, f, c = _hard_frames(bunny, rng(14), n=130)
-    bodies = BodyBatch.from_objects([bunny] * len(s), SimConfig())
-    monkeypatch.setattr(pbb, "_PREDICTION_TOL", -1.0)
-    assert_states_close(sim.step_frames(bodies, s, f, c), _read_back_loop(sim, bodies, s, f, c), atol=0.0)
-
-
 def test_independent_frames_leave_the_world_gravity_as_it_was(box):
-    """The net force is folded into the client's gravity frame by frame; afterwards the world's gravity
-    is the configured one again (other bodies of the client and later rollouts rely on it)."""
+    """After independent frames the world's gravity is the configured one (other bodies of the client
+    and later rollouts rely on it)."""
     from forceopt.sim import BodyBatch
     from forceopt.sim import pybullet_backend as pbb
 
