@@ -24,10 +24,9 @@ What it does, and why:
   before every substep for it; its 18 non-zero entries and the net force come as one flat row per frame.
 - Independent frames (``step_frames``: finite differences, 87 per Jacobian) run the same loop, one
   reset per frame. Every substep's torque is aimed with the pose Bullet reports there, never with a
-  prediction of it: the reference stands on PyBullet alone. (A vectorised path that aimed them with the
-  torch replica's numpy integrator saved ~20 % of this loop's time, measured; it made the reference
-  lean on the code it validates, and was removed.) Stepping many bodies in one world does not help:
-  Bullet's step cost per body grows with their number, 1.9 µs at 1 body, 7 µs at 64.
+  prediction of it: the reference stands on PyBullet alone (docs/notes.md, "Simulator core"). Stepping
+  many bodies in one world does not help: Bullet's step cost per body grows with their number, 1.9 µs
+  at 1 body, 7 µs at 64.
 - Quaternion sign: PyBullet rebuilds q from a rotation matrix, so its sign can flip between reads.
   Every returned quaternion is put in the hemisphere of the previous frame's (⟨q_t, q_{t-1}⟩ ≥ 0;
   for a single step, of the input state's q). The torch replica never flips sign within a rollout,

@@ -20,9 +20,7 @@ inverse per step); the quaternion product is one matmul of an outer product by a
 map. These are mathematically identical to Bullet's formulas and agree to ~1e-15 per step.
 
 The backward is torch's autograd through every op of :meth:`TorchSimulator._substep` (higher-order
-derivatives, any device). A hand-written numpy adjoint was ~2.5x faster on the simulator alone at
-B = 64 but saved under 10 % of a paper-width training step, and covered world-frame forces only, so it
-was removed (docs/notes.md, "Simulator core").
+derivatives, any device; why no hand-written adjoint: docs/notes.md, "Simulator core").
 
 Quaternions are XYZW; the integrated path is continuous (q never flips sign within a rollout). The
 PyBullet backend instead puts each frame's q in the hemisphere of the previous frame's; the two agree
