@@ -531,9 +531,6 @@ def run(cfg: C.LearnConfig, data, run_dir: Path, pseudo_labels=None, resume=Fals
     import contextlib
 
     from learn import distributed as D
-    from learn.memory import keep_freed_memory
-
-    keep_freed_memory()  # each step's tensors reuse the last step's pages (learn.memory)
     distributed = D.init_if_needed()
     run_dir = Path(run_dir)
     check_output_dir(run_dir, RF.OWNED, try_write=True)

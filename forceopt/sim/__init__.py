@@ -3,16 +3,19 @@
 Read top-down:
 
 - :mod:`~forceopt.sim.base` — :class:`SimConfig` (time, gravity, force frame, the authors'
-  :class:`CompatConfig`), the :class:`Simulator` protocol, :class:`Rollout`;
+  :class:`CompatConfig`), the :class:`Simulator` and :class:`FrameModel` protocols, :class:`Rollout`;
 - :mod:`~forceopt.sim.params` / :mod:`~forceopt.sim.bodies` — the numbers a backend integrates,
   resolved once; :class:`BodyBatch`, the bodies of a batch (per-sample mass, inertia, gravity, keypoints);
 - backends, chosen in exactly one place, :func:`make_simulator`:
   ``"pybullet"`` the reference (what the paper used), ``"torch"`` the exact batched differentiable
-  replica (autograd or hand-written adjoint), ``"casadi"`` the same integrator in CasADi symbols with
-  exact frame Jacobians (the fit's model, :meth:`CasadiSimulator.frame_model`);
+  replica (autograd), ``"casadi"`` the same integrator in CasADi symbols with exact frame Jacobians
+  (the fit's model, :meth:`CasadiSimulator.frame_model`); the replicas share Bullet's integrator
+  constants from :mod:`~forceopt.sim.integrator`;
 - :mod:`~forceopt.sim.finite_diff` — batched central / authors' finite-difference Jacobians;
+  :mod:`~forceopt.sim.fd_workers` — the same on PyBullet spread over worker processes;
 - :mod:`~forceopt.sim.differentiable` — :class:`DifferentiableStep`, the torch function the fit and
-  ``learn`` train through.
+  ``learn`` train through, and :class:`~forceopt.sim.differentiable.JacobianStep` for Jacobians from
+  elsewhere.
 """
 
 from forceopt.errors import ForceoptError
@@ -20,6 +23,7 @@ from forceopt.sim.base import (
     N_CONTACTS,
     STATE_DIM,
     CompatConfig,
+    FrameModel,
     Rollout,
     RolloutInfo,
     SimConfig,
@@ -33,8 +37,7 @@ SIMULATORS = ("pybullet", "torch", "casadi")
 
 
 def make_simulator(name: str, **options) -> Simulator:
-    """The backend called ``name`` (one of :data:`SIMULATORS`); ``options`` go to its constructor
-    (the torch backend's ``backward="adjoint" | "autograd"``)."""
+    """The backend called ``name`` (one of :data:`SIMULATORS`); ``options`` go to its constructor."""
     if name == "pybullet":
         from forceopt.sim.pybullet_backend import PyBulletSimulator
 
@@ -51,4 +54,4 @@ def make_simulator(name: str, **options) -> Simulator:
 
 
 __all__ = ["N_CONTACTS", "SIMULATORS", "STATE_DIM", "BodyBatch", "CompatConfig", "DifferentiableStep",
-           "FDSteps", "FrameJacobian", "Rollout", "RolloutInfo", "SimConfig", "Simulator", "make_simulator"]
+           "FDSteps", "FrameJacobian", "FrameModel", "Rollout", "RolloutInfo", "SimConfig", "Simulator", "make_simulator"]

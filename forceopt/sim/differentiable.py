@@ -6,7 +6,7 @@ by one video frame, differentiably w.r.t. the state (B, 13), forces (B, K, 3) an
 fit and ``learn`` share.
 
 Gradients:
-- ``"exact"``: autograd (or the hand-written adjoint) through the torch backend; exact to rounding.
+- ``"exact"``: autograd through the torch backend; exact to rounding.
 - ``"central"``: the paper's eq. 2 — central differences with steps ``FDSteps`` (h_s = h_f = 0.01,
   h_c = 0.05 by default) on the chosen backend (PyBullet by default), all 87·B perturbed frames in
   one backend call; the backward is the Jacobian-transpose product.
@@ -30,8 +30,11 @@ GRADS = ("exact", "central", "authors")
 FD_BACKENDS = ("pybullet", "torch")
 
 
-class _FDStep(torch.autograd.Function):
-    """next_state (B, 13) with a finite-difference backward (Jacobians computed in the forward)."""
+class JacobianStep(torch.autograd.Function):
+    """``JacobianStep.apply(state (B, 13), forces (B, K, 3), contacts (B, K, 3) or (K, 3), jac_fn)`` ->
+    next_state (B, 13): ``jac_fn(s, f, c)`` (float64 numpy, contacts (B, K, 3)) returns the frames'
+    :class:`forceopt.sim.finite_diff.FrameJacobian` in the forward (finite differences here, or
+    :class:`forceopt.sim.fd_workers.FDWorkers`); the backward is the Jacobian-transpose product."""
 
     @staticmethod
     def forward(ctx, state, forces, contacts, jac_fn):
@@ -71,12 +74,10 @@ class DifferentiableStep:
             uses the torch backend.
         fd_steps: FD steps (default the paper's, ``FDSteps()``).
         generator: the ``torch.Generator`` the "authors" scheme draws its signs from; or ``seed``.
-        backward: the torch backend's backward mode for "exact": "adjoint" or "autograd".
     """
 
     def __init__(self, grad: str = "exact", backend: str | None = None, fd_steps: FDSteps | None = None,
-                 generator: torch.Generator | None = None, seed: int | None = None,
-                 backward: str = "adjoint"):
+                 generator: torch.Generator | None = None, seed: int | None = None):
         from forceopt.sim import make_simulator
 
         if grad not in GRADS:
@@ -96,7 +97,7 @@ class DifferentiableStep:
         self.grad, self.backend_name = grad, backend
         self.fd_steps = fd_steps or FDSteps()
         self.generator = generator
-        self.sim = (make_simulator("torch", backward=backward) if grad == "exact"
+        self.sim = (make_simulator("torch") if grad == "exact"
                     else make_simulator(backend))
 
     def __call__(self, bodies: BodyBatch, state: torch.Tensor, forces: torch.Tensor,
@@ -126,4 +127,4 @@ class DifferentiableStep:
 
             def jac_fn(s, f, c):
                 return authors_frame_jacobians(sim, cpu_bodies, s, f, c, gen, steps)
-        return _FDStep.apply(state, forces, contacts, jac_fn)
+        return JacobianStep.apply(state, forces, contacts, jac_fn)

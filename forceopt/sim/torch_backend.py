@@ -19,19 +19,15 @@ the forces and contacts; the gyroscopic term is evaluated in the body frame (I c
 inverse per step); the quaternion product is one matmul of an outer product by a constant (16, 4)
 map. These are mathematically identical to Bullet's formulas and agree to ~1e-15 per step.
 
-Two backward modes: ``"adjoint"`` (default) runs the substeps as one autograd Function with a
-hand-written backward (:mod:`forceopt.sim.torch_adjoint`, ~2.5x faster at B = 64; no double
-backward, no vmap); ``"autograd"`` records every op of :meth:`TorchSimulator._substep` (higher-order
-derivatives, any device). Tests hold the two equal and gradcheck the adjoint.
+The backward is torch's autograd through every op of :meth:`TorchSimulator._substep` (higher-order
+derivatives, any device; why no hand-written adjoint: docs/notes.md, "Simulator core").
 
 Quaternions are XYZW; the integrated path is continuous (q never flips sign within a rollout). The
 PyBullet backend instead puts each frame's q in the hemisphere of the previous frame's; the two agree
 while a frame turns the body by less than π and differ by sign beyond (compare up to sign).
 
 Device and dtype: everything is computed on the inputs' device and in their dtype (constants are
-built there); the adjoint computes in float64 numpy on the CPU and returns on the inputs' device.
-Body-frame forces and the authors' float32 lever arms depend on each frame's start pose, so they run
-the plain-autograd path whatever ``backward`` says.
+built there).
 """
 
 from __future__ import annotations
@@ -44,15 +40,9 @@ from forceopt.geometry.kinematics import QUATMUL_MAP, ROTMAT_MAP, body_torque_ma
 from forceopt.sim.base import STATE_DIM, Rollout, RolloutInfo
 from forceopt.sim.bodies import BodyBatch, ObjectCalls
 from forceopt.sim.compat import float32_lever_arms_torch, prepare_contacts
+from forceopt.sim.integrator import ANGULAR_LIMIT, SMALL_ANGLE, TAYLOR_C
 from forceopt.sim.params import VELOCITY_CLAMP
-from forceopt.sim.torch_adjoint import _ANGULAR_LIMIT, _SMALL_ANGLE, _TAYLOR_C, AdjointConsts, ReplicaRollout
 from forceopt.sim.validate import QUAT_NORM_TOL, check_frame_batch
-
-BACKWARDS = ("adjoint", "autograd")
-
-
-
-_ROT_NP, _QMUL_NP = ROTMAT_MAP, QUATMUL_MAP
 
 
 def _tensor_inputs(bodies: BodyBatch, named: dict) -> tuple[list[torch.Tensor], torch.dtype, torch.device]:
@@ -83,20 +73,11 @@ class TorchSimulator(ObjectCalls):
     objects, differentiable, on the inputs' device and in their dtype.
 
     Float policy: it computes in the dtype of its inputs. float64 is the reference (agreement with
-    PyBullet ≤ 1e-9); float32 runs (the autograd path entirely in float32, the adjoint path computes
-    in float64 on the CPU and rounds its result) agree with float64 to float32 rounding (~1e-6
-    relative over a clip; tested) — use it for speed on a GPU, not for comparisons with PyBullet.
+    PyBullet ≤ 1e-9); float32 runs agree with float64 to float32 rounding (~1e-6 relative over a
+    clip; tested) — use it for speed on a GPU, not for comparisons with PyBullet.
     """
 
     name = "torch"
-
-    def __init__(self, backward: str = "adjoint"):
-        """``backward``: "adjoint" (hand-written VJP, :mod:`forceopt.sim.torch_adjoint`; fast, no
-        double backward, computes on the CPU) or "autograd" (plain autograd through every op, on the
-        inputs' device; supports higher order)."""
-        if backward not in BACKWARDS:
-            raise ForceoptError(f"backward: unknown mode {backward!r}; valid: {', '.join(BACKWARDS)}")
-        self.backward = backward
 
     # ------------------------------------------------------------------ the protocol
     def rollout(self, bodies: BodyBatch, state0, forces, contacts, substeps: bool = False,
@@ -146,19 +127,9 @@ class TorchSimulator(ObjectCalls):
         f = forces * bodies.force_scale if bodies.force_scale != 1.0 else forces
         lin = f.sum(dim=2) / bodies.mass[:, None, None] + bodies.gravity[:, None, :]  # (B, T, 3)
         amats = body_torque_matrices(f, contacts.unsqueeze(1).expand(b, n_frames, k, 3))  # (B, T, 3, 9)
-        if self.backward == "adjoint" and not (lever32 or body_frame):
-            if device.type == "meta":
-                raise ForceoptError("device: backward='adjoint' computes from values on the CPU and meta "
-                                    "tensors have none; use backward='autograd'")
-            _, inertia, inertia_inv, gravity = bodies.numpy_params()
-            consts = AdjointConsts(inertia, inertia_inv, _ROT_NP, _QMUL_NP, gravity, bodies.dt,
-                                   bodies.substeps, bodies.force_substeps, bodies.damping)
-            states, sub, hits = ReplicaRollout.apply(state0, lin, amats, consts)
-            sub = sub if substeps else None
-        else:  # (float32 lever arms and body-frame forces depend on each frame's start pose: autograd)
-            states, sub, hits = self._autograd_rollout(bodies, state0, lin, amats, substeps,
-                                                       (f, contacts) if lever32 else None,
-                                                       (f, contacts) if body_frame else None)
+        states, sub, hits = self._autograd_rollout(bodies, state0, lin, amats, substeps,
+                                                   (f, contacts) if lever32 else None,
+                                                   (f, contacts) if body_frame else None)
         with torch.no_grad():  # flags stay tensors on the device: no host sync in the hot path
             nonfinite = ~torch.isfinite(states).all(dim=2).all(dim=1)
         return Rollout(states, sub, RolloutInfo(hits, nonfinite))
@@ -168,6 +139,13 @@ class TorchSimulator(ObjectCalls):
         (N, K, 3) or (K, 3) -> next states (N, 13) torch (differentiable)."""
         forces = forces[:, None] if isinstance(forces, torch.Tensor) else np.asarray(forces, float)[:, None]
         return self.rollout(bodies, states, forces, contacts).states[:, 1]
+
+    def frame_model(self, obj, config):
+        """The fit's frame model of ``obj`` with this backend's exact (autograd) Jacobians
+        (:class:`forceopt.sim.finite_diff.JacobianFrameModel`)."""
+        from forceopt.sim.finite_diff import JacobianFrameModel
+
+        return JacobianFrameModel(self, obj, config)
 
     def frame_jacobians(self, bodies: BodyBatch, states, forces, contacts):
         """Exact (autograd) Jacobians of N independent frames as a float64 numpy
@@ -195,7 +173,7 @@ class TorchSimulator(ObjectCalls):
         return FrameJacobian(value, gs.reshape(n, rep, rep).numpy(), gf.reshape(n, rep, 3 * k).numpy(),
                              gc.reshape(n, rep, 3 * k).numpy())
 
-    # ------------------------------------------------------------------ plain-autograd path
+    # ------------------------------------------------------------------ the integrator
     def _autograd_rollout(self, bodies: BodyBatch, state0, lin, amats, want_sub: bool, lever32=None,
                           body=None):
         """``lever32``: (scaled forces (B, T, K, 3), contacts (B, K, 3)) to rebuild each frame's torque
@@ -206,8 +184,8 @@ class TorchSimulator(ObjectCalls):
         dtype, device = state0.dtype, state0.device
         # Constants on the inputs' device (a CPU constant would fail on any other device).
         consts = (bodies.inertia.transpose(1, 2), bodies.inertia_inv.transpose(1, 2),
-                  torch.as_tensor(_ROT_NP, dtype=dtype, device=device),
-                  torch.as_tensor(_QMUL_NP, dtype=dtype, device=device))
+                  torch.as_tensor(ROTMAT_MAP, dtype=dtype, device=device),
+                  torch.as_tensor(QUATMUL_MAP, dtype=dtype, device=device))
         # Vectors are kept as (B, 1, n) rows so every product below is one bmm without reshapes.
         x0 = state0.unsqueeze(1)
         p, q, v, w = x0[..., 0:3], x0[..., 3:7], x0[..., 7:10], x0[..., 10:13]
@@ -277,12 +255,12 @@ class TorchSimulator(ObjectCalls):
         # into gradients through torch.where. In the small branch cos(½|ω|dt) = 1 − ⅛dt²|ω|² to
         # within 1e-23 (|ω|dt < 1e-5), which avoids a second square root.
         ww = (w * w).sum(dim=-1, keepdim=True)
-        small = ww < _SMALL_ANGLE ** 2
+        small = ww < SMALL_ANGLE ** 2
         angle = torch.sqrt(torch.where(small, torch.ones_like(ww), ww))
-        limited = ~small & (angle * dt > _ANGULAR_LIMIT)  # Bullet's π/4 per substep (constant past it)
-        angle = torch.where(limited, torch.full_like(angle, _ANGULAR_LIMIT / dt), angle)
+        limited = ~small & (angle * dt > ANGULAR_LIMIT)  # Bullet's π/4 per substep (constant past it)
+        angle = torch.where(limited, torch.full_like(angle, ANGULAR_LIMIT / dt), angle)
         half = (0.5 * dt) * angle
-        sinc = torch.where(small, 0.5 * dt - (dt * dt * dt) * _TAYLOR_C * ww, torch.sin(half) / angle)
+        sinc = torch.where(small, 0.5 * dt - (dt * dt * dt) * TAYLOR_C * ww, torch.sin(half) / angle)
         cos_half = torch.where(small, 1.0 - (0.125 * dt * dt) * ww, torch.cos(half))
         dq = torch.cat([w * sinc, cos_half], dim=-1)
         q = (dq.transpose(1, 2) * q).reshape(bsz, 1, 16) @ qmul_map
