@@ -41,6 +41,9 @@ def main(argv=None) -> int:
         # the tables record the command that rewrites them, --results included
         command = f"python -m learn.experiments --preset {preset.name} --seeds {seeds}" + \
             (f" --only {','.join(only)}" if only else "") + (f" --results {args.results}" if args.results else "")
+        import matplotlib
+
+        matplotlib.use("Agg")  # the figures are files: no display needed, none opened
         written = run_preset(preset, only, args.seeds, Path(args.out), args.results and Path(args.results),
                              progress=not args.no_progress, command=command, train=not args.tables_only)
         print(json.dumps({k: str(v) for k, v in written.items()}, sort_keys=True))

@@ -15,10 +15,7 @@ def plot(exp: Experiment, lines: list[dict], path: Path) -> None:
     """KP error (and net-force error where there are forces) per row, with 95 % intervals."""
     import io
 
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # the backend is the caller's (the CLI picks Agg)
 
     keys = ["kp_px", "net_force_N"] + (["cp_m"] if exp.name == "tab1" else [])
     fig, axes = plt.subplots(1, len(keys), figsize=(4.2 * len(keys), 3.6))
