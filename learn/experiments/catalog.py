@@ -61,17 +61,13 @@ def experiments(p: ExperimentPreset) -> dict[str, Experiment]:
               Row("GT-CP (default head)", gt),
               Row("joint (default heads)", RunSpec("joint"), "test"),
               Row("GT-CP, the paper's per-finger head", RunSpec("gt-cp", force_head="paper"))]
-    # the issue's must-show table: the recipe, regress on the fit's labels, the paper's head on the same
-    # contacts. On the paper set the motions are slow: the recipe there smooths the motion channels over
-    # 7 frames and the wrench over time (chosen on val KP, `learns-core` below it)
+    # learns-core, issue 19's must-show table, refines the recipe in steps chosen on val KP (why each:
+    # docs/notes.md, "Experiments (issue 21)"). slow: the paper set's slow motions, smoothed
+    # (results/learn/diagnosis.md §7)
     slow = {**recipe, "motion_window": 7, "wrench_smooth": 1e-3}
-    # then the windows read 3 frames of the recording past each clip end, the head learns the net force
-    # only (its learned torque was worse than none on every object, val and test) and the cones give
-    # where the fingertip contacts cannot hold the object (results/learn/diagnosis.md §8)
+    # stop23: context past the clip end, net force only, looser cones (§8)
     stop23 = {**slow, "motion_context": 3, "torque_residual": False, "cone_slack": 0.3, "torque_prior": 0.0}
-    # then the force residual stays parallel to the image plane (the depth is where the static hold's error
-    # is largest and the silhouette shows none of it), and L_kp is the keypoints' mean distance, not its
-    # square: the wrench prior's weight scaled by the loss's gradient ratio at ~10 px (§9)
+    # paper_set: force in the image plane, L_kp as a distance, not its square (§9)
     paper_set = {**stop23, "force_plane": "image", "kp_loss": "distance", "wrench_smooth": 0.1}
     head_inputs = ("backbone", "motion", "motion_window", "motion_context", "torque_residual", "cone_slack",
                    "force_plane")

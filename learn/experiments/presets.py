@@ -1,4 +1,7 @@
-"""The sweeps' sizes, by name (:data:`PRESETS`)."""
+"""The sweeps' sizes, by name (:data:`PRESETS`): ``tiny`` (CI: shows the machinery, not the claims),
+``standard`` (a generated 4-object set, 3 seeds, a few epochs), ``converge``, ``converge-large`` and
+``converge-paper`` (trained until val is flat) and ``paper`` (the paper's widths). Their history:
+docs/notes.md, "Experiments (issue 21)"."""
 
 from __future__ import annotations
 
@@ -33,16 +36,12 @@ PRESETS = {
         separate_epochs=2, pretrain=(PLANE,), heldout=(SKILLET, PITCHER, DRILL), shots=(1, 5, 10),
         fewshot_lr=1e-3, fewshot_epochs=4,
         noise=((0, 0), (2, 0.005), (5, 0.01), (10, 0.02), (20, 0.05), (30, 0.1)), noise_seeds=3),
-    # the standard data trained until the val curve is flat: 40 epochs on a cosine schedule, clipped,
-    # stopped after 10 evaluations without a better val KP error
     "converge": _converge("converge", "runs/data/synth_standard", _standard_plan(10, 2, 3, 16)),
-    # the same recipe on 4× the recordings: does more data move the test error?
-    # (its pseudo-labels are `forceopt fit`'s defaults: 1–3 s a 10-frame clip here, no caps needed)
+    # 4× the recordings: does more data move the test error? (fit's defaults: its clips need no caps)
     "converge-large": _converge("converge-large", "runs/data/synth_large", _standard_plan(40, 4, 6, 16),
                                 fit_config=()),
-    # the converge recipe on the `paper` synthetic set (8 stand-ins, 7.3k train clips, `tiny` widths): an
-    # epoch here is 6.5× converge-large's, whose val curves were flat after 5–21 epochs
-    # (made by `forceopt data synth --preset paper --out runs/data/synth_paper --seed 0`)
+    # the `paper` synthetic set: its epochs are long and converge-large's val curves flattened early, so
+    # fewer epochs and less patience
     "converge-paper": _converge("converge-paper", "runs/data/synth_paper", (), fit_config=(), epochs=12,
                                 separate_epochs=4, patience=4, label_stride=10),
     "paper": ExperimentPreset(

@@ -119,10 +119,10 @@ class Runner:
     # -- pseudo-labels
     def labels(self, kind: str, create: bool = True) -> Path:
         """``fit``: :func:`forceopt.fit.fit_sequence` (``forceopt fit``'s pipeline, the preset's
-        ``fit_config``) on every ``label_stride``-th train clip start of each recording — clips overlap at
-        stride 1, and a fit costs seconds on 2 cores, so the whole split is out of reach here; the regress
-        model trains on the labelled clips only. ``true``: the synthetic ground-truth forces of the same
-        clips, in the same file format. Resumable: one file per fitted clip, merged at the end."""
+        ``fit_config``) on every ``label_stride``-th train clip start of each recording (clips overlap and
+        a fit is slow, so not the whole split); the regress model trains on the labelled clips only.
+        ``true``: the synthetic ground-truth forces of the same clips, in the same file format.
+        Resumable: one file per fitted clip, merged at the end."""
         out = self.root / "labels" / kind
         path = out / "pseudo_labels_train.json"
         if not create or path.is_file():

@@ -59,7 +59,7 @@ def run_preset(preset: ExperimentPreset, only: tuple[str, ...] = (), seeds: int 
             continue
         try:
             records[spec.key] = runner.ensure(spec, views)
-        except ForceoptError as e:  # a failed run is recorded and the sweep goes on
+        except ForceoptError as e:  # a failed run is said on stderr; the sweep goes on
             print(f"learn.experiments: run {spec.key} failed: {e}", file=sys.stderr)
         # tables are rewritten after every run, so a sitting that is cut off leaves its results behind
         written = write_results(exps, records, preset, seeds, results, command, runner) if train else {}
