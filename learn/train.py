@@ -1,22 +1,8 @@
 """Train a mode: ``python -m learn.train --mode joint|separate|gt-cp|cp-only|regress|init-pose
---preset tiny|paper [--data DIR] [--objects A,B] [--seed S] [--resume|--overwrite]
-[--init-from CKPT --shots K --lr 1e-4]
-[--grad exact|central|authors] [--pseudo-labels FILE] [--name NAME]``.
+--preset tiny|paper [--data DIR] [--config FILE] [--resume|--overwrite] [LearnConfig flags]``.
 
-A run writes ``runs/learn/<name>/``: ``config.json`` (resolved config, git sha, data fingerprint,
-backbone digest), ``metrics.jsonl`` (one line per epoch), ``curves.png``, ``ckpt_last.pt`` and
-``ckpt_best.pt`` (model, optimiser, RNG states, epoch; best by **val** KP error — CP error for cp-only),
-``tb/`` (TensorBoard events), ``eval_val.json`` / ``eval_test.json`` (model and baselines),
-``predictions_test.npz`` (ids, forces N, contacts m, states per test clip), ``forces_test.gif`` (predicted vs true forces
-on a few test clips) and, last, ``status.json`` with ``"complete": true``; a directory without it is an
-unfinished run (``--resume`` continues it exactly: same batches, same dropout draws, same result).
-The folder guards itself (:mod:`learn.run_folder`): a run into a folder that holds one is refused
-unless ``--resume`` (itself refused, naming the setting, when a setting changed) or ``--overwrite``,
-and a second run into a folder another run holds is refused. Every value is checked before any work.
-
-``joint`` runs the paper's stages (LEARN.md §1.2): the ``separate`` model first (each branch alone: the
-CP tower on L_cp, the force tower on L_kp with the true contacts), written to ``<run>/separate/`` as a
-by-product, then both end to end on L_kp + w·L_cp from its weights.
+Every LearnConfig field is a flag (``--help`` shows the first ones, ``--help-all`` all). What a run
+writes into ``runs/learn/<name>/``, and how it resumes: :mod:`learn.training`.
 """
 
 from __future__ import annotations
