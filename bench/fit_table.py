@@ -1,6 +1,6 @@
 """The fit benchmark's table for results/README.md, from the per-clip records (``--jsonl``) of its runs.
 
-    python bench/fit_table.py results/fit_benchmark_paper_trust_clips.jsonl results/fit_benchmark_novel_trust_clips.jsonl
+    python bench/fit_table.py results/fit_default_vs_fixed_world_standins_clips.jsonl results/fit_default_vs_fixed_world_novel_clips.jsonl
 
 Prints the table, each noisy level's default ÷ floor and ÷ best fixed λ with a bootstrap interval over
 clips, and the pooled coverage (:mod:`forceopt.bench.table`). Records of one class and level from
