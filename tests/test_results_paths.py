@@ -54,7 +54,8 @@ def test_every_path_the_index_names_exists():
 
 def test_every_in_page_link_lands_on_a_heading():
     text = INDEX.read_text()
-    anchors = {slug(h) for h in re.findall(r"^#+ (.+)$", text, flags=re.M)}
+    prose = re.sub(r"^```.*?^```", "", text, flags=re.M | re.S)  # a comment in a code block is no heading
+    anchors = {slug(h) for h in re.findall(r"^#+ (.+)$", prose, flags=re.M)}
     links = re.findall(r"\]\(#([^)]+)\)", text)
     assert links
     assert not sorted(set(links) - anchors), sorted(set(links) - anchors)
