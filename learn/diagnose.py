@@ -1,7 +1,7 @@
 """``python -m learn.diagnose``: why a model does or does not learn (issue 19's diagnosis), as JSON.
 
 Two measurements on one batch of train clips, through the same model, simulator layer and loss as
-training (``learn.train.build``):
+training (``learn.training.build``):
 
 - **overfit**: Adam on that one batch until its KP error is ≤ ``--target`` × the static hold's on the same
   clips (or ``--steps`` steps): can the model fit anything at all?
