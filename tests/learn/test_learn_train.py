@@ -85,9 +85,12 @@ def test_regress_trains_on_pseudo_labels_joined_by_timestamps(tmp_path):
 
 
 def _cli(capsys, *argv):
-    rc = T.main(list(argv) + ["--no-progress"])
+    try:
+        rc = T.main(list(argv) + ["--no-progress"])
+    except SystemExit as e:  # a flag argparse refuses (its one line, exit 2)
+        rc = e.code
     err = capsys.readouterr().err.strip().splitlines()
-    return rc, [e for e in err if e.startswith("learn.train")]
+    return rc, [e for e in err if e.startswith(("learn.train", "python -m learn.train"))]
 
 
 def test_cli_bad_input_is_one_line_and_leaves_no_complete_run(tmp_path, capsys):
