@@ -316,7 +316,10 @@ def read_config_file(path: str | Path) -> dict:
         raise ForceoptError(f"--config: {p} does not exist")
     try:
         if p.suffix.lower() == ".toml":
-            import tomllib
+            try:
+                import tomllib
+            except ImportError:  # Python 3.10: the same parser, as a package
+                import tomli as tomllib
 
             return tomllib.loads(p.read_text())
         if p.suffix.lower() == ".json":
