@@ -226,22 +226,30 @@ def _show(value) -> str:
     return str(value)
 
 
+def _metavar(tp) -> str:
+    base, _ = _optional(tp)
+    if typing.get_origin(base) is tuple:
+        return "A,B"
+    return {int: "N", float: "X", Path: "PATH"}.get(base, "TEXT")
+
+
 def add_flags(parser: argparse.ArgumentParser | argparse._ArgumentGroup, flags: Iterable[Flag]) -> None:
-    """Add each flag to ``parser`` (or an argument group); a flag left out is absent from the namespace."""
+    """Add each flag to ``parser`` (or an argument group); a flag left out is absent from the namespace.
+    The help ends with the default unless the docstring's entry already states it."""
     for fl in flags:
         base, _ = _optional(fl.type)
-        help_ = fl.help
+        named = "default" in fl.help.lower() and _show(fl.default) in fl.help
+        help_ = fl.help if named else f"{fl.help} (default: {_show(fl.default)})".lstrip()
         if base is bool:
             parser.add_argument("--" + fl.name, dest=fl.dest, action=argparse.BooleanOptionalAction,
-                                default=argparse.SUPPRESS, help=f"{help_} (default: {fl.default})")
+                                default=argparse.SUPPRESS, help=help_)
             continue
         conv = value_parser(fl.type)
         choices = fl.choices
         if choices is not None and conv in (int, finite_float):
             choices = tuple(conv(str(c)) for c in choices)
-        parser.add_argument("--" + fl.name, dest=fl.dest, type=conv, choices=choices,
-                            default=argparse.SUPPRESS, metavar=None if choices else fl.name.split("-")[-1].upper(),
-                            help=f"{help_} (default: {_show(fl.default)})")
+        parser.add_argument("--" + fl.name, dest=fl.dest, type=conv, choices=choices, default=argparse.SUPPRESS,
+                            metavar=None if choices else _metavar(fl.type), help=help_)
 
 
 def given(ns: argparse.Namespace, flags: Iterable[Flag]) -> dict[Path_, Any]:
