@@ -64,7 +64,9 @@ def saved_learn_settings(path: str | Path) -> dict:
     if p.is_dir():
         p = p / "config.json"
     data = read_config_file(p)
-    return data["config"] if isinstance(data.get("config"), dict) else data
+    if isinstance(data.get("config"), dict):  # a run's: its keys a later version retired load with a warning
+        return C.LearnConfig.from_dict(data["config"], f"--config {path}").to_dict()
+    return data
 
 
 def make_config(args) -> C.LearnConfig:

@@ -98,6 +98,11 @@ def test_a_config_file_and_a_run_folder_give_the_config_and_flags_override(tmp_p
     run.mkdir()
     (run / "config.json").write_text(json.dumps({"config": cfg.to_dict(), "data_root": None}))
     assert T.make_config(T.parser().parse_args(["--config", str(run)])) == cfg
+    old = cfg.to_dict()
+    old["model"]["parallel_towers"] = True  # a key an earlier version wrote and this one retired
+    (run / "config.json").write_text(json.dumps({"config": old}))
+    with pytest.warns(C.RetiredKeyWarning, match="parallel_towers"):
+        assert T.make_config(T.parser().parse_args(["--config", str(run)])) == cfg
     (tmp_path / "bad.json").write_text(json.dumps({"train": {"lr_typo": 1}}))
     with pytest.raises(ForceoptError, match="unknown setting 'train.lr_typo'"):
         T.make_config(T.parser().parse_args(["--config", str(tmp_path / "bad.json")]))
@@ -105,7 +110,7 @@ def test_a_config_file_and_a_run_folder_give_the_config_and_flags_override(tmp_p
 
 def test_a_fit_reruns_from_its_saved_config(tmp_path):
     cfg = FitConfig(mu=0.5, lambda_rule="fixed", refine=False, max_iter=7)
-    (tmp_path / "result.json").write_text(json.dumps({"status": "converged", "config": dataclasses.asdict(cfg)}))
+    (tmp_path / "result.json").write_text(json.dumps({"config": cfg.to_dict(), "summary": {"status": "converged"}}))
     assert fit_config({}, str(tmp_path)) == cfg
     assert fit_config({("mu",): 0.3}, str(tmp_path)) == dataclasses.replace(cfg, mu=0.3)
 

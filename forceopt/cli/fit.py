@@ -72,7 +72,7 @@ def saved_fit_settings(path: str | Path) -> dict:
     if p.is_dir():
         p = p / "result.json"
     data = read_config_file(p)
-    return data["config"] if isinstance(data.get("config"), dict) and "status" in data else data
+    return data["config"] if isinstance(data.get("config"), dict) else data  # result.json: {"config": {...}, ...}
 
 
 def fit_config(values: dict[tuple[str, ...], object], config_file: str = "") -> FitConfig:
