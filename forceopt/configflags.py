@@ -62,7 +62,10 @@ class Flag:
 
     @property
     def dest(self) -> str:
-        return "cfg:" + ".".join(self.path)
+        return _DEST + ".".join(self.path)
+
+
+_DEST = "cfg:"  # the namespace prefix of config flags: a command's own flags never start with it
 
 
 _ENTRY = re.compile(r"^(\s+)([A-Za-z_][\w]*(?:\s*,\s*[A-Za-z_][\w]*)*):\s?(.*)$")
@@ -136,19 +139,24 @@ def _optional(tp) -> tuple[Any, bool]:
     return tp, False
 
 
-def field_flags(cls, defaults=None, exclude: Iterable[Path_] = ()) -> list[Flag]:
+def base_type(tp):
+    """The value type of annotation ``tp``: ``X | None`` -> X, ``Literal["a", "b"]`` -> str."""
+    base, _ = _optional(tp)
+    return type(typing.get_args(base)[0]) if typing.get_origin(base) is typing.Literal else base
+
+
+def field_flags(cls, defaults=None) -> list[Flag]:
     """Every leaf field of config dataclass ``cls`` (nested configs walked) as a :class:`Flag`, in
     declaration order; ``defaults``: an instance of ``cls`` whose values are the defaults (default:
-    ``cls()``); ``exclude``: field paths that get no flag (a command that sets them itself)."""
+    ``cls()``)."""
     defaults = cls() if defaults is None else defaults
-    exclude = {tuple(p) for p in exclude}
     flags: list[Flag] = []
 
     def walk(c, inst, prefix: Path_):
         hints, helps = typing.get_type_hints(c), docstring_help(c)
         for f in dataclasses.fields(c):
             path = prefix + (f.name,)
-            if path in exclude or not f.init:
+            if not f.init:
                 continue
             tp = hints[f.name]
             if _is_config(tp):
@@ -182,7 +190,8 @@ def finite_float(text: str) -> float:
     return value
 
 
-def _scalar_parser(tp):
+def scalar_parser(tp):
+    """The text -> value converter of a scalar type (finite floats only; bool from true/false)."""
     if tp is bool:
         return _parse_bool
     return {int: int, float: finite_float, Path: Path}.get(tp, str)
@@ -199,18 +208,16 @@ def _parse_bool(text: str) -> bool:
 
 def value_parser(tp):
     """The text -> value converter of annotation ``tp`` (what a flag and a config file's string use)."""
-    base, optional = _optional(tp)
-    if typing.get_origin(base) is typing.Literal:
-        base = type(typing.get_args(base)[0])
+    base, optional = base_type(tp), _optional(tp)[1]
     if typing.get_origin(base) is tuple:
         args = typing.get_args(base)
-        item = _scalar_parser(args[0] if args else str)
+        item = scalar_parser(args[0] if args else str)
 
         def parse_tuple(text: str):
             return tuple(item(t.strip()) for t in str(text).split(",") if t.strip())
         conv = parse_tuple
     else:
-        conv = _scalar_parser(base)
+        conv = scalar_parser(base)
     if not optional:
         return conv
 
@@ -227,7 +234,7 @@ def _show(value) -> str:
 
 
 def _metavar(tp) -> str:
-    base, _ = _optional(tp)
+    base = base_type(tp)
     if typing.get_origin(base) is tuple:
         return "A,B"
     return {int: "N", float: "X", Path: "PATH"}.get(base, "TEXT")
@@ -237,7 +244,7 @@ def add_flags(parser: argparse.ArgumentParser | argparse._ArgumentGroup, flags: 
     """Add each flag to ``parser`` (or an argument group); a flag left out is absent from the namespace.
     The help ends with the default unless the docstring's entry already states it."""
     for fl in flags:
-        base, _ = _optional(fl.type)
+        base = base_type(fl.type)
         named = "default" in fl.help.lower() and _show(fl.default) in fl.help
         help_ = fl.help if named else f"{fl.help} (default: {_show(fl.default)})".lstrip()
         if base is bool:
@@ -252,13 +259,9 @@ def add_flags(parser: argparse.ArgumentParser | argparse._ArgumentGroup, flags: 
                             metavar=None if choices else _metavar(fl.type), help=help_)
 
 
-def given(ns: argparse.Namespace, flags: Iterable[Flag]) -> dict[Path_, Any]:
-    """The values of the flags the user gave, by field path."""
-    out = {}
-    for fl in flags:
-        if hasattr(ns, fl.dest):
-            out[fl.path] = getattr(ns, fl.dest)
-    return out
+def given(ns: argparse.Namespace) -> dict[Path_, Any]:
+    """The values of the config flags the user gave (:attr:`Flag.dest` names them), by field path."""
+    return {tuple(dest[len(_DEST):].split(".")): value for dest, value in vars(ns).items() if dest.startswith(_DEST)}
 
 
 def apply(config, values: Mapping[Path_, Any]):
@@ -315,6 +318,15 @@ def _coerce(tp, value, where: str, path: Path_):
         return value
     except (argparse.ArgumentTypeError, ValueError) as e:
         raise ForceoptError(f"{where}: {'.'.join(path)}: {e}") from None
+
+
+def read_settings(path: str | Path, saved_name: str) -> tuple[dict, bool]:
+    """(settings, saved) of a ``--config`` path: a .toml/.json mapping of fields (saved False), or a run's
+    output folder, or its saved file ``saved_name`` in it, whose resolved config is under ``config``
+    (saved True)."""
+    p = Path(path)
+    data = read_config_file(p / saved_name if p.is_dir() else p)
+    return (data["config"], True) if isinstance(data.get("config"), dict) else (data, False)
 
 
 def read_config_file(path: str | Path) -> dict:

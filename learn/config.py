@@ -135,11 +135,9 @@ class BackboneConfig:
     fingertips: bool = False
 
     def __post_init__(self):
-        _check_choices(self, backbone="name")
+        _check_choices(self, backbone="name", **{"backbone layer": "layer"})
         if self.name == "oracle" and not self.cache:
             raise ForceoptError("backbone oracle: reads the annotations, not the frames; --no-cache has no frames to run")
-        if self.layer not in (2, 3, 4):
-            raise ForceoptError(f"backbone layer: must be 2, 3 or 4, got {self.layer}")
         if self.layer != 4 and self.name != "resnet18":
             raise ForceoptError("backbone layer: a finer map is supported for resnet18 only")
         if self.fingertips and self.name not in ("moments", "oracle"):

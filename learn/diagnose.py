@@ -168,7 +168,7 @@ def main(argv=None) -> int:
 
     def body() -> int:
         cmd = dataclass_from_args(DiagnoseCommand, args)
-        values = given(args, flags)
+        values = given(args)
         mode = values.pop(("mode",), "gt-cp")
         if mode not in ("gt-cp", "joint"):
             from forceopt.errors import ForceoptError

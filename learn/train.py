@@ -16,7 +16,7 @@ from pathlib import Path
 
 from forceopt.cli.common import add_config_flags, add_dataclass_args, flag
 from forceopt.cli.guard import OneLineParser, run_guarded
-from forceopt.configflags import apply, field_flags, given, mapping_values, read_config_file
+from forceopt.configflags import apply, field_flags, given, mapping_values, read_settings
 from forceopt.errors import ForceoptError
 from learn import config as C
 from learn.threads import HELP as THREADS_HELP
@@ -60,12 +60,9 @@ def learn_flags() -> list:
 def saved_learn_settings(path: str | Path) -> dict:
     """The LearnConfig settings of a ``--config`` file: a .toml/.json mapping, or a run folder or its
     ``config.json`` (the run's resolved config under ``config``)."""
-    p = Path(path)
-    if p.is_dir():
-        p = p / "config.json"
-    data = read_config_file(p)
-    if isinstance(data.get("config"), dict):  # a run's: its keys a later version retired load with a warning
-        return C.LearnConfig.from_dict(data["config"], f"--config {path}").to_dict()
+    data, saved = read_settings(path, "config.json")
+    if saved:  # a run's: its keys a later version retired load with a warning
+        return C.LearnConfig.from_dict(data, f"--config {path}").to_dict()
     return data
 
 
@@ -76,7 +73,7 @@ def make_config(args) -> C.LearnConfig:
     values = {}
     if getattr(args, "config", ""):
         values = mapping_values(C.LearnConfig, saved_learn_settings(args.config), f"--config {args.config}")
-    values.update(given(args, learn_flags()))
+    values.update(given(args))
     cfg = C.preset(values.pop(("preset",), DEFAULT_PRESET), values.pop(("mode",), "joint"))
     return apply(cfg, values)
 

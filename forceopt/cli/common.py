@@ -9,12 +9,11 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import types
 import typing
 from collections.abc import Callable
 from pathlib import Path
 
-from forceopt.configflags import finite_float
+from forceopt.configflags import base_type, scalar_parser
 
 
 def flag(default, help: str, choices=None, positional: bool = False):
@@ -27,22 +26,12 @@ def flag(default, help: str, choices=None, positional: bool = False):
     return dataclasses.field(default=default, metadata=md)
 
 
-def _base_type(tp):
-    origin = typing.get_origin(tp)
-    if origin is typing.Union or origin is types.UnionType:
-        args = [a for a in typing.get_args(tp) if a is not type(None)]
-        return _base_type(args[0])
-    if origin is typing.Literal:
-        return type(typing.get_args(tp)[0])
-    return tp
-
-
 def add_dataclass_args(parser: argparse.ArgumentParser, cls) -> None:
     """Add one flag per field of dataclass ``cls`` to ``parser``."""
     hints = typing.get_type_hints(cls)
     for f in dataclasses.fields(cls):
         tp = hints[f.name]
-        base = _base_type(tp)
+        base = base_type(tp)
         help_ = f.metadata.get("help", "")
         choices = f.metadata.get("choices")
         if typing.get_origin(tp) is typing.Literal:
@@ -52,7 +41,7 @@ def add_dataclass_args(parser: argparse.ArgumentParser, cls) -> None:
         if base is bool:
             parser.add_argument(name, dest=f.name, action="store_true", default=default, help=help_)
             continue
-        conv = {int: int, float: finite_float, Path: Path}.get(base, str)
+        conv = scalar_parser(base)
         kw = {"dest": f.name, "type": conv, "default": default, "choices": choices}
         if default is not None and default != "":
             help_ = f"{help_} (default: {default})"

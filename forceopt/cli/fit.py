@@ -31,7 +31,7 @@ from forceopt.cli.common import (
     open_reader,
     out_dir,
 )
-from forceopt.configflags import Flag, apply, field_flags, given, mapping_values, read_config_file
+from forceopt.configflags import Flag, apply, field_flags, given, mapping_values, read_settings
 from forceopt.errors import ForceoptError
 from forceopt.fit.config import FitConfig, Solver
 
@@ -65,20 +65,12 @@ def fit_flags() -> list[Flag]:
     return [dataclasses.replace(f, choices=None) if f.path == ("solver",) else f for f in field_flags(FitConfig)]
 
 
-def saved_fit_settings(path: str | Path) -> dict:
-    """The FitConfig settings of a ``--config`` file: a .toml/.json mapping of fields, or a fit's output
-    folder or its ``result.json`` (the config it ran with)."""
-    p = Path(path)
-    if p.is_dir():
-        p = p / "result.json"
-    data = read_config_file(p)
-    return data["config"] if isinstance(data.get("config"), dict) else data  # result.json: {"config": {...}, ...}
-
-
 def fit_config(values: dict[tuple[str, ...], object], config_file: str = "") -> FitConfig:
     """FitConfig from the defaults, then ``config_file``'s settings, then the flags given (``values``, by
     field path). The CLI fits with scipy only (module docstring)."""
-    merged = mapping_values(FitConfig, saved_fit_settings(config_file), f"--config {config_file}") if config_file else {}
+    merged = {}
+    if config_file:  # a settings file, or a fit's output folder / result.json (the config it ran with)
+        merged = mapping_values(FitConfig, read_settings(config_file, "result.json")[0], f"--config {config_file}")
     merged.update(values)
     solver = str(merged.get(("solver",), Solver.SCIPY.value))
     if solver.lower() == Solver.CASADI.value:
@@ -168,5 +160,5 @@ def register(subparsers) -> None:
 
     def handle(ns):
         cmd = dataclass_from_args(FitCommand, ns)
-        return run_fit(cmd, fit_config(given(ns, flags), cmd.config))
+        return run_fit(cmd, fit_config(given(ns), cmd.config))
     p.set_defaults(_handler=handle)
