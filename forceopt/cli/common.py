@@ -13,7 +13,7 @@ import typing
 from collections.abc import Callable
 from pathlib import Path
 
-from forceopt.configflags import base_type, scalar_parser
+from forceopt.configflags import add_flags, base_type, scalar_parser
 
 
 def flag(default, help: str, choices=None, positional: bool = False):
@@ -80,8 +80,6 @@ class _HelpAll(argparse.Action):
 def add_config_flags(parser: argparse.ArgumentParser, flags, first: tuple[str, ...], title: str) -> None:
     """Add a config's generated flags (:mod:`forceopt.configflags`) as one group: ``--help`` shows the
     fields named in ``first`` (field paths joined by dots), ``--help-all`` every one; all parse alike."""
-    from forceopt.configflags import add_flags
-
     flags = list(flags)
     hidden = [f for f in flags if ".".join(f.path) not in first]
     group = parser.add_argument_group(title, f"{len(flags) - len(hidden)} shown; {len(hidden)} more with --help-all")
